@@ -1,0 +1,24 @@
+"""The "nominal" term: follow the nominal end-effector path.
+
+c = |p_ee − p*_ee|². The paper writes the distance itself; the authors' code squares it, and so does this
+module, which also makes the term smooth where the EE is exactly on the nominal point (the norm has a kink
+there).
+"""
+
+import casadi as ca
+
+SPACE_DIM = 3
+"""Dimension of the Cartesian space [-]."""
+
+
+def nominal_cost() -> ca.Function:
+    """Build the nominal-path cost.
+
+    Returns:
+        Function "nominal" with inputs ``ee_pos`` (3) [m] and ``ee_nominal`` (3) [m], and one output ``cost``
+        (1x1) [m^2].
+    """
+    ee_pos = ca.SX.sym("ee_pos", SPACE_DIM)
+    ee_nominal = ca.SX.sym("ee_nominal", SPACE_DIM)
+    cost = ca.sumsqr(ee_pos - ee_nominal)
+    return ca.Function("nominal", [ee_pos, ee_nominal], [cost], ["ee_pos", "ee_nominal"], ["cost"])
