@@ -1,0 +1,473 @@
+"""Loading a robot arm: reduced pinocchio model, planned joints, limits, end effector and distance points.
+
+A robot is described by a TOML file (``models/robots/<name>.toml`` for the known robots, or any path)::
+
+    [robot]
+    name = "panda"
+    source = "example-robot-data"          # or "urdf"
+    example_robot_data = "panda"           # with source = "example-robot-data"
+    # urdf = "comoto-paper/iiwa14.urdf"    # with source = "urdf": absolute, else data_dir- then TOML-relative
+    ee_frame = "panda_hand_tcp"
+    point_frames = ["panda_link2", "panda_link3"]   # distance points, base -> tip
+    locked_joints = ["panda_finger_joint1"]         # optional, locked at their neutral position
+    velocity_limit = [2.0, 2.0]                     # optional [rad/s]/[m/s], overrides the URDF
+    [robot.position_limits]                         # optional, tightens the URDF limits
+    lower = [-1.0, -1.0]
+    upper = [1.0, 1.0]
+
+The planning coordinates are one angle [rad] or position [m] per joint. Continuous (revolute-unbounded)
+joints, stored by pinocchio as (cos, sin), are one unbounded angle for the planner (``Robot.to_pinocchio``).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from casadi_hri.exceptions import (
+    ConfigError,
+    DataFileError,
+    FrameNotFound,
+    LimitError,
+    RobotNotFound,
+    UnsupportedJoint,
+)
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+ROBOTS_DIR = Path(__file__).resolve().parents[1] / "models" / "robots"
+SOURCE_ERD = "example-robot-data"
+SOURCE_URDF = "urdf"
+CONTINUOUS_JOINT_TYPES = frozenset(
+    {"JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned"}
+)
+PRISMATIC_JOINT_TYPES = frozenset(
+    {"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"}
+)
+# Key -> expected type (as a name for messages); "position_limits" is a table with "lower" and "upper".
+_ROBOT_KEYS = {
+    "name": "string",
+    "source": "string",
+    "example_robot_data": "string",
+    "urdf": "string",
+    "ee_frame": "string",
+    "point_frames": "list of strings",
+    "locked_joints": "list of strings",
+    "velocity_limit": "list of numbers",
+    "position_limits": "table",
+}
+_REQUIRED_KEYS = ("name", "source", "ee_frame", "point_frames")
+_LIMIT_KEYS = ("lower", "upper")
+
+
+def _frame_names(model: pin.Model) -> list[str]:
+    return [frame.name for frame in model.frames]
+
+
+def _check_frame(model: pin.Model, frame: str, what: str) -> int:
+    """Index of ``frame`` in ``model``, or FrameNotFound listing the valid frames."""
+    if not isinstance(frame, str) or not model.existFrame(frame):
+        raise FrameNotFound(f"unknown {what} {frame!r}; valid frames: {', '.join(_frame_names(model))}")
+    return model.getFrameId(frame)
+
+
+def _check_joints(model: pin.Model, where: str) -> None:
+    """UnsupportedJoint unless every joint has one degree of freedom (one planned angle or position)."""
+    for joint_name, joint in zip(model.names[1:], list(model.joints)[1:], strict=True):
+        if joint.nv != 1:
+            raise UnsupportedJoint(
+                f"joint {joint_name!r} of {where} has type {joint.shortname()} with {joint.nv} degrees of "
+                "freedom; expected joints with one angle or position each"
+            )
+
+
+@dataclass(frozen=True, eq=False)
+class Robot:
+    """A robot arm ready for planning.
+
+    Attributes:
+        name: Robot name.
+        model: Reduced pinocchio model (gripper/finger joints locked at their neutral position).
+        ee_frame: End-effector frame name.
+        point_frames: Frames whose origins are the distance points, ordered base -> tip.
+        joint_names: Planned joints, one angle/position each, in pinocchio order.
+        lower: Position lower limits [rad]/[m], shape (nq,); -inf for continuous joints.
+        upper: Position upper limits [rad]/[m], shape (nq,); +inf for continuous joints.
+        velocity_limit: Velocity limits [rad/s]/[m/s], > 0, shape (nq,).
+        continuous: Whether each joint is continuous (revolute-unbounded), bool, shape (nq,).
+        urdf_bytes: The URDF text used (for cache keys).
+        urdf_path: Where the URDF was read from (for replay meshes).
+        package_dirs: Mesh search directories (empty for a plain URDF).
+    """
+
+    name: str
+    model: pin.Model
+    ee_frame: str
+    point_frames: tuple[str, ...]
+    joint_names: tuple[str, ...]
+    lower: np.ndarray
+    upper: np.ndarray
+    velocity_limit: np.ndarray
+    continuous: np.ndarray
+    urdf_bytes: bytes
+    urdf_path: Path
+    package_dirs: tuple[Path, ...]
+
+    def __post_init__(self) -> None:
+        _check_joints(self.model, f"robot {self.name!r}")
+        if tuple(self.model.names[1:]) != tuple(self.joint_names):
+            raise ConfigError(
+                f"joint_names {self.joint_names} do not match the model joints {tuple(self.model.names[1:])}"
+            )
+        _check_frame(self.model, self.ee_frame, "ee_frame")
+        if not self.point_frames:
+            raise ConfigError(f"point_frames of robot {self.name!r} is empty; expected at least one frame")
+        for frame in self.point_frames:
+            _check_frame(self.model, frame, "point frame")
+        for field in ("lower", "upper", "velocity_limit", "continuous"):
+            value = np.array(getattr(self, field), dtype=bool if field == "continuous" else float)
+            if value.shape != (self.nq,):
+                raise ConfigError(
+                    f"{field} of robot {self.name!r} has shape {value.shape}; expected ({self.nq},)"
+                )
+            value.setflags(write=False)
+            object.__setattr__(self, field, value)
+        if np.any(self.lower > self.upper):
+            raise ConfigError(
+                f"lower limits {self.lower} exceed upper limits {self.upper} for robot {self.name!r}"
+            )
+        if not np.all(np.isfinite(self.velocity_limit) & (self.velocity_limit > 0)):
+            raise ConfigError(
+                f"velocity_limit {self.velocity_limit} of robot {self.name!r}; expected finite values > 0"
+            )
+
+    @property
+    def nq(self) -> int:
+        """Number of planned coordinates (kinova: 6, although its pinocchio nq is 9)."""
+        return len(self.joint_names)
+
+    def _unit(self, index: int) -> str:
+        joint = self.model.joints[self.model.getJointId(self.joint_names[index])]
+        return "m" if joint.shortname() in PRISMATIC_JOINT_TYPES else "rad"
+
+    def _vector(self, q: np.ndarray, size: int, what: str) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (size,) or not np.all(np.isfinite(q)):
+            raise ConfigError(f"{what} {q.tolist()} of robot {self.name!r}; expected {size} finite numbers")
+        return q
+
+    def to_pinocchio(self, q: np.ndarray) -> np.ndarray:
+        """Planning coordinates -> pinocchio configuration.
+
+        Args:
+            q: Joint angles [rad] / positions [m], shape (nq,).
+
+        Returns:
+            The pinocchio configuration, shape (model.nq,): (cos, sin) for continuous joints.
+        """
+        q = self._vector(q, self.nq, "q")
+        qp = np.zeros(self.model.nq)
+        for joint in list(self.model.joints)[1:]:
+            angle = q[joint.idx_v]
+            if self.continuous[joint.idx_v]:
+                qp[joint.idx_q : joint.idx_q + 2] = (math.cos(angle), math.sin(angle))
+            else:
+                qp[joint.idx_q] = angle
+        return qp
+
+    def from_pinocchio(self, qp: np.ndarray) -> np.ndarray:
+        """Pinocchio configuration -> planning coordinates (atan2 for continuous joints).
+
+        Args:
+            qp: Pinocchio configuration, shape (model.nq,).
+
+        Returns:
+            Joint angles [rad] / positions [m], shape (nq,); continuous angles in (-pi, pi].
+        """
+        qp = self._vector(qp, self.model.nq, "pinocchio configuration")
+        q = np.zeros(self.nq)
+        for joint in list(self.model.joints)[1:]:
+            if self.continuous[joint.idx_v]:
+                q[joint.idx_v] = math.atan2(qp[joint.idx_q + 1], qp[joint.idx_q])
+            else:
+                q[joint.idx_v] = qp[joint.idx_q]
+        return q
+
+    def frame_pose(self, q: np.ndarray, frame: str) -> tuple[np.ndarray, np.ndarray]:
+        """Numeric pose of a frame in the base frame, computed by pinocchio (for checks).
+
+        Args:
+            q: Joint angles [rad] / positions [m], shape (nq,).
+            frame: Frame name.
+
+        Returns:
+            The frame origin position [m], shape (3,), and rotation matrix, shape (3, 3).
+        """
+        frame_id = _check_frame(self.model, frame, "frame")
+        data = self.model.createData()
+        pin.framesForwardKinematics(self.model, data, self.to_pinocchio(q))
+        pose = data.oMf[frame_id]
+        return pose.translation.copy(), pose.rotation.copy()
+
+    def check_within_limits(self, q: np.ndarray, what: str = "start") -> None:
+        """Raise LimitError if ``q`` is outside the position limits.
+
+        Args:
+            q: Joint angles [rad] / positions [m], shape (nq,).
+            what: What ``q`` is, for the message (e.g. "start", "goal").
+        """
+        q = self._vector(q, self.nq, what)
+        for index, joint_name in enumerate(self.joint_names):
+            unit = self._unit(index)
+            if q[index] < self.lower[index]:
+                raise LimitError(
+                    f"{what} joint {joint_name!r} = {q[index]:.6g} {unit} is below its lower limit "
+                    f"{self.lower[index]:.6g} {unit} (robot {self.name!r})"
+                )
+            if q[index] > self.upper[index]:
+                raise LimitError(
+                    f"{what} joint {joint_name!r} = {q[index]:.6g} {unit} is above its upper limit "
+                    f"{self.upper[index]:.6g} {unit} (robot {self.name!r})"
+                )
+
+    def clamp(self, q: np.ndarray) -> np.ndarray:
+        """Clamp ``q`` into the position limits.
+
+        Args:
+            q: Joint angles [rad] / positions [m], shape (nq,).
+
+        Returns:
+            A new array, shape (nq,), within [lower, upper].
+        """
+        return np.clip(self._vector(q, self.nq, "q"), self.lower, self.upper)
+
+
+def known_robots() -> tuple[str, ...]:
+    """Names of the robot configurations in ``models/robots/*.toml``."""
+    return tuple(sorted(path.stem for path in ROBOTS_DIR.glob("*.toml")))
+
+
+def _config_path(name_or_config: str | Path) -> Path:
+    known = known_robots()
+    if isinstance(name_or_config, str) and name_or_config in known:
+        return ROBOTS_DIR / f"{name_or_config}.toml"
+    path = Path(name_or_config)
+    if path.suffix == ".toml":
+        if path.is_file():
+            return path
+        raise RobotNotFound(f"robot config file {path} not found; known robots: {', '.join(known)}")
+    raise RobotNotFound(
+        f"unknown robot {str(name_or_config)!r}; expected one of {', '.join(known)} or a path to a .toml file"
+    )
+
+
+def _read_config(path: Path) -> dict[str, Any]:
+    """Read and validate the ``[robot]`` table of a robot TOML file."""
+    try:
+        document = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
+        raise ConfigError(f"malformed TOML in {path}: {error}") from error
+    if set(document) != {"robot"}:
+        raise ConfigError(f"{path} has top-level keys {sorted(document)}; expected exactly one table [robot]")
+    config = document["robot"]
+    if not isinstance(config, dict):
+        raise ConfigError(f"'robot' in {path} is a {type(config).__name__}; expected a table [robot]")
+    for key, value in config.items():
+        if key not in _ROBOT_KEYS:
+            raise ConfigError(f"unknown key 'robot.{key}' in {path}; valid keys: {', '.join(_ROBOT_KEYS)}")
+        _check_type(f"robot.{key}", value, _ROBOT_KEYS[key], path)
+    for key in _REQUIRED_KEYS:
+        if key not in config:
+            raise ConfigError(f"missing key 'robot.{key}' in {path}")
+    source_keys = {SOURCE_ERD: "example_robot_data", SOURCE_URDF: "urdf"}
+    if config["source"] not in source_keys:
+        raise ConfigError(
+            f"robot.source = {config['source']!r} in {path}; expected one of {', '.join(source_keys)}"
+        )
+    wanted = source_keys[config["source"]]
+    for source, key in source_keys.items():
+        if (key in config) != (key == wanted):
+            raise ConfigError(
+                f"robot.source = {config['source']!r} in {path} needs the key 'robot.{wanted}' "
+                f"and not 'robot.{key}' (that one goes with source {source!r})"
+            )
+    limits = config.get("position_limits", {})
+    for key, value in limits.items():
+        if key not in _LIMIT_KEYS:
+            raise ConfigError(
+                f"unknown key 'robot.position_limits.{key}' in {path}; valid keys: {', '.join(_LIMIT_KEYS)}"
+            )
+        _check_type(f"robot.position_limits.{key}", value, "list of numbers", path)
+    return config
+
+
+def _check_type(key: str, value: Any, expected: str, path: Path) -> None:
+    def is_number(item: Any) -> bool:
+        return isinstance(item, (int, float)) and not isinstance(item, bool)
+
+    checks = {
+        "string": lambda: isinstance(value, str),
+        "table": lambda: isinstance(value, dict),
+        "list of strings": lambda: isinstance(value, list) and all(isinstance(item, str) for item in value),
+        "list of numbers": lambda: isinstance(value, list) and all(is_number(item) for item in value),
+    }
+    if not checks[expected]():
+        raise ConfigError(f"{key} = {value!r} in {path}; expected a {expected}")
+
+
+def _erd_urdf(erd_name: str, config_path: Path) -> tuple[Path, tuple[Path, ...]]:
+    """URDF path and mesh package dirs of an example-robot-data robot, without loading its meshes."""
+    from example_robot_data import getModelPath
+    from example_robot_data.robots_loader import ROBOTS
+
+    if erd_name not in ROBOTS:
+        raise ConfigError(
+            f"robot.example_robot_data = {erd_name!r} in {config_path}; "
+            f"expected one of {', '.join(sorted(ROBOTS))}"
+        )
+    loader = ROBOTS[erd_name]
+    if not loader.urdf_filename or loader.free_flyer:
+        raise ConfigError(
+            f"robot.example_robot_data = {erd_name!r} in {config_path} is not a fixed-base URDF robot"
+        )
+    subpath = Path(loader.path) / loader.urdf_subpath / loader.urdf_filename
+    model_path = Path(getModelPath(str(subpath)))
+    return (model_path / subpath).resolve(), (model_path.resolve().parent.parent,)
+
+
+def _resolve_urdf(urdf: str, data_dir: Path | None, config_path: Path) -> Path:
+    """Absolute URDF path: as given if absolute, else relative to data_dir, then to the TOML's folder."""
+    path = Path(urdf)
+    candidates = [path] if path.is_absolute() else []
+    if not path.is_absolute():
+        if data_dir is not None:
+            candidates.append(Path(data_dir) / path)
+        candidates.append(config_path.parent / path)
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate.resolve()
+    hint = (
+        " (pass --data-dir, the folder that holds it)" if data_dir is None and not path.is_absolute() else ""
+    )
+    tried = ", ".join(str(candidate) for candidate in candidates)
+    raise DataFileError(f"URDF {urdf!r} of {config_path} not found; tried {tried}{hint}")
+
+
+def _numbers(
+    values: Sequence[float], size: int, what: str, where: str, *, positive: bool = False
+) -> np.ndarray:
+    """``values`` as a float array of shape (size,), or ConfigError naming ``what`` and ``where``."""
+    array = np.asarray(values, dtype=float)
+    if array.shape != (size,):
+        raise ConfigError(f"{what} {list(values)} in {where} has {array.size} values; expected {size}")
+    if positive and not np.all(np.isfinite(array) & (array > 0)):
+        raise ConfigError(f"{what} {array.tolist()} in {where}; expected finite values > 0")
+    return array
+
+
+def load_robot(
+    name_or_config: str | Path,
+    data_dir: Path | None = None,
+    *,
+    velocity_limit: Sequence[float] | None = None,
+) -> Robot:
+    """Load a robot from a known name (``known_robots()``) or a robot TOML file.
+
+    Args:
+        name_or_config: A known robot name, or a path to a robot TOML file.
+        data_dir: Folder against which a relative ``urdf`` is resolved first (e.g. ../shared/data).
+        velocity_limit: Per-joint velocity limits [rad/s]/[m/s]; overrides the TOML and the URDF.
+
+    Returns:
+        The robot, with its reduced model and limits.
+
+    Raises:
+        RobotNotFound: Unknown name and no such TOML file.
+        ConfigError: Malformed TOML, unknown key, wrong type, bad limits or locked joint.
+        DataFileError: The URDF file is missing.
+        FrameNotFound: Unknown ee_frame or point frame.
+        UnsupportedJoint: A joint with other than one degree of freedom.
+    """
+    config_path = _config_path(name_or_config)
+    config = _read_config(config_path)
+    if config["source"] == SOURCE_ERD:
+        urdf_path, package_dirs = _erd_urdf(config["example_robot_data"], config_path)
+    else:
+        urdf_path, package_dirs = _resolve_urdf(config["urdf"], data_dir, config_path), ()
+    urdf_bytes = urdf_path.read_bytes()
+    try:
+        full_model = pin.buildModelFromUrdf(str(urdf_path))
+    except (ValueError, RuntimeError) as error:
+        raise DataFileError(f"cannot parse URDF {urdf_path}: {error}") from error
+
+    locked = config.get("locked_joints", [])
+    joint_names = list(full_model.names)
+    for joint_name in locked:
+        if joint_name not in joint_names[1:]:
+            raise ConfigError(
+                f"robot.locked_joints entry {joint_name!r} in {config_path} is not a joint; "
+                f"valid joints: {', '.join(joint_names[1:])}"
+            )
+    model = pin.buildReducedModel(
+        full_model, [full_model.getJointId(name) for name in locked], pin.neutral(full_model)
+    )
+
+    _check_joints(model, str(urdf_path))
+    joints = list(model.joints)[1:]
+    nq = len(joints)
+    continuous = np.array([joint.shortname() in CONTINUOUS_JOINT_TYPES for joint in joints])
+    first_q = [joint.idx_q for joint in joints]  # a continuous joint's (cos, sin) limits are meaningless
+    lower = np.where(continuous, -math.inf, model.lowerPositionLimit[first_q])
+    upper = np.where(continuous, math.inf, model.upperPositionLimit[first_q])
+    limits = config.get("position_limits", {})
+    where = str(config_path)
+    for key, urdf_limit in (("lower", lower), ("upper", upper)):
+        if key in limits:
+            user = _numbers(limits[key], nq, f"robot.position_limits.{key}", where)
+            tighter = user >= urdf_limit if key == "lower" else user <= urdf_limit
+            if not np.all(tighter):
+                raise ConfigError(
+                    f"robot.position_limits.{key} = {user.tolist()} in {where} is outside the URDF limits "
+                    f"{urdf_limit.tolist()}; position limits may only tighten them"
+                )
+            urdf_limit[:] = user
+
+    if velocity_limit is not None:
+        velocity = _numbers(
+            velocity_limit, nq, "velocity_limit", "the velocity_limit argument", positive=True
+        )
+    elif "velocity_limit" in config:
+        velocity = _numbers(config["velocity_limit"], nq, "robot.velocity_limit", where, positive=True)
+    else:
+        velocity = np.array([model.velocityLimit[joint.idx_v] for joint in joints])
+        missing = [name for name, v in zip(model.names[1:], velocity, strict=True) if not (0 < v < math.inf)]
+        if missing:
+            raise ConfigError(
+                f"URDF {urdf_path} gives no positive velocity limit for joints {missing}; "
+                f"set robot.velocity_limit in {where}"
+            )
+
+    return Robot(
+        name=config["name"],
+        model=model,
+        ee_frame=config["ee_frame"],
+        point_frames=tuple(config["point_frames"]),
+        joint_names=tuple(model.names[1:]),
+        lower=lower,
+        upper=upper,
+        velocity_limit=velocity,
+        continuous=continuous,
+        urdf_bytes=urdf_bytes,
+        urdf_path=urdf_path,
+        package_dirs=package_dirs,
+    )
