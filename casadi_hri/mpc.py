@@ -1,0 +1,347 @@
+"""The receding-horizon loop: observe, predict, pack, solve (warm start), execute the first knots; degrade safely.
+
+Degraded-mode policy (the safety invariant of DESIGN.md):
+
+1. A window whose prediction fails (the predictor raises, or returns NaN or a covariance that is not positive
+   definite) or whose solve fails (any status other than converged) is not planned from scratch: the loop reuses the
+   previous plan, shifted by the knots already executed (fallback ``shifted_plan``).
+2. When that plan runs out, the arm decelerates to rest, its velocity falling linearly to zero over
+   ``stop_knots`` knots (fallback ``decelerate``).
+3. Every emitted plan goes through :func:`enforce_limits`, which clips each velocity to the velocity limits and to
+   what keeps the next knot inside the position limits, then integrates. Positions are continuous (velocity
+   control), so the arm never jumps.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from casadi_hri.costs import orientation_error
+from casadi_hri.exceptions import CasadiHriError, ConfigError
+from casadi_hri.human import JOINT_NAMES, HumanMotion
+from casadi_hri.prediction import Predictor
+from casadi_hri.problem import HEAD_JOINT, Problem
+from casadi_hri.result import ReplanRecord, RunResult
+from casadi_hri.solver import PlanResult, WindowSolver
+
+
+@dataclass(frozen=True, eq=False)
+class Task:
+    """What the robot must do.
+
+    Attributes:
+        start: start joint positions (nq,) [rad], within the limits.
+        target: joint target (nq,) [rad]; the goal pose is its EE pose.
+        legible_goal: the true goal of the legibility term (3,) [m].
+        other_goals: the other goal candidates (G-1, 3) [m].
+        object: the object the person looks at (3,) [m].
+        task_knots: the task's duration in knots; the nominal path reaches the target at this knot.
+    """
+
+    start: np.ndarray
+    target: np.ndarray
+    legible_goal: np.ndarray
+    other_goals: np.ndarray
+    object: np.ndarray
+    task_knots: int
+
+    def to_dict(self) -> dict:
+        return {k: np.asarray(v).tolist() if isinstance(v, np.ndarray) else v for k, v in asdict(self).items()}
+
+
+@dataclass(frozen=True, eq=False)
+class HumanSource:
+    """Where the human comes from.
+
+    Attributes:
+        truth: the ground-truth motion (for the paper scenes, the stored means).
+        predictor: makes each window's forecast from the history observed so far.
+        start_time: time at which planning starts [s] (the observation before it is history).
+    """
+
+    truth: HumanMotion
+    predictor: Predictor
+    start_time: float = 0.0
+
+    def history(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Observed times (T,) and joints (T, 11, 3) up to time t [s]."""
+        n = int(np.searchsorted(self.truth.times, t + 1e-9, side="right"))
+        return self.truth.times[: max(n, 1)], self.truth.joints[: max(n, 1)]
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    """Settings of the receding-horizon loop.
+
+    Attributes:
+        replan_every: knots R executed per window (1..N).
+        windows: run exactly this many windows, executing the last plan to its end (the paper's protocol), or None.
+        time_limit: stop after this much task time [s].
+        goal_tolerance: position tolerance [m] of the goal check.
+        rot_tolerance: orientation tolerance [rad] of the goal check.
+        rest_tolerance: max |u| [rad/s] that counts as at rest.
+        stop_knots: knots over which the decelerate fallback brings the arm to rest.
+    """
+
+    replan_every: int = 2
+    windows: int | None = None
+    time_limit: float = 15.0
+    goal_tolerance: float = 0.01
+    rot_tolerance: float = 0.05
+    rest_tolerance: float = 1e-3
+    stop_knots: int = 2
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.replan_every, int) or self.replan_every < 1:
+            raise ConfigError(f"replan_every must be an integer >= 1, got {self.replan_every!r}")
+        if self.windows is not None and (not isinstance(self.windows, int) or self.windows < 1):
+            raise ConfigError(f"windows must be an integer >= 1 or absent, got {self.windows!r}")
+        if not self.time_limit > 0:
+            raise ConfigError(f"time_limit must be > 0 s, got {self.time_limit!r}")
+        if not isinstance(self.stop_knots, int) or self.stop_knots < 1:
+            raise ConfigError(f"stop_knots must be an integer >= 1, got {self.stop_knots!r}")
+
+
+def enforce_limits(
+    x0: np.ndarray, U: np.ndarray, lower: np.ndarray, upper: np.ndarray, vmax: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Clip controls so that the integrated plan from x0 respects the position and velocity limits.
+
+    Args:
+        x0: start positions (nq,), within [lower, upper].
+        U: controls (N, nq) [rad/s]; non-finite entries become 0.
+        lower, upper: position limits (nq,) (+-inf allowed).
+        vmax: velocity limits (nq,) > 0.
+        dt: knot spacing [s].
+
+    Returns:
+        X (N+1, nq) and U (N, nq) with x[k+1] = x[k] + dt u[k], |u| <= vmax and lower <= x <= upper.
+    """
+    U = np.where(np.isfinite(U), U, 0.0)
+    X = np.empty((len(U) + 1, len(x0)))
+    X[0] = np.clip(x0, lower, upper)
+    out = np.empty_like(U)
+    for k, u in enumerate(U):
+        lo = np.maximum(-vmax, (lower - X[k]) / dt)
+        hi = np.minimum(vmax, (upper - X[k]) / dt)
+        out[k] = np.clip(u, np.minimum(lo, 0.0), np.maximum(hi, 0.0))
+        X[k + 1] = np.clip(X[k] + dt * out[k], lower, upper)
+    return X, out
+
+
+def decelerate(v: np.ndarray, n: int, stop_knots: int) -> np.ndarray:
+    """n controls that ramp velocity v linearly to zero over stop_knots knots, then hold zero: (n, nq)."""
+    scale = np.clip(1.0 - np.arange(1, n + 1) / stop_knots, 0.0, 1.0)
+    return scale[:, None] * v[None, :]
+
+
+class RecedingHorizon:
+    """Runs the window solver in a receding horizon against a human source.
+
+    Args:
+        solver: the window solver (its problem fixes the robot, N and dt).
+        task: the task.
+        human: the human source.
+        weights: cost weights by term name.
+        settings: loop settings.
+        on_window: optional callback called after each replan with (record, executed q so far).
+    """
+
+    def __init__(
+        self,
+        solver: WindowSolver,
+        task: Task,
+        human: HumanSource,
+        weights: Mapping[str, float],
+        settings: LoopSettings | None = None,
+        on_window: Callable[[ReplanRecord, np.ndarray], None] | None = None,
+    ) -> None:
+        self.solver = solver
+        self.problem: Problem = solver.problem
+        self.task = task
+        self.human = human
+        self.settings = settings or LoopSettings()
+        if self.settings.replan_every > self.problem.spec.horizon:
+            raise ConfigError(
+                f"replan_every ({self.settings.replan_every}) must be <= the horizon ({self.problem.spec.horizon})"
+            )
+        self.weights = dict(weights)
+        self._weights = self.problem.weights_vector(weights)
+        self.on_window = on_window
+        robot = self.problem.robot
+        robot.check_within_limits(task.start, "start")
+        self._fk_many = self.problem.fk.map(self.problem.spec.knots)
+        _, goal_pos, goal_rot = self.problem.fk(task.target)
+        self.goal_pos = np.asarray(goal_pos).ravel()
+        self.goal_rot = np.asarray(goal_rot)
+        self._joint_rows = [JOINT_NAMES.index(j) for j in self.problem.spec.human_joints]
+        self._head_row = JOINT_NAMES.index(HEAD_JOINT)
+
+    # --- one window -------------------------------------------------------------------------------------------
+    def nominal(self, q: np.ndarray, knot: int) -> np.ndarray:
+        """The nominal joint path of a window starting at ``knot`` from q: (N+1, nq) [rad].
+
+        It is the joint-space line from q toward the target over the task's remaining knots, held at the target.
+        """
+        remaining = max(self.task.task_knots - 1 - knot, 1)
+        frac = np.minimum(np.arange(self.problem.spec.knots) / remaining, 1.0)
+        return q[None, :] + frac[:, None] * (self.task.target - q)[None, :]
+
+    def ee_positions(self, Q: np.ndarray) -> np.ndarray:
+        """EE positions (N+1, 3) [m] of N+1 configurations."""
+        _, ee, _ = self._fk_many(Q.T)
+        return np.asarray(ee).T
+
+    def pack(self, q: np.ndarray, knot: int, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
+        """The parameter vector of the window starting at ``knot`` from q, for a prediction (N+1, 11, 3[, 3])."""
+        rows = self._joint_rows
+        precisions = np.linalg.inv(covs[:, rows])
+        head = covs[:, self._head_row]
+        return self.problem.layout.pack(
+            weights=self._weights,
+            goal_pos=self.goal_pos,
+            goal_rot=self.goal_rot,
+            legible_goal=self.task.legible_goal,
+            other_goals=self.task.other_goals,
+            object=self.task.object,
+            start_ee=self.ee_positions(np.tile(q, (self.problem.spec.knots, 1)))[0],
+            nominal_ee=self.ee_positions(self.nominal(q, knot)),
+            human_means=means[:, rows],
+            human_precisions=0.5 * (precisions + np.swapaxes(precisions, -1, -2)),
+            head_sigma=np.sqrt(np.trace(head, axis1=-2, axis2=-1) / 3.0),
+        )
+
+    def predict(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The validated forecast at the window's knot times: means (N+1, 11, 3), covs (N+1, 11, 3, 3).
+
+        Raises:
+            CasadiHriError: the predictor failed or returned NaN or a non-positive-definite covariance.
+        """
+        times = t + self.problem.spec.dt * np.arange(self.problem.spec.knots)
+        hist_t, hist_j = self.human.history(t)
+        means, covs = self.human.predictor.predict(hist_t, hist_j, times)
+        means, covs = np.asarray(means, dtype=float), np.asarray(covs, dtype=float)
+        K = len(times)
+        if means.shape != (K, len(JOINT_NAMES), 3) or covs.shape != (K, len(JOINT_NAMES), 3, 3):
+            raise CasadiHriError(f"prediction has shapes {means.shape}, {covs.shape}; expected ({K}, 11, 3[, 3])")
+        if not (np.all(np.isfinite(means)) and np.all(np.isfinite(covs))):
+            raise CasadiHriError("prediction contains NaN or Inf")
+        if np.any(np.linalg.eigvalsh(0.5 * (covs + np.swapaxes(covs, -1, -2))) <= 0):
+            raise CasadiHriError("prediction has a covariance that is not positive definite")
+        return means, covs
+
+    # --- the loop ---------------------------------------------------------------------------------------------
+    def run(self, scenario: str = "") -> RunResult:
+        """Run the loop until the goal is reached at rest, the window count or the time limit is hit."""
+        s, spec, robot = self.settings, self.problem.spec, self.problem.robot
+        dt, N, R = spec.dt, spec.horizon, s.replan_every
+        q = np.asarray(self.task.start, dtype=float)
+        t = self.human.start_time
+        Q, Uexec, records = [q.copy()], [], []
+        pending = np.zeros((0, robot.nq))  # the previous plan's controls not yet executed
+        guess: tuple[np.ndarray, np.ndarray] | None = None
+        duals: tuple[np.ndarray, np.ndarray] | None = None
+        window = 0
+        while True:
+            knot = len(Q) - 1
+            if s.windows is not None and window >= s.windows:
+                break
+            if s.windows is None and (self._at_goal(q, Uexec) or t - self.human.start_time >= s.time_limit - 1e-9):
+                break
+            t_pred = time.perf_counter()
+            plan: PlanResult | None = None
+            try:
+                means, covs = self.predict(t)
+                status = ""
+            except CasadiHriError as e:
+                means, covs, status = None, None, f"prediction_failed: {e}"
+            except Exception as e:  # a predictor is user code: any failure degrades safely
+                means, covs, status = None, None, f"prediction_failed: {type(e).__name__}: {e}"
+            t0 = time.perf_counter()
+            if means is not None:
+                p = self.pack(q, knot, means, covs)
+                plan = self.solver.solve(q, p, guess, duals)
+                status = plan.status
+            if plan is not None and plan.success:
+                X, U = enforce_limits(q, plan.U, robot.lower, robot.upper, robot.velocity_limit, dt)
+                fallback = "none"
+                guess = (
+                    np.vstack([X[R:], np.repeat(X[-1:], R, 0)]),
+                    np.vstack([U[R:], np.zeros((R, robot.nq))]),
+                )
+                duals = (plan.lam_x, plan.lam_g)
+            else:
+                last_v = Uexec[-1] if Uexec else np.zeros(robot.nq)
+                stop = decelerate(pending[-1] if len(pending) else last_v, N, s.stop_knots)
+                U = np.vstack([pending, stop])[:N]
+                fallback = "shifted_plan" if len(pending) >= R else "decelerate"
+                X, U = enforce_limits(q, U, robot.lower, robot.upper, robot.velocity_limit, dt)
+                guess, duals = (X, U), None
+            latency = time.perf_counter() - t0
+            last = s.windows is not None and window == s.windows - 1
+            execute = N if last else R
+            Q.extend(X[1 : execute + 1])
+            Uexec.extend(U[:execute])
+            pending = U[execute:]
+            q = X[execute].copy()
+            record = ReplanRecord(
+                time=float(t),
+                knot=knot,
+                latency=latency,
+                solver_time=plan.wall_time if plan is not None else 0.0,
+                predict_time=t0 - t_pred,
+                iterations=plan.iterations if plan is not None else -1,
+                status=status,
+                fallback=fallback,
+                predictor=getattr(self.human.predictor, "name", type(self.human.predictor).__name__),
+                cost=plan.breakdown if plan is not None else {},
+                human_means=(means[:, self._joint_rows] if means is not None else np.zeros((0,))).tolist(),
+                plan_q=X.tolist(),
+            )
+            records.append(record)
+            if self.on_window is not None:
+                self.on_window(record, np.asarray(Q))
+            t += execute * dt
+            window += 1
+        return self._result(scenario, np.asarray(Q), np.asarray(Uexec).reshape(-1, robot.nq), records)
+
+    def _at_goal(self, q: np.ndarray, Uexec: list) -> bool:
+        _, ee, rot = self.problem.fk(q)
+        pos_err = float(np.linalg.norm(np.asarray(ee).ravel() - self.goal_pos))
+        rot_err = orientation_error(np.asarray(rot), self.goal_rot)
+        at_rest = not Uexec or float(np.max(np.abs(Uexec[-1]))) <= self.settings.rest_tolerance
+        return pos_err <= self.settings.goal_tolerance and rot_err <= self.settings.rot_tolerance and at_rest
+
+    def _result(self, scenario: str, Q: np.ndarray, U: np.ndarray, records: list[ReplanRecord]) -> RunResult:
+        spec, robot = self.problem.spec, self.problem.robot
+        points, ee, _ = self.problem.fk.map(len(Q))(Q.T)
+        points = np.asarray(points).reshape(3, len(robot.point_frames), len(Q), order="F").transpose(2, 1, 0)
+        truth = self.human.truth
+        return RunResult(
+            scenario=scenario,
+            robot=robot.name,
+            joint_names=list(robot.joint_names),
+            human_joints=list(spec.human_joints),
+            times=(self.human.start_time + spec.dt * np.arange(len(Q))).tolist(),
+            q=Q.tolist(),
+            u=U.tolist(),
+            ee=np.asarray(ee).T.tolist(),
+            points=points.tolist(),
+            replans=records,
+            settings={
+                "problem": asdict(spec),
+                "loop": asdict(self.settings),
+                "solver": asdict(self.solver.options),
+                "weights": self.weights,
+            },
+            task={
+                **self.task.to_dict(),
+                "goal_pos": self.goal_pos.tolist(),
+                "goal_rot": self.goal_rot.tolist(),
+            },
+            human_truth={"times": truth.times.tolist(), "joints": truth.joints.tolist()},
+        )

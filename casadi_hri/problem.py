@@ -1,0 +1,325 @@
+"""The multiple-shooting NLP of one planning window.
+
+State x[k] are joint positions [rad], controls u[k] joint velocities [rad/s], x[k+1] = x[k] + dt u[k], k = 0..N-1.
+The decision vector is ordered by stage, x0, u0, x1, u1, ..., xN (the order structure-exploiting solvers need).
+
+Everything that changes between windows or scenarios (weights, goal pose, goal set, object, nominal EE path, human
+means and precisions, head sigma, legibility start) is a *parameter*, described by a named
+:class:`ParameterLayout`. One :class:`Problem` therefore serves every scenario with the same :class:`ProblemSpec` and
+robot, and it is built once: the per-stage cost and constraints are one ``casadi.Function`` mapped over the horizon,
+so that generated C code does not grow with N.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from casadi_hri.costs import (
+    TERM_NAMES,
+    distance_cost,
+    goal_cost,
+    legibility_cost,
+    nominal_cost,
+    smoothness_cost,
+    visibility_cost,
+)
+from casadi_hri.exceptions import ConfigError, ParameterError
+from casadi_hri.human import JOINT_NAMES
+from casadi_hri.kinematics import forward_kinematics
+from casadi_hri.robot import Robot
+
+HEAD_JOINT = "head"
+
+
+@dataclass(frozen=True)
+class ProblemSpec:
+    """The structure of the NLP: everything that changes the generated code.
+
+    Attributes:
+        horizon: number of intervals N of the window (N+1 knots).
+        dt: knot spacing [s].
+        human_joints: names of the predicted human joints, in parameter order.
+        n_goals: size of the legibility goal set (the true goal included).
+        terms: the cost terms present (a subset of ``TERM_NAMES``); weights are still parameters.
+        z_floor: lower bound [m] on the z of every distance point at knots 1..N, or None for no Cartesian bound.
+        distance_eps: regulariser of the distance term [-].
+        goal_delta: pseudo-Huber width of the goal term [m].
+    """
+
+    horizon: int = 5
+    dt: float = 0.25
+    human_joints: tuple[str, ...] = JOINT_NAMES
+    n_goals: int = 3
+    terms: tuple[str, ...] = TERM_NAMES
+    z_floor: float | None = 0.0
+    distance_eps: float = 1e-2
+    goal_delta: float = 0.05
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.horizon, int) or self.horizon < 1:
+            raise ConfigError(f"horizon must be an integer >= 1, got {self.horizon!r}")
+        if not (isinstance(self.dt, int | float) and math.isfinite(self.dt) and self.dt > 0):
+            raise ConfigError(f"dt must be a positive number of seconds, got {self.dt!r}")
+        if not isinstance(self.n_goals, int) or self.n_goals < 1:
+            raise ConfigError(f"n_goals must be an integer >= 1, got {self.n_goals!r}")
+        unknown = [t for t in self.terms if t not in TERM_NAMES]
+        if unknown:
+            raise ConfigError(f"unknown cost term(s) {unknown}; allowed: {list(TERM_NAMES)}")
+        unknown_joints = [j for j in self.human_joints if j not in JOINT_NAMES]
+        if unknown_joints:
+            raise ConfigError(f"unknown human joint(s) {unknown_joints}; allowed: {list(JOINT_NAMES)}")
+        if "visibility" in self.terms and HEAD_JOINT not in self.human_joints:
+            raise ConfigError("the visibility term needs the 'head' joint among human_joints")
+        if self.z_floor is not None and not math.isfinite(self.z_floor):
+            raise ConfigError(f"z_floor must be finite or None, got {self.z_floor!r}")
+
+    @property
+    def knots(self) -> int:
+        """Number of knots N+1."""
+        return self.horizon + 1
+
+
+@dataclass(frozen=True)
+class ParameterLayout:
+    """Named slices of the flat NLP parameter vector.
+
+    Each entry has a NumPy shape; values are flattened in C order. ``pack`` checks shapes and finiteness, ``unpack``
+    returns the named arrays. Never index the vector by stride: use the names.
+    """
+
+    entries: tuple[tuple[str, tuple[int, ...]], ...]
+    offsets: Mapping[str, int] = field(init=False, repr=False)
+    size: int = field(init=False)
+
+    def __post_init__(self) -> None:
+        offsets, total = {}, 0
+        for name, shape in self.entries:
+            offsets[name] = total
+            total += int(np.prod(shape, dtype=int))
+        object.__setattr__(self, "offsets", offsets)
+        object.__setattr__(self, "size", total)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(name for name, _ in self.entries)
+
+    def shape(self, name: str) -> tuple[int, ...]:
+        """The NumPy shape of entry ``name``."""
+        for entry, shape in self.entries:
+            if entry == name:
+                return shape
+        raise ParameterError(f"unknown parameter {name!r}; known: {list(self.names)}")
+
+    def slice(self, name: str) -> slice:
+        """The slice of entry ``name`` in the flat vector."""
+        start = self.offsets[name] if name in self.offsets else None
+        if start is None:
+            raise ParameterError(f"unknown parameter {name!r}; known: {list(self.names)}")
+        return slice(start, start + int(np.prod(self.shape(name), dtype=int)))
+
+    def pack(self, **values: np.ndarray) -> np.ndarray:
+        """Flatten named values into the parameter vector, checking names, shapes and finiteness."""
+        missing = [n for n in self.names if n not in values]
+        unknown = [n for n in values if n not in self.offsets]
+        if unknown:
+            raise ParameterError(f"unknown parameter(s) {unknown}; known: {list(self.names)}")
+        if missing:
+            raise ParameterError(f"missing parameter(s) {missing}")
+        p = np.empty(self.size)
+        for name, shape in self.entries:
+            value = np.asarray(values[name], dtype=float)
+            if value.shape != shape:
+                raise ParameterError(f"parameter {name!r} has shape {value.shape}, expected {shape}")
+            if not np.all(np.isfinite(value)):
+                raise ParameterError(f"parameter {name!r} contains NaN or Inf")
+            p[self.slice(name)] = value.ravel()
+        return p
+
+    def unpack(self, p: np.ndarray) -> dict[str, np.ndarray]:
+        """The named arrays of a flat parameter vector."""
+        p = np.asarray(p, dtype=float).ravel()
+        if p.size != self.size:
+            raise ParameterError(f"parameter vector has {p.size} entries, expected {self.size}")
+        return {name: p[self.slice(name)].reshape(shape) for name, shape in self.entries}
+
+    def symbolic(self, p: ca.MX, name: str, rows: int) -> ca.MX:
+        """Entry ``name`` of the symbolic vector ``p`` as a (rows, -1) matrix whose columns follow the C order.
+
+        For an entry of NumPy shape (K, ...) with prod(...) == rows, column k is entry [k] flattened.
+        """
+        s = self.slice(name)
+        return ca.reshape(p[s.start : s.stop], rows, (s.stop - s.start) // rows)
+
+
+@dataclass(frozen=True)
+class DecisionLayout:
+    """Stage-wise layout of the decision vector: x0, u0, x1, u1, ..., x_{N-1}, u_{N-1}, xN."""
+
+    nq: int
+    horizon: int
+
+    @property
+    def size(self) -> int:
+        return (2 * self.horizon + 1) * self.nq
+
+    def join(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """Decision vector from states X (N+1, nq) and controls U (N, nq)."""
+        stages = np.hstack([X[: self.horizon], U])
+        return np.concatenate([stages.ravel(), X[self.horizon]])
+
+    def split(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """States X (N+1, nq) and controls U (N, nq) of a decision vector."""
+        w = np.asarray(w, dtype=float).ravel()
+        stages = w[: 2 * self.horizon * self.nq].reshape(self.horizon, 2 * self.nq)
+        X = np.vstack([stages[:, : self.nq], w[2 * self.horizon * self.nq :]])
+        return X, stages[:, self.nq :].copy()
+
+
+class Problem:
+    """The symbolic NLP of one window for a robot and a :class:`ProblemSpec`; built once, solved many times.
+
+    Attributes:
+        robot: the robot.
+        spec: the structure.
+        layout: the named parameter layout.
+        decision: the decision-vector layout.
+        nlp: dict with ``x``, ``p``, ``f``, ``g`` (MX) for ``casadi.nlpsol``.
+        breakdown: Function ``(w, p) -> terms`` giving the weighted cost of each term in ``spec.terms`` [-].
+        fk: the robot's symbolic forward kinematics.
+    """
+
+    def __init__(self, robot: Robot, spec: ProblemSpec) -> None:
+        self.robot = robot
+        self.spec = spec
+        self.fk = forward_kinematics(robot)
+        self.n_points = len(robot.point_frames)
+        self.layout = self._parameter_layout()
+        self.decision = DecisionLayout(robot.nq, spec.horizon)
+        self._build()
+
+    def _parameter_layout(self) -> ParameterLayout:
+        s = self.spec
+        J = len(s.human_joints)
+        return ParameterLayout(
+            (
+                ("weights", (len(s.terms),)),
+                ("goal_pos", (3,)),
+                ("goal_rot", (3, 3)),
+                ("legible_goal", (3,)),
+                ("other_goals", (s.n_goals - 1, 3)),
+                ("object", (3,)),
+                ("start_ee", (3,)),
+                ("nominal_ee", (s.knots, 3)),
+                ("human_means", (s.knots, J, 3)),
+                ("human_precisions", (s.knots, J, 3, 3)),
+                ("head_sigma", (s.knots,)),
+            )
+        )
+
+    def weights_vector(self, weights: Mapping[str, float]) -> np.ndarray:
+        """Weights by name -> the packed vector; unknown names are rejected, missing ones are 0."""
+        unknown = [name for name in weights if name not in self.spec.terms]
+        if unknown:
+            raise ConfigError(f"unknown weight name(s) {unknown}; allowed: {list(self.spec.terms)}")
+        values = np.array([float(weights.get(name, 0.0)) for name in self.spec.terms])
+        if not np.all(np.isfinite(values)) or np.any(values < 0):
+            raise ConfigError(f"weights must be finite and >= 0, got {dict(weights)}")
+        return values
+
+    def _stage_function(self) -> ca.Function:
+        """Per-knot Function (x, u, p_knot, p_global) -> (weighted terms, path constraints)."""
+        s, nq, J = self.spec, self.robot.nq, len(self.spec.human_joints)
+        x, u = ca.SX.sym("x", nq), ca.SX.sym("u", nq)
+        nominal, means = ca.SX.sym("nominal_ee", 3), ca.SX.sym("human_means", 3, J)
+        precisions, head_sigma = ca.SX.sym("human_precisions", 9, J), ca.SX.sym("head_sigma")
+        weights = ca.SX.sym("weights", len(s.terms))
+        goal_pos, goal_rot = ca.SX.sym("goal_pos", 3), ca.SX.sym("goal_rot", 3, 3)
+        legible_goal, other_goals = ca.SX.sym("legible_goal", 3), ca.SX.sym("other_goals", 3, s.n_goals - 1)
+        obj, start_ee = ca.SX.sym("object", 3), ca.SX.sym("start_ee", 3)
+
+        points, ee_pos, ee_rot = self.fk(x)
+        values = {
+            "distance": lambda: distance_cost(self.n_points, J, s.distance_eps)(points, means, precisions),
+            "visibility": lambda: visibility_cost()(
+                ee_pos, means[:, s.human_joints.index(HEAD_JOINT)], obj, head_sigma
+            ),
+            "legibility": lambda: legibility_cost(s.n_goals)(ee_pos, start_ee, legible_goal, other_goals),
+            "nominal": lambda: nominal_cost()(ee_pos, nominal),
+            "smoothness": lambda: smoothness_cost(nq)(u),
+            "goal": lambda: goal_cost(s.goal_delta)(ee_pos, ee_rot, goal_pos, goal_rot),
+        }
+        terms = ca.vertcat(*[weights[i] * values[name]() for i, name in enumerate(s.terms)])
+        path = points[2, :].T if s.z_floor is not None else ca.SX(0, 1)
+        p_knot = ca.vertcat(nominal, ca.vec(means), ca.vec(precisions), head_sigma)
+        p_global = ca.vertcat(weights, goal_pos, ca.vec(goal_rot), legible_goal, ca.vec(other_goals), obj, start_ee)
+        return ca.Function(
+            "stage",
+            [x, u, p_knot, p_global],
+            [terms, path],
+            ["x", "u", "p_knot", "p_global"],
+            ["terms", "path"],
+        )
+
+    def _build(self) -> None:
+        s, nq, L = self.spec, self.robot.nq, self.layout
+        J = len(s.human_joints)
+        w = ca.MX.sym("w", self.decision.size)
+        p = ca.MX.sym("p", L.size)
+        stages = ca.reshape(w[: 2 * s.horizon * nq], 2 * nq, s.horizon)
+        X = ca.horzcat(stages[:nq, :], w[2 * s.horizon * nq :])
+        U = stages[nq:, :]
+
+        goal_rot = L.symbolic(p, "goal_rot", 3).T  # C order -> row-major 3x3
+        p_global = ca.vertcat(
+            L.symbolic(p, "weights", len(s.terms)),
+            L.symbolic(p, "goal_pos", 3),
+            ca.vec(goal_rot),
+            L.symbolic(p, "legible_goal", 3),
+            ca.vec(L.symbolic(p, "other_goals", 3)),
+            L.symbolic(p, "object", 3),
+            L.symbolic(p, "start_ee", 3),
+        )
+        p_knots = ca.vertcat(
+            L.symbolic(p, "nominal_ee", 3),
+            L.symbolic(p, "human_means", 3 * J),
+            L.symbolic(p, "human_precisions", 9 * J),
+            L.symbolic(p, "head_sigma", 1),
+        )
+        stage = self._stage_function()
+        # Knot N has no control: its smoothness term sees u = 0.
+        terms, path = stage.map(s.knots, "serial")(
+            X, ca.horzcat(U, ca.MX.zeros(nq, 1)), p_knots, ca.repmat(p_global, 1, s.knots)
+        )
+        term_totals = ca.sum2(terms)
+        dynamics = X[:, 1:] - X[:, :-1] - s.dt * U
+        # Constraints in stage order: for k = 0..N-1 the dynamics gap of stage k, then the path bounds of knot k+1.
+        g = ca.vec(ca.vertcat(dynamics, path[:, 1:]))
+        self.n_path = path.shape[0]
+        self.nlp = {"x": w, "p": p, "f": ca.sum1(term_totals), "g": g}
+        self.breakdown = ca.Function("breakdown", [w, p], [term_totals], ["w", "p"], ["terms"])
+        self.lbg = np.tile(np.concatenate([np.zeros(nq), np.full(self.n_path, s.z_floor or 0.0)]), s.horizon)
+        self.ubg = np.tile(np.concatenate([np.zeros(nq), np.full(self.n_path, np.inf)]), s.horizon)
+
+    def bounds(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Decision bounds: x0 fixed, position limits on x1..xN, velocity limits on u."""
+        r, N = self.robot, self.spec.horizon
+        lower = np.vstack([x0, np.tile(r.lower, (N, 1))])
+        upper = np.vstack([x0, np.tile(r.upper, (N, 1))])
+        vel = np.tile(r.velocity_limit, (N, 1))
+        return self.decision.join(lower, -vel), self.decision.join(upper, vel)
+
+    def structure_key(self, extra: str = "") -> str:
+        """SHA-256 of everything that shapes the generated code (robot, frames, spec, CasADi version, ``extra``)."""
+        h = hashlib.sha256()
+        h.update(self.robot.urdf_bytes)
+        h.update(repr((self.robot.ee_frame, self.robot.point_frames, self.robot.joint_names)).encode())
+        h.update(repr(self.spec).encode())
+        h.update(ca.__version__.encode())
+        h.update(extra.encode())
+        return h.hexdigest()

@@ -1,0 +1,376 @@
+"""Scenarios: a robot, a human source and a task, declared in ``models/scenarios/*.toml``.
+
+Names:
+- ``default``: built in, needs no data (a Panda and a synthetic reaching person).
+- ``paper-<N>`` for N in 120, 303, 524, 669: the paper's set-up, read from ``<data_dir>/comoto-paper``.
+- ``uola-<N>`` for every recording N in ``<data_dir>/uola/dev``, placed at the paper's station.
+- or a path to a scenario TOML file.
+
+A family file (``paper.toml``, ``uola.toml``) describes every member; the member's number selects its data.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import sys
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from casadi_hri.costs import TERM_NAMES, orientation_error
+from casadi_hri.exceptions import ConfigError, DataFileError, LimitError
+from casadi_hri.human import (
+    HumanMotion,
+    StoredPrediction,
+    load_uola_scene,
+    minimum_jerk_reach,
+    read_fmt_prediction,
+    uola_dev_scenes,
+)
+from casadi_hri.mpc import HumanSource, LoopSettings, RecedingHorizon, Task
+from casadi_hri.prediction import ConstantVelocityPredictor, RecordedPredictor, make_predictor
+from casadi_hri.problem import Problem, ProblemSpec
+from casadi_hri.result import ReplanRecord, RunResult
+from casadi_hri.robot import Robot, load_robot
+from casadi_hri.solver import SolverOptions, WindowSolver
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+SCENARIOS_DIR = Path(__file__).resolve().parents[1] / "models" / "scenarios"
+PAPER_SCENES = (120, 303, 524, 669)
+FAMILIES = ("paper", "uola")
+# Constant-velocity noise used when no data folder is given (the built-in scenario): the maximum-likelihood fit
+# on uola/train (`casadi-hri train-predictor --kind cv`), rounded.
+BUILTIN_CV = {"accel_psd": 0.103, "measurement_var": 1.64e-7, "initial_speed_var": 0.0457, "history_rows": 50}
+
+# Allowed keys of each table -> expected kind ("number", "int", "bool", "string", "vector", "vectors", "table").
+_SCHEMA: dict[str, dict[str, str]] = {
+    "scenario": {"description": "string", "robot": "string", "clamp_start": "bool"},
+    "task": {
+        "start": "vector",
+        "target": "vector",
+        "legible_goal": "vector",
+        "other_goals": "vectors",
+        "object": "vector",
+        "task_knots": "int",
+    },
+    "human": {
+        "source": "string",
+        "predictor": "string",
+        "shoulder": "vector",
+        "rest_palm": "vector",
+        "reach_palm": "vector",
+        "reach_start": "number",
+        "reach_duration": "number",
+        "hold": "number",
+        "duration": "number",
+        "station": "vector",
+        "observed_rows": "int",
+    },
+    "planner": {
+        "horizon": "int",
+        "dt": "number",
+        "replan_every": "int",
+        "windows": "int",
+        "time_limit": "number",
+        "z_floor": "number",
+        "goal_tolerance": "number",
+    },
+    "weights": dict.fromkeys(TERM_NAMES, "number"),
+}
+_TASK_TABLES = "task"  # [task] may also hold one sub-table per robot name
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """Everything one run needs.
+
+    Attributes:
+        name: the scenario name.
+        description: one line for people.
+        robot: the robot.
+        task: the robot's task.
+        human: the human source.
+        spec: the NLP structure.
+        loop: the receding-horizon settings.
+        weights: cost weights by term name.
+    """
+
+    name: str
+    description: str
+    robot: Robot
+    task: Task
+    human: HumanSource
+    spec: ProblemSpec
+    loop: LoopSettings
+    weights: dict[str, float]
+
+
+def known_scenarios(data_dir: Path | None = None) -> tuple[str, ...]:
+    """The scenario names available (the ``uola-N`` ones only when ``data_dir`` holds uola/dev)."""
+    names = sorted(p.stem for p in SCENARIOS_DIR.glob("*.toml") if p.stem not in FAMILIES)
+    names += [f"paper-{n}" for n in PAPER_SCENES]
+    if data_dir is not None and (Path(data_dir) / "uola" / "dev").is_dir():
+        names += [f"uola-{n}" for n in uola_dev_scenes(Path(data_dir))]
+    return tuple(names)
+
+
+def _resolve(name: str, data_dir: Path | None) -> tuple[Path, str | None, int | None]:
+    """The TOML file, family and member number of a scenario name or path."""
+    path = Path(name)
+    if path.suffix == ".toml":
+        if not path.is_file():
+            raise ConfigError(f"scenario file {path} not found")
+        return path, None, None
+    match = re.fullmatch(r"(paper|uola)-(\d+)", name)
+    if match:
+        family, number = match.group(1), int(match.group(2))
+        if family == "paper" and number not in PAPER_SCENES:
+            raise ConfigError(f"unknown paper scenario {name!r}; known: {[f'paper-{n}' for n in PAPER_SCENES]}")
+        return SCENARIOS_DIR / f"{family}.toml", family, number
+    path = SCENARIOS_DIR / f"{name}.toml"
+    if name in FAMILIES or not path.is_file():
+        known = ", ".join(known_scenarios(data_dir))
+        hint = "" if data_dir else " (uola-N scenarios need --data-dir)"
+        raise ConfigError(f"unknown scenario {name!r}; known: {known}{hint}")
+    return path, None, None
+
+
+def _check_kind(value: Any, kind: str, where: str) -> None:
+    def number(v: Any) -> bool:
+        return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+    ok = {
+        "number": number(value),
+        "int": isinstance(value, int) and not isinstance(value, bool),
+        "bool": isinstance(value, bool),
+        "string": isinstance(value, str),
+        "vector": isinstance(value, list) and all(number(v) for v in value),
+        "vectors": isinstance(value, list)
+        and all(isinstance(v, list) and len(v) == 3 and all(number(x) for x in v) for v in value),
+    }[kind]
+    if not ok:
+        raise ConfigError(f"{where} must be a {kind} (finite values), got {value!r}")
+
+
+def read_scenario_file(path: Path) -> dict[str, dict[str, Any]]:
+    """Parse and validate a scenario TOML: known tables and keys, value kinds."""
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"scenario file {path} not found") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{path}: malformed TOML ({e})") from None
+    for table, values in data.items():
+        if table not in _SCHEMA and table != "scenes":
+            raise ConfigError(f"{path}: unknown table [{table}]; allowed: {sorted(_SCHEMA)}")
+        if not isinstance(values, dict):
+            raise ConfigError(f"{path}: [{table}] must be a table")
+        for key, value in values.items():
+            if table == _TASK_TABLES and isinstance(value, dict):  # a per-robot task table
+                for sub, v in value.items():
+                    if sub not in _SCHEMA["task"]:
+                        raise ConfigError(
+                            f"{path}: unknown key {sub!r} in [task.{key}]; allowed: {sorted(_SCHEMA['task'])}"
+                        )
+                    _check_kind(v, _SCHEMA["task"][sub], f"{path}: task.{key}.{sub}")
+                continue
+            if key not in _SCHEMA[table]:
+                raise ConfigError(f"{path}: unknown key {key!r} in [{table}]; allowed: {sorted(_SCHEMA[table])}")
+            _check_kind(value, _SCHEMA[table][key], f"{path}: {table}.{key}")
+    for required in ("scenario", "task", "human", "planner"):
+        if required not in data:
+            raise ConfigError(f"{path}: missing table [{required}]")
+    return data
+
+
+def _vector(values: Any, size: int, where: str) -> np.ndarray:
+    array = np.asarray(values, dtype=float)
+    if array.shape != (size,):
+        raise ConfigError(f"{where} must have {size} values, got {len(values)}")
+    return array
+
+
+def _human_source(
+    human: Mapping[str, Any],
+    family: str | None,
+    number: int | None,
+    data_dir: Path | None,
+    predictor: str | None,
+    dt: float,
+    where: str,
+) -> HumanSource:
+    source = human.get("source", "synthetic")
+    kind = predictor or human.get("predictor", "cv")
+    if source == "synthetic":
+        return _synthetic(human, kind, data_dir, where)
+    if data_dir is None:
+        raise ConfigError(f"scenario {where} reads data: pass --data-dir (the folder holding comoto-paper/ and uola/)")
+    data_dir = Path(data_dir)
+    if source == "paper":
+        folder = data_dir / "comoto-paper"
+        stored = read_fmt_prediction(folder / f"{number}-means-fmt.csv", folder / f"{number}-vars-fmt.csv", dt)
+        truth = HumanMotion(times=stored.times, joints=stored.means)
+        if kind != "recorded":
+            raise ConfigError(
+                f"the paper scenarios replay their stored prediction; predictor {kind!r} is not "
+                "available there (use a uola-N scenario for online predictors)"
+            )
+        return HumanSource(truth=truth, predictor=RecordedPredictor(stored), start_time=0.0)
+    if source == "uola":
+        station = tuple(human.get("station", (0.19, 0.72, 1.48)))
+        scene = load_uola_scene(data_dir, number, station=station, observed_rows=human.get("observed_rows", 100))
+        if kind == "recorded":
+            if scene.prediction is None:
+                raise DataFileError(f"uola-{number}: no usable stored prediction ({scene.prediction_issue})")
+            pred = RecordedPredictor(scene.prediction)
+        else:
+            pred = make_predictor(kind, data_dir)
+        return HumanSource(truth=scene.motion, predictor=pred, start_time=scene.observed_until)
+    raise ConfigError(f"{where}: unknown human.source {source!r}; allowed: ['synthetic', 'paper', 'uola']")
+
+
+def _synthetic(human: Mapping[str, Any], kind: str, data_dir: Path | None, where: str) -> HumanSource:
+    """A person who reaches in, holds, and withdraws along minimum-jerk paths (sampled at 100 Hz)."""
+    shoulder = _vector(human["shoulder"], 3, f"{where}: human.shoulder")
+    rest, reach = (_vector(human[k], 3, f"{where}: human.{k}") for k in ("rest_palm", "reach_palm"))
+    t_in, move, hold = (float(human[k]) for k in ("reach_start", "reach_duration", "hold"))
+    times = np.arange(0.0, float(human["duration"]) + 1e-9, 0.01)
+    going = minimum_jerk_reach(rest, reach, shoulder, t_in, move, times)
+    back = minimum_jerk_reach(reach, rest, shoulder, t_in + move + hold, move, times)
+    joints = np.where((times < t_in + move + hold)[:, None, None], going.joints, back.joints)
+    truth = HumanMotion(times=times, joints=joints)
+    if kind == "recorded":
+        # Replaying the ground truth as a perfect forecast, with the smallest admissible covariance.
+        eye = np.broadcast_to(np.eye(3) * 1e-4, (*joints.shape[:2], 3, 3)).copy()
+        return HumanSource(truth, RecordedPredictor(StoredPrediction(times, joints, eye)), 0.0)
+    if kind == "cv" and data_dir is None:
+        return HumanSource(truth, ConstantVelocityPredictor(**BUILTIN_CV), 0.0)
+    return HumanSource(truth, make_predictor(kind, data_dir), 0.0)
+
+
+def load_scenario(
+    name: str,
+    data_dir: Path | None = None,
+    *,
+    robot: str | None = None,
+    predictor: str | None = None,
+    weights: Mapping[str, float] | None = None,
+    clamp_start: bool | None = None,
+) -> Scenario:
+    """Build a scenario by name (see the module docstring) or TOML path.
+
+    Args:
+        name: scenario name or path to a TOML file.
+        data_dir: the shared data folder (needed by paper-N, uola-N and the iiwa14 robot).
+        robot: another robot than the scenario's (the scenario must declare a task for it).
+        predictor: the predictor kind, overriding the scenario's ("recorded", "cv", "zero", "gmr").
+        weights: weights by name, overriding the scenario's one by one.
+        clamp_start: clamp a start outside the joint limits instead of refusing it.
+
+    Raises:
+        ConfigError, RobotNotFound, FrameNotFound, DataFileError, LimitError: with a message naming the problem.
+    """
+    path, family, number = _resolve(name, data_dir)
+    data = read_scenario_file(path)
+    where = name if family else str(path)
+    meta, task_cfg, human, planner = data["scenario"], data["task"], data["human"], data["planner"]
+    robot_name = robot or meta.get("robot", "panda")
+    per_robot = {k: v for k, v in task_cfg.items() if isinstance(v, dict)}
+    if per_robot:
+        if robot_name not in per_robot:
+            raise ConfigError(f"scenario {where} has no task for robot {robot_name!r}; it has: {sorted(per_robot)}")
+        task_cfg = {**{k: v for k, v in task_cfg.items() if not isinstance(v, dict)}, **per_robot[robot_name]}
+    rob = load_robot(robot_name, data_dir)
+
+    start = _vector(task_cfg["start"], rob.nq, f"{where}: task.start")
+    target = _vector(task_cfg["target"], rob.nq, f"{where}: task.target")
+    clamp = meta.get("clamp_start", False) if clamp_start is None else clamp_start
+    if clamp:
+        start = rob.clamp(start)
+    else:
+        try:
+            rob.check_within_limits(start, "start")
+        except LimitError as e:
+            raise LimitError(f"{e} (use --clamp-start to clamp it into the limits)") from None
+    rob.check_within_limits(target, "target")
+    goal_pos = rob.frame_pose(target, rob.ee_frame)[0]
+    legible_goal = _vector(task_cfg.get("legible_goal", goal_pos), 3, f"{where}: task.legible_goal")
+    other_goals = np.asarray(task_cfg.get("other_goals", []), dtype=float).reshape(-1, 3)
+    obj = _vector(task_cfg.get("object", legible_goal), 3, f"{where}: task.object")
+    task = Task(start, target, legible_goal, other_goals, obj, int(task_cfg.get("task_knots", 20)))
+
+    spec = ProblemSpec(
+        horizon=planner.get("horizon", 5),
+        dt=float(planner.get("dt", 0.25)),
+        n_goals=1 + len(other_goals),
+        z_floor=planner.get("z_floor"),
+    )
+    loop = LoopSettings(
+        replan_every=planner.get("replan_every", 2),
+        windows=planner.get("windows"),
+        time_limit=float(planner.get("time_limit", 15.0)),
+        goal_tolerance=float(planner.get("goal_tolerance", 0.01)),
+    )
+    w = {**data.get("weights", {}), **(weights or {})}
+    unknown = [k for k in w if k not in TERM_NAMES]
+    if unknown:
+        raise ConfigError(f"unknown weight name(s) {unknown}; allowed: {list(TERM_NAMES)}")
+    source = _human_source(human, family, number, data_dir, predictor, spec.dt, where)
+    label = f"{family}-{number}" if family else (path.stem if path.parent == SCENARIOS_DIR else str(path))
+    return Scenario(label, str(meta.get("description", "")), rob, task, source, spec, loop, w)
+
+
+def with_weights(scenario: Scenario, weights: Mapping[str, float]) -> Scenario:
+    """A copy of the scenario with some weights replaced."""
+    return replace(scenario, weights={**scenario.weights, **weights})
+
+
+def run_scenario(
+    scenario: Scenario,
+    options: SolverOptions | None = None,
+    nlpsol: ca.Function | None = None,
+    on_window: Callable[[ReplanRecord, np.ndarray], None] | None = None,
+) -> RunResult:
+    """Plan a whole scenario in a receding horizon; the result carries the final goal errors in ``metrics``.
+
+    Args:
+        scenario: the scenario.
+        options: solver options.
+        nlpsol: a ready (e.g. compiled) solver for the scenario's problem; default: interpreted.
+        on_window: callback after each replan.
+    """
+    problem = Problem(scenario.robot, scenario.spec)
+    solver = WindowSolver(problem, options, nlpsol)
+    loop = RecedingHorizon(solver, scenario.task, scenario.human, scenario.weights, scenario.loop, on_window)
+    result = loop.run(scenario.name)
+    _, ee, rot = problem.fk(np.asarray(result.q[-1]))
+    result.metrics["final_position_error"] = float(np.linalg.norm(np.asarray(ee).ravel() - loop.goal_pos))
+    result.metrics["final_orientation_error"] = orientation_error(np.asarray(rot), loop.goal_rot)
+    result.metrics["min_point_distance"] = point_clearance(result)
+    return result
+
+
+def point_clearance(result: RunResult) -> float:
+    """Minimum distance [m] between the robot's distance points and the human joints at the executed knots.
+
+    The human is the ground truth of the result (for the paper scenes, the stored means), interpolated linearly at
+    the knot times.
+    """
+    truth_t = np.asarray(result.human_truth["times"])
+    truth = np.asarray(result.human_truth["joints"])
+    times = np.asarray(result.times)
+    flat = truth.reshape(len(truth_t), -1)
+    human = np.stack([np.interp(times, truth_t, flat[:, i]) for i in range(flat.shape[1])], axis=1)
+    human = human.reshape(len(times), -1, 3)
+    points = np.asarray(result.points)
+    gaps = np.linalg.norm(points[:, :, None, :] - human[:, None, :, :], axis=-1)
+    return float(gaps.min())

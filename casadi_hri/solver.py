@@ -1,0 +1,154 @@
+"""Solving one planning window: initial guess, warm start, status and per-term cost breakdown."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from casadi_hri.exceptions import ConfigError
+from casadi_hri.problem import Problem
+
+BACKENDS = ("ipopt", "fatrop")
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Numerical options of the window solver.
+
+    Attributes:
+        backend: "ipopt" or "fatrop".
+        max_iter: iteration limit per window.
+        tol: convergence tolerance.
+        warm_start_duals: pass the previous multipliers to Ipopt (``warm_start_init_point``).
+    """
+
+    backend: str = "ipopt"
+    max_iter: int = 200
+    tol: float = 1e-8
+    warm_start_duals: bool = False
+
+    def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise ConfigError(f"unknown solver {self.backend!r}; allowed: {list(BACKENDS)}")
+        if not isinstance(self.max_iter, int) or self.max_iter < 1:
+            raise ConfigError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
+        if not (self.tol > 0):
+            raise ConfigError(f"tol must be > 0, got {self.tol!r}")
+
+    def nlpsol_options(self, expand: bool) -> dict:
+        """The ``casadi.nlpsol`` options dict for this backend."""
+        opts: dict = {"print_time": False, "error_on_fail": False}
+        if expand:
+            opts["expand"] = True
+        if self.backend == "ipopt":
+            opts["ipopt"] = {
+                "print_level": 0,
+                "sb": "yes",
+                "max_iter": self.max_iter,
+                "tol": self.tol,
+                "hessian_approximation": "exact",
+                "warm_start_init_point": "yes" if self.warm_start_duals else "no",
+            }
+        else:
+            opts["fatrop"] = {"print_level": 0, "max_iter": self.max_iter, "tol": self.tol}
+            opts["structure_detection"] = "auto"
+        return opts
+
+
+@dataclass(frozen=True, eq=False)
+class PlanResult:
+    """The outcome of one window solve.
+
+    Attributes:
+        status: the solver's return status string.
+        success: whether the solver converged.
+        X: states (N+1, nq) [rad].
+        U: controls (N, nq) [rad/s].
+        cost: total weighted cost [-].
+        breakdown: weighted cost of each term, by name [-].
+        iterations: solver iterations.
+        wall_time: wall-clock time of the solver call [s].
+        lam_x: bound multipliers (for warm starts).
+        lam_g: constraint multipliers (for warm starts).
+    """
+
+    status: str
+    success: bool
+    X: np.ndarray
+    U: np.ndarray
+    cost: float
+    breakdown: dict[str, float]
+    iterations: int
+    wall_time: float
+    lam_x: np.ndarray = field(repr=False)
+    lam_g: np.ndarray = field(repr=False)
+
+
+class WindowSolver:
+    """Solves the window NLP of a :class:`Problem` with Ipopt or fatrop.
+
+    Args:
+        problem: the symbolic problem.
+        options: numerical options.
+        nlpsol: a ready solver Function (for example a compiled one from :mod:`casadi_hri.codegen`); when None, an
+            interpreted solver is built from the expanded (SX) problem.
+    """
+
+    def __init__(self, problem: Problem, options: SolverOptions | None = None, nlpsol: ca.Function | None = None):
+        self.problem = problem
+        self.options = options or SolverOptions()
+        if nlpsol is None:
+            nlpsol = ca.nlpsol("window", self.options.backend, problem.nlp, self.options.nlpsol_options(True))
+        self.nlpsol = nlpsol
+        self._breakdown = problem.breakdown.expand()
+
+    def initial_guess(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A guess that holds the arm still at x0: X (N+1, nq), U (N, nq)."""
+        N = self.problem.spec.horizon
+        return np.tile(x0, (N + 1, 1)), np.zeros((N, len(x0)))
+
+    def solve(
+        self,
+        x0: np.ndarray,
+        p: np.ndarray,
+        guess: tuple[np.ndarray, np.ndarray] | None = None,
+        duals: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> PlanResult:
+        """Solve the window from the measured state x0 with packed parameters p.
+
+        Args:
+            x0: measured joint positions (nq,) [rad], within the position limits.
+            p: packed parameter vector (``problem.layout.pack``).
+            guess: (X, U) initial guess, e.g. the previous plan shifted; default: hold still.
+            duals: (lam_x, lam_g) multipliers of a previous solve, used when ``warm_start_duals`` is set.
+        """
+        X0, U0 = guess if guess is not None else self.initial_guess(x0)
+        X0 = np.array(X0, dtype=float)
+        X0[0] = x0
+        lbx, ubx = self.problem.bounds(x0)
+        w0 = np.clip(self.problem.decision.join(X0, U0), lbx, ubx)
+        args = {"x0": w0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": self.problem.lbg, "ubg": self.problem.ubg}
+        if duals is not None and self.options.warm_start_duals:
+            args["lam_x0"], args["lam_g0"] = duals
+        start = time.perf_counter()
+        sol = self.nlpsol(**args)
+        wall = time.perf_counter() - start
+        stats = self.nlpsol.stats()
+        w = np.asarray(sol["x"]).ravel()
+        X, U = self.problem.decision.split(w)
+        terms = np.asarray(self._breakdown(w, p)).ravel()
+        return PlanResult(
+            status=str(stats.get("return_status", "unknown")),
+            success=bool(stats.get("success", False)) and bool(np.all(np.isfinite(w))),
+            X=X,
+            U=U,
+            cost=float(np.sum(terms)),
+            breakdown={name: float(v) for name, v in zip(self.problem.spec.terms, terms, strict=True)},
+            iterations=int(stats.get("iter_count", -1)),
+            wall_time=wall,
+            lam_x=np.asarray(sol["lam_x"]).ravel(),
+            lam_g=np.asarray(sol["lam_g"]).ravel(),
+        )
