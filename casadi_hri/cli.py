@@ -123,6 +123,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--clamp-start", action="store_true", help="clamp a start outside the limits")
     run.add_argument("--out", type=Path, help="write the result JSON here")
     run.set_defaults(func=_cmd_run)
+    # [codegen subcommand + run --no-codegen/--solver: codegen.py]
+    # [bench subcommand: bench.py]
+    # [train-predictor subcommand and bench predict: prediction.py]
+    # [replay subcommand + run --viz: replay.py]
+    # [eval subcommand: evaluation.py]
     return parser
 
 

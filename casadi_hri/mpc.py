@@ -85,6 +85,8 @@ class LoopSettings:
         rot_tolerance: orientation tolerance [rad] of the goal check.
         rest_tolerance: max |u| [rad/s] that counts as at rest.
         stop_knots: knots over which the decelerate fallback brings the arm to rest.
+        target_in_last_window: with ``windows``, the last window fixes its final knot to the joint target (the
+            paper's code does this: its final window is a CoMOTO problem with a goal constraint).
     """
 
     replan_every: int = 2
@@ -94,6 +96,7 @@ class LoopSettings:
     rot_tolerance: float = 0.05
     rest_tolerance: float = 1e-3
     stop_knots: int = 2
+    target_in_last_window: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.replan_every, int) or self.replan_every < 1:
@@ -261,10 +264,12 @@ class RecedingHorizon:
                 means, covs, status = None, None, f"prediction_failed: {e}"
             except Exception as e:  # a predictor is user code: any failure degrades safely
                 means, covs, status = None, None, f"prediction_failed: {type(e).__name__}: {e}"
+            last = s.windows is not None and window == s.windows - 1
             t0 = time.perf_counter()
             if means is not None:
                 p = self.pack(q, knot, means, covs)
-                plan = self.solver.solve(q, p, guess, duals)
+                terminal = self.task.target if last and s.target_in_last_window else None
+                plan = self.solver.solve(q, p, guess, duals, terminal)
                 status = plan.status
             if plan is not None and plan.success:
                 X, U = enforce_limits(q, plan.U, robot.lower, robot.upper, robot.velocity_limit, dt)
@@ -282,7 +287,6 @@ class RecedingHorizon:
                 X, U = enforce_limits(q, U, robot.lower, robot.upper, robot.velocity_limit, dt)
                 guess, duals = (X, U), None
             latency = time.perf_counter() - t0
-            last = s.windows is not None and window == s.windows - 1
             execute = N if last else R
             Q.extend(X[1 : execute + 1])
             Uexec.extend(U[:execute])

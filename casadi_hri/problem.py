@@ -306,11 +306,14 @@ class Problem:
         self.lbg = np.tile(np.concatenate([np.zeros(nq), np.full(self.n_path, s.z_floor or 0.0)]), s.horizon)
         self.ubg = np.tile(np.concatenate([np.zeros(nq), np.full(self.n_path, np.inf)]), s.horizon)
 
-    def bounds(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Decision bounds: x0 fixed, position limits on x1..xN, velocity limits on u."""
+    def bounds(self, x0: np.ndarray, x_terminal: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Decision bounds: x0 fixed, position limits on x1..xN (xN fixed to ``x_terminal`` if given), velocity limits
+        on u."""
         r, N = self.robot, self.spec.horizon
         lower = np.vstack([x0, np.tile(r.lower, (N, 1))])
         upper = np.vstack([x0, np.tile(r.upper, (N, 1))])
+        if x_terminal is not None:
+            lower[N] = upper[N] = x_terminal
         vel = np.tile(r.velocity_limit, (N, 1))
         return self.decision.join(lower, -vel), self.decision.join(upper, vel)
 

@@ -83,6 +83,7 @@ _SCHEMA: dict[str, dict[str, str]] = {
         "time_limit": "number",
         "z_floor": "number",
         "goal_tolerance": "number",
+        "target_in_last_window": "bool",
     },
     "weights": dict.fromkeys(TERM_NAMES, "number"),
 }
@@ -319,6 +320,7 @@ def load_scenario(
         windows=planner.get("windows"),
         time_limit=float(planner.get("time_limit", 15.0)),
         goal_tolerance=float(planner.get("goal_tolerance", 0.01)),
+        target_in_last_window=planner.get("target_in_last_window", False),
     )
     w = {**data.get("weights", {}), **(weights or {})}
     unknown = [k for k in w if k not in TERM_NAMES]

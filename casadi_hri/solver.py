@@ -116,6 +116,7 @@ class WindowSolver:
         p: np.ndarray,
         guess: tuple[np.ndarray, np.ndarray] | None = None,
         duals: tuple[np.ndarray, np.ndarray] | None = None,
+        x_terminal: np.ndarray | None = None,
     ) -> PlanResult:
         """Solve the window from the measured state x0 with packed parameters p.
 
@@ -124,11 +125,12 @@ class WindowSolver:
             p: packed parameter vector (``problem.layout.pack``).
             guess: (X, U) initial guess, e.g. the previous plan shifted; default: hold still.
             duals: (lam_x, lam_g) multipliers of a previous solve, used when ``warm_start_duals`` is set.
+            x_terminal: when given, the last knot is fixed to it (a terminal constraint, through the bounds) [rad].
         """
         X0, U0 = guess if guess is not None else self.initial_guess(x0)
         X0 = np.array(X0, dtype=float)
         X0[0] = x0
-        lbx, ubx = self.problem.bounds(x0)
+        lbx, ubx = self.problem.bounds(x0, x_terminal)
         w0 = np.clip(self.problem.decision.join(X0, U0), lbx, ubx)
         args = {"x0": w0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": self.problem.lbg, "ubg": self.problem.ubg}
         if duals is not None and self.options.warm_start_duals:

@@ -1,0 +1,542 @@
+"""Human skeletons, the sphere body model, data readers/writers and a synthetic reach.
+
+The skeleton has 11 joints in the order of ``../shared/data/README.md``. Only the right arm is measured or
+predicted; the other seven joints are rigid offsets from the right shoulder and carry its covariance.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from casadi_hri.exceptions import ConfigError, CovarianceError, DataFileError
+
+JOINT_NAMES: tuple[str, ...] = (
+    "right_shoulder",
+    "right_elbow",
+    "right_wrist",
+    "right_palm",
+    "neck",
+    "head",
+    "torso",
+    "left_shoulder",
+    "left_elbow",
+    "left_wrist",
+    "left_palm",
+)
+ARM_JOINT_NAMES: tuple[str, ...] = ("right_shoulder", "right_elbow", "right_wrist", "right_palm")
+N_JOINTS = len(JOINT_NAMES)
+N_ARM_JOINTS = len(ARM_JOINT_NAMES)
+
+# Rigid completion (data/README.md): each non-arm joint is its parent plus a fixed offset [m].
+RIGID_OFFSETS: tuple[tuple[str, str, tuple[float, float, float]], ...] = (
+    ("neck", "right_shoulder", (0.2, 0.0, 0.0)),
+    ("head", "neck", (0.0, 0.0, 0.15)),
+    ("torso", "neck", (0.0, 0.0, -0.6)),
+    ("left_shoulder", "neck", (0.2, 0.0, 0.0)),
+    ("left_elbow", "left_shoulder", (0.0, 0.0, -0.3)),
+    ("left_wrist", "left_elbow", (0.0, 0.0, -0.3)),
+    ("left_palm", "left_wrist", (0.0, 0.0, -0.1)),
+)
+
+# Sphere body model (PROTOCOL.md): segments, spheres per segment, radii [m].
+SEGMENTS: tuple[tuple[str, str], ...] = (
+    ("right_shoulder", "right_elbow"),
+    ("right_elbow", "right_wrist"),
+    ("right_wrist", "right_palm"),
+    ("right_shoulder", "neck"),
+    ("neck", "head"),
+    ("neck", "torso"),
+    ("neck", "left_shoulder"),
+    ("left_shoulder", "left_elbow"),
+    ("left_elbow", "left_wrist"),
+    ("left_wrist", "left_palm"),
+)
+SPHERES_PER_SEGMENT: tuple[int, ...] = (20, 20, 10, 20, 10, 20, 20, 20, 20, 10)
+SPHERE_RADIUS = 0.10
+TORSO_SEGMENT: tuple[str, str] = ("neck", "torso")
+TORSO_SPHERE_RADIUS = 0.20
+
+
+def joint_index(name: str) -> int:
+    """Index of a skeleton joint.
+
+    Args:
+        name: Joint name, one of :data:`JOINT_NAMES`.
+
+    Returns:
+        0-based index into the 11-joint skeleton.
+
+    Raises:
+        ConfigError: If the name is unknown; the message lists the valid names.
+    """
+    if name not in JOINT_NAMES:
+        raise ConfigError(f"unknown human joint {name!r}; expected one of {', '.join(JOINT_NAMES)}")
+    return JOINT_NAMES.index(name)
+
+
+def _check_trailing_shape(array: np.ndarray, expected: tuple[int, ...], what: str) -> None:
+    if array.shape[len(array.shape) - len(expected) :] != expected or array.ndim < len(expected):
+        raise ConfigError(f"{what} has shape {array.shape}; expected (..., {', '.join(map(str, expected))})")
+
+
+def complete_skeleton(arm: np.ndarray) -> np.ndarray:
+    """Complete the 11-joint skeleton from the right arm with the rigid offsets of data/README.md.
+
+    Args:
+        arm: Right-arm joint positions [m], shape (..., 4, 3), in :data:`ARM_JOINT_NAMES` order.
+
+    Returns:
+        Full skeleton [m], shape (..., 11, 3), in :data:`JOINT_NAMES` order.
+    """
+    arm = np.asarray(arm, dtype=float)
+    _check_trailing_shape(arm, (N_ARM_JOINTS, 3), "arm joints")
+    joints = np.zeros((*arm.shape[:-2], N_JOINTS, 3))
+    joints[..., :N_ARM_JOINTS, :] = arm
+    for name, parent, offset in RIGID_OFFSETS:
+        joints[..., joint_index(name), :] = joints[..., joint_index(parent), :] + np.asarray(offset)
+    return joints
+
+
+def complete_covariances(arm_covs: np.ndarray) -> np.ndarray:
+    """Complete per-joint covariances: the seven non-arm joints carry the right shoulder's covariance.
+
+    Args:
+        arm_covs: Right-arm joint covariances [m^2], shape (..., 4, 3, 3).
+
+    Returns:
+        Covariances [m^2], shape (..., 11, 3, 3).
+    """
+    arm_covs = np.asarray(arm_covs, dtype=float)
+    _check_trailing_shape(arm_covs, (N_ARM_JOINTS, 3, 3), "arm covariances")
+    covs = np.zeros((*arm_covs.shape[:-3], N_JOINTS, 3, 3))
+    covs[..., :N_ARM_JOINTS, :, :] = arm_covs
+    shoulder = arm_covs[..., joint_index("right_shoulder"), :, :]
+    for name, _, _ in RIGID_OFFSETS:
+        covs[..., joint_index(name), :, :] = shoulder
+    return covs
+
+
+def sphere_radii() -> np.ndarray:
+    """Radii of the human body spheres [m], shape (S,) with S = 170, in segment order."""
+    return np.concatenate(
+        [
+            np.full(n, TORSO_SPHERE_RADIUS if segment == TORSO_SEGMENT else SPHERE_RADIUS)
+            for segment, n in zip(SEGMENTS, SPHERES_PER_SEGMENT, strict=True)
+        ]
+    )
+
+
+def human_spheres(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The PROTOCOL.md sphere body model of a skeleton.
+
+    Centres sit at ``start + i (end - start) / n`` for ``i = 0..n-1`` on each of the 10 :data:`SEGMENTS`.
+
+    Args:
+        joints: Skeleton joint positions [m], shape (..., 11, 3).
+
+    Returns:
+        Sphere centres [m], shape (..., S, 3), and radii [m], shape (S,), with S = 170.
+    """
+    joints = np.asarray(joints, dtype=float)
+    _check_trailing_shape(joints, (N_JOINTS, 3), "human joints")
+    centres = []
+    for (start_name, end_name), n in zip(SEGMENTS, SPHERES_PER_SEGMENT, strict=True):
+        start = joints[..., joint_index(start_name), :]
+        end = joints[..., joint_index(end_name), :]
+        fractions = (np.arange(n) / n)[:, None]
+        centres.append(start[..., None, :] + fractions * (end - start)[..., None, :])
+    return np.concatenate(centres, axis=-2), sphere_radii()
+
+
+# ----------------------------------------------------------------------------------------------------
+# Data files (../shared/data/README.md)
+# ----------------------------------------------------------------------------------------------------
+
+UOLA_ROW_PERIOD = 0.01  # [s] between rows of a UOLA recording (100 Hz)
+UOLA_PREDICTION_PERIOD = 0.1  # [s] between rows of a stored UOLA prediction
+FMT_KNOT_PERIOD = 0.25  # [s] between rows of a paper -fmt prediction
+DEFAULT_STATION: tuple[float, float, float] = (
+    0.19,
+    0.72,
+    1.48,
+)  # [m] first-frame right shoulder (PROTOCOL.md)
+DEFAULT_OBSERVED_ROWS = 100
+SYMMETRY_TOLERANCE = 1e-8  # relative
+FLOAT_FORMAT = "%.17g"
+_DIMENSIONS = 3
+_COV_SIZE = _DIMENSIONS * _DIMENSIONS
+_FMT_HEADER = ",".join(f"{name}{axis}" for name in JOINT_NAMES for axis in "xyz")
+
+
+@dataclass(frozen=True, eq=False)
+class HumanMotion:
+    """A recorded or synthetic human motion.
+
+    Attributes:
+        times: Sample times [s], shape (T,), increasing.
+        joints: Full skeleton [m], shape (T, 11, 3), in the robot base frame.
+    """
+
+    times: np.ndarray
+    joints: np.ndarray
+
+    def __post_init__(self) -> None:
+        if self.times.ndim != 1 or self.joints.shape != (len(self.times), N_JOINTS, _DIMENSIONS):
+            raise ConfigError(
+                f"HumanMotion: times shape {self.times.shape} and joints shape {self.joints.shape}; "
+                f"expected (T,) and (T, {N_JOINTS}, 3)"
+            )
+
+
+@dataclass(frozen=True, eq=False)
+class StoredPrediction:
+    """A stored prediction of the full skeleton.
+
+    Attributes:
+        times: Absolute times of the rows [s], shape (K,), increasing.
+        means: Predicted joint means [m], shape (K, 11, 3).
+        covs: Joint covariances [m^2], shape (K, 11, 3, 3), symmetric positive definite.
+    """
+
+    times: np.ndarray
+    means: np.ndarray
+    covs: np.ndarray
+
+    def __post_init__(self) -> None:
+        rows = len(self.times)
+        if (
+            self.times.ndim != 1
+            or self.means.shape != (rows, N_JOINTS, _DIMENSIONS)
+            or self.covs.shape != (rows, N_JOINTS, _DIMENSIONS, _DIMENSIONS)
+        ):
+            raise ConfigError(
+                f"StoredPrediction: shapes times {self.times.shape}, means {self.means.shape}, covs "
+                f"{self.covs.shape}; expected (K,), (K, {N_JOINTS}, 3), (K, {N_JOINTS}, 3, 3)"
+            )
+
+
+@dataclass(frozen=True, eq=False)
+class UolaScene:
+    """One UOLA dev scenario placed in the robot base frame.
+
+    Time base: row i of the recording is at ``i * 0.01`` s. The observation is the first ``observed_rows``
+    rows, so ``observed_until`` is the time of the last observed row (0.99 s for 100 rows). The stored UOLA
+    prediction starts at that instant: its row 0 equals the last observed frame (checked to 1e-4 m on scenes
+    120, 281, 303, 999), and its row k is at ``observed_until + 0.1 k``.
+
+    Attributes:
+        scene: Scenario id (the N of ``traj_N.csv``).
+        motion: Ground truth, translated so that the first-frame right shoulder is at the station, skeleton
+            completed.
+        observed_until: Time of the last observed row [s].
+        prediction: The stored UOLA prediction, translated the same way, or None when the stored files are
+            unusable (see ``prediction_issue``).
+        prediction_issue: Why ``prediction`` is None ("" when it is not).
+    """
+
+    scene: int
+    motion: HumanMotion
+    observed_until: float
+    prediction: StoredPrediction | None
+    prediction_issue: str
+
+
+def _joint_of_column(column: int, joint_names: Sequence[str], values_per_joint: int) -> str:
+    return joint_names[column // values_per_joint]
+
+
+def _read_table(
+    path: Path, n_columns: int, joint_names: Sequence[str], values_per_joint: int, header: bool = False
+) -> np.ndarray:
+    """Read a comma-separated numeric table, checking the column count and finiteness of every row.
+
+    Returns:
+        Array of shape (rows, n_columns).
+
+    Raises:
+        DataFileError: Missing or empty file, wrong column count, unparsable or non-finite value; the message
+            names the file, the 1-based line and the joint.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataFileError(f"{path}: file not found")
+    lines = path.read_text().splitlines()
+    first = 1 if header else 0
+    rows = []
+    for line_number, line in enumerate(lines[first:], start=first + 1):
+        if not line.strip():
+            continue
+        fields = line.rstrip(",").split(",")
+        if len(fields) != n_columns:
+            raise DataFileError(f"{path}: row {line_number} has {len(fields)} columns; expected {n_columns}")
+        try:
+            values = np.array([float(field) for field in fields])
+        except ValueError as error:
+            raise DataFileError(f"{path}: row {line_number}: {error}; expected numbers") from error
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            joint = _joint_of_column(int(bad[0]), joint_names, values_per_joint)
+            raise DataFileError(
+                f"{path}: row {line_number}, joint {joint}: non-finite value {fields[bad[0]].strip()!r} in "
+                f"column {bad[0] + 1}; expected a finite number"
+            )
+        rows.append(values)
+    if not rows:
+        raise DataFileError(f"{path}: empty file; expected rows of {n_columns} numbers")
+    return np.array(rows)
+
+
+def _check_covariances(covs: np.ndarray, path: Path, first_line: int, joint_names: Sequence[str]) -> None:
+    """Check that covs (K, J, 3, 3) are symmetric (relative tolerance) and positive definite (Cholesky)."""
+    for row, row_covs in enumerate(covs):
+        for name, cov in zip(joint_names, row_covs, strict=True):
+            asymmetry = np.max(np.abs(cov - cov.T))
+            if asymmetry > SYMMETRY_TOLERANCE * max(np.max(np.abs(cov)), np.finfo(float).tiny):
+                raise CovarianceError(
+                    f"{path}: row {row + first_line}, joint {name}: covariance not symmetric "
+                    f"(max |C - C^T| = {asymmetry:.3g}); expected symmetric to {SYMMETRY_TOLERANCE:g} "
+                    "relative"
+                )
+            try:
+                np.linalg.cholesky(cov)
+            except np.linalg.LinAlgError as error:
+                raise CovarianceError(
+                    f"{path}: row {row + first_line}, joint {name}: covariance not positive definite "
+                    f"(Cholesky failed, eigenvalues {np.linalg.eigvalsh(cov)}); expected SPD"
+                ) from error
+
+
+def _write_table(path: Path, table: np.ndarray, header: str | None = None) -> None:
+    np.savetxt(Path(path), table, delimiter=",", fmt=FLOAT_FORMAT, header=header or "", comments="")
+
+
+def read_fmt_prediction(means_csv: Path, vars_csv: Path, dt: float = FMT_KNOT_PERIOD) -> StoredPrediction:
+    """Read a paper ``-fmt`` pair (``{N}-means-fmt.csv``, ``{N}-vars-fmt.csv``).
+
+    Args:
+        means_csv: Means file: 1 header row, then rows of 33 numbers (11 joints x xyz) [m].
+        vars_csv: Covariance file: no header, rows of 99 numbers (11 row-major 3x3 matrices) [m^2].
+        dt: Time between rows [s]; row k is at ``k * dt``.
+
+    Returns:
+        The prediction.
+
+    Raises:
+        DataFileError: Malformed file, or the two files have different row counts.
+        CovarianceError: A covariance that is not symmetric positive definite.
+    """
+    means = _read_table(means_csv, N_JOINTS * _DIMENSIONS, JOINT_NAMES, _DIMENSIONS, header=True)
+    covs = _read_table(vars_csv, N_JOINTS * _COV_SIZE, JOINT_NAMES, _COV_SIZE)
+    if len(means) != len(covs):
+        raise DataFileError(f"{vars_csv}: {len(covs)} rows; expected {len(means)}, as in {means_csv}")
+    covs = covs.reshape(-1, N_JOINTS, _DIMENSIONS, _DIMENSIONS)
+    _check_covariances(covs, Path(vars_csv), 1, JOINT_NAMES)
+    times = np.arange(len(means)) * dt
+    return StoredPrediction(times=times, means=means.reshape(-1, N_JOINTS, _DIMENSIONS), covs=covs)
+
+
+def write_fmt_prediction(prediction: StoredPrediction, means_csv: Path, vars_csv: Path) -> None:
+    """Write a prediction as a paper ``-fmt`` pair (times are not stored; rows are knots)."""
+    rows = len(prediction.times)
+    _write_table(means_csv, prediction.means.reshape(rows, -1), header=_FMT_HEADER)
+    _write_table(vars_csv, prediction.covs.reshape(rows, -1))
+
+
+def read_uola_recording(path: Path) -> np.ndarray:
+    """Read a UOLA recording (``traj_N.csv``): rows of 12 numbers, x,y,z of the 4 right-arm joints.
+
+    Returns:
+        Arm joint positions [m], shape (T, 4, 3), in the motion-capture frame.
+
+    Raises:
+        DataFileError: Missing, empty or malformed file.
+    """
+    table = _read_table(path, N_ARM_JOINTS * _DIMENSIONS, ARM_JOINT_NAMES, _DIMENSIONS)
+    return table.reshape(-1, N_ARM_JOINTS, _DIMENSIONS)
+
+
+def write_uola_recording(path: Path, arm: np.ndarray) -> None:
+    """Write arm joint positions [m], shape (T, 4, 3), as a UOLA recording."""
+    _write_table(path, np.asarray(arm, dtype=float).reshape(len(arm), -1))
+
+
+def read_uola_prediction(pred_csv: Path, predvar_csv: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read a stored UOLA prediction (``pred_N.csv`` and ``predvar_N.csv``).
+
+    Args:
+        pred_csv: Rows of 12 numbers, the predicted arm joints [m].
+        predvar_csv: Rows of 144 numbers, a 12x12 row-major covariance [m^2] over the 12 coordinates.
+
+    Returns:
+        Means [m], shape (K, 4, 3), and the 3x3 diagonal blocks of the covariances [m^2], shape (K, 4, 3, 3).
+
+    Raises:
+        DataFileError: Malformed file, or the two files have different row counts.
+        CovarianceError: A diagonal block that is not symmetric positive definite.
+    """
+    means = _read_table(pred_csv, N_ARM_JOINTS * _DIMENSIONS, ARM_JOINT_NAMES, _DIMENSIONS)
+    size = N_ARM_JOINTS * _DIMENSIONS
+    full = _read_table(predvar_csv, size * size, [f"coordinate {i + 1}" for i in range(size)], size)
+    if len(means) != len(full):
+        raise DataFileError(f"{predvar_csv}: {len(full)} rows; expected {len(means)}, as in {pred_csv}")
+    full = full.reshape(-1, N_ARM_JOINTS, _DIMENSIONS, N_ARM_JOINTS, _DIMENSIONS)
+    joint = np.arange(N_ARM_JOINTS)
+    blocks = full[:, joint, :, joint, :].transpose(1, 0, 2, 3)
+    _check_covariances(blocks, Path(predvar_csv), 1, ARM_JOINT_NAMES)
+    return means.reshape(-1, N_ARM_JOINTS, _DIMENSIONS), blocks
+
+
+def write_uola_prediction(pred_csv: Path, predvar_csv: Path, means: np.ndarray, covs: np.ndarray) -> None:
+    """Write arm means [m] (K, 4, 3) and per-joint covariances [m^2] (K, 4, 3, 3) as a UOLA prediction.
+
+    The 12x12 covariance is block diagonal (cross-joint terms are zero), which is what the reader keeps.
+    """
+    rows = len(means)
+    size = N_ARM_JOINTS * _DIMENSIONS
+    full = np.zeros((rows, size, size))
+    for joint in range(N_ARM_JOINTS):
+        block = slice(joint * _DIMENSIONS, (joint + 1) * _DIMENSIONS)
+        full[:, block, block] = covs[:, joint]
+    _write_table(pred_csv, np.asarray(means, dtype=float).reshape(rows, -1))
+    _write_table(predvar_csv, full.reshape(rows, -1))
+
+
+def uola_dev_scenes(data_dir: Path) -> tuple[int, ...]:
+    """Ids of the UOLA dev scenarios (the N of ``uola/dev/traj_N.csv``), sorted.
+
+    Raises:
+        DataFileError: If the folder holds no recording.
+    """
+    folder = Path(data_dir) / "uola" / "dev"
+    ids = sorted(
+        int(match.group(1)) for p in folder.glob("traj_*.csv") if (match := re.fullmatch(r"traj_(\d+)\.csv", p.name))
+    )
+    if not ids:
+        raise DataFileError(f"{folder}: no traj_N.csv recordings; expected the UOLA dev folder")
+    return tuple(ids)
+
+
+def uola_train_files(data_dir: Path) -> tuple[Path, ...]:
+    """The UOLA training recordings (``uola/train/traj_N.csv``), sorted by N.
+
+    Raises:
+        DataFileError: If the folder holds no recording.
+    """
+    folder = Path(data_dir) / "uola" / "train"
+    files = sorted(folder.glob("traj_*.csv"), key=lambda p: int(re.sub(r"\D", "", p.name) or 0))
+    if not files:
+        raise DataFileError(f"{folder}: no traj_N.csv recordings; expected the UOLA train folder")
+    return tuple(files)
+
+
+def load_uola_scene(
+    data_dir: Path,
+    scene: int,
+    station: tuple[float, float, float] = DEFAULT_STATION,
+    observed_rows: int = DEFAULT_OBSERVED_ROWS,
+) -> UolaScene:
+    """Load one UOLA dev scenario, placed so that its first-frame right shoulder is at ``station``.
+
+    Args:
+        data_dir: The shared data folder.
+        scene: Scenario id, one of :func:`uola_dev_scenes`.
+        station: Position of the first-frame right shoulder in the robot base frame [m].
+        observed_rows: Number of observed rows before the prediction starts. A recording with fewer rows is
+            all observation (no future ground truth; scenes 3000 and 3001 have 61 rows).
+
+    Returns:
+        The scene (see :class:`UolaScene` for the time base).
+
+    Raises:
+        DataFileError: Unknown scene or malformed recording.
+        ConfigError: ``observed_rows`` < 1.
+    """
+    folder = Path(data_dir) / "uola" / "dev"
+    traj = folder / f"traj_{scene}.csv"
+    if not traj.is_file():
+        raise DataFileError(f"unknown UOLA dev scene {scene}; expected one of {uola_dev_scenes(data_dir)}")
+    arm = read_uola_recording(traj)
+    if observed_rows < 1:
+        raise ConfigError(f"observed_rows {observed_rows}; expected >= 1")
+    offset = np.asarray(station, dtype=float) - arm[0, joint_index("right_shoulder")]
+    times = np.arange(len(arm)) * UOLA_ROW_PERIOD
+    motion = HumanMotion(times=times, joints=complete_skeleton(arm + offset))
+    observed_until = float(times[min(observed_rows, len(arm)) - 1])
+    try:
+        means, covs = read_uola_prediction(folder / f"pred_{scene}.csv", folder / f"predvar_{scene}.csv")
+    except DataFileError as error:
+        return UolaScene(scene, motion, observed_until, None, str(error))
+    prediction = StoredPrediction(
+        times=observed_until + np.arange(len(means)) * UOLA_PREDICTION_PERIOD,
+        means=complete_skeleton(means + offset),
+        covs=complete_covariances(covs),
+    )
+    return UolaScene(scene, motion, observed_until, prediction, "")
+
+
+# ----------------------------------------------------------------------------------------------------
+# Synthetic reach
+# ----------------------------------------------------------------------------------------------------
+
+PALM_TO_WRIST = 0.1  # [m] wrist behind the palm along the reach
+UPPER_ARM_LENGTH = 0.3  # [m]
+FOREARM_LENGTH = 0.3  # [m]
+
+
+def minimum_jerk_reach(
+    start_palm: np.ndarray,
+    end_palm: np.ndarray,
+    shoulder: np.ndarray,
+    t0: float,
+    duration: float,
+    times: np.ndarray,
+) -> HumanMotion:
+    """A synthetic right-arm reach: the palm follows a minimum-jerk path, the body stays still.
+
+    The wrist is 0.1 m behind the palm along the reach direction. The elbow keeps 0.3 m to the shoulder and to
+    the wrist, on the side of the shoulder-wrist line that points most downwards (a hanging elbow); when the
+    wrist is out of reach it lies on that line. The rest of the skeleton is rigid (:func:`complete_skeleton`).
+
+    Args:
+        start_palm: Palm position before the reach [m], shape (3,).
+        end_palm: Palm position after the reach [m], shape (3,).
+        shoulder: Right shoulder position [m], shape (3,), fixed.
+        t0: Start time of the reach [s].
+        duration: Duration of the reach [s], > 0.
+        times: Sample times [s], shape (T,).
+
+    Returns:
+        The motion.
+
+    Raises:
+        ConfigError: Non-positive duration, or start and end palm positions that coincide.
+    """
+    start, end, shoulder = (np.asarray(v, dtype=float).reshape(_DIMENSIONS) for v in (start_palm, end_palm, shoulder))
+    times = np.asarray(times, dtype=float)
+    if not duration > 0:
+        raise ConfigError(f"reach duration {duration}; expected > 0 [s]")
+    reach = end - start
+    if np.linalg.norm(reach) < 1e-9:
+        raise ConfigError(f"start_palm {start} equals end_palm {end}; expected a reach of non-zero length")
+    s = np.clip((times - t0) / duration, 0.0, 1.0)[:, None]
+    palm = start + reach * (10 * s**3 - 15 * s**4 + 6 * s**5)
+    wrist = palm - PALM_TO_WRIST * reach / np.linalg.norm(reach)
+    along = wrist - shoulder
+    distance = np.linalg.norm(along, axis=1, keepdims=True)
+    axis = along / np.maximum(distance, 1e-12)
+    down = np.array([0.0, 0.0, -1.0])
+    normal = down - (axis @ down)[:, None] * axis
+    normal_norm = np.linalg.norm(normal, axis=1, keepdims=True)
+    normal = np.where(normal_norm > 1e-9, normal / np.maximum(normal_norm, 1e-12), np.array([1.0, 0.0, 0.0]))
+    reachable = np.minimum(distance, UPPER_ARM_LENGTH + FOREARM_LENGTH)
+    # Elbow on the circle of the two spheres |e - shoulder| = L1, |e - wrist| = L2 (law of cosines).
+    along_elbow = (reachable**2 + UPPER_ARM_LENGTH**2 - FOREARM_LENGTH**2) / (2 * np.maximum(reachable, 1e-12))
+    height = np.sqrt(np.maximum(UPPER_ARM_LENGTH**2 - along_elbow**2, 0.0))
+    elbow = shoulder + along_elbow * axis + height * normal
+    arm = np.stack([np.broadcast_to(shoulder, palm.shape), elbow, wrist, palm], axis=1)
+    return HumanMotion(times=times, joints=complete_skeleton(arm))

@@ -1,0 +1,190 @@
+"""Prediction benchmark on the UOLA dev scenes (``casadi-hri bench predict``).
+
+Definitions (arm joints only: right shoulder, elbow, wrist, palm; the rest of the skeleton is rigid):
+
+- A prediction is made at an *origin* t0 from the ground truth observed up to and including t0.
+- Two kinds of origins:
+  - *observation end*: one per scene, t0 = ``UolaScene.observed_until`` (0.99 s, row 100 of the file). This is
+    where planning starts and the only origin at which the stored UOLA prediction (``recorded``) exists.
+  - *sliding*: every ``sliding_stride`` seconds from ``sliding_stride`` on, in every scene (not ``recorded``).
+- An origin counts at horizon h only if the ground truth reaches t0 + h.
+- ADE(h) [m]: mean Euclidean error of the predicted means over the 100 Hz ground-truth rows in (t0, t0 + h]
+  and over the arm joints, averaged over the origins.
+- FDE(h) [m]: the same error at t0 + h only.
+- Coverage(h): fraction of (origin, arm joint) pairs at t0 + h whose squared Mahalanobis distance is at most
+  7.815, the 95% quantile of chi-square with 3 degrees of freedom.
+- NLL(h) [nats]: mean negative log-likelihood of the truth at t0 + h under the predicted 3-D Gaussian of each
+  arm joint.
+- Latency [ms]: wall-clock time of one ``predict`` call with the MPC's query times (6 knots, 0.25 s apart,
+  starting at t0), over all origins.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from casadi_hri.human import N_ARM_JOINTS, UOLA_ROW_PERIOD, UolaScene, load_uola_scene, uola_dev_scenes
+from casadi_hri.prediction import (
+    CHI2_3DOF_95,
+    Predictor,
+    RecordedPredictor,
+    TrainingSettings,
+    cached_predictor,
+)
+
+BENCH_COMMAND = "casadi-hri bench predict --data-dir ../shared/data"
+LATENCY_KNOTS = 6
+LATENCY_KNOT_PERIOD = 0.25  # [s]
+BENCH_PREDICTORS: tuple[str, ...] = ("recorded", "zero", "cv", "gmr")
+ORIGIN_MODES: tuple[str, ...] = ("observation_end", "sliding")
+
+
+def _horizon_key(horizon: float) -> str:
+    return f"{horizon:g}"
+
+
+def _errors_at_origin(
+    predictor: Predictor, scene: UolaScene, origin_row: int, horizon_rows: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Errors of one prediction: per-row mean errors (H,), Mahalanobis^2 (H, 4), NLL (H, 4), latency [s]."""
+    times, joints = scene.motion.times, scene.motion.joints
+    history_times, history_joints = times[: origin_row + 1], joints[: origin_row + 1]
+    query = times[origin_row + 1 : origin_row + 1 + horizon_rows]
+    means, covs = predictor.predict(history_times, history_joints, query)
+    knots = times[origin_row] + LATENCY_KNOT_PERIOD * np.arange(LATENCY_KNOTS)
+    start = time.perf_counter()
+    predictor.predict(history_times, history_joints, knots)
+    latency = time.perf_counter() - start
+    truth = joints[origin_row + 1 : origin_row + 1 + horizon_rows, :N_ARM_JOINTS]
+    error = truth - means[:, :N_ARM_JOINTS]
+    arm_covs = covs[:, :N_ARM_JOINTS]
+    solved = np.linalg.solve(arm_covs, error[..., None])[..., 0]
+    mahalanobis = np.sum(error * solved, axis=-1)
+    _, log_det = np.linalg.slogdet(arm_covs)
+    nll = 0.5 * (mahalanobis + log_det + 3 * np.log(2 * np.pi))
+    return np.linalg.norm(error, axis=-1).mean(axis=1), mahalanobis, nll, latency
+
+
+def _origin_rows(scene: UolaScene, mode: str, stride_rows: int) -> list[int]:
+    if mode == "observation_end":
+        return [int(round(scene.observed_until / UOLA_ROW_PERIOD))]
+    return list(range(stride_rows, len(scene.motion.times) - 1, stride_rows))
+
+
+def _summarise(records: list, horizons: tuple[float, ...]) -> dict:
+    """Metrics per horizon from per-origin records (row errors (H,), Mahalanobis^2 (H, 4), NLL (H, 4))."""
+    summary: dict = {"n_origins": {}, "ade": {}, "fde": {}, "coverage": {}, "nll": {}}
+    for horizon in horizons:
+        rows = int(round(horizon / UOLA_ROW_PERIOD))
+        usable = [record for record in records if len(record[0]) >= rows]
+        key = _horizon_key(horizon)
+        summary["n_origins"][key] = len(usable)
+        if not usable:
+            for metric in ("ade", "fde", "coverage", "nll"):
+                summary[metric][key] = float("nan")
+            continue
+        summary["ade"][key] = float(np.mean([record[0][:rows].mean() for record in usable]))
+        summary["fde"][key] = float(np.mean([record[0][rows - 1] for record in usable]))
+        summary["coverage"][key] = float(np.mean([record[1][rows - 1] <= CHI2_3DOF_95 for record in usable]))
+        summary["nll"][key] = float(np.mean([record[2][rows - 1] for record in usable]))
+    return summary
+
+
+def run_prediction_bench(
+    data_dir: Path,
+    out_md: Path | None = None,
+    horizons: tuple[float, ...] = (0.25, 0.5, 1.0, 1.25),
+    seed: int = 0,
+    settings: TrainingSettings | None = None,
+    cache_dir: Path | None = None,
+    sliding_stride: float = 0.1,
+) -> dict:
+    """Benchmark the predictors on every uola/dev scene (definitions in the module docstring).
+
+    Args:
+        data_dir: The shared data folder.
+        out_md: Where to write the markdown table, or None.
+        horizons: Horizons [s].
+        seed: Training seed of the learned predictors.
+        settings: Their training settings (defaults when None).
+        cache_dir: Model cache folder (default cache when None).
+        sliding_stride: Time between sliding origins [s].
+
+    Returns:
+        ``{"scenes": [...], "latency_ms": {predictor: {...}}, "observation_end": {predictor: summary},
+        "sliding": {predictor: summary}}`` where a summary maps each metric to ``{horizon: value}``.
+    """
+    scenes = [load_uola_scene(data_dir, scene) for scene in uola_dev_scenes(data_dir)]
+    learned = {kind: cached_predictor(kind, data_dir, seed, settings, cache_dir) for kind in ("zero", "cv", "gmr")}
+    horizon_rows = int(round(max(horizons) / UOLA_ROW_PERIOD))
+    stride_rows = max(1, int(round(sliding_stride / UOLA_ROW_PERIOD)))
+    result: dict = {"scenes": [scene.scene for scene in scenes], "latency_ms": {}}
+    latencies: dict[str, list[float]] = {kind: [] for kind in BENCH_PREDICTORS}
+    for mode in ORIGIN_MODES:
+        result[mode] = {}
+        for kind in BENCH_PREDICTORS:
+            if kind == "recorded" and mode == "sliding":
+                continue
+            records = []
+            for scene in scenes:
+                if kind == "recorded" and scene.prediction is None:
+                    continue
+                predictor = RecordedPredictor(scene.prediction) if kind == "recorded" else learned[kind]
+                for row in _origin_rows(scene, mode, stride_rows):
+                    available = min(horizon_rows, len(scene.motion.times) - 1 - row)
+                    if available < 1:
+                        continue
+                    *errors, latency = _errors_at_origin(predictor, scene, row, available)
+                    records.append(errors)
+                    latencies[kind].append(latency)
+            result[mode][kind] = _summarise(records, horizons)
+    for kind, values in latencies.items():
+        milliseconds = np.asarray(values) * 1e3
+        result["latency_ms"][kind] = {
+            "median": float(np.median(milliseconds)),
+            "p95": float(np.percentile(milliseconds, 95)),
+            "max": float(np.max(milliseconds)),
+            "mean": float(np.mean(milliseconds)),
+            "calls": len(values),
+        }
+    if out_md is not None:
+        Path(out_md).write_text(format_markdown(result, horizons))
+    return result
+
+
+def format_markdown(result: dict, horizons: tuple[float, ...]) -> str:
+    """The benchmark as markdown tables (one per origin kind, plus latency)."""
+    lines = [
+        f"Made by `{BENCH_COMMAND}` ({len(result['scenes'])} uola/dev scenes). Definitions: "
+        "`casadi_hri/prediction_bench.py`. Errors over the 4 right-arm joints; coverage of the 95% ellipsoid "
+        f"(chi-square 3 dof, {CHI2_3DOF_95}); n = origins whose ground truth reaches the horizon.",
+        "",
+    ]
+    titles = {
+        "observation_end": "Origin at the observation end (one per scene, t0 = 0.99 s)",
+        "sliding": "Sliding origins (every 0.1 s in every scene)",
+    }
+    for mode in ORIGIN_MODES:
+        lines += [f"### {titles[mode]}", "", "| predictor | h [s] | n | ADE [m] | FDE [m] | coverage | NLL |"]
+        lines.append("|---|---|---|---|---|---|---|")
+        for kind, summary in result[mode].items():
+            for horizon in horizons:
+                key = _horizon_key(horizon)
+                lines.append(
+                    f"| {kind} | {key} | {summary['n_origins'][key]} | {summary['ade'][key]:.4f} | "
+                    f"{summary['fde'][key]:.4f} | {summary['coverage'][key]:.3f} | "
+                    f"{summary['nll'][key]:.2f} |"
+                )
+        lines.append("")
+    lines += [
+        "### Latency per predict call (6 query times)",
+        "",
+        "| predictor | median [ms] | p95 [ms] | max [ms] |",
+    ]
+    lines.append("|---|---|---|---|")
+    for kind, stats in result["latency_ms"].items():
+        lines.append(f"| {kind} | {stats['median']:.3f} | {stats['p95']:.3f} | {stats['max']:.3f} |")
+    return "\n".join(lines) + "\n"

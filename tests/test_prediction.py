@@ -1,0 +1,165 @@
+"""Tests of casadi_hri.prediction and casadi_hri.prediction_bench."""
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from casadi_hri.exceptions import ConfigError, PredictorError
+from casadi_hri.human import complete_skeleton, joint_index, load_uola_scene
+from casadi_hri.prediction import (
+    PREDICTOR_KINDS,
+    ConstantVelocityPredictor,
+    GMRPredictor,
+    RecordedPredictor,
+    TrainingSettings,
+    ZeroVelocityPredictor,
+    cached_predictor,
+    load_predictor,
+    make_predictor,
+    predictor_cache_path,
+    save_predictor,
+    train_predictor,
+)
+from casadi_hri.prediction_bench import BENCH_COMMAND, run_prediction_bench
+
+TINY = TrainingSettings(max_files=20, max_samples=800, n_components=3)
+KNOTS = 0.25 * np.arange(6)  # [s] the MPC window
+LATENCY_BUDGET = 2e-3  # [s] per predict call with 6 query times
+
+
+@pytest.fixture(scope="module")
+def tiny_models(data_dir: Path, tmp_path_factory) -> dict:
+    cache = tmp_path_factory.mktemp("cache")
+    return {kind: cached_predictor(kind, data_dir, 0, TINY, cache) for kind in ("zero", "cv", "gmr")}
+
+
+@pytest.fixture(scope="module")
+def history(data_dir: Path) -> tuple[np.ndarray, np.ndarray, float]:
+    scene = load_uola_scene(data_dir, 303)
+    rows = 100
+    return scene.motion.times[:rows], scene.motion.joints[:rows], scene.observed_until
+
+
+def _check_output(means: np.ndarray, covs: np.ndarray, n_queries: int) -> None:
+    assert means.shape == (n_queries, 11, 3) and covs.shape == (n_queries, 11, 3, 3)
+    assert np.all(np.isfinite(means)) and np.all(np.isfinite(covs))
+    np.testing.assert_allclose(covs, np.swapaxes(covs, -1, -2), atol=1e-15)
+    assert np.all(np.linalg.eigvalsh(covs) > 0)
+    np.testing.assert_allclose(means, complete_skeleton(means[:, :4]), atol=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["zero", "cv", "gmr"])
+def test_learned_predictors_are_finite_spd_and_fast(kind, tiny_models, history):
+    times, joints, now = history
+    predictor = tiny_models[kind]
+    assert predictor.name == kind
+    queries = now + np.array([-0.1, 0.0, 0.1, 0.6, 1.25, 3.0])  # past, now, inside and beyond the grid
+    _check_output(*predictor.predict(times, joints, queries), len(queries))
+    _check_output(*predictor.predict(times[-1:], joints[-1:], queries), len(queries))  # one observation only
+    calls = []
+    for _ in range(50):
+        start = time.perf_counter()
+        predictor.predict(times, joints, now + KNOTS)
+        calls.append(time.perf_counter() - start)
+    assert np.median(calls) < LATENCY_BUDGET
+
+
+def test_zero_velocity_holds_the_last_observation(tiny_models, history):
+    times, joints, now = history
+    means, covs = tiny_models["zero"].predict(times, joints, now + KNOTS)
+    np.testing.assert_allclose(means, np.broadcast_to(joints[-1], means.shape))
+    palm = joint_index("right_palm")
+    assert np.all(np.diff(np.trace(covs[:, palm], axis1=1, axis2=2)) > 0)  # uncertainty grows
+
+
+def test_constant_velocity_extrapolates_a_straight_line(tiny_models):
+    times = np.arange(60) * 0.01
+    velocity = np.array([0.3, -0.2, 0.1])
+    arm = np.array([[0.2, 0.7, 1.5], [0.1, 0.6, 1.1], [0.05, 0.4, 1.0], [0.03, 0.4, 0.95]])
+    joints = complete_skeleton(arm[None] + times[:, None, None] * velocity)
+    queries = times[-1] + KNOTS
+    means, _ = tiny_models["cv"].predict(times, joints, queries)
+    expected = complete_skeleton(arm[None] + queries[:, None, None] * velocity)
+    np.testing.assert_allclose(means, expected, atol=2e-3)
+
+
+def test_recorded_predictor_interpolates_and_holds(data_dir):
+    stored = load_uola_scene(data_dir, 303).prediction
+    predictor = make_predictor("recorded", prediction=stored)
+    assert isinstance(predictor, RecordedPredictor)
+    empty_times, empty_joints = np.zeros(1), np.zeros((1, 11, 3))
+    middle = 0.5 * (stored.times[0] + stored.times[1])
+    queries = np.array([stored.times[0] - 1.0, stored.times[2], middle, stored.times[-1] + 5.0])
+    means, covs = predictor.predict(empty_times, empty_joints, queries)
+    _check_output(means, covs, len(queries))
+    np.testing.assert_allclose(means[0], stored.means[0])
+    np.testing.assert_allclose(means[1], stored.means[2])
+    np.testing.assert_allclose(means[2], 0.5 * (stored.means[0] + stored.means[1]))
+    np.testing.assert_allclose(means[3], stored.means[-1])
+    np.testing.assert_allclose(covs[1], stored.covs[2] + 1e-6 * np.eye(3))
+
+
+def test_training_is_deterministic(data_dir):
+    first = train_predictor("gmr", data_dir, seed=3, settings=TINY)
+    second = train_predictor("gmr", data_dir, seed=3, settings=TINY)
+    assert isinstance(first, GMRPredictor)
+    for name, value in first.to_arrays().items():
+        np.testing.assert_array_equal(value, second.to_arrays()[name])
+    cv = train_predictor("cv", data_dir, settings=TINY)
+    assert isinstance(cv, ConstantVelocityPredictor) and cv.accel_psd > 0 and cv.measurement_var > 0
+
+
+def test_save_load_round_trip(tiny_models, history, tmp_path):
+    times, joints, now = history
+    for kind, predictor in tiny_models.items():
+        path = tmp_path / f"{kind}.npz"
+        save_predictor(predictor, path)
+        loaded = load_predictor(path)
+        assert type(loaded) is type(predictor)
+        for expected, actual in zip(
+            predictor.predict(times, joints, now + KNOTS), loaded.predict(times, joints, now + KNOTS), strict=True
+        ):
+            np.testing.assert_array_equal(actual, expected)
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_corrupt_cache_is_detected_and_retrained(data_dir, tmp_path):
+    path = predictor_cache_path("zero", data_dir, 0, TINY, tmp_path)
+    assert path.parent == tmp_path / "predictors" and path.name.startswith("zero-")
+    first = cached_predictor("zero", data_dir, 0, TINY, tmp_path)
+    assert path.is_file()
+    path.write_bytes(b"not a zip file")
+    with pytest.raises(PredictorError, match="cannot read the predictor model"):
+        load_predictor(path)
+    again = cached_predictor("zero", data_dir, 0, TINY, tmp_path)
+    assert isinstance(again, ZeroVelocityPredictor)
+    np.testing.assert_array_equal(again.covs, first.covs)
+    assert isinstance(load_predictor(path), ZeroVelocityPredictor)
+    assert predictor_cache_path("zero", data_dir, 1, TINY, tmp_path) != path  # the seed is in the key
+
+
+def test_make_predictor_errors(data_dir):
+    assert PREDICTOR_KINDS == ("recorded", "cv", "zero", "gmr")
+    with pytest.raises(ConfigError, match="unknown predictor kind 'lstm'; expected one of recorded, cv, zero, gmr"):
+        make_predictor("lstm", data_dir)
+    with pytest.raises(ConfigError, match="'recorded' needs prediction=StoredPrediction"):
+        make_predictor("recorded", data_dir)
+    with pytest.raises(ConfigError, match="'gmr' is trained on uola/train and needs data_dir"):
+        make_predictor("gmr", None)
+    with pytest.raises(ConfigError, match="n_components 0; expected >= 1"):
+        TrainingSettings(n_components=0)
+
+
+def test_prediction_bench_runs(data_dir, tmp_path):
+    out = tmp_path / "bench.md"
+    result = run_prediction_bench(data_dir, out, horizons=(0.25, 1.0), settings=TINY, cache_dir=tmp_path)
+    text = out.read_text()
+    assert text.startswith(f"Made by `{BENCH_COMMAND}`")
+    assert set(result["observation_end"]) == {"recorded", "zero", "cv", "gmr"}
+    assert set(result["sliding"]) == {"zero", "cv", "gmr"}
+    for summary in result["observation_end"].values():
+        assert summary["n_origins"]["0.25"] > 0
+        assert 0.0 <= summary["coverage"]["1"] <= 1.0 and summary["ade"]["1"] >= 0.0
+    assert all(stats["median"] < 2.0 for stats in result["latency_ms"].values())
