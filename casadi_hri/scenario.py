@@ -213,8 +213,6 @@ def _human_source(
     kind = predictor or human.get("predictor", "cv")
     if source == "synthetic":
         return _synthetic(human, kind, data_dir, where)
-    if data_dir is None:
-        raise ConfigError(f"scenario {where} reads data: pass --data-dir (the folder holding comoto-paper/ and uola/)")
     data_dir = Path(data_dir)
     if source == "paper":
         folder = data_dir / "comoto-paper"
@@ -283,6 +281,8 @@ def load_scenario(
     path, family, number = _resolve(name, data_dir)
     data = read_scenario_file(path)
     where = name if family else str(path)
+    if data["human"].get("source", "synthetic") != "synthetic" and data_dir is None:
+        raise ConfigError(f"scenario {where} reads data: pass --data-dir (the folder holding comoto-paper/ and uola/)")
     meta, task_cfg, human, planner = data["scenario"], data["task"], data["human"], data["planner"]
     robot_name = robot or meta.get("robot", "panda")
     per_robot = {k: v for k, v in task_cfg.items() if isinstance(v, dict)}

@@ -1,0 +1,253 @@
+"""The NLP, the window solver, the receding-horizon loop and the scenarios, end to end."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from casadi_hri.cli import main
+from casadi_hri.exceptions import ConfigError, LimitError, ParameterError
+from casadi_hri.mpc import decelerate, enforce_limits
+from casadi_hri.problem import DecisionLayout, ParameterLayout, Problem, ProblemSpec
+from casadi_hri.result import load_result
+from casadi_hri.robot import load_robot
+from casadi_hri.scenario import known_scenarios, load_scenario, point_clearance, run_scenario
+
+PAPER_WEIGHTS = {"legibility": 2.0, "visibility": 1.5, "distance": 1.5, "nominal": 20.0, "smoothness": 0.1, "goal": 1.5}
+
+
+@pytest.fixture(scope="module")
+def default_run():
+    return run_scenario(load_scenario("default"))
+
+
+# --- layouts ------------------------------------------------------------------------------------------------------
+def test_parameter_layout_round_trip_and_errors():
+    layout = ParameterLayout((("a", (2,)), ("b", (3, 2, 3))))
+    a, b = np.arange(2.0), np.arange(18.0).reshape(3, 2, 3)
+    p = layout.pack(a=a, b=b)
+    assert p.shape == (20,)
+    out = layout.unpack(p)
+    np.testing.assert_array_equal(out["a"], a)
+    np.testing.assert_array_equal(out["b"], b)
+    with pytest.raises(ParameterError, match=r"'b' has shape \(3, 2\), expected \(3, 2, 3\)"):
+        layout.pack(a=a, b=np.zeros((3, 2)))
+    with pytest.raises(ParameterError, match="'a' contains NaN"):
+        layout.pack(a=np.array([np.nan, 0.0]), b=b)
+    with pytest.raises(ParameterError, match="missing parameter"):
+        layout.pack(a=a)
+    with pytest.raises(ParameterError, match="unknown parameter"):
+        layout.pack(a=a, b=b, c=1.0)
+    with pytest.raises(ParameterError, match="unknown parameter 'z'"):
+        layout.slice("z")
+
+
+def test_decision_layout_is_stage_ordered():
+    d = DecisionLayout(nq=2, horizon=3)
+    X = np.arange(8.0).reshape(4, 2)
+    U = 100 + np.arange(6.0).reshape(3, 2)
+    w = d.join(X, U)
+    np.testing.assert_array_equal(w, [0, 1, 100, 101, 2, 3, 102, 103, 4, 5, 104, 105, 6, 7])
+    X2, U2 = d.split(w)
+    np.testing.assert_array_equal(X2, X)
+    np.testing.assert_array_equal(U2, U)
+
+
+def test_spec_validation():
+    with pytest.raises(ConfigError, match="horizon"):
+        ProblemSpec(horizon=0)
+    with pytest.raises(ConfigError, match="dt"):
+        ProblemSpec(dt=-1.0)
+    with pytest.raises(ConfigError, match=r"unknown cost term\(s\) \['speed'\]"):
+        ProblemSpec(terms=("speed",))
+    with pytest.raises(ConfigError, match="head"):
+        ProblemSpec(human_joints=("right_palm",))
+
+
+# --- the NLP against a direct NumPy evaluation ----------------------------------------------------------------------
+def test_nlp_cost_and_constraints_match_a_direct_evaluation():
+    """The mapped stage-wise NLP equals the sum of the terms evaluated knot by knot, and g holds the dynamics."""
+    import casadi as ca
+
+    from casadi_hri import costs
+
+    robot = load_robot("ur5")
+    spec = ProblemSpec(horizon=3, dt=0.2, n_goals=2)
+    pb = Problem(robot, spec)
+    rng = np.random.default_rng(0)
+    K, J = spec.knots, len(spec.human_joints)
+    A = rng.normal(size=(K, J, 3, 3))
+    covs = A @ np.swapaxes(A, -1, -2) * 0.01 + 0.01 * np.eye(3)
+    values = dict(
+        weights=rng.uniform(0.5, 2.0, len(spec.terms)),
+        goal_pos=rng.normal(size=3),
+        goal_rot=np.linalg.qr(rng.normal(size=(3, 3)))[0],
+        legible_goal=rng.normal(size=3),
+        other_goals=rng.normal(size=(1, 3)),
+        object=rng.normal(size=3),
+        start_ee=rng.normal(size=3),
+        nominal_ee=rng.normal(size=(K, 3)),
+        human_means=rng.normal(size=(K, J, 3)),
+        human_precisions=np.linalg.inv(covs),
+        head_sigma=rng.uniform(0.05, 0.1, K),
+    )
+    p = pb.layout.pack(**values)
+    X, U = rng.normal(size=(K, robot.nq)), rng.normal(size=(spec.horizon, robot.nq))
+    w = pb.decision.join(X, U)
+    f = ca.Function("f", [pb.nlp["x"], pb.nlp["p"]], [pb.nlp["f"], pb.nlp["g"]])
+    cost, g = (np.asarray(v).ravel() for v in f(w, p))
+
+    head = spec.human_joints.index("head")
+    expected = 0.0
+    weights = dict(zip(spec.terms, values["weights"], strict=True))
+    for k in range(K):
+        points, ee, rot = (np.asarray(v) for v in pb.fk(X[k]))
+        u = U[k] if k < spec.horizon else np.zeros(robot.nq)
+        prec = values["human_precisions"][k].reshape(J, 9).T
+        expected += weights["distance"] * float(
+            costs.distance_cost(points.shape[1], J)(points, values["human_means"][k].T, prec)
+        )
+        expected += weights["visibility"] * float(
+            costs.visibility_cost()(ee, values["human_means"][k, head], values["object"], values["head_sigma"][k])
+        )
+        expected += weights["legibility"] * float(
+            costs.legibility_cost(2)(ee, values["start_ee"], values["legible_goal"], values["other_goals"].T)
+        )
+        expected += weights["nominal"] * float(np.sum((ee.ravel() - values["nominal_ee"][k]) ** 2))
+        expected += weights["smoothness"] * float(u @ u)
+        expected += weights["goal"] * float(costs.goal_cost()(ee, rot, values["goal_pos"], values["goal_rot"]))
+    assert cost[0] == pytest.approx(expected, rel=1e-10)
+    n_path = len(robot.point_frames)
+    g = g.reshape(spec.horizon, robot.nq + n_path)
+    np.testing.assert_allclose(g[:, : robot.nq], X[1:] - X[:-1] - spec.dt * U, atol=1e-12)
+    z = np.array([np.asarray(pb.fk(X[k + 1])[0])[2] for k in range(spec.horizon)])
+    np.testing.assert_allclose(g[:, robot.nq :], z, atol=1e-12)
+    breakdown = np.asarray(pb.breakdown(w, p)).ravel()
+    assert breakdown.sum() == pytest.approx(expected, rel=1e-10)
+
+
+def test_weights_by_name():
+    pb = Problem(load_robot("ur5"), ProblemSpec(horizon=2, n_goals=1))
+    v = pb.weights_vector({"goal": 2.0})
+    assert v[pb.spec.terms.index("goal")] == 2.0 and v.sum() == 2.0
+    with pytest.raises(ConfigError, match=r"unknown weight name\(s\) \['speed'\]"):
+        pb.weights_vector({"speed": 1.0})
+    with pytest.raises(ConfigError, match=">= 0"):
+        pb.weights_vector({"goal": -1.0})
+
+
+# --- safety filter ------------------------------------------------------------------------------------------------
+def test_enforce_limits_clips_velocity_and_position():
+    lower, upper, vmax = np.array([-1.0, -np.inf]), np.array([1.0, np.inf]), np.array([2.0, 1.0])
+    U = np.array([[10.0, -5.0], [10.0, np.nan], [-0.5, 0.5]])
+    X, Uc = enforce_limits(np.array([0.5, 0.0]), U, lower, upper, vmax, dt=0.25)
+    assert np.all(np.abs(Uc) <= vmax + 1e-12)
+    assert np.all(X[:, 0] <= 1.0 + 1e-12) and np.all(X[:, 0] >= -1.0 - 1e-12)
+    np.testing.assert_allclose(X[1:], X[:-1] + 0.25 * Uc, atol=1e-12)
+    np.testing.assert_allclose(Uc[0], [2.0, -1.0])  # 0.5 + 0.25 * 2 = 1.0 reaches the limit exactly
+    np.testing.assert_allclose(Uc[1], [0.0, 0.0])  # at the limit, NaN -> 0
+    np.testing.assert_allclose(Uc[2], [-0.5, 0.5])
+
+
+def test_decelerate_ramps_to_zero():
+    v = np.array([1.0, -2.0])
+    np.testing.assert_allclose(decelerate(v, 4, 2), [[0.5, -1.0], [0, 0], [0, 0], [0, 0]])
+
+
+# --- scenarios ----------------------------------------------------------------------------------------------------
+def test_known_scenarios_and_errors(tmp_path):
+    assert {"default", "paper-120", "paper-669"} <= set(known_scenarios())
+    with pytest.raises(ConfigError, match="unknown scenario 'nope'; known: default"):
+        load_scenario("nope")
+    with pytest.raises(ConfigError, match="unknown paper scenario 'paper-1'"):
+        load_scenario("paper-1")
+    with pytest.raises(ConfigError, match="--data-dir"):
+        load_scenario("paper-120")
+    with pytest.raises(ConfigError, match="no task for robot 'ur5'"):
+        load_scenario("default", robot="ur5")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[scenario]\nrobot = 'panda'\ncolour = 'red'\n")
+    with pytest.raises(ConfigError, match=r"unknown key 'colour' in \[scenario\]"):
+        load_scenario(str(bad))
+    bad.write_text("[scenario\n")
+    with pytest.raises(ConfigError, match="malformed TOML"):
+        load_scenario(str(bad))
+    with pytest.raises(ConfigError, match=r"unknown weight name\(s\) \['speed'\]"):
+        load_scenario("default", weights={"speed": 1.0})
+
+
+def test_start_outside_limits_is_refused_unless_clamped(tmp_path):
+    text = (load_scenario.__globals__["SCENARIOS_DIR"] / "default.toml").read_text()
+    text = text.replace("start = [0.3412,", "start = [3.5,")
+    path = tmp_path / "outside.toml"
+    path.write_text(text)
+    with pytest.raises(LimitError, match=r"panda_joint1.*2\.89.*--clamp-start"):
+        load_scenario(str(path))
+    scenario = load_scenario(str(path), clamp_start=True)
+    assert scenario.task.start[0] == pytest.approx(scenario.robot.upper[0])
+
+
+# --- the default run end to end -----------------------------------------------------------------------------------
+def test_default_run_reaches_goal_within_limits(default_run):
+    robot = load_robot("panda")
+    q, u = np.asarray(default_run.q), np.asarray(default_run.u)
+    assert np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9)
+    assert np.all(np.abs(u) <= robot.velocity_limit + 1e-9)
+    np.testing.assert_allclose(q[1:], q[:-1] + 0.25 * u, atol=1e-9)
+    assert default_run.metrics["final_position_error"] <= 0.01
+    assert default_run.metrics["final_orientation_error"] <= 0.05
+    assert all(r.fallback == "none" for r in default_run.replans)
+
+
+def test_human_awareness_is_measurable():
+    """With the paper weights the arm keeps farther from the person than with the human-aware terms off."""
+    aware = run_scenario(load_scenario("default", weights=PAPER_WEIGHTS))
+    blind = run_scenario(
+        load_scenario("default", weights={**PAPER_WEIGHTS, "distance": 0.0, "visibility": 0.0, "legibility": 0.0})
+    )
+    assert point_clearance(blind) < 0.25
+    assert point_clearance(aware) > point_clearance(blind) + 0.1
+
+
+def test_result_json_round_trip(default_run, tmp_path):
+    path = tmp_path / "run.json"
+    default_run.save(path)
+    data = json.loads(path.read_text())
+    assert data["schema"] == "casadi_hri.result/1"
+    for key in ("times", "q", "u", "ee", "replans", "settings", "task", "metrics", "human_truth"):
+        assert key in data
+    record = data["replans"][0]
+    assert {"latency", "status", "fallback", "cost", "human_means", "predictor"} <= set(record)
+    assert set(record["cost"]) == set(PAPER_WEIGHTS)
+    loaded = load_result(path)
+    np.testing.assert_array_equal(np.asarray(loaded.q), np.asarray(default_run.q))
+
+
+def test_cli_run_default_writes_json(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    assert main(["run", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "final EE position error" in text and "min distance" in text and "Solve_Succeeded" in text
+    assert out.is_file()
+
+
+def test_cli_errors_are_one_line(capsys):
+    assert main(["run", "--scenario", "nope"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("casadi-hri: error: unknown scenario 'nope'") and "Traceback" not in err
+    with pytest.raises(SystemExit) as e:
+        main(["run", "--weights", "distance=abc"])
+    assert e.value.code == 2
+    assert "weights must look like" in capsys.readouterr().err
+
+
+def test_paper_120_runs_eight_windows_and_reaches_target(data_dir):
+    result = run_scenario(load_scenario("paper-120", data_dir))
+    assert len(result.replans) == 8
+    assert len(result.q) == 20
+    assert result.metrics["final_position_error"] <= 0.02
+    robot = load_robot("iiwa14", data_dir)
+    q = np.asarray(result.q)
+    assert np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9)
