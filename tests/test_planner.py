@@ -165,8 +165,8 @@ def test_known_scenarios_and_errors(tmp_path):
         load_scenario("paper-1")
     with pytest.raises(ConfigError, match="--data-dir"):
         load_scenario("paper-120")
-    with pytest.raises(ConfigError, match="no task for robot 'ur5'"):
-        load_scenario("default", robot="ur5")
+    with pytest.raises(ConfigError, match="no task for robot 'kinova'"):
+        load_scenario("default", robot="kinova")
     bad = tmp_path / "bad.toml"
     bad.write_text("[scenario]\nrobot = 'panda'\ncolour = 'red'\n")
     with pytest.raises(ConfigError, match=r"unknown key 'colour' in \[scenario\]"):
