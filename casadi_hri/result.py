@@ -34,6 +34,7 @@ class ReplanRecord:
         cost: weighted cost of each term [-] (empty when no solve ran).
         human_means: predicted means used, (N+1, J, 3) [m] as nested lists.
         plan_q: the window's emitted plan, (N+1, nq) [rad].
+        human_covs: predicted covariances used, (N+1, J, 3, 3) [m^2] as nested lists (empty when none).
     """
 
     time: float
@@ -48,6 +49,7 @@ class ReplanRecord:
     cost: dict[str, float]
     human_means: list
     plan_q: list
+    human_covs: list = field(default_factory=list)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,55 @@
+"""Screenshot of a paper scenario's replay, at the moment of closest approach: results/replay_paper_120.png.
+
+Usage (headless; needs Debian's chromium):
+    python scripts/replay_screenshot.py --data-dir ../shared/data [--scenario paper-120] [--out OUT.png]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from matplotlib.image import imread, imsave
+
+from casadi_hri import replay
+from casadi_hri.scenario import load_scenario, run_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data-dir", type=Path, default=ROOT.parent / "shared" / "data")
+    parser.add_argument("--scenario", default="paper-120")
+    parser.add_argument("--out", type=Path, default=ROOT / "results" / "replay_paper_120.png")
+    args = parser.parse_args()
+    command = "python scripts/replay_screenshot.py " + " ".join(sys.argv[1:])
+
+    result = run_scenario(load_scenario(args.scenario, args.data_dir))
+    scene = replay.build_scene(result, args.data_dir)
+    times = np.asarray(result.times)
+    points = np.asarray(result.points)
+    truth_t = np.asarray(result.human_truth["times"])
+    truth = np.asarray(result.human_truth["joints"]).reshape(len(truth_t), -1)
+    human = np.stack([np.interp(times, truth_t, truth[:, i]) for i in range(truth.shape[1])], 1)
+    sep, _ = replay.closest_segments(points, human.reshape(len(times), -1, 3))
+    closest = int(np.argmin(sep))
+    with tempfile.TemporaryDirectory() as folder:
+        html = Path(folder) / "replay.html"
+        replay.write_html(scene, html, replay.seek_script(times[closest] - times[0]))
+        replay.screenshot(html, args.out, size=(1280, 800))
+    image = imread(args.out)
+    description = (
+        f"casadi_hri replay of {args.scenario} at t = {times[closest]:.2f} s (closest approach, separation "
+        f"{sep[closest]:.3f} m); made by: {command}"
+    )
+    imsave(args.out, image, metadata={"Description": description, "Software": "casadi_hri"})
+    print(f"wrote {args.out}: {description}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
