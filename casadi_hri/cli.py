@@ -51,6 +51,15 @@ def _weights(text: str) -> dict[str, float]:
     return weights
 
 
+def _flags(text: str) -> tuple[str, ...]:
+    """Compiler flags separated by spaces; each must start with '-'."""
+    flags = tuple(text.split())
+    bad = [f for f in flags if not f.startswith("-")]
+    if not flags or bad:
+        raise argparse.ArgumentTypeError(f"compiler flags must look like -O2 -march=native; got {text!r}")
+    return flags
+
+
 def _existing_dir(text: str) -> Path:
     path = Path(text)
     if not path.is_dir():
@@ -67,6 +76,19 @@ class _Parser(argparse.ArgumentParser):
 
 
 # --- subcommands ------------------------------------------------------------------------------------------------
+def _window_solver(args: argparse.Namespace, scenario) -> tuple:
+    """The (SolverOptions, nlpsol) of ``run``: compiled (cached) unless ``--no-codegen``; nlpsol None = interpreted."""
+    from casadi_hri.codegen import compiled_nlpsol
+    from casadi_hri.problem import Problem
+    from casadi_hri.solver import SolverOptions
+
+    options = SolverOptions(backend=args.solver)
+    if args.no_codegen:
+        return options, None
+    problem = Problem(scenario.robot, scenario.spec)
+    return options, compiled_nlpsol(problem, options, flags=args.flags, progress=lambda m: print(m, flush=True))
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from casadi_hri.scenario import load_scenario, point_clearance, run_scenario
 
@@ -83,6 +105,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         f"robot {scenario.robot.name} ({scenario.robot.nq} joints), N={scenario.spec.horizon}, "
         f"dt={scenario.spec.dt} s, replan every {scenario.loop.replan_every} knots"
     )
+    options, nlpsol = _window_solver(args, scenario)
+    kind = "interpreted (SX)" if nlpsol is None else "compiled"
+    print(f"solver: {kind} {options.backend}")
     print(f"{'window':>6} {'t [s]':>7} {'latency [ms]':>13} {'iter':>5}  status / fallback")
 
     def report(record, _q) -> None:
@@ -93,7 +118,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             flush=True,
         )
 
-    result = run_scenario(scenario, on_window=report)
+    result = run_scenario(scenario, options, nlpsol, on_window=report)
     lat = 1e3 * result.latencies
     task = result.task
     print(f"latency [ms]: median {np.median(lat):.2f}, max {np.max(lat):.2f} over {len(lat)} replans")
@@ -107,6 +132,149 @@ def _cmd_run(args: argparse.Namespace) -> int:
         result.save(args.out)
         print(f"wrote {args.out}")
     return 0
+
+
+def _cmd_codegen(args: argparse.Namespace) -> int:
+    """Build (or find in the cache) a compiled solver and print its key, path, size, C lines and compile time."""
+    import time
+
+    from casadi_hri.codegen import build_artifact, load_nlpsol, synthetic_problem
+    from casadi_hri.problem import Problem
+    from casadi_hri.scenario import load_scenario
+    from casadi_hri.solver import SolverOptions
+
+    if args.robot:
+        problem = synthetic_problem(args.robot, args.horizon, args.dt, args.human_joints, args.data_dir)
+    else:
+        scenario = load_scenario(args.scenario or "default", args.data_dir, clamp_start=True)
+        problem = Problem(scenario.robot, scenario.spec)
+    spec = problem.spec
+    print(
+        f"structure: {problem.robot.name} ({problem.robot.nq} joints), N={spec.horizon}, dt={spec.dt} s, "
+        f"{len(spec.human_joints)} human joints, solver {args.solver}"
+    )
+    options = SolverOptions(backend=args.solver)
+    artifact, built = build_artifact(
+        problem,
+        options,
+        flags=args.flags,
+        compiler=args.compiler,
+        progress=lambda message: print(message, flush=True),
+        force=args.force,
+    )
+    start = time.perf_counter()
+    load_nlpsol(problem, options, artifact)
+    load_time = time.perf_counter() - start
+    print(f"key:          {artifact.key}")
+    print(f"path:         {artifact.path}")
+    print(f"size:         {artifact.size / 1e6:.2f} MB")
+    print(f"C lines:      {artifact.c_lines}")
+    print(f"compiler:     {artifact.compiler} {' '.join(artifact.flags)} ({artifact.compiler_version})")
+    origin = "built now" if built else "from the cache (built earlier)"
+    print(f"compile time: {artifact.compile_time:.1f} s, generate {artifact.generate_time:.1f} s, {origin}")
+    print(f"load time:    {1e3 * load_time:.1f} ms")
+    return 0
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from casadi_hri.evaluation import paper_table, uola_dev
+
+    def log(message: str) -> None:
+        sys.stderr.write(message + "\n")
+        sys.stderr.flush()
+
+    if args.paper:
+        paper_table(args.data_dir, args.out_dir, compiled=not args.interpreted, log=log)
+    else:
+        uola_dev(args.data_dir, args.out_dir, args.predictor, args.jobs, compiled=not args.interpreted, log=log)
+    return 0
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from casadi_hri.replay import build_scene, serve, write_html
+    from casadi_hri.result import load_result
+
+    scene = build_scene(load_result(args.result), args.data_dir, args.speed)
+    for note in scene.notes:
+        print(f"note: {note}")
+    if args.html:
+        size = write_html(scene, args.html)
+        print(f"wrote {args.html} ({size / 1e6:.1f} MB, {scene.frames} frames, {scene.duration:.2f} s)")
+    if args.serve or not args.html:
+        try:
+            serve(scene)
+        except KeyboardInterrupt:
+            print("stopped")
+    return 0
+
+
+def _cmd_run_viz(args: argparse.Namespace) -> int:
+    """``run``, and with ``--viz`` a live Meshcat view of the plan, then its replay until Ctrl-C."""
+    if not args.viz:
+        return _cmd_run(args)
+    from casadi_hri.replay import LiveViewer, build_scene, keep_serving, send
+    from casadi_hri.scenario import load_scenario, run_scenario
+
+    scenario = load_scenario(
+        args.scenario,
+        args.data_dir,
+        robot=args.robot,
+        predictor=args.predictor,
+        weights=args.weights,
+        clamp_start=args.clamp_start or None,
+    )
+    viewer = LiveViewer(scenario.robot, scenario.task.to_dict(), scenario.spec.human_joints)
+    result = run_scenario(scenario, on_window=viewer.update)
+    lat = 1e3 * result.latencies
+    print(f"{len(lat)} replans, latency median {np.median(lat):.2f} ms")
+    if args.out:
+        result.save(args.out)
+        print(f"wrote {args.out}")
+    viewer.vis.delete()
+    send(viewer.vis, build_scene(result, args.data_dir).commands)
+    try:
+        keep_serving(viewer.vis)
+    except KeyboardInterrupt:
+        print("stopped")
+    return 0
+
+
+def _cmd_train_predictor(args: argparse.Namespace) -> int:
+    """Train (or load from the cache) a learned predictor and print its model file, size and training time."""
+    import time
+
+    from casadi_hri.prediction import cached_predictor, predictor_cache_path
+
+    path = predictor_cache_path(args.kind, args.data_dir, args.seed)
+    cached = path.is_file()
+    start = time.perf_counter()
+    cached_predictor(args.kind, args.data_dir, args.seed)
+    elapsed = time.perf_counter() - start
+    origin = "loaded from the cache" if cached else "trained"
+    print(f"{args.kind} predictor {origin} in {elapsed:.1f} s: {path} ({path.stat().st_size / 1e3:.1f} kB)")
+    return 0
+
+
+def _bench_predict(args: argparse.Namespace) -> int:
+    """``bench predict``: the prediction benchmark on uola/dev, written to ``--out``."""
+    from casadi_hri.exceptions import ConfigError
+    from casadi_hri.prediction_bench import format_markdown, run_prediction_bench
+
+    if args.data_dir is None:
+        raise ConfigError("bench predict needs --data-dir (the shared data folder); got none")
+    horizons = (0.25, 0.5, 1.0, 1.25)
+    result = run_prediction_bench(args.data_dir, args.out or Path("results/prediction.md"), horizons, args.seed)
+    print(format_markdown(result, horizons), end="")
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    """``bench [solver|predict]``: the solver benchmark (bench.py) or the prediction benchmark."""
+    if args.what == "predict":
+        return _bench_predict(args)
+    from casadi_hri.bench import main_solver
+
+    return main_solver(args)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -124,10 +292,61 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path, help="write the result JSON here")
     run.set_defaults(func=_cmd_run)
     # [codegen subcommand + run --no-codegen/--solver: codegen.py]
+    run.add_argument("--no-codegen", action="store_true", help="use the interpreted solver (SX, expanded)")
+    run.add_argument("--solver", choices=("ipopt", "fatrop"), default="ipopt", help="NLP solver (default: ipopt)")
+    run.add_argument("--flags", type=_flags, help='compiler flags, e.g. --flags="-O2" (default: -O1)')
+    gen = sub.add_parser("codegen", help="generate, compile and cache a compiled window solver")
+    structure = gen.add_mutually_exclusive_group()
+    structure.add_argument("--scenario", help="take the structure of this scenario (default: default)")
+    structure.add_argument("--robot", help="or this robot, with --horizon, --dt and --human-joints")
+    gen.add_argument("--horizon", type=_positive_int, default=5, help="with --robot: intervals N (default: 5)")
+    gen.add_argument("--dt", type=_positive_float, default=0.25, help="with --robot: knot spacing [s] (default: 0.25)")
+    gen.add_argument("--human-joints", type=_positive_int, default=11, help="with --robot: human joints (default: 11)")
+    gen.add_argument("--solver", choices=("ipopt", "fatrop"), default="ipopt", help="NLP solver (default: ipopt)")
+    gen.add_argument("--flags", type=_flags, help='compiler flags, e.g. --flags="-O2" (default: -O1)')
+    gen.add_argument("--compiler", default="gcc", help="C compiler command (default: gcc)")
+    gen.add_argument("--force", action="store_true", help="rebuild even when the cache holds a valid artifact")
+    gen.add_argument("--data-dir", type=_existing_dir, help="the shared data folder (paper-N, uola-N, iiwa14)")
+    gen.set_defaults(func=_cmd_codegen)
     # [bench subcommand: bench.py]
     # [train-predictor subcommand and bench predict: prediction.py]
+    train = sub.add_parser("train-predictor", help="train a learned human predictor on uola/train (cached)")
+    train.add_argument("--data-dir", type=_existing_dir, required=True, help="the shared data folder")
+    train.add_argument("--kind", choices=("gmr", "cv", "zero"), default="gmr", help="predictor (default: gmr)")
+    train.add_argument("--seed", type=int, default=0, help="training seed (default: 0)")
+    train.set_defaults(func=_cmd_train_predictor)
+    bench = sub.add_parser("bench", help="benchmarks: solver latency (default) or human prediction (predict)")
+    bench.add_argument("what", nargs="?", choices=("solver", "predict"), default="solver", help="what to benchmark")
+    bench.add_argument("--data-dir", type=_existing_dir, help="the shared data folder (needed by predict)")
+    bench.add_argument("--seed", type=int, default=0, help="predict: training seed of the learned predictors")
+    bench.add_argument("--out", type=Path, help="predict: markdown output (default: results/prediction.md)")
+    bench.set_defaults(func=_cmd_bench)
+    # bench solver options (bench.py)
+    bench.add_argument("--out-dir", type=Path, default=Path("results"), help="solver: output folder (default: results)")
+    bench.add_argument("--repeats", type=_positive_int, default=3, help="solver: runs of each scenario (default: 3)")
+    bench.add_argument("--flags", type=_flags, help='solver: compiler flags, e.g. --flags="-O2" (default: -O1)')
+    bench.add_argument("--windows", type=_positive_int, help="solver: plan only this many windows per scenario")
     # [replay subcommand + run --viz: replay.py]
+    run.add_argument("--viz", action="store_true", help="show the plan live in Meshcat (127.0.0.1), then replay it")
+    run.set_defaults(func=_cmd_run_viz)
+    replay = sub.add_parser("replay", help="replay a result JSON in Meshcat (browser)")
+    replay.add_argument("result", type=Path, help="the result JSON (casadi-hri run --out)")
+    replay.add_argument("--html", type=Path, help="write one self-contained HTML file (opens offline)")
+    replay.add_argument("--serve", action="store_true", help="serve on 127.0.0.1 until Ctrl-C (default without --html)")
+    replay.add_argument("--speed", type=_positive_float, default=1.0, help="playback speed (default: 1, real time)")
+    replay.add_argument("--data-dir", type=_existing_dir, help="the shared data folder (for the iiwa14)")
+    replay.set_defaults(func=_cmd_replay)
     # [eval subcommand: evaluation.py]
+    evaluate = sub.add_parser("eval", help="NMPC vs full-horizon vs nominal: the paper table or the UOLA dev scenes")
+    which = evaluate.add_mutually_exclusive_group(required=True)
+    which.add_argument("--paper", action="store_true", help="the 4 paper scenarios -> results/paper_table.md")
+    which.add_argument("--scenes", choices=("uola-dev",), help="a scene set run online -> results/uola_dev.md")
+    evaluate.add_argument("--data-dir", type=_existing_dir, required=True, help="the shared data folder")
+    evaluate.add_argument("--predictor", choices=("gmr", "cv", "recorded"), default="gmr", help="for --scenes")
+    evaluate.add_argument("--jobs", type=_positive_int, default=1, help="scenes in parallel processes (--scenes)")
+    evaluate.add_argument("--out-dir", type=Path, default=Path("results"), help="output folder (default: results)")
+    evaluate.add_argument("--interpreted", action="store_true", help="do not use the compiled solver")
+    evaluate.set_defaults(func=_cmd_eval)
     return parser
 
 

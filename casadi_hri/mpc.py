@@ -3,8 +3,9 @@
 Degraded-mode policy (the safety invariant of DESIGN.md):
 
 1. A window whose prediction fails (the predictor raises, or returns NaN or a covariance that is not positive
-   definite) or whose solve fails (any status other than converged) is not planned from scratch: the loop reuses the
-   previous plan, shifted by the knots already executed (fallback ``shifted_plan``).
+   definite) or whose solve fails (any status other than converged, or packing the parameters or the solver call
+   raises: status ``solve_failed: ...``) is not planned from scratch: the loop reuses the previous plan, shifted by
+   the knots already executed (fallback ``shifted_plan``).
 2. When that plan runs out, the arm decelerates to rest, its velocity falling linearly to zero over
    ``stop_knots`` knots (fallback ``decelerate``).
 3. Every emitted plan goes through :func:`enforce_limits`, which clips each velocity to the velocity limits and to
@@ -73,6 +74,9 @@ class HumanSource:
         return self.truth.times[: max(n, 1)], self.truth.joints[: max(n, 1)]
 
 
+NOMINAL_MODES = ("task", "window")
+
+
 @dataclass(frozen=True)
 class LoopSettings:
     """Settings of the receding-horizon loop.
@@ -87,6 +91,7 @@ class LoopSettings:
         stop_knots: knots over which the decelerate fallback brings the arm to rest.
         target_in_last_window: with ``windows``, the last window fixes its final knot to the joint target (the
             paper's code does this: its final window is a CoMOTO problem with a goal constraint).
+        nominal: "task" (track the task's joint line by absolute knot) or "window" (re-anchor it at each window).
     """
 
     replan_every: int = 2
@@ -97,6 +102,7 @@ class LoopSettings:
     rest_tolerance: float = 1e-3
     stop_knots: int = 2
     target_in_last_window: bool = False
+    nominal: str = "task"
 
     def __post_init__(self) -> None:
         if not isinstance(self.replan_every, int) or self.replan_every < 1:
@@ -105,6 +111,8 @@ class LoopSettings:
             raise ConfigError(f"windows must be an integer >= 1 or absent, got {self.windows!r}")
         if not self.time_limit > 0:
             raise ConfigError(f"time_limit must be > 0 s, got {self.time_limit!r}")
+        if self.nominal not in NOMINAL_MODES:
+            raise ConfigError(f"nominal must be one of {list(NOMINAL_MODES)}, got {self.nominal!r}")
         if not isinstance(self.stop_knots, int) or self.stop_knots < 1:
             raise ConfigError(f"stop_knots must be an integer >= 1, got {self.stop_knots!r}")
 
@@ -134,6 +142,31 @@ def enforce_limits(
         out[k] = np.clip(u, np.minimum(lo, 0.0), np.maximum(hi, 0.0))
         X[k + 1] = np.clip(X[k] + dt * out[k], lower, upper)
     return X, out
+
+
+def invariant_violations(
+    q: np.ndarray,
+    u: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    vmax: np.ndarray,
+    dt: float,
+    tol: float = 1e-9,
+) -> list[str]:
+    """How knots q (K, nq) [rad] and controls u (K-1, nq) [rad/s] break the safety invariant; empty when they don't.
+
+    The invariant: all numbers finite, lower <= q <= upper, |u| <= vmax and q[k+1] = q[k] + dt u[k], each to ``tol``.
+    """
+    q, u = np.asarray(q, dtype=float), np.asarray(u, dtype=float)
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(u))):
+        return ["non-finite knot or control"]
+    checks = {
+        "position below the lower limit": np.max(lower - q, initial=-np.inf),
+        "position above the upper limit": np.max(q - upper, initial=-np.inf),
+        "velocity above its limit": np.max(np.abs(u) - vmax, initial=-np.inf),
+        "knots not integrated from the controls": np.max(np.abs(np.diff(q, axis=0) - dt * u), initial=-np.inf),
+    }
+    return [f"{what} by {excess:.3g}" for what, excess in checks.items() if excess > tol]
 
 
 def decelerate(v: np.ndarray, n: int, stop_knots: int) -> np.ndarray:
@@ -186,12 +219,18 @@ class RecedingHorizon:
 
     # --- one window -------------------------------------------------------------------------------------------
     def nominal(self, q: np.ndarray, knot: int) -> np.ndarray:
-        """The nominal joint path of a window starting at ``knot`` from q: (N+1, nq) [rad].
+        """The nominal joint path of a window starting at ``knot`` from q: (N+1, nq) [rad], held at the target.
 
-        It is the joint-space line from q toward the target over the task's remaining knots, held at the target.
+        ``nominal = "task"``: the task's straight joint line from the start to the target over ``task_knots``, at
+        the window's absolute knots (the paper's code slices its nominal trajectory this way). ``"window"``: the line
+        from q toward the target over the task's remaining knots (re-anchored at every window).
         """
+        steps = np.arange(self.problem.spec.knots)
+        if self.settings.nominal == "task":
+            frac = np.minimum((knot + steps) / max(self.task.task_knots - 1, 1), 1.0)
+            return self.task.start[None, :] + frac[:, None] * (self.task.target - self.task.start)[None, :]
         remaining = max(self.task.task_knots - 1 - knot, 1)
-        frac = np.minimum(np.arange(self.problem.spec.knots) / remaining, 1.0)
+        frac = np.minimum(steps / remaining, 1.0)
         return q[None, :] + frac[:, None] * (self.task.target - q)[None, :]
 
     def ee_positions(self, Q: np.ndarray) -> np.ndarray:
@@ -246,6 +285,7 @@ class RecedingHorizon:
         t = self.human.start_time
         Q, Uexec, records = [q.copy()], [], []
         pending = np.zeros((0, robot.nq))  # the previous plan's controls not yet executed
+        planned = 0  # how many of them come from a solved plan (the rest is a deceleration ramp)
         guess: tuple[np.ndarray, np.ndarray] | None = None
         duals: tuple[np.ndarray, np.ndarray] | None = None
         window = 0
@@ -267,13 +307,15 @@ class RecedingHorizon:
             last = s.windows is not None and window == s.windows - 1
             t0 = time.perf_counter()
             if means is not None:
-                p = self.pack(q, knot, means, covs)
                 terminal = self.task.target if last and s.target_in_last_window else None
-                plan = self.solver.solve(q, p, guess, duals, terminal)
-                status = plan.status
+                try:
+                    plan = self.solver.solve(q, self.pack(q, knot, means, covs), guess, duals, terminal)
+                    status = plan.status
+                except Exception as e:  # packing or the solver call failed (e.g. a compiled library gone)
+                    plan, status = None, f"solve_failed: {type(e).__name__}: {e}"
             if plan is not None and plan.success:
                 X, U = enforce_limits(q, plan.U, robot.lower, robot.upper, robot.velocity_limit, dt)
-                fallback = "none"
+                fallback, planned = "none", N
                 guess = (
                     np.vstack([X[R:], np.repeat(X[-1:], R, 0)]),
                     np.vstack([U[R:], np.zeros((R, robot.nq))]),
@@ -283,14 +325,14 @@ class RecedingHorizon:
                 last_v = Uexec[-1] if Uexec else np.zeros(robot.nq)
                 stop = decelerate(pending[-1] if len(pending) else last_v, N, s.stop_knots)
                 U = np.vstack([pending, stop])[:N]
-                fallback = "shifted_plan" if len(pending) >= R else "decelerate"
+                fallback = "shifted_plan" if planned >= R else "decelerate"
                 X, U = enforce_limits(q, U, robot.lower, robot.upper, robot.velocity_limit, dt)
                 guess, duals = (X, U), None
             latency = time.perf_counter() - t0
             execute = N if last else R
             Q.extend(X[1 : execute + 1])
             Uexec.extend(U[:execute])
-            pending = U[execute:]
+            pending, planned = U[execute:], max(planned - execute, 0)
             q = X[execute].copy()
             record = ReplanRecord(
                 time=float(t),
@@ -304,6 +346,7 @@ class RecedingHorizon:
                 predictor=getattr(self.human.predictor, "name", type(self.human.predictor).__name__),
                 cost=plan.breakdown if plan is not None else {},
                 human_means=(means[:, self._joint_rows] if means is not None else np.zeros((0,))).tolist(),
+                human_covs=(covs[:, self._joint_rows] if covs is not None else np.zeros((0,))).tolist(),
                 plan_q=X.tolist(),
             )
             records.append(record)

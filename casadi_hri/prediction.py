@@ -17,7 +17,7 @@ import json
 import os
 import tempfile
 import zipfile
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Protocol
 
@@ -41,7 +41,7 @@ from casadi_hri.human import (
 PREDICTOR_KINDS: tuple[str, ...] = ("recorded", "cv", "zero", "gmr")
 LEARNED_KINDS: tuple[str, ...] = ("cv", "zero", "gmr")
 COVARIANCE_FLOOR = 1e-6  # [m^2] added to every predicted covariance (1 mm standard deviation)
-MODEL_FORMAT_VERSION = 1
+MODEL_FORMAT_VERSION = 2
 CHI2_3DOF_95 = 7.815  # 95% quantile of chi-square with 3 degrees of freedom
 CALIBRATION_EVERY = 5  # GMR: every 5th training recording calibrates the covariance
 _DIMENSIONS = 3
@@ -83,21 +83,24 @@ class TrainingSettings:
         n_components: Components of the Gaussian mixture.
         cv_history: Observed rows the constant-velocity Kalman filter uses (the last ones).
         max_files: Use only this many training recordings (evenly spaced), or all when None.
+        medoid_rows: GMR: "now" and "one lag ago" are medoids of this many rows (robust to the one-row mocap
+            spikes of uola/dev).
     """
 
     horizon_grid: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
     velocity_lag: float = 0.1
     sample_stride: int = 5
-    max_samples: int = 8000
-    n_components: int = 8
+    max_samples: int = 15000
+    n_components: int = 16
     cv_history: int = 50
     max_files: int | None = None
+    medoid_rows: int = 3
 
     def __post_init__(self) -> None:
         grid = np.asarray(self.horizon_grid)
         if grid.size == 0 or np.any(grid <= 0) or np.any(np.diff(grid) <= 0):
             raise ConfigError(f"horizon_grid {self.horizon_grid}; expected positive increasing offsets [s]")
-        for name in ("sample_stride", "max_samples", "n_components", "cv_history"):
+        for name in ("sample_stride", "max_samples", "n_components", "cv_history", "medoid_rows"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} {getattr(self, name)}; expected >= 1")
         if self.max_files is not None and self.max_files < 1:
@@ -166,38 +169,90 @@ def training_files(data_dir: Path, max_files: int | None = None) -> tuple[Path, 
 
 
 def load_training_recordings(data_dir: Path, max_files: int | None = None) -> tuple[tuple[Path, ...], list]:
-    """Read the ``uola/train`` recordings, trailing padding removed.
+    """Read the ``uola/train`` recordings, trailing padding removed, frozen recordings dropped.
+
+    A frozen recording repeats one row exactly from start to end (190 of the 380 files): no sensor does that,
+    so it is a data error and holds no motion to learn from.
 
     Args:
         data_dir: The shared data folder.
-        max_files: Keep only this many recordings, evenly spaced in the sorted list, or all when None.
+        max_files: Keep only this many files, evenly spaced in the sorted list, or all when None.
 
     Returns:
-        The files used and their arm joints [m], each of shape (T_i, 4, 3).
+        The files read and the arm joints [m] of the non-frozen ones, each of shape (T_i, 4, 3).
     """
     files = training_files(data_dir, max_files)
-    return files, [_trim_padding(read_uola_recording(path)) for path in files]
+    trimmed = [_trim_padding(read_uola_recording(path)) for path in files]
+    return files, [arm for arm in trimmed if len(arm) > 1]
+
+
+def _running_medoid(arm: np.ndarray, rows: np.ndarray, width: int) -> np.ndarray:
+    """Medoid arm pose (N, 4, 3) of the ``width`` rows of ``arm`` (T, 4, 3) ending at each of ``rows`` (N,).
+
+    The medoid is the window row with the least summed distance to the others: robust to a one-row spike
+    (for width 3) and, unlike a per-coordinate median, unchanged by rotating the motion-capture frame.
+    """
+    window = arm[np.maximum(rows[:, None] - np.arange(width)[None, :], 0)]
+    flat = window.reshape(len(rows), width, -1)
+    distances = np.linalg.norm(flat[:, :, None] - flat[:, None, :], axis=-1).sum(axis=2)
+    return window[np.arange(len(rows)), np.argmin(distances, axis=1)]
+
+
+def arm_frame(arm: np.ndarray) -> np.ndarray:
+    """Rotations (N, 3, 3) whose rows are an orthonormal frame attached to each arm pose (N, 4, 3) [m].
+
+    Axis 1 points from the shoulder to the palm, axis 2 towards the elbow (orthogonal to axis 1), axis 3
+    completes a right-handed frame. Expressing motion in it makes the GMR features independent of the
+    motion-capture frame (uola/dev holds recordings in several frames). A straight arm (elbow on the
+    shoulder-palm line within 1 mm) uses the first world axis not parallel to axis 1 instead of the elbow.
+    """
+    shoulder = arm[:, _SHOULDER]
+    first = arm[:, joint_index("right_palm")] - shoulder
+    first = first / np.maximum(np.linalg.norm(first, axis=1, keepdims=True), 1e-9)
+    toward = arm[:, joint_index("right_elbow")] - shoulder
+    second = toward - np.sum(toward * first, axis=1, keepdims=True) * first
+    straight = np.linalg.norm(second, axis=1) < 1e-3
+    if np.any(straight):
+        fallback = np.where(np.abs(first[straight, :1]) < 0.9, np.eye(3)[0], np.eye(3)[1])
+        second[straight] = fallback - np.sum(fallback * first[straight], axis=1, keepdims=True) * first[straight]
+    second = second / np.linalg.norm(second, axis=1, keepdims=True)
+    return np.stack([first, second, np.cross(first, second)], axis=1)
+
+
+def _robust_state(
+    arm: np.ndarray, rows: np.ndarray, lag_rows: int, medoid_width: int, row_period: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Robust arm pose (N, 4, 3) [m] and velocity (N, 4, 3) [m/s] at ``rows`` of ``arm`` (T, 4, 3).
+
+    The pose is the running medoid over ``medoid_width`` rows; the velocity is its difference over
+    ``lag_rows`` rows divided by the lag.
+    """
+    now = _running_medoid(arm, rows, medoid_width)
+    before = _running_medoid(arm, np.maximum(rows - lag_rows, 0), medoid_width)
+    return now, (now - before) / (lag_rows * row_period)
 
 
 def _origin_samples(recordings: list, settings: TrainingSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Training origins: arm now (N, 4, 3), arm one velocity lag ago (N, 4, 3), displacements (N, G, 4, 3).
+    """Training origins: robust arm pose (N, 4, 3), velocity (N, 4, 3), future rows minus the pose (N, G, 4, 3).
 
-    Origins are every ``sample_stride`` rows; future rows past the end of a recording hold its last row.
+    Origins are every ``sample_stride`` rows from one velocity lag plus the medoid window on; future rows past
+    the end of a recording hold its last row (the person has stopped).
     """
     lag = round(settings.velocity_lag / UOLA_ROW_PERIOD)
     steps = np.round(np.asarray(settings.horizon_grid) / UOLA_ROW_PERIOD).astype(int)
-    now, before, future = [], [], []
+    poses, velocities, future = [], [], []
     for arm in recordings:
-        origins = np.arange(lag, len(arm), settings.sample_stride)
+        origins = np.arange(lag + settings.medoid_rows - 1, len(arm), settings.sample_stride)
         if origins.size == 0:
             continue
+        now, velocity = _robust_state(arm, origins, lag, settings.medoid_rows, UOLA_ROW_PERIOD)
         ahead = np.minimum(origins[:, None] + steps[None, :], len(arm) - 1)
-        now.append(arm[origins])
-        before.append(arm[origins - lag])
-        future.append(arm[ahead] - arm[origins][:, None])
-    if not now:
+        poses.append(now)
+        velocities.append(velocity)
+        future.append(arm[ahead] - now[:, None])
+    if not poses:
         raise PredictorError("no training origins: every training recording is shorter than the velocity lag")
-    return np.concatenate(now), np.concatenate(before), np.concatenate(future)
+    return np.concatenate(poses), np.concatenate(velocities), np.concatenate(future)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -254,7 +309,7 @@ class ZeroVelocityPredictor:
     @classmethod
     def fit(cls, recordings: list, settings: TrainingSettings) -> ZeroVelocityPredictor:
         """Fit the displacement covariances on training recordings (arm joints, (T_i, 4, 3) each)."""
-        _, _, future = _origin_samples(recordings, settings)
+        _, _, future = _origin_samples(recordings, replace(settings, medoid_rows=1))
         covs = np.einsum("ngjx,ngjy->gjxy", future, future) / len(future)
         return cls(np.asarray(settings.horizon_grid), covs)
 
@@ -407,26 +462,38 @@ class ConstantVelocityPredictor:
 # ----------------------------------------------------------------------------------------------------------
 
 
-def gmr_features(now: np.ndarray, before: np.ndarray, velocity_lag: float) -> np.ndarray:
-    """GMR inputs from the arm now and one velocity lag ago (each (N, 4, 3)) [m].
+def gmr_features(pose: np.ndarray, velocity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """GMR inputs from robust arm poses [m] and velocities [m/s] (each (N, 4, 3)), in the arm frame.
 
     Returns:
-        (N, 21): elbow, wrist and palm relative to the current shoulder [m], then the finite-difference
-        velocity of the four arm joints over the lag [m/s].
+        The inputs (N, 18) and the frames (N, 3, 3) of :func:`arm_frame`. Inputs: the elbow (axes 1, 2), wrist
+        (axes 1-3) and palm (axis 1) relative to the shoulder [m] (the other arm-frame coordinates are zero by
+        construction), then the velocity of the four arm joints [m/s].
     """
-    relative = now[:, 1:] - now[:, :1]
-    velocity = (now - before) / velocity_lag
-    return np.concatenate([relative.reshape(len(now), -1), velocity.reshape(len(now), -1)], axis=1)
+    frames = arm_frame(pose)
+    local = np.einsum("nab,njb->nja", frames, pose - pose[:, _SHOULDER : _SHOULDER + 1])
+    shape = [
+        local[:, joint_index("right_elbow"), :2],
+        local[:, joint_index("right_wrist"), :],
+        local[:, joint_index("right_palm"), :1],
+    ]
+    local_velocity = np.einsum("nab,njb->nja", frames, velocity).reshape(len(pose), -1)
+    return np.concatenate([*shape, local_velocity], axis=1), frames
 
 
 class GMRPredictor:
-    """Gaussian mixture regression of future arm displacements on the current arm pose and velocity.
+    """Gaussian mixture regression of future arm displacements on the current arm shape and velocity.
 
-    A full-covariance Gaussian mixture (scikit-learn, seeded) is fitted on the joint vector (inputs, outputs):
-    inputs are :func:`gmr_features`, outputs the displacement of each arm joint from its current position at
-    each offset of the horizon grid. Prediction conditions every component on the inputs (the regression
-    matrices are precomputed) and moment-matches the conditional mixture; the per-joint 3x3 blocks of the full
-    conditional covariance are returned, interpolated linearly between grid offsets.
+    Everything is expressed in the arm frame (:func:`arm_frame`) at "now", so the model is invariant to
+    translations and rotations of the motion-capture frame. A full-covariance Gaussian mixture (scikit-learn,
+    seeded) is fitted on the joint vector (inputs, outputs): inputs are :func:`gmr_features`, outputs the
+    displacement of each arm joint from its robust current position at each offset of the horizon grid.
+    Prediction conditions every component on the inputs (the regression matrices are precomputed) and
+    moment-matches the conditional mixture; the per-joint 3x3 blocks of the full conditional covariance are
+    rotated back to the world frame and interpolated linearly between grid offsets.
+
+    Chosen by measurement over the ``gmr`` package (``GMM.from_samples`` + ``condition().to_mvn()``): see
+    ``results/prediction.md``.
     """
 
     name = "gmr"
@@ -435,16 +502,18 @@ class GMRPredictor:
         self,
         horizon_grid: np.ndarray,
         velocity_lag: float,
+        medoid_rows: int,
         weights: np.ndarray,
         means: np.ndarray,
         covariances: np.ndarray,
         covariance_scale: np.ndarray | None = None,
     ) -> None:
-        """Args: the grid [s] (G,), the velocity lag [s], the mixture's weights (M,), means (M, D), full
-        covariances (M, D, D) over (inputs, outputs), and the calibration scale of the predicted covariance
-        per grid offset (G,), ones when None."""
+        """Args: the grid [s] (G,), the velocity lag [s], the medoid window [rows], the mixture's weights (M,),
+        means (M, D), full covariances (M, D, D) over (inputs, outputs), and the calibration scale of the
+        predicted covariance per grid offset (G,), ones when None."""
         self.horizon_grid = np.asarray(horizon_grid, dtype=float)
         self.velocity_lag = float(velocity_lag)
+        self.medoid_rows = int(medoid_rows)
         self.weights = np.asarray(weights, dtype=float)
         self.means = np.asarray(means, dtype=float)
         self.covariances = np.asarray(covariances, dtype=float)
@@ -476,34 +545,40 @@ class GMRPredictor:
 
         Every :data:`CALIBRATION_EVERY`-th recording is held out to calibrate the covariance: at each grid
         offset it is scaled so that 95% of the held-out (origin, joint) errors fall in the 95% chi-square
-        ellipsoid.
-        The mixture is fitted on the other recordings.
+        ellipsoid. The mixture is fitted on the other recordings.
         """
         held_out = recordings[::CALIBRATION_EVERY] if len(recordings) >= CALIBRATION_EVERY else []
         fitting = [arm for index, arm in enumerate(recordings) if not (held_out and index % CALIBRATION_EVERY == 0)]
         model = cls._fit_mixture(fitting, settings, seed)
         if not held_out:
             return model
-        now, before, future = _origin_samples(held_out, settings)
-        features = gmr_features(now, before, settings.velocity_lag)
+        pose, velocity, future = _origin_samples(held_out, settings)
+        features, frames = gmr_features(pose, velocity)
+        local_future = np.einsum("nab,ngjb->ngja", frames, future)
         squared = np.empty(future.shape[:3])
         for index, feature in enumerate(features):
             mean, covs = model._conditional(feature)
-            error = future[index] - mean
+            error = local_future[index] - mean
             squared[index] = np.sum(error * np.linalg.solve(covs, error[..., None])[..., 0], axis=-1)
         scale = np.quantile(squared.reshape(len(squared), len(settings.horizon_grid), -1), 0.95, axis=(0, 2))
         model.covariance_scale = scale / CHI2_3DOF_95
         return model
 
-    @classmethod
-    def _fit_mixture(cls, recordings: list, settings: TrainingSettings, seed: int) -> GMRPredictor:
-        now, before, future = _origin_samples(recordings, settings)
-        samples = np.concatenate(
-            [gmr_features(now, before, settings.velocity_lag), future.reshape(len(future), -1)], axis=1
-        )
+    @staticmethod
+    def training_samples(recordings: list, settings: TrainingSettings, seed: int) -> np.ndarray:
+        """The (inputs, outputs) rows (N, D) the mixture is fitted on: a seeded subset of the training origins."""
+        pose, velocity, future = _origin_samples(recordings, settings)
+        features, frames = gmr_features(pose, velocity)
+        local_future = np.einsum("nab,ngjb->ngja", frames, future)
+        samples = np.concatenate([features, local_future.reshape(len(future), -1)], axis=1)
         rng = np.random.default_rng(seed)
         if len(samples) > settings.max_samples:
             samples = samples[np.sort(rng.choice(len(samples), settings.max_samples, replace=False))]
+        return samples
+
+    @classmethod
+    def _fit_mixture(cls, recordings: list, settings: TrainingSettings, seed: int) -> GMRPredictor:
+        samples = cls.training_samples(recordings, settings, seed)
         if len(samples) < settings.n_components:
             raise PredictorError(
                 f"{len(samples)} training samples for {settings.n_components} mixture components; "
@@ -515,13 +590,15 @@ class GMRPredictor:
         return cls(
             np.asarray(settings.horizon_grid),
             settings.velocity_lag,
+            settings.medoid_rows,
             mixture.weights_,
             mixture.means_,
             mixture.covariances_,
         )
 
     def _conditional(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Moment-matched conditional displacements (G, 4, 3) [m] and covariances (G, 4, 3, 3), unscaled."""
+        """Moment-matched conditional displacements (G, 4, 3) [m] and covariances (G, 4, 3, 3), arm frame,
+        unscaled."""
         whitened = np.einsum("mij,mj->mi", self._whiten, features[None, :] - self._input_mean)
         log_resp = self._log_norm - 0.5 * np.sum(whitened**2, axis=1)
         resp = np.exp(log_resp - np.max(log_resp))
@@ -540,6 +617,7 @@ class GMRPredictor:
         return {
             "horizon_grid": self.horizon_grid,
             "velocity_lag": np.array(self.velocity_lag),
+            "medoid_rows": np.array(self.medoid_rows),
             "weights": self.weights,
             "means": self.means,
             "covariances": self.covariances,
@@ -549,20 +627,23 @@ class GMRPredictor:
     def predict(
         self, history_times: np.ndarray, history_joints: np.ndarray, query_times: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """See :class:`Predictor`. The velocity uses the observation closest to one lag before "now"."""
+        """See :class:`Predictor`. The history is taken as uniformly sampled at its median period; a history
+        shorter than the velocity lag gives velocity zero."""
         _check_history(history_times, history_joints, query_times)
-        now_time = history_times[-1]
-        lag_row = int(np.argmin(np.abs(history_times - (now_time - self.velocity_lag))))
-        lag = now_time - history_times[lag_row]
-        now = history_joints[-1:, _ARM]
-        before = history_joints[lag_row : lag_row + 1, _ARM] if lag > 0 else now
-        scale = self.velocity_lag / lag if lag > 0 else 0.0
-        features = gmr_features(now, now - scale * (now - before), self.velocity_lag)[0]
-        mean, covs = self._conditional(features)
-        covs = self.covariance_scale[:, None, None, None] * covs
-        offsets = np.asarray(query_times, dtype=float) - now_time
-        displacement, cov = _grid_interpolate(self.horizon_grid, mean, covs, offsets)
-        return _full_output(now + displacement, cov)
+        arm = history_joints[:, _ARM]
+        last = len(arm) - 1
+        period = float(np.median(np.diff(history_times[-self.medoid_rows - 1 :]))) if last else UOLA_ROW_PERIOD
+        lag_rows = int(round(self.velocity_lag / period))
+        pose, velocity = _robust_state(arm, np.array([last]), max(lag_rows, 1), self.medoid_rows, period)
+        if lag_rows > last:
+            velocity = np.zeros_like(velocity)
+        features, frames = gmr_features(pose, velocity)
+        mean, covs = self._conditional(features[0])
+        rotation = frames[0]
+        covs = self.covariance_scale[:, None, None, None] * (rotation.T @ covs @ rotation)
+        offsets = np.asarray(query_times, dtype=float) - history_times[-1]
+        displacement, cov = _grid_interpolate(self.horizon_grid, mean @ rotation, covs, offsets)
+        return _full_output(pose + displacement, cov)
 
 
 # ----------------------------------------------------------------------------------------------------------

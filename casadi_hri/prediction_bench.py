@@ -2,12 +2,22 @@
 
 Definitions (arm joints only: right shoulder, elbow, wrist, palm; the rest of the skeleton is rigid):
 
-- A prediction is made at an *origin* t0 from the ground truth observed up to and including t0.
+- A prediction is made at an *origin* t0 from the recording observed up to and including t0.
 - Two kinds of origins:
   - *observation end*: one per scene, t0 = ``UolaScene.observed_until`` (0.99 s, row 100 of the file). This is
     where planning starts and the only origin at which the stored UOLA prediction (``recorded``) exists.
-  - *sliding*: every ``sliding_stride`` seconds from ``sliding_stride`` on, in every scene (not ``recorded``).
-- An origin counts at horizon h only if the ground truth reaches t0 + h.
+  - *sliding*: every ``sliding_stride`` seconds from the observation end on, in every scene (not ``recorded``).
+  - *sliding, whole recording*: every ``sliding_stride`` seconds from :data:`JUMP_GUARD` on (the observed part
+    too), in every scene (not ``recorded``): more origins, since most dev scenes stop moving near 1 s.
+- Data errors in the ground truth (the same rules as for training, stated in ``prediction.py``):
+  - *padding*: trailing rows that repeat the previous row exactly are not measurements; the ground truth ends
+    at the last changing row. A frozen recording (one row repeated throughout: scenes 524, 565, 604, 621,
+    640, 669, 674) has no ground truth at all.
+  - *jumps*: a row where an arm joint moves more than :data:`JUMP_STEP` (0.5 m in 0.01 s) from the previous
+    row is a mocap error (a marker swap between frames). The ground truth of an origin ends before the first
+    jump after t0, and an origin with a jump in the :data:`JUMP_GUARD` before t0 (the history the predictors
+    use) is skipped.
+- An origin counts at horizon h only if its ground truth reaches t0 + h.
 - ADE(h) [m]: mean Euclidean error of the predicted means over the 100 Hz ground-truth rows in (t0, t0 + h]
   and over the arm joints, averaged over the origins.
 - FDE(h) [m]: the same error at t0 + h only.
@@ -38,8 +48,10 @@ from casadi_hri.prediction import (
 BENCH_COMMAND = "casadi-hri bench predict --data-dir ../shared/data"
 LATENCY_KNOTS = 6
 LATENCY_KNOT_PERIOD = 0.25  # [s]
+JUMP_STEP = 0.5  # [m] per row: larger steps are mocap errors
+JUMP_GUARD = 0.2  # [s] history before an origin that must be free of jumps
 BENCH_PREDICTORS: tuple[str, ...] = ("recorded", "zero", "cv", "gmr")
-ORIGIN_MODES: tuple[str, ...] = ("observation_end", "sliding")
+ORIGIN_MODES: tuple[str, ...] = ("observation_end", "sliding", "sliding_all")
 
 
 def _horizon_key(horizon: float) -> str:
@@ -69,9 +81,33 @@ def _errors_at_origin(
 
 
 def _origin_rows(scene: UolaScene, mode: str, stride_rows: int) -> list[int]:
+    """Origin rows of a scene for an origin mode (see the module docstring)."""
+    first = int(round(scene.observed_until / UOLA_ROW_PERIOD))
     if mode == "observation_end":
-        return [int(round(scene.observed_until / UOLA_ROW_PERIOD))]
-    return list(range(stride_rows, len(scene.motion.times) - 1, stride_rows))
+        return [first]
+    if mode == "sliding_all":
+        first = int(round(JUMP_GUARD / UOLA_ROW_PERIOD))
+    return list(range(first, len(scene.motion.times) - 1, stride_rows))
+
+
+def _ground_truth_rows(scene: UolaScene) -> tuple[int, np.ndarray]:
+    """Rows of real ground truth (padding removed) and the rows that end a jump (see the module docstring)."""
+    arm = scene.motion.joints[:, :N_ARM_JOINTS].reshape(len(scene.motion.times), -1)
+    steps = np.diff(arm, axis=0)
+    changing = np.flatnonzero(np.any(steps != 0, axis=1))
+    real_rows = changing[-1] + 2 if changing.size else 0
+    step_norms = np.linalg.norm(steps.reshape(len(steps), N_ARM_JOINTS, 3), axis=-1).max(axis=1)
+    return int(real_rows), np.flatnonzero(step_norms > JUMP_STEP) + 1
+
+
+def _usable_future_rows(row: int, real_rows: int, jumps: np.ndarray, horizon_rows: int) -> int:
+    """Future rows of ground truth of an origin (0 when the origin is skipped)."""
+    guard_rows = int(round(JUMP_GUARD / UOLA_ROW_PERIOD))
+    if np.any((jumps > row - guard_rows) & (jumps <= row)):
+        return 0
+    later = jumps[jumps > row]
+    end = min(real_rows, int(later[0]) if later.size else real_rows)
+    return max(0, min(horizon_rows, end - 1 - row))
 
 
 def _summarise(records: list, horizons: tuple[float, ...]) -> dict:
@@ -115,7 +151,7 @@ def run_prediction_bench(
 
     Returns:
         ``{"scenes": [...], "latency_ms": {predictor: {...}}, "observation_end": {predictor: summary},
-        "sliding": {predictor: summary}}`` where a summary maps each metric to ``{horizon: value}``.
+        "sliding": {...}, "sliding_all": {...}}`` where a summary maps each metric to ``{horizon: value}``.
     """
     scenes = [load_uola_scene(data_dir, scene) for scene in uola_dev_scenes(data_dir)]
     learned = {kind: cached_predictor(kind, data_dir, seed, settings, cache_dir) for kind in ("zero", "cv", "gmr")}
@@ -126,15 +162,16 @@ def run_prediction_bench(
     for mode in ORIGIN_MODES:
         result[mode] = {}
         for kind in BENCH_PREDICTORS:
-            if kind == "recorded" and mode == "sliding":
+            if kind == "recorded" and mode != "observation_end":
                 continue
             records = []
             for scene in scenes:
                 if kind == "recorded" and scene.prediction is None:
                     continue
                 predictor = RecordedPredictor(scene.prediction) if kind == "recorded" else learned[kind]
+                real_rows, jumps = _ground_truth_rows(scene)
                 for row in _origin_rows(scene, mode, stride_rows):
-                    available = min(horizon_rows, len(scene.motion.times) - 1 - row)
+                    available = _usable_future_rows(row, real_rows, jumps, horizon_rows)
                     if available < 1:
                         continue
                     *errors, latency = _errors_at_origin(predictor, scene, row, available)
@@ -160,12 +197,15 @@ def format_markdown(result: dict, horizons: tuple[float, ...]) -> str:
     lines = [
         f"Made by `{BENCH_COMMAND}` ({len(result['scenes'])} uola/dev scenes). Definitions: "
         "`casadi_hri/prediction_bench.py`. Errors over the 4 right-arm joints; coverage of the 95% ellipsoid "
-        f"(chi-square 3 dof, {CHI2_3DOF_95}); n = origins whose ground truth reaches the horizon.",
+        f"(chi-square 3 dof, {CHI2_3DOF_95}); n = origins whose ground truth reaches the horizon. Ground truth "
+        f"ends at trailing padding (frozen scenes have none) and before mocap jumps > {JUMP_STEP} m/row; origins "
+        f"with a jump in the {JUMP_GUARD} s before them are skipped. Models trained on uola/train only.",
         "",
     ]
     titles = {
         "observation_end": "Origin at the observation end (one per scene, t0 = 0.99 s)",
-        "sliding": "Sliding origins (every 0.1 s in every scene)",
+        "sliding": "Sliding origins (every 0.1 s from the observation end on, in every scene)",
+        "sliding_all": f"Sliding origins over the whole recording (every 0.1 s from {JUMP_GUARD} s on)",
     }
     for mode in ORIGIN_MODES:
         lines += [f"### {titles[mode]}", "", "| predictor | h [s] | n | ADE [m] | FDE [m] | coverage | NLL |"]

@@ -192,6 +192,8 @@ class Problem:
         nlp: dict with ``x``, ``p``, ``f``, ``g`` (MX) for ``casadi.nlpsol``.
         breakdown: Function ``(w, p) -> terms`` giving the weighted cost of each term in ``spec.terms`` [-].
         fk: the robot's symbolic forward kinematics.
+        stage: the per-knot SX Function ``(x, u, p_knot, p_global) -> (terms, path)`` mapped over the horizon.
+        n_path: number of path constraints per knot (the z of each distance point, or 0).
     """
 
     def __init__(self, robot: Robot, spec: ProblemSpec) -> None:
@@ -266,15 +268,17 @@ class Problem:
             ["terms", "path"],
         )
 
-    def _build(self) -> None:
+    def stage_inputs(self, w: ca.MX, p: ca.MX) -> tuple[ca.MX, ca.MX, ca.MX, ca.MX]:
+        """The arguments of ``stage.map(knots)`` for decision vector w and parameters p (symbolic).
+
+        Returns:
+            X (nq, N+1), U (nq, N+1) with a zero control at knot N, p_knot (., N+1), p_global (., N+1).
+        """
         s, nq, L = self.spec, self.robot.nq, self.layout
         J = len(s.human_joints)
-        w = ca.MX.sym("w", self.decision.size)
-        p = ca.MX.sym("p", L.size)
         stages = ca.reshape(w[: 2 * s.horizon * nq], 2 * nq, s.horizon)
         X = ca.horzcat(stages[:nq, :], w[2 * s.horizon * nq :])
         U = stages[nq:, :]
-
         goal_rot = L.symbolic(p, "goal_rot", 3).T  # C order -> row-major 3x3
         p_global = ca.vertcat(
             L.symbolic(p, "weights", len(s.terms)),
@@ -291,11 +295,17 @@ class Problem:
             L.symbolic(p, "human_precisions", 9 * J),
             L.symbolic(p, "head_sigma", 1),
         )
-        stage = self._stage_function()
         # Knot N has no control: its smoothness term sees u = 0.
-        terms, path = stage.map(s.knots, "serial")(
-            X, ca.horzcat(U, ca.MX.zeros(nq, 1)), p_knots, ca.repmat(p_global, 1, s.knots)
-        )
+        return X, ca.horzcat(U, ca.MX.zeros(nq, 1)), p_knots, ca.repmat(p_global, 1, s.knots)
+
+    def _build(self) -> None:
+        s, nq = self.spec, self.robot.nq
+        w = ca.MX.sym("w", self.decision.size)
+        p = ca.MX.sym("p", self.layout.size)
+        X, U_ext, p_knots, p_global = self.stage_inputs(w, p)
+        U = U_ext[:, : s.horizon]
+        self.stage = self._stage_function()
+        terms, path = self.stage.map(s.knots, "serial")(X, U_ext, p_knots, p_global)
         term_totals = ca.sum2(terms)
         dynamics = X[:, 1:] - X[:, :-1] - s.dt * U
         # Constraints in stage order: for k = 0..N-1 the dynamics gap of stage k, then the path bounds of knot k+1.
@@ -305,6 +315,28 @@ class Problem:
         self.breakdown = ca.Function("breakdown", [w, p], [term_totals], ["w", "p"], ["terms"])
         self.lbg = np.tile(np.concatenate([np.zeros(nq), np.full(self.n_path, s.z_floor or 0.0)]), s.horizon)
         self.ubg = np.tile(np.concatenate([np.zeros(nq), np.full(self.n_path, np.inf)]), s.horizon)
+
+    def constraint_order(self, backend: str) -> np.ndarray:
+        """Indices of ``nlp["g"]`` in the order a backend needs (``g_backend = g[order]``).
+
+        Ipopt takes the problem's order. fatrop needs ``[gap0, con0, gap1, con1, ...]`` where con_k only involves
+        stage k: the gap of stage k, then the path bounds of knot k (knot 0 has none), and knot N's last.
+        """
+        nq, N = self.robot.nq, self.spec.horizon
+        rows = np.arange(N * (nq + self.n_path)).reshape(N, nq + self.n_path)  # row k: gap k, path of knot k+1
+        if backend == "ipopt":
+            return rows.ravel()
+        if backend != "fatrop":
+            raise ConfigError(f"unknown solver {backend!r}; allowed: ['ipopt', 'fatrop']")
+        order = [rows[0, :nq]]
+        for k in range(1, N):
+            order += [rows[k, :nq], rows[k - 1, nq:]]
+        order.append(rows[N - 1, nq:])
+        return np.concatenate(order)
+
+    def solver_nlp(self, backend: str) -> dict:
+        """The NLP dict with the constraints in the backend's order (see :meth:`constraint_order`)."""
+        return {**self.nlp, "g": self.nlp["g"][self.constraint_order(backend).tolist()]}
 
     def bounds(self, x0: np.ndarray, x_terminal: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Decision bounds: x0 fixed, position limits on x1..xN (xN fixed to ``x_terminal`` if given), velocity limits

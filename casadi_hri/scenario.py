@@ -84,6 +84,7 @@ _SCHEMA: dict[str, dict[str, str]] = {
         "z_floor": "number",
         "goal_tolerance": "number",
         "target_in_last_window": "bool",
+        "nominal": "string",
     },
     "weights": dict.fromkeys(TERM_NAMES, "number"),
 }
@@ -321,6 +322,7 @@ def load_scenario(
         time_limit=float(planner.get("time_limit", 15.0)),
         goal_tolerance=float(planner.get("goal_tolerance", 0.01)),
         target_in_last_window=planner.get("target_in_last_window", False),
+        nominal=planner.get("nominal", "task"),
     )
     w = {**data.get("weights", {}), **(weights or {})}
     unknown = [k for k in w if k not in TERM_NAMES]

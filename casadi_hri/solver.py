@@ -58,6 +58,15 @@ class SolverOptions:
         return opts
 
 
+def problem_nlpsol_options(problem: Problem, options: SolverOptions, expand: bool) -> dict:
+    """``options.nlpsol_options`` plus what depends on the problem (fatrop's ``equality`` flags, in its order)."""
+    opts = options.nlpsol_options(expand)
+    if options.backend == "fatrop":
+        order = problem.constraint_order("fatrop")
+        opts["equality"] = [bool(e) for e in (problem.lbg == problem.ubg)[order]]
+    return opts
+
+
 @dataclass(frozen=True, eq=False)
 class PlanResult:
     """The outcome of one window solve.
@@ -72,7 +81,7 @@ class PlanResult:
         iterations: solver iterations.
         wall_time: wall-clock time of the solver call [s].
         lam_x: bound multipliers (for warm starts).
-        lam_g: constraint multipliers (for warm starts).
+        lam_g: constraint multipliers in the problem's constraint order (for warm starts).
     """
 
     status: str
@@ -100,9 +109,13 @@ class WindowSolver:
     def __init__(self, problem: Problem, options: SolverOptions | None = None, nlpsol: ca.Function | None = None):
         self.problem = problem
         self.options = options or SolverOptions()
+        backend = self.options.backend
         if nlpsol is None:
-            nlpsol = ca.nlpsol("window", self.options.backend, problem.nlp, self.options.nlpsol_options(True))
+            nlpsol = ca.nlpsol(
+                "window", backend, problem.solver_nlp(backend), problem_nlpsol_options(problem, self.options, True)
+            )
         self.nlpsol = nlpsol
+        self._order = problem.constraint_order(backend)  # the solver sees g[order]
         self._breakdown = problem.breakdown.expand()
 
     def initial_guess(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -132,9 +145,10 @@ class WindowSolver:
         X0[0] = x0
         lbx, ubx = self.problem.bounds(x0, x_terminal)
         w0 = np.clip(self.problem.decision.join(X0, U0), lbx, ubx)
-        args = {"x0": w0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": self.problem.lbg, "ubg": self.problem.ubg}
+        lbg, ubg = self.problem.lbg[self._order], self.problem.ubg[self._order]
+        args = {"x0": w0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
         if duals is not None and self.options.warm_start_duals:
-            args["lam_x0"], args["lam_g0"] = duals
+            args["lam_x0"], args["lam_g0"] = duals[0], np.asarray(duals[1])[self._order]
         start = time.perf_counter()
         sol = self.nlpsol(**args)
         wall = time.perf_counter() - start
@@ -142,6 +156,8 @@ class WindowSolver:
         w = np.asarray(sol["x"]).ravel()
         X, U = self.problem.decision.split(w)
         terms = np.asarray(self._breakdown(w, p)).ravel()
+        lam_g = np.empty(len(self._order))
+        lam_g[self._order] = np.asarray(sol["lam_g"]).ravel()
         return PlanResult(
             status=str(stats.get("return_status", "unknown")),
             success=bool(stats.get("success", False)) and bool(np.all(np.isfinite(w))),
@@ -152,5 +168,5 @@ class WindowSolver:
             iterations=int(stats.get("iter_count", -1)),
             wall_time=wall,
             lam_x=np.asarray(sol["lam_x"]).ravel(),
-            lam_g=np.asarray(sol["lam_g"]).ravel(),
+            lam_g=lam_g,
         )

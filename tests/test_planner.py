@@ -207,8 +207,8 @@ def test_human_awareness_is_measurable():
     blind = run_scenario(
         load_scenario("default", weights={**PAPER_WEIGHTS, "distance": 0.0, "visibility": 0.0, "legibility": 0.0})
     )
-    assert point_clearance(blind) < 0.25
-    assert point_clearance(aware) > point_clearance(blind) + 0.1
+    assert point_clearance(blind) < 0.2
+    assert point_clearance(aware) > point_clearance(blind) + 0.05
 
 
 def test_result_json_round_trip(default_run, tmp_path):

@@ -15,14 +15,22 @@ from casadi_hri.prediction import (
     RecordedPredictor,
     TrainingSettings,
     ZeroVelocityPredictor,
+    arm_frame,
     cached_predictor,
     load_predictor,
+    load_training_recordings,
     make_predictor,
     predictor_cache_path,
     save_predictor,
     train_predictor,
+    training_files,
 )
-from casadi_hri.prediction_bench import BENCH_COMMAND, run_prediction_bench
+from casadi_hri.prediction_bench import (
+    BENCH_COMMAND,
+    _ground_truth_rows,
+    _usable_future_rows,
+    run_prediction_bench,
+)
 
 TINY = TrainingSettings(max_files=20, max_samples=800, n_components=3)
 KNOTS = 0.25 * np.arange(6)  # [s] the MPC window
@@ -83,6 +91,60 @@ def test_constant_velocity_extrapolates_a_straight_line(tiny_models):
     means, _ = tiny_models["cv"].predict(times, joints, queries)
     expected = complete_skeleton(arm[None] + queries[:, None, None] * velocity)
     np.testing.assert_allclose(means, expected, atol=2e-3)
+
+
+def _rotation(angle: float, axis: np.ndarray) -> np.ndarray:
+    axis = axis / np.linalg.norm(axis)
+    cross = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * cross + (1 - np.cos(angle)) * cross @ cross
+
+
+def test_arm_frame_is_orthonormal_and_handles_a_straight_arm(history):
+    _, joints, _ = history
+    straight = joints[:1, :4].copy()
+    straight[0, 1] = 0.5 * (straight[0, 0] + straight[0, 3])  # elbow on the shoulder-palm line
+    frames = arm_frame(np.concatenate([joints[:, :4], straight]))
+    np.testing.assert_allclose(frames @ np.swapaxes(frames, 1, 2), np.broadcast_to(np.eye(3), frames.shape), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(frames), 1.0)
+
+
+def test_gmr_is_invariant_to_the_mocap_frame(tiny_models, history):
+    """A rotated and translated history gives the rotated and translated prediction (uola/dev mixes frames)."""
+    times, joints, now = history
+    rotation = _rotation(2.0, np.array([0.3, -1.0, 0.5]))
+    shift = np.array([1.0, -2.0, 0.4])
+    arm = joints[:, :4] @ rotation.T + shift
+    means, covs = tiny_models["gmr"].predict(times, joints, now + KNOTS)
+    moved_means, moved_covs = tiny_models["gmr"].predict(times, complete_skeleton(arm), now + KNOTS)
+    np.testing.assert_allclose(moved_means[:, :4], means[:, :4] @ rotation.T + shift, atol=1e-9)
+    np.testing.assert_allclose(moved_covs[:, :4], rotation @ covs[:, :4] @ rotation.T, atol=1e-12)
+
+
+def test_gmr_ignores_a_one_row_mocap_spike(tiny_models, history):
+    times, joints, now = history
+    spiked = joints.copy()
+    spiked[-2] += 1.0  # [m] a marker swap for one row
+    means, _ = tiny_models["gmr"].predict(times, joints, now + KNOTS)
+    spiked_means, _ = tiny_models["gmr"].predict(times, spiked, now + KNOTS)
+    assert np.max(np.abs(spiked_means - means)) < 0.02  # the medoid picks a neighbouring row (a few mm away)
+
+
+def test_frozen_training_recordings_are_dropped(data_dir):
+    files, recordings = load_training_recordings(data_dir, max_files=40)
+    assert files == training_files(data_dir, 40)
+    assert 0 < len(recordings) < len(files)  # half of uola/train repeats one row throughout
+    assert all(np.any(np.diff(arm, axis=0) != 0) for arm in recordings)
+
+
+def test_bench_ground_truth_rules(data_dir):
+    assert _ground_truth_rows(load_uola_scene(data_dir, 524))[0] == 0  # frozen: no ground truth
+    real_rows, jumps = _ground_truth_rows(load_uola_scene(data_dir, 4000))
+    assert real_rows == 111 and jumps.tolist() == [6]
+    jumps = np.array([50])
+    assert _usable_future_rows(100, 150, jumps, 125) == 49  # truth ends at the padding
+    assert _usable_future_rows(10, 150, jumps, 125) == 39  # ... and before a jump
+    assert _usable_future_rows(60, 150, jumps, 20) == 0  # a jump in the history guard skips the origin
+    assert _usable_future_rows(80, 150, jumps, 20) == 20
 
 
 def test_recorded_predictor_interpolates_and_holds(data_dir):

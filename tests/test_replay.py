@@ -5,9 +5,8 @@ from __future__ import annotations
 import json
 import re
 import time
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pinocchio as pin
@@ -113,12 +112,13 @@ def test_default_replay_exports_fast_with_every_part(default_result: RunResult, 
         "task/object",
         "paths/ee_trail/",
         "paths/nominal",
+        "human/ellipsoids/",
     ):
         assert any(part in p for p in paths), part
     animation = scene.commands[-1]
     assert animation["type"] == "set_animation"
     assert {a["clip"]["fps"] for a in animation["animations"]} == {2.0 * replay.FRAME_RATE}
-    assert any("human_covs" in note for note in scene.notes)
+    assert not any("human_covs" in note for note in scene.notes)
     html = (tmp_path / "default.html").read_text()
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", html), "the page must not load remote assets"
 
@@ -126,7 +126,7 @@ def test_default_replay_exports_fast_with_every_part(default_result: RunResult, 
 def test_ellipsoids_are_drawn_from_stored_covariances(default_result: RunResult) -> None:
     cov = np.diag([0.01, 0.02, 0.03])
     records = [
-        SimpleNamespace(**asdict(r), human_covs=np.broadcast_to(cov, (*np.shape(r.human_means)[:2], 3, 3)).tolist())
+        replace(r, human_covs=np.broadcast_to(cov, (*np.shape(r.human_means)[:2], 3, 3)).tolist())
         for r in default_result.replans[:3]
     ]
     scene = replay.build_scene(replace(default_result, replans=records))

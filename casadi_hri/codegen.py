@@ -1,0 +1,415 @@
+"""Compiled window solvers: generate C for the NLP functions, compile them with a C compiler, cache and load them.
+
+The NLP functions given to the solver (objective, gradient, constraint Jacobian, exact Lagrangian Hessian) are
+built from per-knot SX derivatives of :attr:`Problem.stage`, mapped over the horizon. The generated C therefore
+holds one stage's derivatives, whatever N is, and the Hessian is as cheap as the expanded (SX) one.
+
+The cache (DESIGN.md):
+
+- key: SHA-256 of :meth:`Problem.structure_key` plus the backend, the compiler, its version and the flags;
+- location: ``$CASADI_HRI_CACHE``, else ``~/.cache/casadi_hri``; one ``<key>.so`` and ``<key>.json`` per key;
+- writes go to a temporary file that is then renamed; the metadata (written last) holds the SHA-256 of the ``.so``,
+  so a corrupt, truncated or foreign artifact, or one from another CasADi version, is rebuilt, never loaded;
+- a per-key ``fcntl`` lock serialises concurrent builds of the same key; the second builder loads the first's.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import casadi as ca
+
+from casadi_hri.exceptions import CodegenError, ConfigError
+from casadi_hri.human import JOINT_NAMES
+from casadi_hri.problem import HEAD_JOINT, Problem, ProblemSpec
+from casadi_hri.robot import load_robot
+from casadi_hri.solver import SolverOptions, WindowSolver, problem_nlpsol_options
+
+DEFAULT_FLAGS = ("-O1",)
+# Bump when the generated functions change in a way the structure key cannot see.
+CODEGEN_VERSION = 1
+PROGRESS_PERIOD = 5.0  # seconds between "still compiling" messages
+
+
+def _default_cache_dir() -> Path:
+    env = os.environ.get("CASADI_HRI_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "casadi_hri"
+
+
+def cache_dir() -> Path:
+    """The cache folder: ``$CASADI_HRI_CACHE``, else ``~/.cache/casadi_hri``."""
+    return _default_cache_dir()
+
+
+@dataclass(frozen=True)
+class Artifact:
+    """Metadata of a compiled solver in the cache.
+
+    Attributes:
+        key: the cache key (SHA-256 hex).
+        path: the shared object.
+        backend: "ipopt" or "fatrop".
+        compiler: compiler command.
+        compiler_version: first line of ``<compiler> --version``.
+        flags: compiler flags.
+        casadi_version: CasADi version the C was generated with.
+        sha256: SHA-256 of the shared object.
+        size: size of the shared object [bytes].
+        c_lines: lines of generated C.
+        generate_time: time to build the functions and write the C [s].
+        compile_time: compiler wall time [s].
+    """
+
+    key: str
+    path: str
+    backend: str
+    compiler: str
+    compiler_version: str
+    flags: tuple[str, ...]
+    casadi_version: str
+    sha256: str
+    size: int
+    c_lines: int
+    generate_time: float
+    compile_time: float
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _compiler_version(compiler: str) -> str:
+    if shutil.which(compiler) is None:
+        raise CodegenError(
+            f"C compiler {compiler!r} not found on PATH; install it (e.g. apt-get install gcc), choose another "
+            "with --compiler, or use the interpreted solver with --no-codegen"
+        )
+    out = subprocess.run([compiler, "--version"], capture_output=True, text=True, check=False)
+    return (out.stdout or out.stderr).splitlines()[0] if (out.stdout or out.stderr) else compiler
+
+
+def solver_functions(problem: Problem, backend: str) -> dict[str, ca.Function]:
+    """The functions a compiled solver of ``backend`` loads by name, built stage-wise.
+
+    ``nlp`` (the oracle), ``nlp_f``, ``nlp_g``, ``nlp_grad_f``, ``nlp_jac_g``, ``nlp_hess_l`` (and for fatrop
+    ``nlp_grad``), with the inputs
+    and outputs the backend's CasADi interface expects (Ipopt: the upper triangle of the Hessian, and the cost with
+    its gradient; fatrop: the full Hessian with the Lagrangian gradient). The Lagrangian Hessian is block diagonal
+    (the dynamics are linear): each block is the SX Hessian of one knot's ``lam_f * sum(terms) + lam_path' path``,
+    evaluated through ``map``, so the code does not grow with N.
+
+    Args:
+        problem: the symbolic problem.
+        backend: "ipopt" or "fatrop"; it also fixes the constraint order.
+    """
+    s, nq, n_path = problem.spec, problem.robot.nq, problem.n_path
+    N = s.horizon
+    x, u = ca.SX.sym("x", nq), ca.SX.sym("u", nq)
+    p_knot = ca.SX.sym("p_knot", problem.stage.size1_in("p_knot"))
+    p_global = ca.SX.sym("p_global", problem.stage.size1_in("p_global"))
+    lam_f, lam_path = ca.SX.sym("lam_f"), ca.SX.sym("lam_path", n_path)
+    terms, path = problem.stage(x, u, p_knot, p_global)
+    z, cost = ca.vertcat(x, u), ca.sum1(terms)
+    stage_args = [x, u, p_knot, p_global]
+    grad_stage = ca.Function("stage_grad", stage_args, [cost, ca.gradient(cost, z)])
+    path_stage = ca.Function("stage_path", [x], [path])
+    lagrangian = lam_f * cost + (ca.dot(lam_path, path) if n_path else 0)
+    hess_stage = ca.Function("stage_hess", [*stage_args, lam_f, lam_path], [ca.hessian(lagrangian, z)[0]])
+
+    nlp = problem.solver_nlp(backend)
+    w, p = nlp["x"], nlp["p"]
+    lam_f_mx, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", len(problem.lbg))
+    X, U, P_knot, P_global = problem.stage_inputs(w, p)
+    order = problem.constraint_order(backend).tolist()
+
+    costs, grads = grad_stage.map(s.knots, "serial")(X, U, P_knot, P_global)
+    f = ca.sum2(costs)
+    grad = ca.vertcat(ca.vec(grads[:, :N]), grads[:nq, N])  # stage order: (x_k, u_k) for k < N, then x_N
+
+    dynamics = X[:, 1:] - X[:, :-1] - s.dt * U[:, :N]
+    g = ca.vec(ca.vertcat(dynamics, path_stage.map(s.knots, "serial")(X)[:, 1:]))[order]
+    jac = ca.jacobian(g, w)
+
+    lam_problem = ca.MX.zeros(len(order))
+    lam_problem[order] = lam_g  # back to the problem's order: per stage k, gap k then path of knot k+1
+    lam_knots = ca.horzcat(ca.MX.zeros(n_path, 1), ca.reshape(lam_problem, nq + n_path, N)[nq:, :])
+    lam_args = ca.repmat(lam_f_mx, 1, s.knots), lam_knots
+    blocks = ca.horzsplit(hess_stage.map(s.knots, "serial")(X, U, P_knot, P_global, *lam_args), 2 * nq)
+    hess = ca.diagcat(*blocks[:N], blocks[N][:nq, :nq])
+
+    xp, hess_in = ["x", "p"], ["x", "p", "lam_f", "lam_g"]
+    functions = [
+        ca.Function("nlp", [w, p], [nlp["f"], nlp["g"]], xp, ["f", "g"]),
+        ca.Function("nlp_f", [w, p], [f], xp, ["f"]),
+        ca.Function("nlp_g", [w, p], [g], xp, ["g"]),
+        ca.Function("nlp_jac_g", [w, p], [g, jac], xp, ["g", "jac_g_x"]),
+    ]
+    if backend == "ipopt":
+        functions += [
+            ca.Function("nlp_grad_f", [w, p], [f, grad], xp, ["f", "grad_f_x"]),
+            ca.Function("nlp_hess_l", [w, p, lam_f_mx, lam_g], [ca.triu(hess)], hess_in, ["triu_hess_gamma_x_x"]),
+        ]
+    else:
+        grad_lagrangian = lam_f_mx * grad + ca.mtimes(jac.T, lam_g)
+        grad_p = ca.gradient(lam_f_mx * nlp["f"] + ca.dot(lam_g, nlp["g"]), p)
+        outputs = ["grad_gamma_x", "hess_gamma_x_x"]
+        functions += [
+            ca.Function("nlp_grad_f", [w, p], [grad], xp, ["grad_f_x"]),
+            ca.Function("nlp_hess_l", [w, p, lam_f_mx, lam_g], [grad_lagrangian, hess], hess_in, outputs),
+            # fatrop calls nlp_grad after the solve (for the multipliers).
+            ca.Function(
+                "nlp_grad",
+                [w, p, lam_f_mx, lam_g],
+                [f, g, grad_lagrangian, grad_p],
+                hess_in,
+                ["f", "g", "grad_gamma_x", "grad_gamma_p"],
+            ),
+        ]
+    return {function.name(): function for function in functions}
+
+
+def generate_c(problem: Problem, options: SolverOptions, folder: Path, name: str) -> Path:
+    """Write the C of :func:`solver_functions` to ``<folder>/<name>.c`` and return its path."""
+    generator = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+    for function in solver_functions(problem, options.backend).values():
+        generator.add(function)
+    return Path(generator.generate(f"{folder}{os.sep}"))
+
+
+def compiled_options(problem: Problem, options: SolverOptions) -> dict:
+    """The nlpsol options of a compiled solver (Ipopt's library holds no ``nlp_grad``, so no ``lam_p``)."""
+    opts = problem_nlpsol_options(problem, options, False)
+    if options.backend == "ipopt":
+        opts.update(no_nlp_grad=True, calc_lam_p=False)
+    return opts
+
+
+def cache_key(problem: Problem, backend: str, compiler: str, compiler_version: str, flags: Sequence[str]) -> str:
+    """SHA-256 of the problem's structure, the backend, the compiler and its flags."""
+    extra = json.dumps(
+        {
+            "codegen": CODEGEN_VERSION,
+            "backend": backend,
+            "compiler": compiler,
+            "compiler_version": compiler_version,
+            "flags": list(flags),
+        },
+        sort_keys=True,
+    )
+    return problem.structure_key(extra)
+
+
+@contextmanager
+def _locked(path: Path) -> Iterator[None]:
+    with open(path, "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def read_artifact(folder: Path, key: str) -> Artifact | None:
+    """The valid cached artifact of ``key``, or None when it is missing, corrupt, truncated or stale."""
+    meta, so = folder / f"{key}.json", folder / f"{key}.so"
+    try:
+        data = json.loads(meta.read_text())
+        artifact = Artifact(**{**data, "flags": tuple(data["flags"])})
+    except (OSError, ValueError, TypeError, KeyError):
+        return None
+    if artifact.key != key or artifact.casadi_version != ca.__version__ or not so.is_file():
+        return None
+    if so.stat().st_size != artifact.size or _sha256(so) != artifact.sha256:
+        return None
+    return artifact
+
+
+def _compile(
+    compiler: str, flags: Sequence[str], c_file: Path, so_file: Path, progress: Callable[[str], None] | None
+) -> float:
+    command = [compiler, "-shared", "-fPIC", *flags, str(c_file), "-o", str(so_file), "-lm"]
+    start = time.perf_counter()
+    with tempfile.TemporaryFile(mode="w+") as errors:
+        try:
+            proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=errors)
+        except OSError as e:
+            raise CodegenError(f"cannot run {compiler!r} ({e}); use --no-codegen for the interpreted solver") from None
+        while True:
+            try:
+                code = proc.wait(timeout=PROGRESS_PERIOD)
+                break
+            except subprocess.TimeoutExpired:
+                if progress is not None:
+                    progress(f"  still compiling ({time.perf_counter() - start:.0f} s)...")
+        if code != 0:
+            errors.seek(0)
+            tail = " | ".join(errors.read().strip().splitlines()[-3:])
+            raise CodegenError(f"{' '.join(command)} failed with status {code}: {tail}")
+    return time.perf_counter() - start
+
+
+def build_artifact(
+    problem: Problem,
+    options: SolverOptions,
+    *,
+    flags: Sequence[str] | None = None,
+    compiler: str = "gcc",
+    cache_dir: Path | None = None,
+    progress: Callable[[str], None] | None = None,
+    force: bool = False,
+) -> tuple[Artifact, bool]:
+    """Generate, compile and cache the solver of ``problem`` (or find it in the cache).
+
+    Args:
+        problem: the symbolic problem.
+        options: solver options (the backend is part of the key; numerical options are not).
+        flags: compiler flags (default ``DEFAULT_FLAGS``).
+        compiler: C compiler command.
+        cache_dir: cache folder (default :func:`cache_dir`).
+        progress: called with one-line progress messages.
+        force: rebuild even if a valid artifact exists.
+
+    Returns:
+        The artifact and whether it was built now (False: loaded from the cache).
+
+    Raises:
+        CodegenError: no compiler, or the compiler failed.
+    """
+    flags = tuple(DEFAULT_FLAGS if flags is None else flags)
+    folder = Path(cache_dir) if cache_dir is not None else _default_cache_dir()
+    version = _compiler_version(compiler)
+    key = cache_key(problem, options.backend, compiler, version, flags)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise CodegenError(f"cannot create the cache folder {folder} ({e}); set CASADI_HRI_CACHE") from None
+    if not force and (artifact := read_artifact(folder, key)) is not None:
+        return artifact, False
+    with _locked(folder / f"{key}.lock"):
+        if not force and (artifact := read_artifact(folder, key)) is not None:
+            return artifact, False  # built by another process while we waited
+        if progress is not None:
+            progress(f"building compiled solver ({options.backend}, {compiler} {' '.join(flags)}), key {key[:12]}...")
+        with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as tmp:
+            start = time.perf_counter()
+            name = f"hri_{key[:16]}"
+            c_file = generate_c(problem, options, Path(tmp), name)
+            generate_time = time.perf_counter() - start
+            with open(c_file) as f:
+                c_lines = sum(1 for _ in f)
+            if progress is not None:
+                progress(f"  generated {c_lines} lines of C in {generate_time:.1f} s; compiling...")
+            tmp_so = Path(tmp) / f"{name}.so"
+            compile_time = _compile(compiler, flags, c_file, tmp_so, progress)
+            so = folder / f"{key}.so"
+            os.replace(tmp_so, so)
+        artifact = Artifact(
+            key=key,
+            path=str(so),
+            backend=options.backend,
+            compiler=compiler,
+            compiler_version=version,
+            flags=flags,
+            casadi_version=ca.__version__,
+            sha256=_sha256(so),
+            size=so.stat().st_size,
+            c_lines=c_lines,
+            generate_time=generate_time,
+            compile_time=compile_time,
+        )
+        _write_atomic(folder / f"{key}.json", json.dumps(asdict(artifact), indent=1))
+        if progress is not None:
+            progress(f"  compiled in {compile_time:.1f} s: {so} ({artifact.size / 1e6:.2f} MB)")
+        return artifact, True
+
+
+def load_nlpsol(problem: Problem, options: SolverOptions, artifact: Artifact) -> ca.Function:
+    """The solver Function of a compiled artifact."""
+    try:
+        return ca.nlpsol("window", options.backend, artifact.path, compiled_options(problem, options))
+    except RuntimeError as e:
+        raise CodegenError(f"cannot load compiled solver {artifact.path}: {str(e).splitlines()[-1]}") from None
+
+
+def compiled_nlpsol(
+    problem: Problem,
+    options: SolverOptions,
+    *,
+    flags: Sequence[str] | None = None,
+    compiler: str = "gcc",
+    cache_dir: Path | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> ca.Function:
+    """A compiled solver for ``problem``: from the cache, or generated, compiled and cached on first use.
+
+    An artifact that fails to load is rebuilt once. See :func:`build_artifact` for the arguments.
+
+    Raises:
+        CodegenError: no compiler, the compiler failed, or the rebuilt artifact does not load.
+    """
+    kw = {"flags": flags, "compiler": compiler, "cache_dir": cache_dir, "progress": progress}
+    artifact, built = build_artifact(problem, options, **kw)
+    try:
+        return load_nlpsol(problem, options, artifact)
+    except CodegenError:
+        if built:
+            raise
+    artifact, _ = build_artifact(problem, options, **kw, force=True)
+    return load_nlpsol(problem, options, artifact)
+
+
+def human_joint_subset(count: int) -> tuple[str, ...]:
+    """``count`` human joints: the head (the visibility term needs it), then the others in the data order.
+
+    Raises:
+        ConfigError: ``count`` is not in 1..11.
+    """
+    if not 1 <= count <= len(JOINT_NAMES):
+        raise ConfigError(f"the number of human joints must be in 1..{len(JOINT_NAMES)}, got {count}")
+    others = [name for name in JOINT_NAMES if name != HEAD_JOINT]
+    chosen = {HEAD_JOINT, *others[: count - 1]}
+    return tuple(name for name in JOINT_NAMES if name in chosen)
+
+
+def synthetic_problem(robot: str, horizon: int, dt: float, human_joints: int, data_dir: Path | None = None) -> Problem:
+    """The problem of a robot with a chosen structure (no task needed): what ``codegen --robot`` compiles.
+
+    Args:
+        robot: robot name or TOML path (the iiwa14 needs ``data_dir``).
+        horizon: number of intervals N.
+        dt: knot spacing [s].
+        human_joints: number of predicted human joints (see :func:`human_joint_subset`).
+        data_dir: the shared data folder.
+    """
+    spec = ProblemSpec(horizon=horizon, dt=dt, human_joints=human_joint_subset(human_joints))
+    return Problem(load_robot(robot, data_dir), spec)
+
+
+def make_solver(problem: Problem, options: SolverOptions | None = None, codegen: bool = True, **kw) -> WindowSolver:
+    """A :class:`WindowSolver`, compiled (``codegen``; ``kw`` go to :func:`compiled_nlpsol`) or interpreted."""
+    options = options or SolverOptions()
+    return WindowSolver(problem, options, compiled_nlpsol(problem, options, **kw) if codegen else None)

@@ -1,0 +1,227 @@
+"""Compiled solvers: stage-wise derivatives, compiled == interpreted, the cache, concurrent builds, errors, fatrop."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from casadi_hri import codegen
+from casadi_hri.exceptions import CodegenError
+from casadi_hri.problem import Problem, ProblemSpec
+from casadi_hri.robot import load_robot
+from casadi_hri.solver import SolverOptions, WindowSolver
+
+FAST_FLAGS = ("-O0",)  # the tests check behaviour, not speed: compile as fast as possible
+SPEC = ProblemSpec(horizon=2, human_joints=("right_wrist", "head"), n_goals=2, z_floor=-1.0)
+Q0 = np.array([0.0, -1.0, 1.0, -1.0, -1.0, 0.0])
+TARGET = Q0 + 0.3
+
+
+@pytest.fixture(scope="module")
+def problem() -> Problem:
+    return Problem(load_robot("ur5"), SPEC)
+
+
+def window_parameters(problem: Problem) -> np.ndarray:
+    """A plausible window: goal at the target's EE pose, a person 0.6 m from the EE, every term weighted."""
+    K, J = SPEC.knots, len(SPEC.human_joints)
+    _, ee, rot = (np.asarray(v) for v in problem.fk(TARGET))
+    _, ee0, _ = (np.asarray(v) for v in problem.fk(Q0))
+    human = np.tile(ee0.ravel() + [0.0, 0.6, 0.2], (K, J, 1)) + np.linspace(0, 0.1, J)[None, :, None]
+    return problem.layout.pack(
+        weights=problem.weights_vector({t: 1.0 for t in SPEC.terms}),
+        goal_pos=ee.ravel(),
+        goal_rot=rot,
+        legible_goal=ee.ravel(),
+        other_goals=ee.ravel()[None, :] + [0.0, 0.3, 0.0],
+        object=ee.ravel(),
+        start_ee=ee0.ravel(),
+        nominal_ee=np.linspace(ee0.ravel(), ee.ravel(), K),
+        human_means=human,
+        human_precisions=np.broadcast_to(np.eye(3) / 0.01, (K, J, 3, 3)),
+        head_sigma=np.full(K, 0.1),
+    )
+
+
+@pytest.fixture(scope="module")
+def compiled(problem: Problem, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, codegen.Artifact]:
+    folder = tmp_path_factory.mktemp("cache")
+    artifact, built = codegen.build_artifact(problem, SolverOptions(), flags=FAST_FLAGS, cache_dir=folder)
+    assert built
+    return folder, artifact
+
+
+@pytest.mark.parametrize("backend", ["ipopt", "fatrop"])
+def test_stage_wise_derivatives_match_casadi_ad(problem: Problem, backend: str):
+    """The hand-assembled gradient, Jacobian and Hessian equal CasADi's AD of the whole (expanded) NLP."""
+    funcs = codegen.solver_functions(problem, backend)
+    nlp = problem.solver_nlp(backend)
+    w, p = nlp["x"], nlp["p"]
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", nlp["g"].numel())
+    lagrangian = lam_f * nlp["f"] + ca.dot(lam_g, nlp["g"])
+    reference = ca.Function(
+        "ref", [w, p, lam_f, lam_g], [ca.gradient(nlp["f"], w), ca.jacobian(nlp["g"], w), ca.hessian(lagrangian, w)[0]]
+    ).expand()
+    rng = np.random.default_rng(1)
+    X, U = Q0 + 0.1 * rng.normal(size=(SPEC.knots, 6)), rng.normal(size=(SPEC.horizon, 6))
+    wv, pv = problem.decision.join(X, U), window_parameters(problem)
+    lf, lg = 0.7, rng.normal(size=nlp["g"].numel())
+    grad, jac, hess = (np.asarray(ca.densify(v)) for v in reference(wv, pv, lf, lg))
+    if backend == "ipopt":
+        grad_f = funcs["nlp_grad_f"](wv, pv)[1]
+        hess_l = funcs["nlp_hess_l"](wv, pv, lf, lg)
+        hess = np.triu(hess)
+    else:
+        grad_f = funcs["nlp_grad_f"](wv, pv)
+        grad_l, hess_l = funcs["nlp_hess_l"](wv, pv, lf, lg)
+        np.testing.assert_allclose(np.asarray(grad_l).ravel(), lf * grad.ravel() + jac.T @ lg, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(grad_f).ravel(), grad.ravel(), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(ca.densify(funcs["nlp_jac_g"](wv, pv)[1])), jac, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(ca.densify(hess_l)), hess, atol=1e-8)
+
+
+def test_compiled_matches_interpreted(problem: Problem, compiled: tuple[Path, codegen.Artifact]):
+    folder, artifact = compiled
+    options = SolverOptions()
+    p = window_parameters(problem)
+    interpreted = WindowSolver(problem, options).solve(Q0, p)
+    fast = WindowSolver(problem, options, codegen.load_nlpsol(problem, options, artifact)).solve(Q0, p)
+    assert interpreted.success and fast.success
+    np.testing.assert_allclose(fast.X, interpreted.X, atol=1e-6)
+    np.testing.assert_allclose(fast.U, interpreted.U, atol=1e-6)
+    assert fast.cost == pytest.approx(interpreted.cost, abs=1e-6)
+    assert artifact.c_lines > 0 and artifact.size == Path(artifact.path).stat().st_size
+
+
+def test_cache_hit_and_miss(problem: Problem, compiled: tuple[Path, codegen.Artifact]):
+    folder, artifact = compiled
+    again, built = codegen.build_artifact(problem, SolverOptions(), flags=FAST_FLAGS, cache_dir=folder)
+    assert not built and again == artifact
+    other_key = codegen.cache_key(problem, "ipopt", "gcc", artifact.compiler_version, ("-O2",))
+    assert other_key != artifact.key and codegen.read_artifact(folder, other_key) is None
+    assert codegen.cache_key(problem, "fatrop", "gcc", artifact.compiler_version, FAST_FLAGS) != artifact.key
+
+
+def test_cache_dir_from_environment(monkeypatch: pytest.MonkeyPatch, tmp_path: Path):
+    monkeypatch.setenv("CASADI_HRI_CACHE", str(tmp_path))
+    assert codegen.cache_dir() == tmp_path
+    monkeypatch.delenv("CASADI_HRI_CACHE")
+    assert codegen.cache_dir() == Path.home() / ".cache" / "casadi_hri"
+
+
+@pytest.mark.parametrize("damage", ["truncate_so", "garbage_so", "garbage_meta", "casadi_version"])
+def test_damaged_artifact_is_rebuilt(problem: Problem, compiled: tuple[Path, codegen.Artifact], damage: str):
+    folder, artifact = compiled
+    so, meta = Path(artifact.path), folder / f"{artifact.key}.json"
+    if damage == "truncate_so":
+        so.write_bytes(so.read_bytes()[:1000])
+    elif damage == "garbage_so":
+        so.write_bytes(b"\0" * artifact.size)
+    elif damage == "garbage_meta":
+        meta.write_text("{not json")
+    else:
+        meta.write_text(json.dumps({**json.loads(meta.read_text()), "casadi_version": "0.0.1"}))
+    assert codegen.read_artifact(folder, artifact.key) is None
+    rebuilt, built = codegen.build_artifact(problem, SolverOptions(), flags=FAST_FLAGS, cache_dir=folder)
+    assert built and codegen.read_artifact(folder, artifact.key) == rebuilt
+    codegen.load_nlpsol(problem, SolverOptions(), rebuilt)  # loads
+
+
+CONCURRENT_BUILD = """
+import sys
+from pathlib import Path
+import numpy as np
+from casadi_hri import codegen
+from casadi_hri.problem import Problem, ProblemSpec
+from casadi_hri.robot import load_robot
+from casadi_hri.solver import SolverOptions
+spec = ProblemSpec(horizon=2, human_joints=("right_wrist", "head"), n_goals=2, z_floor=-1.0)
+problem = Problem(load_robot("ur5"), spec)
+solver = codegen.compiled_nlpsol(problem, SolverOptions(), flags=["-O0"], cache_dir=Path(sys.argv[1]))
+print(solver.name())
+"""
+
+
+def test_two_concurrent_builds_of_one_key_both_succeed(tmp_path: Path):
+    procs = [
+        subprocess.Popen([sys.executable, "-c", CONCURRENT_BUILD, str(tmp_path)], stdout=subprocess.PIPE, text=True)
+        for _ in range(2)
+    ]
+    outputs = [proc.communicate(timeout=300)[0] for proc in procs]
+    assert [proc.returncode for proc in procs] == [0, 0]
+    assert all("window" in out for out in outputs)
+    assert len(list(tmp_path.glob("*.so"))) == 1 and len(list(tmp_path.glob("*.json"))) == 1
+    assert not list(tmp_path.glob(".build-*"))  # no temporary left behind
+
+
+def test_missing_compiler_suggests_no_codegen(problem: Problem, tmp_path: Path):
+    with pytest.raises(CodegenError, match="'no-such-cc' not found.*--no-codegen"):
+        codegen.compiled_nlpsol(problem, SolverOptions(), compiler="no-such-cc", cache_dir=tmp_path)
+
+
+def test_compiler_failure_is_reported(problem: Problem, tmp_path: Path):
+    with pytest.raises(CodegenError, match="failed with status"):
+        codegen.build_artifact(problem, SolverOptions(), flags=["--no-such-flag"], cache_dir=tmp_path)
+    assert not list(tmp_path.glob("*.so"))
+
+
+def test_fatrop_matches_ipopt_cost(problem: Problem, tmp_path: Path):
+    """On the same window, fatrop's optimum (interpreted and compiled) matches Ipopt's within 1e-5 in cost."""
+    p = window_parameters(problem)
+    fatrop_options = SolverOptions(backend="fatrop")
+    ipopt = WindowSolver(problem, SolverOptions(backend="ipopt")).solve(Q0, p)
+    fatrop = WindowSolver(problem, fatrop_options).solve(Q0, p)
+    nlpsol = codegen.compiled_nlpsol(problem, fatrop_options, flags=FAST_FLAGS, cache_dir=tmp_path)
+    compiled = WindowSolver(problem, fatrop_options, nlpsol).solve(Q0, p)
+    assert ipopt.success and fatrop.success and compiled.success
+    assert fatrop.cost == pytest.approx(ipopt.cost, abs=1e-5)
+    assert compiled.cost == pytest.approx(ipopt.cost, abs=1e-5)
+    np.testing.assert_allclose(compiled.X, ipopt.X, atol=1e-4)
+
+
+CODEGEN_ARGS = ["codegen", "--robot", "ur5", "--horizon", "2", "--human-joints", "2", "--flags=-O0"]
+
+
+def test_codegen_command_builds_then_hits_the_cache(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys):
+    from casadi_hri.cli import main
+
+    monkeypatch.setenv("CASADI_HRI_CACHE", str(tmp_path))
+    assert main(CODEGEN_ARGS) == 0
+    first = capsys.readouterr().out
+    assert "built now" in first and "generated" in first and "C lines:" in first
+    key = next(line.split()[-1] for line in first.splitlines() if line.startswith("key:"))
+    assert (tmp_path / f"{key}.so").is_file() and (tmp_path / f"{key}.json").is_file()
+    assert main(CODEGEN_ARGS) == 0
+    second = capsys.readouterr().out
+    assert "from the cache" in second and key in second
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--compiler", "no-such-cc"], "not found.*--no-codegen"),
+        (["--human-joints", "12"], "human joints must be in 1..11, got 12"),
+        (["--robot", "no-such-robot"], "no-such-robot"),
+    ],
+)
+def test_codegen_command_errors(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys, extra: list, message: str):
+    from casadi_hri.cli import main
+
+    monkeypatch.setenv("CASADI_HRI_CACHE", str(tmp_path))
+    assert main(CODEGEN_ARGS + extra) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("casadi-hri: error:") and len(err.strip().splitlines()) == 1
+    assert re.search(message, err)
+
+
+def test_human_joint_subset_keeps_the_head():
+    assert codegen.human_joint_subset(1) == ("head",)
+    assert codegen.human_joint_subset(2) == ("right_shoulder", "head")
+    assert len(codegen.human_joint_subset(11)) == 11
