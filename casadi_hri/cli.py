@@ -108,15 +108,22 @@ def _cmd_run(args: argparse.Namespace) -> int:
     options, nlpsol = _window_solver(args, scenario)
     kind = "interpreted (SX)" if nlpsol is None else "compiled"
     print(f"solver: {kind} {options.backend}")
+    viewer = None
+    if args.viz:
+        from casadi_hri.replay import LiveViewer
+
+        viewer = LiveViewer(scenario.robot, scenario.task.to_dict(), scenario.spec.human_joints)
     print(f"{'window':>6} {'t [s]':>7} {'latency [ms]':>13} {'iter':>5}  status / fallback")
 
-    def report(record, _q) -> None:
+    def report(record, q) -> None:
         fallback = "" if record.fallback == "none" else f" -> {record.fallback}"
         print(
             f"{record.knot // scenario.loop.replan_every:>6} {record.time:>7.2f} {1e3 * record.latency:>13.2f} "
             f"{record.iterations:>5}  {record.status}{fallback}",
             flush=True,
         )
+        if viewer is not None:
+            viewer.update(record, q)
 
     result = run_scenario(scenario, options, nlpsol, on_window=report)
     lat = 1e3 * result.latencies
@@ -131,6 +138,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.out:
         result.save(args.out)
         print(f"wrote {args.out}")
+    if viewer is not None:
+        from casadi_hri.replay import build_scene, keep_serving, send
+
+        viewer.vis.delete()
+        send(viewer.vis, build_scene(result, args.data_dir).commands)
+        try:
+            keep_serving(viewer.vis)
+        except KeyboardInterrupt:
+            print("stopped")
     return 0
 
 
@@ -205,37 +221,6 @@ def _cmd_replay(args: argparse.Namespace) -> int:
             serve(scene)
         except KeyboardInterrupt:
             print("stopped")
-    return 0
-
-
-def _cmd_run_viz(args: argparse.Namespace) -> int:
-    """``run``, and with ``--viz`` a live Meshcat view of the plan, then its replay until Ctrl-C."""
-    if not args.viz:
-        return _cmd_run(args)
-    from casadi_hri.replay import LiveViewer, build_scene, keep_serving, send
-    from casadi_hri.scenario import load_scenario, run_scenario
-
-    scenario = load_scenario(
-        args.scenario,
-        args.data_dir,
-        robot=args.robot,
-        predictor=args.predictor,
-        weights=args.weights,
-        clamp_start=args.clamp_start or None,
-    )
-    viewer = LiveViewer(scenario.robot, scenario.task.to_dict(), scenario.spec.human_joints)
-    result = run_scenario(scenario, on_window=viewer.update)
-    lat = 1e3 * result.latencies
-    print(f"{len(lat)} replans, latency median {np.median(lat):.2f} ms")
-    if args.out:
-        result.save(args.out)
-        print(f"wrote {args.out}")
-    viewer.vis.delete()
-    send(viewer.vis, build_scene(result, args.data_dir).commands)
-    try:
-        keep_serving(viewer.vis)
-    except KeyboardInterrupt:
-        print("stopped")
     return 0
 
 
@@ -328,7 +313,6 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--windows", type=_positive_int, help="solver: plan only this many windows per scenario")
     # [replay subcommand + run --viz: replay.py]
     run.add_argument("--viz", action="store_true", help="show the plan live in Meshcat (127.0.0.1), then replay it")
-    run.set_defaults(func=_cmd_run_viz)
     replay = sub.add_parser("replay", help="replay a result JSON in Meshcat (browser)")
     replay.add_argument("result", type=Path, help="the result JSON (casadi-hri run --out)")
     replay.add_argument("--html", type=Path, help="write one self-contained HTML file (opens offline)")

@@ -147,6 +147,8 @@ def load_result(path: Path) -> RunResult:
     missing = sorted(_REQUIRED - set(data))
     if missing:
         raise DataFileError(f"{path}: result is missing field(s) {missing}")
+    if not isinstance(data["joint_names"], list) or not all(isinstance(n, str) for n in data["joint_names"]):
+        raise DataFileError(f"{path}: 'joint_names' must be a list of strings")
     try:
         q = np.asarray(data["q"], dtype=float)
         times = np.asarray(data["times"], dtype=float)

@@ -194,6 +194,12 @@ def read_scenario_file(path: Path) -> dict[str, dict[str, Any]]:
     return data
 
 
+def _require(table: Mapping[str, Any], keys: tuple[str, ...], where: str) -> None:
+    missing = [k for k in keys if k not in table]
+    if missing:
+        raise ConfigError(f"{where} is missing key(s) {missing}")
+
+
 def _vector(values: Any, size: int, where: str) -> np.ndarray:
     array = np.asarray(values, dtype=float)
     if array.shape != (size,):
@@ -240,6 +246,8 @@ def _human_source(
 
 def _synthetic(human: Mapping[str, Any], kind: str, data_dir: Path | None, where: str) -> HumanSource:
     """A person who reaches in, holds, and withdraws along minimum-jerk paths (sampled at 100 Hz)."""
+    keys = ("shoulder", "rest_palm", "reach_palm", "reach_start", "reach_duration", "hold", "duration")
+    _require(human, keys, f"{where}: [human] (source 'synthetic')")
     shoulder = _vector(human["shoulder"], 3, f"{where}: human.shoulder")
     rest, reach = (_vector(human[k], 3, f"{where}: human.{k}") for k in ("rest_palm", "reach_palm"))
     t_in, move, hold = (float(human[k]) for k in ("reach_start", "reach_duration", "hold"))
@@ -293,6 +301,7 @@ def load_scenario(
         task_cfg = {**{k: v for k, v in task_cfg.items() if not isinstance(v, dict)}, **per_robot[robot_name]}
     rob = load_robot(robot_name, data_dir)
 
+    _require(task_cfg, ("start", "target"), f"{where}: [task]" + (f" (robot {robot_name})" if per_robot else ""))
     start = _vector(task_cfg["start"], rob.nq, f"{where}: task.start")
     target = _vector(task_cfg["target"], rob.nq, f"{where}: task.target")
     clamp = meta.get("clamp_start", False) if clamp_start is None else clamp_start

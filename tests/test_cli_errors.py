@@ -247,11 +247,6 @@ def test_scenario_not_toml(tmp_path, capsys):
     assert "broken.toml" in line and "malformed TOML" in line
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="scenario.load_scenario indexes task['start'] and human['shoulder'] without checking: a missing "
-    "required key escapes as KeyError (fix in scenario.py: ConfigError naming the key)",
-)
 @pytest.mark.parametrize("key", ["start", "shoulder"])
 def test_missing_required_key(tmp_path, capsys, key):
     line = run_cli(["run", "--scenario", str(scenario_toml(tmp_path, edit=(rf"^{key} = .*$", "")))], capsys)

@@ -228,11 +228,6 @@ def test_load_result_mutated_text(tmp_path, mutations):
         pass
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="result.load_result calls len(data['joint_names']) outside its try: a number there escapes as TypeError "
-    "(fix in result.py: check that joint_names is a list of strings, raise DataFileError)",
-)
 @pytest.mark.parametrize("value", [5, None])
 def test_load_result_joint_names_not_a_list(tmp_path, value):
     path = tmp_path / "result.json"
