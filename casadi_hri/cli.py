@@ -27,6 +27,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return value
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -298,12 +308,12 @@ def build_parser() -> argparse.ArgumentParser:
     train = sub.add_parser("train-predictor", help="train a learned human predictor on uola/train (cached)")
     train.add_argument("--data-dir", type=_existing_dir, required=True, help="the shared data folder")
     train.add_argument("--kind", choices=("gmr", "cv", "zero"), default="gmr", help="predictor (default: gmr)")
-    train.add_argument("--seed", type=int, default=0, help="training seed (default: 0)")
+    train.add_argument("--seed", type=_non_negative_int, default=0, help="training seed (default: 0)")
     train.set_defaults(func=_cmd_train_predictor)
     bench = sub.add_parser("bench", help="benchmarks: solver latency (default) or human prediction (predict)")
     bench.add_argument("what", nargs="?", choices=("solver", "predict"), default="solver", help="what to benchmark")
     bench.add_argument("--data-dir", type=_existing_dir, help="the shared data folder (needed by predict)")
-    bench.add_argument("--seed", type=int, default=0, help="predict: training seed of the learned predictors")
+    bench.add_argument("--seed", type=_non_negative_int, default=0, help="predict: training seed of the learned predictors")
     bench.add_argument("--out", type=Path, help="predict: markdown output (default: results/prediction.md)")
     bench.set_defaults(func=_cmd_bench)
     # bench solver options (bench.py)

@@ -265,7 +265,10 @@ def _read_table(
     path = Path(path)
     if not path.is_file():
         raise DataFileError(f"{path}: file not found")
-    lines = path.read_text().splitlines()
+    try:
+        lines = path.read_text().splitlines()
+    except UnicodeDecodeError:
+        raise DataFileError(f"{path}: not a text CSV file (bytes that are not UTF-8)") from None
     first = 1 if header else 0
     rows = []
     for line_number, line in enumerate(lines[first:], start=first + 1):

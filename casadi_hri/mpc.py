@@ -250,7 +250,7 @@ class RecedingHorizon:
             legible_goal=self.task.legible_goal,
             other_goals=self.task.other_goals,
             object=self.task.object,
-            start_ee=self.ee_positions(np.tile(q, (self.problem.spec.knots, 1)))[0],
+            start_ee=np.asarray(self.problem.fk(q)[1]).ravel(),
             nominal_ee=self.ee_positions(self.nominal(q, knot)),
             human_means=means[:, rows],
             human_precisions=0.5 * (precisions + np.swapaxes(precisions, -1, -2)),

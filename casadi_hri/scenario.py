@@ -49,7 +49,7 @@ PAPER_SCENES = (120, 303, 524, 669)
 FAMILIES = ("paper", "uola")
 # Constant-velocity noise used when no data folder is given (the built-in scenario): the maximum-likelihood fit
 # on uola/train (`casadi-hri train-predictor --kind cv`), rounded.
-BUILTIN_CV = {"accel_psd": 0.103, "measurement_var": 1.64e-7, "initial_speed_var": 0.0457, "history_rows": 50}
+BUILTIN_CV = {"accel_psd": 0.187, "measurement_var": 3.19e-7, "initial_speed_var": 0.0504, "history_rows": 50}
 
 # Allowed keys of each table -> expected kind ("number", "int", "bool", "string", "vector", "vectors", "table").
 _SCHEMA: dict[str, dict[str, str]] = {

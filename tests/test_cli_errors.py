@@ -185,8 +185,8 @@ def test_paper_scenario_needs_data_dir(capsys):
         ),
         (["eval", "--paper", "--data-dir", ".", "--jobs", "-2"], "argument --jobs: expected a positive integer"),
         (["eval", "--paper", "--data-dir", ".", "--jobs", "1.5"], "argument --jobs: expected a positive integer"),
-        (["train-predictor", "--data-dir", ".", "--seed", "abc"], "argument --seed: invalid int value: 'abc'"),
-        (["bench", "predict", "--seed", "1e3"], "argument --seed: invalid int value: '1e3'"),
+        (["train-predictor", "--data-dir", ".", "--seed", "abc"], "argument --seed: expected a non-negative integer, got 'abc'"),
+        (["bench", "predict", "--seed", "1e3"], "argument --seed: expected a non-negative integer, got '1e3'"),
         (["run", "--flags", "O2"], "compiler flags must look like -O2 -march=native; got 'O2'"),
         (["run", "--solver", "snopt"], "argument --solver: invalid choice: 'snopt'"),
     ],
@@ -195,11 +195,6 @@ def test_bad_numeric_and_choice_options(capsys, argv, expected):
     assert expected in run_cli(argv, capsys)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="--seed is parsed with type=int: a negative seed reaches numpy.random.default_rng and escapes as "
-    "ValueError (fix in cli.py: a non-negative integer validator for --seed)",
-)
 def test_negative_seed(data_dir, tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("CASADI_HRI_CACHE", str(tmp_path))
     argv = ["bench", "predict", "--data-dir", str(data_dir), "--seed", "-1", "--out", str(tmp_path / "b.md")]

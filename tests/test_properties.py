@@ -137,11 +137,6 @@ def test_reader_random_file(kind, which, text):
             pass
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="human._read_table reads with Path.read_text(): bytes that are not UTF-8 escape as UnicodeDecodeError "
-    "(fix in human.py: catch it and raise DataFileError naming the file)",
-)
 @pytest.mark.parametrize("kind", READERS)
 def test_reader_binary_file(kind, tmp_path):
     paths = _write_valid(kind, tmp_path)
