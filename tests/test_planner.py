@@ -227,7 +227,7 @@ def test_result_json_round_trip(default_run, tmp_path):
 
 def test_cli_run_default_writes_json(tmp_path, capsys):
     out = tmp_path / "r.json"
-    assert main(["run", "--out", str(out)]) == 0
+    assert main(["run", "--no-codegen", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "final EE position error" in text and "min distance" in text and "Solve_Succeeded" in text
     assert out.is_file()
