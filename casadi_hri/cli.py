@@ -216,6 +216,17 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    """Calibrate the weights on uola/dev; print and write the table of scales and weights."""
+    from casadi_hri.calibration import calibrate, markdown, write_calibration
+
+    calibration = calibrate(args.data_dir)
+    write_calibration(calibration, args.out)
+    print(markdown(calibration))
+    print(f"wrote {args.out} and {args.out.with_suffix('.json')}")
+    return 0
+
+
 def _cmd_replay(args: argparse.Namespace) -> int:
     from casadi_hri.replay import build_scene, serve, write_html
     from casadi_hri.result import load_result
@@ -341,6 +352,13 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--out-dir", type=Path, default=Path("results"), help="output folder (default: results)")
     evaluate.add_argument("--interpreted", action="store_true", help="do not use the compiled solver")
     evaluate.set_defaults(func=_cmd_eval)
+    # [calibrate subcommand: calibration.py]
+    calibrate = sub.add_parser("calibrate", help="calibrate the weights on uola/dev -> results/calibrated_weights.md")
+    calibrate.add_argument("--data-dir", type=_existing_dir, required=True, help="the shared data folder")
+    calibrate.add_argument(
+        "--out", type=Path, default=Path("results/calibrated_weights.md"), help="markdown output (and .json beside it)"
+    )
+    calibrate.set_defaults(func=_cmd_calibrate)
     return parser
 
 

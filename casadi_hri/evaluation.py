@@ -34,6 +34,7 @@ import casadi as ca
 import numpy as np
 
 from casadi_hri.baselines import full_horizon, full_horizon_scenario, nominal, nominal_line
+from casadi_hri.calibration import Calibration, calibrate
 from casadi_hri.exceptions import ConfigError, DataFileError
 from casadi_hri.human import joint_index, load_uola_scene, uola_dev_scenes
 from casadi_hri.kinematics import forward_kinematics
@@ -54,11 +55,24 @@ from casadi_hri.metrics import (
 from casadi_hri.problem import Problem
 from casadi_hri.result import RunResult
 from casadi_hri.robot import Robot
-from casadi_hri.scenario import PAPER_SCENES, Scenario, load_scenario, run_scenario
+from casadi_hri.scenario import PAPER_SCENES, Scenario, load_scenario, run_scenario, with_weights
 from casadi_hri.solver import SolverOptions, WindowSolver
 
 NMPC, FULL_HORIZON, NOMINAL = "NMPC", "Full-horizon", "Nominal"
 METHODS: tuple[str, ...] = (NMPC, FULL_HORIZON, NOMINAL)
+PAPER_WEIGHTS, CALIBRATED = "paper weights", "calibrated"  # the weight sets of the paper table
+PLANNERS: tuple[str, ...] = (NMPC, FULL_HORIZON)
+
+
+def weighted(method: str, label: str) -> str:
+    """The column name of a planner run with a named weight set, e.g. "NMPC (calibrated)"."""
+    return f"{method} ({label})"
+
+
+PAPER_METHODS: tuple[str, ...] = (
+    *(weighted(method, label) for method in PLANNERS for label in (PAPER_WEIGHTS, CALIBRATED)),
+    NOMINAL,
+)
 PAPER_NMPC, PAPER_COMOTO = "Paper NMPC (quoted)", "Paper CoMOTO (quoted)"
 PAPER_COLUMNS: dict[str, str] = {PAPER_NMPC: "Julia NMPC", PAPER_COMOTO: "CoMOTO"}  # -> read_paper_metrics keys
 METRIC_ROWS: dict[str, str] = {"Dst": "dst", "Vis": "vis", "Leg": "leg", "Leg-goal": "leg_goal", "Nom": "nom"}
@@ -85,7 +99,15 @@ PALM_JOINT = "right_palm"
 SCHEMA = "casadi_hri.eval/1"
 PAPER_COMMAND = "casadi-hri eval --paper --data-dir ../shared/data"
 UOLA_COMMAND = "casadi-hri eval --scenes uola-dev --predictor {predictor} --data-dir ../shared/data --jobs {jobs}"
-METHOD_COLORS: dict[str, str] = {NMPC: "tab:blue", FULL_HORIZON: "tab:orange", NOMINAL: "tab:gray"}
+METHOD_COLORS: dict[str, str] = {
+    NMPC: "tab:blue",
+    FULL_HORIZON: "tab:orange",
+    NOMINAL: "tab:gray",
+    weighted(NMPC, PAPER_WEIGHTS): "tab:purple",
+    weighted(NMPC, CALIBRATED): "tab:blue",
+    weighted(FULL_HORIZON, PAPER_WEIGHTS): "tab:red",
+    weighted(FULL_HORIZON, CALIBRATED): "tab:orange",
+}
 
 Cell = tuple[float, float] | None  # (mean, population std), or None when the method has no such value
 Table = dict[str, dict[str, Cell]]  # row -> column -> cell
@@ -263,23 +285,33 @@ def _goals(scenario: Scenario) -> np.ndarray:
     return np.vstack([scenario.task.legible_goal, np.asarray(scenario.task.other_goals).reshape(-1, 3)])
 
 
-def evaluate_scene(scenario: Scenario, solvers: SolverCache) -> SceneEvaluation:
+def evaluate_scene(
+    scenario: Scenario, solvers: SolverCache, weight_sets: Mapping[str, Mapping[str, float]] | None = None
+) -> SceneEvaluation:
     """Run NMPC, full-horizon and nominal on one scenario (with the paper's limits) and score them.
 
     Args:
         scenario: The scenario, as loaded.
         solvers: Where the solvers come from (and are kept for the next scene).
+        weight_sets: Named weight overrides (e.g. :data:`PAPER_WEIGHTS`: {}, :data:`CALIBRATED`: {...}); each
+            runs the NMPC and the full-horizon, named by :func:`weighted`. None: the scenario's weights, methods
+            named as :data:`METHODS`.
 
     Returns:
-        The evaluation of the three methods.
+        The evaluation of the methods.
     """
     scenario = with_paper_limits(scenario)
-    whole = full_horizon_scenario(scenario)
-    results = {
-        NMPC: run_scenario(scenario, solvers.options, solvers.get(scenario)),
-        FULL_HORIZON: full_horizon(scenario, solvers.options, solvers.get(whole)),
-        NOMINAL: nominal(scenario),
-    }
+    variants = (
+        {"": scenario}
+        if weight_sets is None
+        else {f" ({label})": with_weights(scenario, weights) for label, weights in weight_sets.items()}
+    )
+    results = {}
+    for suffix, variant in variants.items():
+        whole = full_horizon_scenario(variant)
+        results[NMPC + suffix] = run_scenario(variant, solvers.options, solvers.get(variant))
+        results[FULL_HORIZON + suffix] = full_horizon(variant, solvers.options, solvers.get(whole))
+    results[NOMINAL] = nominal(scenario)
     methods = {method: evaluate_result(method, result, scenario) for method, result in results.items()}
     truth = scenario.human.truth
     frame_times = methods[NOMINAL].frame_times
@@ -306,8 +338,8 @@ def scene_value(evaluation: MethodEvaluation, row: str) -> float | None:
     return latency_stats(evaluation.latencies)[LATENCY_ROWS[row]]
 
 
-def summary_table(scenes: Sequence[SceneEvaluation]) -> Table:
-    """Mean and population std over the scenes of each row, for each of our methods.
+def summary_table(scenes: Sequence[SceneEvaluation], methods: Sequence[str] = METHODS) -> Table:
+    """Mean and population std over the scenes of each row, for each of our methods (columns ``methods``).
 
     Raises:
         ConfigError: If there are no scenes.
@@ -317,7 +349,7 @@ def summary_table(scenes: Sequence[SceneEvaluation]) -> Table:
     table: Table = {}
     for row in ROWS:
         table[row] = {}
-        for method in METHODS:
+        for method in methods:
             values = [scene_value(scene.methods[method], row) for scene in scenes]
             table[row][method] = None if None in values else summarize(values)
     return table
@@ -377,27 +409,35 @@ def pooled_latency(scenes: Sequence[SceneEvaluation], method: str) -> dict[str, 
     return latency_stats([value for scene in scenes for value in scene.methods[method].latencies])
 
 
-def comparison_notes(table: Table) -> list[str]:
-    """The NMPC-versus-full-horizon check of the issue (Nom no worse, Dst no lower), stated with numbers."""
-    nom_nmpc, nom_full = table["Nom"][NMPC][0], table["Nom"][FULL_HORIZON][0]
-    dst_nmpc, dst_full = table["Dst"][NMPC][0], table["Dst"][FULL_HORIZON][0]
+def comparison_notes(table: Table, nmpc: str = NMPC, full: str = FULL_HORIZON) -> list[str]:
+    """The NMPC-versus-full-horizon check of the issue (Nom no worse, Dst no lower), stated with numbers.
+
+    Args:
+        table: The summary table.
+        nmpc: The NMPC's column.
+        full: The full-horizon's column.
+    """
+    nom_nmpc, nom_full = table["Nom"][nmpc][0], table["Nom"][full][0]
+    dst_nmpc, dst_full = table["Dst"][nmpc][0], table["Dst"][full][0]
     nom_ok, dst_ok = nom_nmpc <= nom_full, dst_nmpc >= dst_full
     return [
-        f"NMPC Nom {nom_nmpc:.3f} vs Full-horizon {nom_full:.3f}: "
+        f"{nmpc} Nom {nom_nmpc:.3f} vs {full} {nom_full:.3f}: "
         + ("no worse." if nom_ok else f"worse by {nom_nmpc - nom_full:.3f}."),
-        f"NMPC Dst {dst_nmpc:.3f} vs Full-horizon {dst_full:.3f}: "
+        f"{nmpc} Dst {dst_nmpc:.3f} vs {full} {dst_full:.3f}: "
         + ("no lower." if dst_ok else f"lower by {dst_full - dst_nmpc:.3f}."),
     ]
 
 
-def _solver_notes(scenes: Sequence[SceneEvaluation], mode: str, options: SolverOptions) -> list[str]:
-    calls = [s for scene in scenes for method in (NMPC, FULL_HORIZON) for s in scene.methods[method].statuses]
+def _solver_notes(
+    scenes: Sequence[SceneEvaluation], mode: str, options: SolverOptions, planners: Sequence[str] = PLANNERS
+) -> list[str]:
+    calls = [s for scene in scenes for method in planners for s in scene.methods[method].statuses]
     failed = [s for s in calls if s != "Solve_Succeeded"]
-    fallbacks = sum(scene.methods[NMPC].fallbacks for scene in scenes)
+    fallbacks = sum(scene.methods[method].fallbacks for scene in scenes for method in planners)
     return [
         f"Solver: {options.backend} ({mode}), max_iter {options.max_iter}, tol {options.tol:g}; one planning "
         "thread (Ipopt with MUMPS, serial).",
-        f"Solver calls: {len(calls)}, not converged: {len(failed)} {sorted(set(failed))}; NMPC fallbacks: {fallbacks}.",
+        f"Solver calls: {len(calls)}, not converged: {len(failed)} {sorted(set(failed))}; fallbacks: {fallbacks}.",
     ]
 
 
@@ -459,14 +499,14 @@ def _save(fig, path: Path, command: str) -> None:
     _pyplot().close(fig)
 
 
-def plot_spider(table: Table, path: Path, command: str) -> None:
-    """A spider plot of our three methods, each axis min-max normalised over them so that outward is better.
+def plot_spider(table: Table, path: Path, command: str, methods: Sequence[str] = METHODS) -> None:
+    """A spider plot of our methods, each axis min-max normalised over them so that outward is better.
 
     The Nominal makes no planning call; it counts as 0 ms on the latency axis.
     """
     plt = _pyplot()
     axes_rows = [*METRIC_ROWS, LAT_MEDIAN]
-    values = np.array([[(table[row][m] or (0.0, 0.0))[0] for row in axes_rows] for m in METHODS])
+    values = np.array([[(table[row][m] or (0.0, 0.0))[0] for row in axes_rows] for m in methods])
     low, high = values.min(axis=0), values.max(axis=0)
     span = np.where(high > low, high - low, 1.0)
     score = (values - low) / span
@@ -476,7 +516,7 @@ def plot_spider(table: Table, path: Path, command: str) -> None:
     angles = np.linspace(0.0, 2.0 * np.pi, len(axes_rows), endpoint=False)
     fig = plt.figure(figsize=(6, 6))
     ax = fig.add_subplot(projection="polar")
-    for method, row in zip(METHODS, score, strict=True):
+    for method, row in zip(methods, score, strict=True):
         radius = 0.1 + 0.9 * row
         ax.plot(np.append(angles, angles[0]), np.append(radius, radius[0]), color=METHOD_COLORS[method], label=method)
         ax.fill(angles, radius, color=METHOD_COLORS[method], alpha=0.1)
@@ -536,8 +576,13 @@ def paper_table(
     scenes: Sequence[int] = PAPER_SCENES,
     command: str = PAPER_COMMAND,
     log: Callable[[str], None] = print,
+    calibration: Calibration | None = None,
 ) -> Table:
-    """Run the three methods on the paper scenes and write ``paper_table.md/.json``, the spider and scene plots.
+    """Run the methods on the paper scenes and write ``paper_table.md/.json``, the spider and scene plots.
+
+    The NMPC and the full-horizon run twice: with the paper's weights and with the calibrated ones
+    (:mod:`casadi_hri.calibration`, computed on uola/dev without the paper's recordings); columns
+    :data:`PAPER_METHODS`.
 
     Args:
         data_dir: The shared data folder.
@@ -547,34 +592,58 @@ def paper_table(
         scenes: Paper scenario numbers.
         command: The command named in the files' headers.
         log: Where progress lines go.
+        calibration: The calibrated weights; default: :func:`casadi_hri.calibration.calibrate` on ``data_dir``.
 
     Returns:
-        The table: our three columns and the two quoted paper columns.
+        The table: our five columns and the two quoted paper columns.
     """
     options = options or SolverOptions()
+    calibration = calibration or calibrate(data_dir, log=log)
+    weight_sets = {PAPER_WEIGHTS: {}, CALIBRATED: calibration.weights}
     solvers = SolverCache(options, compiled)
-    evaluations = []
+    evaluations, paper_weights = [], {}
     for number in scenes:
         start = time.perf_counter()
-        evaluations.append(evaluate_scene(load_scenario(f"paper-{number}", data_dir), solvers))
+        scenario = load_scenario(f"paper-{number}", data_dir)
+        paper_weights = scenario.weights
+        evaluations.append(evaluate_scene(scenario, solvers, weight_sets))
         log(f"paper-{number}: done in {time.perf_counter() - start:.1f} s")
-    table = summary_table(evaluations)
+    table = summary_table(evaluations, PAPER_METHODS)
     for row, cells in paper_columns(data_dir).items():
         table[row].update(cells)
     out_dir = Path(out_dir)
     machine = machine_description()
-    lat = pooled_latency(evaluations, NMPC)
+    nmpc_columns = [weighted(NMPC, label) for label in weight_sets]
+    latencies = {column: pooled_latency(evaluations, column) for column in nmpc_columns}
+    planners = [weighted(method, label) for method in PLANNERS for label in weight_sets]
     notes = [
         f"Machine: {machine}.",
-        *_solver_notes(evaluations, solvers.mode, options),
-        f"NMPC latency over all {sum(len(e.methods[NMPC].latencies) for e in evaluations)} replans [ms]: median "
-        f"{lat['median']:.2f}, p95 {lat['p95']:.2f}, max {lat['max']:.2f}, mean {lat['mean']:.2f} ({solvers.mode}).",
-        f"The paper's 318 ms (mean of paper-latencies-ms.txt, {PAPER_LATENCY_MS} ms, Julia, another machine) / our "
-        f"NMPC median {lat['median']:.2f} ms = {PAPER_LATENCY_MS / lat['median']:.1f}x.",
-        *comparison_notes(table),
+        *_solver_notes(evaluations, solvers.mode, options, planners),
+    ]
+    for column, lat in latencies.items():
+        notes += [
+            f"{column} latency over all {sum(len(e.methods[column].latencies) for e in evaluations)} replans [ms]: "
+            f"median {lat['median']:.2f}, p95 {lat['p95']:.2f}, max {lat['max']:.2f}, mean {lat['mean']:.2f} "
+            f"({solvers.mode}).",
+            f"The paper's 318 ms (mean of paper-latencies-ms.txt, {PAPER_LATENCY_MS} ms, Julia, another machine) / "
+            f"our {column} median {lat['median']:.2f} ms = {PAPER_LATENCY_MS / lat['median']:.1f}x.",
+        ]
+    for label in weight_sets:
+        nmpc, full = weighted(NMPC, label), weighted(FULL_HORIZON, label)
+        notes += [*comparison_notes(table, nmpc, full), per_scene_note(evaluations, nmpc, full)]
+    notes += [
+        "Weights: paper weights "
+        + _weights_text(paper_weights)
+        + "; calibrated "
+        + _weights_text(calibration.weights)
+        + " = paper weight × s_t with s_t "
+        + _weights_text(calibration.scales)
+        + " (results/calibrated_weights.md, "
+        f"casadi-hri calibrate: a per-term unit conversion to the authors' cost terms, measured on "
+        f"{len(calibration.scenes)} uola/dev scenes; the paper's 4 recordings held out, no paper scenario used).",
         *_choices_notes(),
     ]
-    columns = [*METHODS, *PAPER_COLUMNS]
+    columns = [*PAPER_METHODS, *PAPER_COLUMNS]
     text = "\n".join(
         [
             f"<!-- Made by: {command} (scripts/paper_table.py runs the same). -->",
@@ -599,16 +668,36 @@ def paper_table(
         "columns": columns,
         "table": _json_table(table),
         "scenes": _scenes_json(evaluations),
-        "nmpc_latency_ms": lat,
-        "paper_latency_ratio": PAPER_LATENCY_MS / lat["median"],
+        "weights": {PAPER_WEIGHTS: dict(paper_weights), CALIBRATED: calibration.weights},
+        "calibration": calibration.to_dict(),
+        "nmpc_latency_ms": latencies,
+        "paper_latency_ratio": {column: PAPER_LATENCY_MS / lat["median"] for column, lat in latencies.items()},
         "notes": notes,
     }
     _write_text(out_dir / "paper_table.json", json.dumps(payload, indent=1) + "\n")
-    plot_spider(table, out_dir / "paper_spider.png", command)
+    plot_spider(table, out_dir / "paper_spider.png", command, PAPER_METHODS)
     for evaluation in evaluations:
         plot_scene(evaluation, out_dir / f"paper_{evaluation.scene.removeprefix('paper-')}.png", command)
     log(f"wrote {out_dir / 'paper_table.md'}, .json, paper_spider.png and {len(evaluations)} scene plots")
     return table
+
+
+def per_scene_note(scenes: Sequence[SceneEvaluation], nmpc: str, full: str) -> str:
+    """Per scene: how often the NMPC's Nom is no worse and its Dst no lower than the full-horizon's, and where the
+    Dst gap is largest (with the numbers)."""
+    nom_wins = sum(s.methods[nmpc].metrics.nom <= s.methods[full].metrics.nom for s in scenes)
+    dst_wins = sum(s.methods[nmpc].metrics.dst >= s.methods[full].metrics.dst for s in scenes)
+    worst = max(scenes, key=lambda s: s.methods[full].metrics.dst - s.methods[nmpc].metrics.dst)
+    a, b = worst.methods[nmpc].metrics, worst.methods[full].metrics
+    return (
+        f"Per scene, {nmpc} vs {full}: Nom no worse in {nom_wins}/{len(scenes)}, Dst no lower in "
+        f"{dst_wins}/{len(scenes)}; largest Dst gap on {worst.scene}: Dst {a.dst:.3f} vs {b.dst:.3f}, Nom {a.nom:.3f} "
+        f"vs {b.nom:.3f}."
+    )
+
+
+def _weights_text(values: Mapping[str, float]) -> str:
+    return "{" + ", ".join(f"{name} {value:.4g}" for name, value in values.items()) + "}"
 
 
 # --- the UOLA dev scenes -----------------------------------------------------------------------------------------

@@ -8,6 +8,7 @@ import pytest
 from casadi_hri.baselines import nominal
 from casadi_hri.cli import main
 from casadi_hri.evaluation import (
+    CALIBRATED,
     FULL_HORIZON,
     LAT_MEAN,
     LAT_MEDIAN,
@@ -17,6 +18,7 @@ from casadi_hri.evaluation import (
     PAPER_COLUMNS,
     PAPER_COMOTO,
     PAPER_NMPC,
+    PAPER_WEIGHTS,
     MethodEvaluation,
     SceneEvaluation,
     comparison_notes,
@@ -25,9 +27,11 @@ from casadi_hri.evaluation import (
     markdown_table,
     paper_columns,
     paper_table,
+    per_scene_note,
     summary_table,
     uola_dev,
     uola_dev_selection,
+    weighted,
     with_paper_limits,
 )
 from casadi_hri.exceptions import ConfigError
@@ -86,6 +90,14 @@ def test_comparison_notes_state_the_numbers():
     assert dst_note == "NMPC Dst 0.200 vs Full-horizon 0.400: lower by 0.200."
 
 
+def test_per_scene_note_counts_and_names_the_largest_dst_gap():
+    note = per_scene_note([_fake_scene("a", 0.2), _fake_scene("b", 0.4)], NMPC, FULL_HORIZON)
+    assert note == (
+        "Per scene, NMPC vs Full-horizon: Nom no worse in 2/2, Dst no lower in 0/2; largest Dst gap on b: "
+        "Dst 0.400 vs 0.800, Nom 4.000 vs 8.000."
+    )
+
+
 def test_paper_columns_are_quoted_from_the_files(data_dir):
     table = paper_columns(data_dir)
     quoted = read_paper_metrics(data_dir / "comoto-paper" / "paper-metrics.txt")
@@ -137,12 +149,19 @@ def test_paper_table_end_to_end_on_one_scene(data_dir, tmp_path):
     table = paper_table(data_dir, tmp_path, compiled=False, scenes=(120,), log=lambda _: None)
     text = (tmp_path / "paper_table.md").read_text()
     assert text.startswith("<!-- Made by: casadi-hri eval --paper")
-    assert "| NMPC | Full-horizon | Nominal | Paper NMPC (quoted) | Paper CoMOTO (quoted) |" in text
+    assert (
+        "| NMPC (paper weights) | NMPC (calibrated) | Full-horizon (paper weights) | Full-horizon (calibrated) |"
+        in text
+    )
+    assert "| Nominal | Paper NMPC (quoted) | Paper CoMOTO (quoted) |" in text
     assert "318 ms" in text and "Machine:" in text
     payload = json.loads((tmp_path / "paper_table.json").read_text())
     assert payload["schema"] == "casadi_hri.eval/1"
     assert payload["table"]["Nom"][NOMINAL]["mean"] == pytest.approx(0.0, abs=1e-12)
-    assert table["Dst"][NMPC] is not None
+    assert (
+        table["Dst"][weighted(NMPC, CALIBRATED)] is not None and table["Dst"][weighted(NMPC, PAPER_WEIGHTS)] is not None
+    )
+    assert payload["weights"][CALIBRATED]["visibility"] < payload["weights"][PAPER_WEIGHTS]["visibility"]
     assert (tmp_path / "paper_spider.png").is_file() and (tmp_path / "paper_120.png").is_file()
 
 
