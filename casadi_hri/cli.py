@@ -17,24 +17,23 @@ from casadi_hri.exceptions import CasadiHriError
 
 
 # --- validators for numeric and structured options -----------------------------------------------------------
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
+def _integer_at_least(minimum: int, what: str) -> Callable[[str], int]:
+    """An argparse type: an integer >= minimum, described as ``what`` in the error."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = minimum - 1
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected a {what} integer, got {text!r}")
+        return value
+
+    return parse
 
 
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
-    return value
+_positive_int = _integer_at_least(1, "positive")
+_non_negative_int = _integer_at_least(0, "non-negative")
 
 
 def _positive_float(text: str) -> float:
@@ -324,7 +323,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="benchmarks: solver latency (default) or human prediction (predict)")
     bench.add_argument("what", nargs="?", choices=("solver", "predict"), default="solver", help="what to benchmark")
     bench.add_argument("--data-dir", type=_existing_dir, help="the shared data folder (needed by predict)")
-    bench.add_argument("--seed", type=_non_negative_int, default=0, help="predict: training seed of the learned predictors")
+    bench.add_argument("--seed", type=_non_negative_int, default=0, help="predict: training seed")
     bench.add_argument("--out", type=Path, help="predict: markdown output (default: results/prediction.md)")
     bench.set_defaults(func=_cmd_bench)
     # bench solver options (bench.py)
