@@ -46,6 +46,7 @@ SOLVERS: dict[str, tuple[str, bool]] = {  # name -> (backend, compiled)
 }
 FALLBACK_SCENARIO = "default"
 DEFAULT_REPEATS = 3
+THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")  # recorded: they set the BLAS/OpenMP pools
 
 
 @dataclass(frozen=True)
@@ -67,6 +68,12 @@ class OneTime:
     cached_load: float | None = None
     c_lines: int | None = None
     so_size: int | None = None
+
+
+def _process_threads() -> int | None:
+    """Threads of this process (Linux), or None where /proc is missing."""
+    tasks = Path("/proc/self/task")
+    return len(list(tasks.iterdir())) if tasks.is_dir() else None
 
 
 def bench_scenarios(data_dir: Path | None) -> list[Scenario]:
@@ -191,6 +198,8 @@ def run_bench(
             "description": machine_description(),
             "cores": os.cpu_count(),
             "threads_used": 1,
+            "process_threads": _process_threads(),
+            "thread_env": {name: os.environ.get(name) for name in THREAD_ENV},
             "load_average_at_end": list(os.getloadavg()),
             "casadi": ca.__version__,
         },
@@ -244,8 +253,10 @@ def format_markdown(report: dict, command: str) -> str:
         "",
         f"Made by `{command}`.",
         "",
-        f"- Machine: {machine['description']}; {machine['cores']} cores, {machine['threads_used']} thread used by "
-        f"the solvers; load average at the end {', '.join(f'{v:.2f}' for v in machine['load_average_at_end'])} "
+        f"- Machine: {machine['description']}; {machine['cores']} cores; the solvers run on {machine['threads_used']} "
+        f"thread (the process holds {machine['process_threads']}: BLAS/OpenMP pools; "
+        f"{', '.join(f'{k}={v}' for k, v in machine['thread_env'].items())}); load average at the end "
+        f"{', '.join(f'{v:.2f}' for v in machine['load_average_at_end'])} "
         "(the machine is shared: compare the solvers within this run, not across runs). CasADi "
         f"{machine['casadi']}.",
         f"- Set-up: {', '.join(cfg['scenarios'])}; {cfg['robot']}, {cfg['knots']} knots, dt {cfg['dt']} s, "
