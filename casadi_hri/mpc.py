@@ -19,6 +19,7 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
 
+import casadi as ca
 import numpy as np
 
 from casadi_hri.costs import orientation_error
@@ -210,7 +211,9 @@ class RecedingHorizon:
         self.on_window = on_window
         robot = self.problem.robot
         robot.check_within_limits(task.start, "start")
-        self._fk_many = self.problem.fk.map(self.problem.spec.knots)
+        q_sym = ca.SX.sym("q", robot.nq)
+        # EE positions of the window's start and its N+1 nominal knots, in one call.
+        self._ee_many = ca.Function("ee", [q_sym], [self.problem.fk(q_sym)[1]]).map(self.problem.spec.knots + 1)
         _, goal_pos, goal_rot = self.problem.fk(task.target)
         self.goal_pos = np.asarray(goal_pos).ravel()
         self.goal_rot = np.asarray(goal_rot)
@@ -233,14 +236,10 @@ class RecedingHorizon:
         frac = np.minimum(steps / remaining, 1.0)
         return q[None, :] + frac[:, None] * (self.task.target - q)[None, :]
 
-    def ee_positions(self, Q: np.ndarray) -> np.ndarray:
-        """EE positions (N+1, 3) [m] of N+1 configurations."""
-        _, ee, _ = self._fk_many(Q.T)
-        return np.asarray(ee).T
-
     def pack(self, q: np.ndarray, knot: int, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
         """The parameter vector of the window starting at ``knot`` from q, for a prediction (N+1, 11, 3[, 3])."""
         rows = self._joint_rows
+        ee = np.asarray(self._ee_many(np.vstack([q, self.nominal(q, knot)]).T)).T
         precisions = np.linalg.inv(covs[:, rows])
         head = covs[:, self._head_row]
         return self.problem.layout.pack(
@@ -250,8 +249,8 @@ class RecedingHorizon:
             legible_goal=self.task.legible_goal,
             other_goals=self.task.other_goals,
             object=self.task.object,
-            start_ee=np.asarray(self.problem.fk(q)[1]).ravel(),
-            nominal_ee=self.ee_positions(self.nominal(q, knot)),
+            start_ee=ee[0],
+            nominal_ee=ee[1:],
             human_means=means[:, rows],
             human_precisions=0.5 * (precisions + np.swapaxes(precisions, -1, -2)),
             head_sigma=np.sqrt(np.trace(head, axis1=-2, axis2=-1) / 3.0),
@@ -309,7 +308,8 @@ class RecedingHorizon:
             if means is not None:
                 terminal = self.task.target if last and s.target_in_last_window else None
                 try:
-                    plan = self.solver.solve(q, self.pack(q, knot, means, covs), guess, duals, terminal)
+                    p = self.pack(q, knot, means, covs)
+                    plan = self.solver.solve(q, p, guess, duals, terminal)
                     status = plan.status
                 except Exception as e:  # packing or the solver call failed (e.g. a compiled library gone)
                     plan, status = None, f"solve_failed: {type(e).__name__}: {e}"
@@ -344,7 +344,7 @@ class RecedingHorizon:
                 status=status,
                 fallback=fallback,
                 predictor=getattr(self.human.predictor, "name", type(self.human.predictor).__name__),
-                cost=plan.breakdown if plan is not None else {},
+                cost=self.solver.cost_breakdown(plan, p) if plan is not None else {},
                 human_means=(means[:, self._joint_rows] if means is not None else np.zeros((0,))).tolist(),
                 human_covs=(covs[:, self._joint_rows] if covs is not None else np.zeros((0,))).tolist(),
                 plan_q=X.tolist(),

@@ -94,15 +94,16 @@ class ParameterLayout:
     """
 
     entries: tuple[tuple[str, tuple[int, ...]], ...]
-    offsets: Mapping[str, int] = field(init=False, repr=False)
+    slices: Mapping[str, slice] = field(init=False, repr=False)
     size: int = field(init=False)
 
     def __post_init__(self) -> None:
-        offsets, total = {}, 0
+        slices, total = {}, 0
         for name, shape in self.entries:
-            offsets[name] = total
-            total += int(np.prod(shape, dtype=int))
-        object.__setattr__(self, "offsets", offsets)
+            size = int(np.prod(shape, dtype=int))
+            slices[name] = slice(total, total + size)
+            total += size
+        object.__setattr__(self, "slices", slices)
         object.__setattr__(self, "size", total)
 
     @property
@@ -111,34 +112,33 @@ class ParameterLayout:
 
     def shape(self, name: str) -> tuple[int, ...]:
         """The NumPy shape of entry ``name``."""
-        for entry, shape in self.entries:
-            if entry == name:
-                return shape
-        raise ParameterError(f"unknown parameter {name!r}; known: {list(self.names)}")
+        return dict(self.entries)[self._known(name)]
 
     def slice(self, name: str) -> slice:
         """The slice of entry ``name`` in the flat vector."""
-        start = self.offsets[name] if name in self.offsets else None
-        if start is None:
+        return self.slices[self._known(name)]
+
+    def _known(self, name: str) -> str:
+        if name not in self.slices:
             raise ParameterError(f"unknown parameter {name!r}; known: {list(self.names)}")
-        return slice(start, start + int(np.prod(self.shape(name), dtype=int)))
+        return name
 
     def pack(self, **values: np.ndarray) -> np.ndarray:
         """Flatten named values into the parameter vector, checking names, shapes and finiteness."""
-        missing = [n for n in self.names if n not in values]
-        unknown = [n for n in values if n not in self.offsets]
-        if unknown:
-            raise ParameterError(f"unknown parameter(s) {unknown}; known: {list(self.names)}")
-        if missing:
-            raise ParameterError(f"missing parameter(s) {missing}")
+        if values.keys() != self.slices.keys():
+            unknown = [n for n in values if n not in self.slices]
+            if unknown:
+                raise ParameterError(f"unknown parameter(s) {unknown}; known: {list(self.names)}")
+            raise ParameterError(f"missing parameter(s) {[n for n in self.names if n not in values]}")
         p = np.empty(self.size)
         for name, shape in self.entries:
             value = np.asarray(values[name], dtype=float)
             if value.shape != shape:
                 raise ParameterError(f"parameter {name!r} has shape {value.shape}, expected {shape}")
-            if not np.all(np.isfinite(value)):
-                raise ParameterError(f"parameter {name!r} contains NaN or Inf")
-            p[self.slice(name)] = value.ravel()
+            p[self.slices[name]] = value.ravel()
+        if not np.all(np.isfinite(p)):
+            bad = [name for name in self.names if not np.all(np.isfinite(p[self.slices[name]]))]
+            raise ParameterError(f"parameter {bad[0]!r} contains NaN or Inf")
         return p
 
     def unpack(self, p: np.ndarray) -> dict[str, np.ndarray]:

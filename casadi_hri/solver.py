@@ -77,7 +77,6 @@ class PlanResult:
         X: states (N+1, nq) [rad].
         U: controls (N, nq) [rad/s].
         cost: total weighted cost [-].
-        breakdown: weighted cost of each term, by name [-].
         iterations: solver iterations.
         wall_time: wall-clock time of the solver call [s].
         lam_x: bound multipliers (for warm starts).
@@ -89,7 +88,6 @@ class PlanResult:
     X: np.ndarray
     U: np.ndarray
     cost: float
-    breakdown: dict[str, float]
     iterations: int
     wall_time: float
     lam_x: np.ndarray = field(repr=False)
@@ -155,7 +153,6 @@ class WindowSolver:
         stats = self.nlpsol.stats()
         w = np.asarray(sol["x"]).ravel()
         X, U = self.problem.decision.split(w)
-        terms = np.asarray(self._breakdown(w, p)).ravel()
         lam_g = np.empty(len(self._order))
         lam_g[self._order] = np.asarray(sol["lam_g"]).ravel()
         return PlanResult(
@@ -163,10 +160,14 @@ class WindowSolver:
             success=bool(stats.get("success", False)) and bool(np.all(np.isfinite(w))),
             X=X,
             U=U,
-            cost=float(np.sum(terms)),
-            breakdown={name: float(v) for name, v in zip(self.problem.spec.terms, terms, strict=True)},
+            cost=float(sol["f"]),
             iterations=int(stats.get("iter_count", -1)),
             wall_time=wall,
             lam_x=np.asarray(sol["lam_x"]).ravel(),
             lam_g=lam_g,
         )
+
+    def cost_breakdown(self, plan: PlanResult, p: np.ndarray) -> dict[str, float]:
+        """The weighted cost [-] of each term of a plan, by name (reporting only: not needed to emit the plan)."""
+        terms = np.asarray(self._breakdown(self.problem.decision.join(plan.X, plan.U), p)).ravel()
+        return {name: float(v) for name, v in zip(self.problem.spec.terms, terms, strict=True)}
