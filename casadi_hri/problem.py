@@ -16,6 +16,7 @@ import hashlib
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
@@ -341,12 +342,18 @@ class Problem:
     def bounds(self, x0: np.ndarray, x_terminal: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Decision bounds: x0 fixed, position limits on x1..xN (xN fixed to ``x_terminal`` if given), velocity limits
         on u."""
-        r, N = self.robot, self.spec.horizon
-        lower = np.vstack([x0, np.tile(r.lower, (N, 1))])
-        upper = np.vstack([x0, np.tile(r.upper, (N, 1))])
+        nq = self.robot.nq
+        lower, upper = self._bounds_template[0].copy(), self._bounds_template[1].copy()
+        lower[:nq] = upper[:nq] = x0  # x0 leads the stage-wise vector ...
         if x_terminal is not None:
-            lower[N] = upper[N] = x_terminal
+            lower[-nq:] = upper[-nq:] = x_terminal  # ... and xN closes it
+        return lower, upper
+
+    @cached_property
+    def _bounds_template(self) -> tuple[np.ndarray, np.ndarray]:
+        r, N = self.robot, self.spec.horizon
         vel = np.tile(r.velocity_limit, (N, 1))
+        lower, upper = np.tile(r.lower, (N + 1, 1)), np.tile(r.upper, (N + 1, 1))
         return self.decision.join(lower, -vel), self.decision.join(upper, vel)
 
     def structure_key(self, extra: str = "") -> str:

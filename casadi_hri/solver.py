@@ -27,7 +27,7 @@ class SolverOptions:
 
     backend: str = "ipopt"
     max_iter: int = 200
-    tol: float = 1e-8
+    tol: float = 1e-6
     warm_start_duals: bool = False
 
     def __post_init__(self) -> None:
@@ -114,6 +114,7 @@ class WindowSolver:
             )
         self.nlpsol = nlpsol
         self._order = problem.constraint_order(backend)  # the solver sees g[order]
+        self._lbg, self._ubg = problem.lbg[self._order], problem.ubg[self._order]
         self._breakdown = problem.breakdown.expand()
 
     def initial_guess(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -143,8 +144,7 @@ class WindowSolver:
         X0[0] = x0
         lbx, ubx = self.problem.bounds(x0, x_terminal)
         w0 = np.clip(self.problem.decision.join(X0, U0), lbx, ubx)
-        lbg, ubg = self.problem.lbg[self._order], self.problem.ubg[self._order]
-        args = {"x0": w0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
+        args = {"x0": w0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": self._lbg, "ubg": self._ubg}
         if duals is not None and self.options.warm_start_duals:
             args["lam_x0"], args["lam_g0"] = duals[0], np.asarray(duals[1])[self._order]
         start = time.perf_counter()
