@@ -133,9 +133,13 @@ def enforce_limits(
     Returns:
         X (N+1, nq) and U (N, nq) with x[k+1] = x[k] + dt u[k], |u| <= vmax and lower <= x <= upper.
     """
-    U = np.where(np.isfinite(U), U, 0.0)
+    U = np.clip(np.where(np.isfinite(U), U, 0.0), -vmax, vmax)
+    x0 = np.clip(x0, lower, upper)
+    X = np.cumsum(np.vstack([x0, dt * U]), axis=0)
+    if np.all((X >= lower) & (X <= upper)):  # the common case: no position limit is active
+        return X, U
     X = np.empty((len(U) + 1, len(x0)))
-    X[0] = np.clip(x0, lower, upper)
+    X[0] = x0
     out = np.empty_like(U)
     for k, u in enumerate(U):
         lo = np.maximum(-vmax, (lower - X[k]) / dt)
