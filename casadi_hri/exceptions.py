@@ -41,8 +41,8 @@ class LimitError(CasadiHriError):
     """A configuration outside the joint limits (names the joint and the limit)."""
 
 
-class UnreachableGoal(CasadiHriError):
-    """A goal the robot cannot reach (outside the workspace or the limits)."""
+class UnreachableGoal(LimitError):
+    """A joint target the robot cannot reach: outside its joint limits (names the joint and the limit)."""
 
 
 class CodegenError(CasadiHriError):

@@ -23,7 +23,7 @@ import casadi as ca
 import numpy as np
 
 from casadi_hri.costs import TERM_NAMES, orientation_error
-from casadi_hri.exceptions import ConfigError, DataFileError, LimitError
+from casadi_hri.exceptions import ConfigError, DataFileError, LimitError, UnreachableGoal
 from casadi_hri.human import (
     HumanMotion,
     StoredPrediction,
@@ -312,7 +312,10 @@ def load_scenario(
             rob.check_within_limits(start, "start")
         except LimitError as e:
             raise LimitError(f"{e} (use --clamp-start to clamp it into the limits)") from None
-    rob.check_within_limits(target, "target")
+    try:
+        rob.check_within_limits(target, "target")
+    except LimitError as e:
+        raise UnreachableGoal(f"unreachable goal: {e}") from None
     goal_pos = rob.frame_pose(target, rob.ee_frame)[0]
     legible_goal = _vector(task_cfg.get("legible_goal", goal_pos), 3, f"{where}: task.legible_goal")
     other_goals = np.asarray(task_cfg.get("other_goals", []), dtype=float).reshape(-1, 3)

@@ -185,7 +185,10 @@ def test_paper_scenario_needs_data_dir(capsys):
         ),
         (["eval", "--paper", "--data-dir", ".", "--jobs", "-2"], "argument --jobs: expected a positive integer"),
         (["eval", "--paper", "--data-dir", ".", "--jobs", "1.5"], "argument --jobs: expected a positive integer"),
-        (["train-predictor", "--data-dir", ".", "--seed", "abc"], "argument --seed: expected a non-negative integer, got 'abc'"),
+        (
+            ["train-predictor", "--data-dir", ".", "--seed", "abc"],
+            "argument --seed: expected a non-negative integer, got 'abc'",
+        ),
         (["bench", "predict", "--seed", "1e3"], "argument --seed: expected a non-negative integer, got '1e3'"),
         (["run", "--flags", "O2"], "compiler flags must look like -O2 -march=native; got 'O2'"),
         (["run", "--solver", "snopt"], "argument --solver: invalid choice: 'snopt'"),
@@ -259,7 +262,7 @@ def test_start_out_of_limits(tmp_path, capsys):
 def test_target_out_of_limits(tmp_path, capsys):
     path = scenario_toml(tmp_path, edit=(r"^target = \[-0.3414, 0.3241, -0.4985, -1.7535", "target = [0, 0, 0, 0"))
     line = run_cli(["run", "--scenario", str(path), "--clamp-start"], capsys)
-    assert "target joint 'panda_joint4' = 0 rad is above its upper limit -0.0698 rad" in line
+    assert "unreachable goal: target joint 'panda_joint4' = 0 rad is above its upper limit -0.0698 rad" in line
 
 
 # --- data files -------------------------------------------------------------------------------------------------
