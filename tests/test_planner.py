@@ -251,3 +251,24 @@ def test_paper_120_runs_eight_windows_and_reaches_target(data_dir):
     robot = load_robot("iiwa14", data_dir)
     q = np.asarray(result.q)
     assert np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9)
+
+
+@pytest.mark.parametrize("kind", ["recorded", "cv", "zero", "gmr"])
+def test_uola_scene_runs_online_with_each_predictor(data_dir, tmp_path, kind):
+    """uola-120 replans against a fresh forecast each window; the result records the predictor of every window."""
+    from dataclasses import replace
+
+    from casadi_hri.prediction import TrainingSettings, make_predictor
+
+    scenario = load_scenario("uola-120", data_dir, predictor="recorded")
+    if kind != "recorded":  # a small model keeps the test fast; `casadi-hri train-predictor` fits the full one
+        tiny = TrainingSettings(max_files=20, max_samples=800, n_components=3)
+        predictor = make_predictor(kind, data_dir, settings=tiny, cache_dir=tmp_path)
+        scenario = replace(scenario, human=replace(scenario.human, predictor=predictor))
+    result = run_scenario(scenario)
+    assert len(result.replans) == 8
+    assert {r.predictor for r in result.replans} == {kind}
+    assert result.times[0] == pytest.approx(scenario.human.start_time)
+    robot = scenario.robot
+    q = np.asarray(result.q)
+    assert np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9)
