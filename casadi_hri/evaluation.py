@@ -14,6 +14,11 @@ Our choices, stated in the outputs as well:
 - **Latency** is the NMPC's per-replan latency (parameter packing, warm start and solve), measured with the
   compiled solver when :mod:`casadi_hri.codegen` is available, else with the interpreted one; the outputs say
   which. The full-horizon latency is its single planning call. The Nominal makes no planning call.
+- **Why the NMPC loses** (:func:`diagnostic_notes`): on the scenes where its Nom is worse or its Dst lower than
+  the full-horizon's, both trajectories are split at the first knot of the NMPC's last window (the one with the
+  joint target as a terminal constraint) and measured there: joint-space distance to the nominal joint line (and
+  its null-space part), Nom and Dst on each side, and the smoothness cost of that window against the others. The
+  cause stated in the notes follows from those numbers (thresholds :data:`CAUSE_RATIO`, :data:`NULL_SHARE`).
 - **UOLA scenes** whose ground truth ends less than :data:`MIN_FUTURE_TRUTH` after the observation are skipped,
   with the reason written in the output.
 """
@@ -27,7 +32,7 @@ import platform
 import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import casadi as ca
@@ -53,7 +58,7 @@ from casadi_hri.metrics import (
     summarize,
 )
 from casadi_hri.problem import Problem
-from casadi_hri.result import RunResult
+from casadi_hri.result import RunResult, finite_or_none
 from casadi_hri.robot import Robot
 from casadi_hri.scenario import PAPER_SCENES, Scenario, load_scenario, run_scenario, with_weights
 from casadi_hri.solver import SolverOptions, WindowSolver
@@ -96,6 +101,11 @@ MIN_FUTURE_TRUTH = 0.25  # [s] of ground truth after the observation that a UOLA
 UOLA_DEV = "uola-dev"
 SCENE_SETS: tuple[str, ...] = (UOLA_DEV,)
 PALM_JOINT = "right_palm"
+SMOOTHNESS = "smoothness"  # the cost term of the last-window diagnostic
+CAUSE_RATIO = 2.0  # [-] NMPC/full-horizon joint drift and last/other-window smoothness above which they name the cause
+NULL_SHARE = 0.5  # [-] share of the joint drift in the EE position Jacobian's null space that makes it null-space drift
+MAX_LISTED = 5  # scenes named in a diagnostic note before it only counts them
+VANISHING_DRIFT = 1e-9  # guards the diagnostic's ratios against a zero denominator
 SCHEMA = "casadi_hri.eval/1"
 PAPER_COMMAND = "casadi-hri eval --paper --data-dir ../shared/data"
 UOLA_COMMAND = "casadi-hri eval --scenes uola-dev --predictor {predictor} --data-dir ../shared/data --jobs {jobs}"
@@ -194,6 +204,14 @@ class MethodEvaluation:
         frame_times: Evaluation frame times [s], shape (F,).
         separation: Robot-human separation at the frames [m], shape (F,).
         ee_knots: EE positions at the knots [m], shape (K, 3).
+        knot_times: Knot times [s], shape (K,).
+        joint_drift: ‖q − q_nom‖ at the knots [rad], shape (K,), q_nom the task's nominal joint line.
+        null_drift: The part of ``q − q_nom`` in the null space of the EE position Jacobian at q_nom [rad],
+            shape (K,) (linearised: a joint offset there leaves the EE where it is).
+        ee_drift: ‖EE(q) − EE(q_nom)‖ at the knots [m], shape (K,); its sum is Nom.
+        smoothness: Weighted smoothness cost w·‖u‖² of each executed control [-], shape (K − 1,).
+        window_knots: First knot of each planning call.
+        window_smoothness: Weighted smoothness cost of each planning call's plan [-] (its cost breakdown).
     """
 
     method: str
@@ -204,6 +222,13 @@ class MethodEvaluation:
     frame_times: np.ndarray
     separation: np.ndarray
     ee_knots: np.ndarray
+    knot_times: np.ndarray
+    joint_drift: np.ndarray
+    null_drift: np.ndarray
+    ee_drift: np.ndarray
+    smoothness: np.ndarray
+    window_knots: tuple[int, ...]
+    window_smoothness: tuple[float, ...]
 
 
 @dataclass(frozen=True, eq=False)
@@ -255,8 +280,11 @@ def evaluate_result(method: str, result: RunResult, scenario: Scenario) -> Metho
     truth_joints = np.asarray(result.human_truth["joints"])
     frame_times, frame_q, frame_human = evaluation_frames(knot_times, q, truth_times, truth_joints)
     origins, ee_frames = _fk_points(fk, frame_q, len(robot.point_frames))
-    _, ee_nominal = _fk_points(fk, nominal_line(task.start, task.target, len(q)), len(robot.point_frames))
+    q_nominal = nominal_line(task.start, task.target, len(q))
+    _, ee_nominal = _fk_points(fk, q_nominal, len(robot.point_frames))
     ee_knots = np.asarray(result.ee)
+    weight = float(result.settings.get("weights", scenario.weights).get(SMOOTHNESS, 0.0))
+    u = np.asarray(result.u).reshape(-1, robot.nq)
     metrics = evaluate(
         knot_times,
         q,
@@ -278,7 +306,26 @@ def evaluate_result(method: str, result: RunResult, scenario: Scenario) -> Metho
         frame_times=frame_times,
         separation=separation(origins, frame_human),
         ee_knots=ee_knots,
+        knot_times=knot_times,
+        joint_drift=np.linalg.norm(q - q_nominal, axis=1),
+        null_drift=_null_space_drift(fk, q_nominal, q - q_nominal),
+        ee_drift=np.linalg.norm(ee_knots - ee_nominal, axis=1),
+        smoothness=weight * np.sum(u**2, axis=1),
+        window_knots=tuple(r.knot for r in result.replans),
+        window_smoothness=tuple(float(r.cost.get(SMOOTHNESS, np.nan)) for r in result.replans),
     )
+
+
+def _null_space_drift(fk: ca.Function, q_nominal: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """‖(I − J⁺J) Δq‖ per knot [rad]: the joint offsets Δq (K, nq) projected on the null space of the EE position
+    Jacobian J at the nominal configurations q_nominal (K, nq)."""
+    q_sym = ca.SX.sym("q", q_nominal.shape[1])
+    jacobian = ca.Function("ee_jacobian", [q_sym], [ca.jacobian(fk(q_sym)[1], q_sym)])
+    drift = np.empty(len(q_nominal))
+    for k, (q_k, dq) in enumerate(zip(q_nominal, offset, strict=True)):
+        jac = np.asarray(jacobian(q_k))
+        drift[k] = np.linalg.norm(dq - np.linalg.pinv(jac) @ (jac @ dq))
+    return drift
 
 
 def _goals(scenario: Scenario) -> np.ndarray:
@@ -324,6 +371,199 @@ def evaluate_scene(
         palm_path=palm_path,
         goals=_goals(scenario),
     )
+
+
+# --- why the NMPC loses: the last-window diagnostic ---------------------------------------------------------------
+@dataclass(frozen=True)
+class Diagnostic:
+    """A planner's trajectory on one scene, split at the first knot of the NMPC's last window (the window that
+    fixes the joint target as a terminal constraint).
+
+    Attributes:
+        knot: First knot of the NMPC's last window.
+        joint_drift: ‖q − q_nom‖ at that knot [rad] (q_nom: the task's nominal joint line).
+        null_drift: Its part in the null space of the EE position Jacobian [rad].
+        ee_drift: ‖EE(q) − EE(q_nom)‖ at that knot [m].
+        nom_before: Nom over the knots before it [m].
+        nom_last: Nom over the knots from it on [m].
+        dst_before: Dst over the frames before its time [-].
+        dst_last: Dst over the frames from its time on [-].
+        smoothness_before: Mean weighted smoothness cost per executed control before it [-].
+        smoothness_last: The same from it on [-].
+        window_last: Smoothness cost of the last planning call's plan [-].
+        window_others: Median smoothness cost of the other planning calls' plans [-] (NaN with one call).
+    """
+
+    knot: int
+    joint_drift: float
+    null_drift: float
+    ee_drift: float
+    nom_before: float
+    nom_last: float
+    dst_before: float
+    dst_last: float
+    smoothness_before: float
+    smoothness_last: float
+    window_last: float
+    window_others: float
+
+
+def diagnose(evaluation: MethodEvaluation, knot: int) -> Diagnostic:
+    """Split a method's trajectory at ``knot`` (the first knot of the NMPC's last window) and measure each side.
+
+    Raises:
+        ConfigError: If ``knot`` is not an inner knot of the trajectory.
+    """
+    knots = len(evaluation.knot_times)
+    if not 0 < knot < knots - 1:
+        raise ConfigError(f"diagnostic knot {knot!r}; expected an inner knot in 1..{knots - 2}")
+    split_time = evaluation.knot_times[knot]
+    before = evaluation.frame_times < split_time
+    safe = evaluation.separation > SEPARATION_THRESHOLD
+    others = evaluation.window_smoothness[:-1]
+    return Diagnostic(
+        knot=knot,
+        joint_drift=float(evaluation.joint_drift[knot]),
+        null_drift=float(evaluation.null_drift[knot]),
+        ee_drift=float(evaluation.ee_drift[knot]),
+        nom_before=float(np.sum(evaluation.ee_drift[:knot])),
+        nom_last=float(np.sum(evaluation.ee_drift[knot:])),
+        dst_before=float(np.mean(safe[before])),
+        dst_last=float(np.mean(safe[~before])),
+        smoothness_before=float(np.mean(evaluation.smoothness[:knot])),
+        smoothness_last=float(np.mean(evaluation.smoothness[knot:])),
+        window_last=float(evaluation.window_smoothness[-1]) if evaluation.window_smoothness else np.nan,
+        window_others=float(np.median(others)) if others else np.nan,
+    )
+
+
+def scene_diagnostics(scene: SceneEvaluation, nmpc: str, full: str) -> dict[str, Diagnostic]:
+    """:func:`diagnose` of the NMPC and the full-horizon on one scene, both split at the NMPC's last window."""
+    knot = scene.methods[nmpc].window_knots[-1]
+    return {method: diagnose(scene.methods[method], knot) for method in (nmpc, full)}
+
+
+def _median(values: Sequence[float]) -> float:
+    return float(np.median(values))
+
+
+def diagnostic_notes(scenes: Sequence[SceneEvaluation], nmpc: str, full: str) -> list[str]:
+    """Why the NMPC loses to the full-horizon where it does (Nom worse or Dst lower), from the measured
+    :class:`Diagnostic` of both on those scenes (medians over them), and the cause that the numbers support."""
+    losing = [
+        s
+        for s in scenes
+        if s.methods[nmpc].metrics.nom > s.methods[full].metrics.nom
+        or s.methods[nmpc].metrics.dst < s.methods[full].metrics.dst
+    ]
+    if not losing:
+        return [f"{nmpc} loses to {full} (Nom worse or Dst lower) on no scene: nothing to diagnose."]
+    diagnostics = [scene_diagnostics(s, nmpc, full) for s in losing]
+
+    def med(method: str, field: str) -> float:
+        return _median([getattr(d[method], field) for d in diagnostics])
+
+    knots = sorted({d[nmpc].knot for d in diagnostics})
+    where = f"{len(losing)}/{len(scenes)} scenes ({_scene_list(losing, scenes)})"
+    split = f"knot {knots[0]}" if len(knots) == 1 else f"knots {knots}"
+    n, f = nmpc, full
+    drift_ratio, null_share, burst = _reconfiguration(
+        med(n, "joint_drift"),
+        med(f, "joint_drift"),
+        med(n, "null_drift"),
+        med(n, "window_last"),
+        med(n, "window_others"),
+    )
+    per_scene = {
+        s.scene: d
+        for s, d in zip(losing, diagnostics, strict=True)
+        if _reconfigures(
+            *_reconfiguration(d[n].joint_drift, d[f].joint_drift, d[n].null_drift, d[n].window_last, d[n].window_others)
+        )
+    }
+    nom_gap_last = med(n, "nom_last") - med(f, "nom_last")
+    nom_gap_before = med(n, "nom_before") - med(f, "nom_before")
+    dst_gaps = f"{med(f, 'dst_before') - med(n, 'dst_before'):+.3f} / {med(f, 'dst_last') - med(n, 'dst_last'):+.3f}"
+    notes = [
+        f"Diagnostic, {n} vs {f}, on the {where} where {n} has a worse Nom or a lower Dst; each trajectory split at "
+        f"the first knot of {n}'s last window ({split}: the window with the joint target as a terminal constraint); "
+        "medians over those scenes. "
+        f"Nom before / in the last window: {med(n, 'nom_before'):.3f} / {med(n, 'nom_last'):.3f} vs "
+        f"{med(f, 'nom_before'):.3f} / {med(f, 'nom_last'):.3f}. "
+        f"Dst before / in the last window: {med(n, 'dst_before'):.3f} / {med(n, 'dst_last'):.3f} vs "
+        f"{med(f, 'dst_before'):.3f} / {med(f, 'dst_last'):.3f}.",
+        f"At that knot the joint-space distance to the task's nominal joint line is {med(n, 'joint_drift'):.3f} rad "
+        f"for {n} vs {med(f, 'joint_drift'):.3f} rad for {f} ({drift_ratio:.1f}x); "
+        f"{100 * null_share:.0f}% of {n}'s offset lies in the null space of the EE position Jacobian "
+        f"({med(n, 'null_drift'):.3f} rad), and its EE is {med(n, 'ee_drift'):.3f} m from the nominal EE "
+        f"({f}: {med(f, 'ee_drift'):.3f} m).",
+        f"{n}'s last window costs smoothness {med(n, 'window_last'):.2f} vs a median {med(n, 'window_others'):.2f} "
+        f"over its other windows ({burst:.1f}x); per executed control, smoothness {med(n, 'smoothness_before'):.3f} "
+        f"before vs {med(n, 'smoothness_last'):.3f} in the last window ({f}: {med(f, 'smoothness_before'):.3f} vs "
+        f"{med(f, 'smoothness_last'):.3f}).",
+    ]
+    nom_where = f"Nom worse by {nom_gap_before:+.3f} / {nom_gap_last:+.3f} before / in the last window"
+    if _reconfigures(drift_ratio, null_share, burst):
+        notes.append(
+            f"Cause (from these numbers): {n} reaches its last window {drift_ratio:.1f}x farther from the nominal "
+            f"joint line than {f}, {100 * null_share:.0f}% of it in the arm's null space, which the nominal term (EE "
+            "positions only) does not penalise; the terminal joint target then forces a reconfiguration in the last "
+            f"window ({burst:.1f}x the smoothness of the other windows); {nom_where}; Dst lower by {dst_gaps} "
+            f"before / in the last window. {f} has the terminal target in its one NLP from knot 0 and spreads the "
+            "reconfiguration over the task. What would fix it (not run "
+            "here): keep every window near the joint line in the null space, e.g. a joint-space nominal term "
+            "w·‖q − q_nom‖², or a terminal cost toward the joint target in every window."
+        )
+    else:
+        notes.append(
+            f"The last-window reconfiguration is not what these numbers show as the cause (it needs joint drift "
+            f"and last-window smoothness both > {CAUSE_RATIO}x and a null-space share > {100 * NULL_SHARE:.0f}%; "
+            f"measured {drift_ratio:.1f}x, {burst:.1f}x, {100 * null_share:.0f}%); {nom_where}; Dst lower by "
+            f"{dst_gaps} before / in the last window."
+        )
+    largest = sorted(per_scene, key=lambda scene: per_scene[scene][n].window_last, reverse=True)[:MAX_LISTED]
+    shown = "; ".join(
+        f"{scene} (joint distance {d[n].joint_drift:.3f} vs {d[f].joint_drift:.3f} rad, last-window smoothness "
+        f"{d[n].window_last:.2f} vs median {d[n].window_others:.2f}, Nom in the last window {d[n].nom_last:.3f} vs "
+        f"{d[f].nom_last:.3f})"
+        for scene, d in ((scene, per_scene[scene]) for scene in largest)
+    )
+    notes.append(
+        f"Per scene, the same test finds the last-window reconfiguration on {len(per_scene)}/{len(losing)} of those "
+        "scenes" + (f"; the largest last-window smoothness: {shown}." if per_scene else ".")
+    )
+    return notes
+
+
+def _scene_list(subset: Sequence[SceneEvaluation], scenes: Sequence[SceneEvaluation]) -> str:
+    """The names of a subset of the scenes, or of the rest ("all but ...") when that is shorter, or nothing when both
+    exceed :data:`MAX_LISTED`."""
+    names = [s.scene for s in subset]
+    rest = [s.scene for s in scenes if s.scene not in names]
+    if len(names) <= MAX_LISTED:
+        return ", ".join(names)
+    if not rest:
+        return "all"
+    if len(rest) <= MAX_LISTED:
+        return "all but " + ", ".join(rest)
+    return "per scene in the JSON"
+
+
+def _reconfiguration(
+    drift: float, full_drift: float, null_drift: float, window_last: float, window_others: float
+) -> tuple[float, float, float]:
+    """(NMPC/full-horizon joint drift, null-space share of the NMPC's drift, last/other-window smoothness) [-]."""
+    return (
+        drift / max(full_drift, VANISHING_DRIFT),
+        null_drift / max(drift, VANISHING_DRIFT),
+        window_last / max(window_others, VANISHING_DRIFT),
+    )
+
+
+def _reconfigures(drift_ratio: float, null_share: float, burst: float) -> bool:
+    """Whether the ratios of :func:`_reconfiguration` show the last-window reconfiguration (thresholds
+    :data:`CAUSE_RATIO`, :data:`NULL_SHARE`)."""
+    return drift_ratio > CAUSE_RATIO and burst > CAUSE_RATIO and null_share > NULL_SHARE
 
 
 # --- tables ------------------------------------------------------------------------------------------------------
@@ -514,7 +754,7 @@ def plot_spider(table: Table, path: Path, command: str, methods: Sequence[str] =
     score[:, flip] = 1.0 - score[:, flip]
     score = np.where(high > low, score, 1.0)
     angles = np.linspace(0.0, 2.0 * np.pi, len(axes_rows), endpoint=False)
-    fig = plt.figure(figsize=(6, 6))
+    fig = plt.figure(figsize=(6.5, 7.5))
     ax = fig.add_subplot(projection="polar")
     for method, row in zip(methods, score, strict=True):
         radius = 0.1 + 0.9 * row
@@ -524,7 +764,8 @@ def plot_spider(table: Table, path: Path, command: str, methods: Sequence[str] =
     ax.set_yticks([0.1, 0.55, 1.0], ["worst", "", "best"])
     ax.set_ylim(0.0, 1.05)
     ax.set_title("Paper scenes: outward is better (min-max over our methods;\nNominal latency = 0 ms)", fontsize=9)
-    ax.legend(loc="lower right", bbox_to_anchor=(1.15, -0.1), fontsize=8)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=2, fontsize=8)
+    fig.tight_layout()
     _save(fig, path, command)
 
 
@@ -551,17 +792,21 @@ def plot_scene(scene: SceneEvaluation, path: Path, command: str) -> None:
     _save(fig, path, command)
 
 
-def plot_boxes(scenes: Sequence[SceneEvaluation], path: Path, command: str, title: str) -> None:
-    """Box plots of each metric's distribution over the scenes, one box per method."""
+def plot_boxes(
+    scenes: Sequence[SceneEvaluation], path: Path, command: str, title: str, methods: Sequence[str] = METHODS
+) -> None:
+    """Box plots of each metric's distribution over the scenes, one box per method (colored as in the other plots)."""
     plt = _pyplot()
     rows = [*METRIC_ROWS, LAT_MEDIAN]
-    fig, axes = plt.subplots(1, len(rows), figsize=(3 * len(rows), 4))
+    fig, axes = plt.subplots(1, len(rows), figsize=(3.4 * len(rows), 4.8))
     for ax, row in zip(axes, rows, strict=True):
-        methods = [m for m in METHODS if all(scene_value(s.methods[m], row) is not None for s in scenes)]
-        data = [[scene_value(s.methods[m], row) for s in scenes] for m in methods]
-        ax.boxplot(data, tick_labels=methods)
+        shown = [m for m in methods if all(scene_value(s.methods[m], row) is not None for s in scenes)]
+        data = [[scene_value(s.methods[m], row) for s in scenes] for m in shown]
+        boxes = ax.boxplot(data, tick_labels=[m.replace(" (", "\n(") for m in shown], patch_artist=True)
+        for box, method in zip(boxes["boxes"], shown, strict=True):
+            box.set(facecolor=METHOD_COLORS[method], alpha=0.5)
         ax.set_title(row + (" ↓" if row in LOWER_IS_BETTER else " ↑"))
-        ax.tick_params(axis="x", labelrotation=30)
+        ax.tick_params(axis="x", labelrotation=60, labelsize=7)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     _save(fig, path, command)
@@ -613,34 +858,20 @@ def paper_table(
         table[row].update(cells)
     out_dir = Path(out_dir)
     machine = machine_description()
-    nmpc_columns = [weighted(NMPC, label) for label in weight_sets]
-    latencies = {column: pooled_latency(evaluations, column) for column in nmpc_columns}
-    planners = [weighted(method, label) for method in PLANNERS for label in weight_sets]
+    latencies = {column: pooled_latency(evaluations, column) for column in _nmpc_columns(weight_sets)}
     notes = [
         f"Machine: {machine}.",
-        *_solver_notes(evaluations, solvers.mode, options, planners),
+        *_solver_notes(evaluations, solvers.mode, options, _planner_columns(weight_sets)),
     ]
     for column, lat in latencies.items():
         notes += [
-            f"{column} latency over all {sum(len(e.methods[column].latencies) for e in evaluations)} replans [ms]: "
-            f"median {lat['median']:.2f}, p95 {lat['p95']:.2f}, max {lat['max']:.2f}, mean {lat['mean']:.2f} "
-            f"({solvers.mode}).",
+            _latency_note(evaluations, column, lat, solvers.mode),
             f"The paper's 318 ms (mean of paper-latencies-ms.txt, {PAPER_LATENCY_MS} ms, Julia, another machine) / "
             f"our {column} median {lat['median']:.2f} ms = {PAPER_LATENCY_MS / lat['median']:.1f}x.",
         ]
-    for label in weight_sets:
-        nmpc, full = weighted(NMPC, label), weighted(FULL_HORIZON, label)
-        notes += [*comparison_notes(table, nmpc, full), per_scene_note(evaluations, nmpc, full)]
     notes += [
-        "Weights: paper weights "
-        + _weights_text(paper_weights)
-        + "; calibrated "
-        + _weights_text(calibration.weights)
-        + " = paper weight × s_t with s_t "
-        + _weights_text(calibration.scales)
-        + " (results/calibrated_weights.md, "
-        f"casadi-hri calibrate: a per-term unit conversion to the authors' cost terms, measured on "
-        f"{len(calibration.scenes)} uola/dev scenes; the paper's 4 recordings held out, no paper scenario used).",
+        *weight_set_notes(table, evaluations, weight_sets),
+        _calibration_note(paper_weights, calibration) + " No paper scenario used: out of sample here.",
         *_choices_notes(),
     ]
     columns = [*PAPER_METHODS, *PAPER_COLUMNS]
@@ -668,6 +899,7 @@ def paper_table(
         "columns": columns,
         "table": _json_table(table),
         "scenes": _scenes_json(evaluations),
+        "diagnostics": _diagnostics_json(evaluations, weight_sets),
         "weights": {PAPER_WEIGHTS: dict(paper_weights), CALIBRATED: calibration.weights},
         "calibration": calibration.to_dict(),
         "nmpc_latency_ms": latencies,
@@ -700,6 +932,66 @@ def _weights_text(values: Mapping[str, float]) -> str:
     return "{" + ", ".join(f"{name} {value:.4g}" for name, value in values.items()) + "}"
 
 
+def _nmpc_columns(weight_sets: Mapping[str, Mapping[str, float]]) -> list[str]:
+    return [weighted(NMPC, label) for label in weight_sets]
+
+
+def _planner_columns(weight_sets: Mapping[str, Mapping[str, float]]) -> list[str]:
+    return [weighted(method, label) for method in PLANNERS for label in weight_sets]
+
+
+def _latency_note(scenes: Sequence[SceneEvaluation], column: str, lat: Mapping[str, float], mode: str) -> str:
+    calls = sum(len(scene.methods[column].latencies) for scene in scenes)
+    return (
+        f"{column} latency over all {calls} replans [ms]: median {lat['median']:.2f}, p95 {lat['p95']:.2f}, "
+        f"max {lat['max']:.2f}, mean {lat['mean']:.2f} ({mode})."
+    )
+
+
+def weight_set_notes(
+    table: Table, scenes: Sequence[SceneEvaluation], weight_sets: Mapping[str, Mapping[str, float]]
+) -> list[str]:
+    """Per weight set: the NMPC-versus-full-horizon comparison, the per-scene counts and the diagnostic."""
+    notes = []
+    for label in weight_sets:
+        nmpc, full = weighted(NMPC, label), weighted(FULL_HORIZON, label)
+        notes += [
+            *comparison_notes(table, nmpc, full),
+            per_scene_note(scenes, nmpc, full),
+            *diagnostic_notes(scenes, nmpc, full),
+        ]
+    return notes
+
+
+def _calibration_note(paper_weights: Mapping[str, float], calibration: Calibration) -> str:
+    return (
+        f"Weights: paper weights {_weights_text(paper_weights)}; calibrated {_weights_text(calibration.weights)} "
+        f"= paper weight × s_t with s_t {_weights_text(calibration.scales)} (results/calibrated_weights.md, "
+        "casadi-hri calibrate: a per-term unit conversion to the authors' cost terms, measured on "
+        f"{len(calibration.scenes)} uola/dev scenes, the paper's 4 recordings held out)."
+    )
+
+
+def _plain_number(value: float) -> float | int | None:
+    return value if isinstance(value, int) else finite_or_none(value)
+
+
+def _diagnostics_json(scenes: Sequence[SceneEvaluation], weight_sets: Mapping[str, Mapping[str, float]]) -> dict:
+    """Per scene and weight set, the :class:`Diagnostic` of the NMPC and the full-horizon (plain floats)."""
+    return {
+        scene.scene: {
+            label: {
+                method: {name: _plain_number(value) for name, value in asdict(diagnostic).items()}
+                for method, diagnostic in scene_diagnostics(
+                    scene, weighted(NMPC, label), weighted(FULL_HORIZON, label)
+                ).items()
+            }
+            for label in weight_sets
+        }
+        for scene in scenes
+    }
+
+
 # --- the UOLA dev scenes -----------------------------------------------------------------------------------------
 def uola_dev_selection(data_dir: Path, predictor: str) -> tuple[list[int], dict[int, str]]:
     """The UOLA dev scenes usable for an online run, and the reason each other one is skipped.
@@ -723,11 +1015,18 @@ def uola_dev_selection(data_dir: Path, predictor: str) -> tuple[list[int], dict[
     return usable, skipped
 
 
-def _uola_scene(number: int, data_dir: Path, predictor: str, options: SolverOptions, compiled: bool):
+def _uola_scene(
+    number: int,
+    data_dir: Path,
+    predictor: str,
+    options: SolverOptions,
+    compiled: bool,
+    weight_sets: Mapping[str, Mapping[str, float]],
+):
     """Evaluate one UOLA scene in a worker process (its own solvers); returns (evaluation, solver mode)."""
     solvers = SolverCache(options, compiled)
-    evaluation = evaluate_scene(load_scenario(f"uola-{number}", data_dir, predictor=predictor), solvers)
-    return evaluation, solvers.mode
+    scenario = load_scenario(f"uola-{number}", data_dir, predictor=predictor)
+    return evaluate_scene(scenario, solvers, weight_sets), solvers.mode
 
 
 def _progress(done: int, total: int, start: float) -> str:
@@ -746,21 +1045,27 @@ def uola_dev(
     compiled: bool = True,
     scenes: Sequence[int] | None = None,
     log: Callable[[str], None] = print,
+    calibration: Calibration | None = None,
 ) -> Table:
-    """Run the three methods online on the UOLA dev scenes; write ``uola_dev.md/.json`` and ``uola_dev.png``.
+    """Run the methods online on the UOLA dev scenes; write ``uola_dev.md/.json`` and ``uola_dev.png``.
+
+    As in :func:`paper_table`, the NMPC and the full-horizon run with the paper's weights and with the calibrated
+    ones (columns :data:`PAPER_METHODS`). The calibration is measured on uola/dev itself, so the calibrated columns
+    are in-sample on every scene it used (the outputs say on how many).
 
     Args:
         data_dir: The shared data folder.
         out_dir: Where the files go (``results/``).
         predictor: Predictor kind of the NMPC and of the full-horizon's one prediction ("gmr", "cv", "recorded").
-        jobs: Scenes evaluated in parallel processes.
+        jobs: Scenes evaluated in parallel processes (spawned).
         options: Solver options; default :class:`SolverOptions`.
         compiled: Use the compiled solver when available.
         scenes: Scene numbers to run (default: every usable dev scene).
         log: Where progress lines go.
+        calibration: The calibrated weights; default: :func:`casadi_hri.calibration.calibrate` on ``data_dir``.
 
     Returns:
-        The table of our three methods.
+        The table of our five columns.
 
     Raises:
         ConfigError: If ``jobs`` < 1 or a requested scene is not usable.
@@ -776,8 +1081,9 @@ def uola_dev(
         usable = list(scenes)
     if not usable:
         raise ConfigError(f"no usable UOLA dev scene in {data_dir}; skipped: {skipped}")
-    if predictor != "recorded":  # train (or load) the model once, before any worker needs it
-        load_scenario(f"uola-{usable[0]}", data_dir, predictor=predictor)
+    calibration = calibration or calibrate(data_dir, log=log)
+    weight_sets = {PAPER_WEIGHTS: {}, CALIBRATED: calibration.weights}
+    first = load_scenario(f"uola-{usable[0]}", data_dir, predictor=predictor)  # trains (or loads) the model once
     start = time.perf_counter()
     evaluations: dict[int, SceneEvaluation] = {}
     modes: set[str] = set()
@@ -785,14 +1091,14 @@ def uola_dev(
         solvers = SolverCache(options, compiled)
         for number in usable:
             scenario = load_scenario(f"uola-{number}", data_dir, predictor=predictor)
-            evaluations[number] = evaluate_scene(scenario, solvers)
+            evaluations[number] = evaluate_scene(scenario, solvers, weight_sets)
             log(_progress(len(evaluations), len(usable), start))
         modes |= solvers.modes
     else:
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
             futures = {
-                pool.submit(_uola_scene, number, Path(data_dir), predictor, options, compiled): number
+                pool.submit(_uola_scene, number, Path(data_dir), predictor, options, compiled, weight_sets): number
                 for number in usable
             }
             for future in as_completed(futures):
@@ -800,49 +1106,71 @@ def uola_dev(
                 modes |= set(mode.split("+"))
                 log(_progress(len(evaluations), len(usable), start))
     ordered = [evaluations[number] for number in usable]
-    table = summary_table(ordered)
-    command = UOLA_COMMAND.format(predictor=predictor, jobs=jobs)
-    _write_uola(ordered, table, skipped, predictor, "+".join(sorted(modes)), options, Path(out_dir), command)
+    table = summary_table(ordered, PAPER_METHODS)
+    run = UolaRun(
+        predictor=predictor,
+        mode="+".join(sorted(modes)),
+        options=options,
+        command=UOLA_COMMAND.format(predictor=predictor, jobs=jobs),
+        paper_weights=dict(first.weights),
+        calibration=calibration,
+        skipped=skipped,
+    )
+    _write_uola(ordered, table, run, Path(out_dir))
     log(f"wrote {Path(out_dir) / 'uola_dev.md'}, .json and uola_dev.png ({time.perf_counter() - start:.0f} s)")
     return table
 
 
-def _write_uola(
-    scenes: Sequence[SceneEvaluation],
-    table: Table,
-    skipped: Mapping[int, str],
-    predictor: str,
-    mode: str,
-    options: SolverOptions,
-    out_dir: Path,
-    command: str,
-) -> None:
+@dataclass(frozen=True)
+class UolaRun:
+    """How a UOLA dev comparison was run, for its outputs.
+
+    Attributes:
+        predictor: Predictor kind.
+        mode: Solver mode ("compiled", "interpreted" or both).
+        options: Solver options.
+        command: The command named in the files' headers.
+        paper_weights: The scenarios' (paper) weights.
+        calibration: The calibrated weights and where they come from.
+        skipped: Skipped scene numbers and why.
+    """
+
+    predictor: str
+    mode: str
+    options: SolverOptions
+    command: str
+    paper_weights: dict[str, float]
+    calibration: Calibration
+    skipped: Mapping[int, str]
+
+
+def _write_uola(scenes: Sequence[SceneEvaluation], table: Table, run: UolaRun, out_dir: Path) -> None:
     machine = machine_description()
-    lat = pooled_latency(scenes, NMPC)
-    nom_wins = sum(s.methods[NMPC].metrics.nom <= s.methods[FULL_HORIZON].metrics.nom for s in scenes)
-    dst_wins = sum(s.methods[NMPC].metrics.dst >= s.methods[FULL_HORIZON].metrics.dst for s in scenes)
+    weight_sets = {PAPER_WEIGHTS: run.paper_weights, CALIBRATED: run.calibration.weights}
+    latencies = {column: pooled_latency(scenes, column) for column in _nmpc_columns(weight_sets)}
+    in_sample = [scene.scene for scene in scenes if int(scene.scene.removeprefix("uola-")) in run.calibration.scenes]
     notes = [
         f"Machine: {machine}.",
-        *_solver_notes(scenes, mode, options),
-        f"NMPC latency over all replans [ms]: median {lat['median']:.2f}, p95 {lat['p95']:.2f}, max "
-        f"{lat['max']:.2f}, mean {lat['mean']:.2f} ({mode}).",
-        *comparison_notes(table),
-        f"Per scene: NMPC Nom <= Full-horizon Nom in {nom_wins}/{len(scenes)} scenes, NMPC Dst >= Full-horizon "
-        f"Dst in {dst_wins}/{len(scenes)}.",
-        f"Online: predictor {predictor!r} for the NMPC at every replan; the Full-horizon gets one {predictor!r} "
-        "prediction of the whole task from the observation (the first 100 rows, 1 s). Evaluation against the "
-        "recorded ground truth, held at its last frame after the recording ends.",
+        *_solver_notes(scenes, run.mode, run.options, _planner_columns(weight_sets)),
+        *[_latency_note(scenes, column, lat, run.mode) for column, lat in latencies.items()],
+        *weight_set_notes(table, scenes, weight_sets),
+        _calibration_note(run.paper_weights, run.calibration)
+        + f" In-sample here: the calibration used {len(in_sample)} of these {len(scenes)} scenes, so the "
+        "calibrated columns are in-sample on uola-dev (out of sample only on the held-out paper recordings).",
+        f"Online: predictor {run.predictor!r} for the NMPC at every replan; the Full-horizon gets one "
+        f"{run.predictor!r} prediction of the whole task from the observation (the first 100 rows, 1 s). "
+        "Evaluation against the recorded ground truth, held at its last frame after the recording ends.",
         *_choices_notes(),
     ]
-    skipped_lines = [f"- uola-{number}: {reason}" for number, reason in skipped.items()] or ["- none"]
+    skipped_lines = [f"- uola-{number}: {reason}" for number, reason in run.skipped.items()] or ["- none"]
     text = "\n".join(
         [
-            f"<!-- Made by: {command} (scripts/uola_dev.py runs the same). -->",
-            f"# UOLA dev scenes, online ({predictor} predictor): {len(scenes)} scenes",
+            f"<!-- Made by: {run.command} (scripts/uola_dev.py runs the same). -->",
+            f"# UOLA dev scenes, online ({run.predictor} predictor): {len(scenes)} scenes",
             "",
             "Cells: mean (population std) over the scenes. ↑ higher is better, ↓ lower is better.",
             "",
-            markdown_table(table, METHODS),
+            markdown_table(table, PAPER_METHODS),
             "",
             "Scenes: " + ", ".join(scene.scene for scene in scenes) + ".",
             "",
@@ -859,17 +1187,26 @@ def _write_uola(
     _write_text(out_dir / "uola_dev.md", text)
     payload = {
         "schema": SCHEMA,
-        "command": command,
+        "command": run.command,
         "machine": machine,
-        "predictor": predictor,
-        "solver": {"mode": mode, "backend": options.backend, "max_iter": options.max_iter, "tol": options.tol},
-        "columns": list(METHODS),
+        "predictor": run.predictor,
+        "solver": {
+            "mode": run.mode,
+            "backend": run.options.backend,
+            "max_iter": run.options.max_iter,
+            "tol": run.options.tol,
+        },
+        "columns": list(PAPER_METHODS),
         "table": _json_table(table),
         "scenes": _scenes_json(scenes),
-        "skipped": {str(number): reason for number, reason in skipped.items()},
-        "nmpc_latency_ms": lat,
+        "diagnostics": _diagnostics_json(scenes, weight_sets),
+        "skipped": {str(number): reason for number, reason in run.skipped.items()},
+        "weights": weight_sets,
+        "calibration": run.calibration.to_dict(),
+        "calibration_in_sample": in_sample,
+        "nmpc_latency_ms": latencies,
         "notes": notes,
     }
     _write_text(out_dir / "uola_dev.json", json.dumps(payload, indent=1) + "\n")
-    title = f"UOLA dev, {len(scenes)} scenes, online {predictor} predictor ({command})"
-    plot_boxes(scenes, out_dir / "uola_dev.png", command, title)
+    title = f"UOLA dev, {len(scenes)} scenes, online {run.predictor} predictor ({run.command})"
+    plot_boxes(scenes, out_dir / "uola_dev.png", run.command, title, PAPER_METHODS)

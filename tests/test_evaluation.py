@@ -1,11 +1,13 @@
 """Evaluation: the table writer on fake numbers, the quoted paper columns, the paper limits, one scene end to end."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from casadi_hri.baselines import nominal
+from casadi_hri.calibration import calibrate
 from casadi_hri.cli import main
 from casadi_hri.evaluation import (
     CALIBRATED,
@@ -17,12 +19,17 @@ from casadi_hri.evaluation import (
     NOMINAL,
     PAPER_COLUMNS,
     PAPER_COMOTO,
+    PAPER_METHODS,
     PAPER_NMPC,
     PAPER_WEIGHTS,
     MethodEvaluation,
     SceneEvaluation,
+    SolverCache,
     comparison_notes,
+    diagnose,
+    diagnostic_notes,
     evaluate_result,
+    evaluate_scene,
     format_cell,
     markdown_table,
     paper_columns,
@@ -37,12 +44,37 @@ from casadi_hri.evaluation import (
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.metrics import PAPER_CLAMP_LIMIT, PAPER_CLAMPED_JOINTS, Metrics, read_paper_metrics
 from casadi_hri.scenario import load_scenario
+from casadi_hri.solver import SolverOptions
 
 
 def _fake_method(method: str, value: float, latencies: tuple[float, ...]) -> MethodEvaluation:
     metrics = Metrics(dst=value, vis=value, leg=value, leg_goal=value, nom=10 * value)
     empty = np.zeros(0)
-    return MethodEvaluation(method, metrics, latencies, ("Solve_Succeeded",) * len(latencies), 0, empty, empty, empty)
+    return MethodEvaluation(method, metrics, latencies, ("Solve_Succeeded",) * len(latencies), 0, *[empty] * 8, (), ())
+
+
+def _drift_method(drift: float, window_smoothness: tuple[float, ...]) -> MethodEvaluation:
+    """A hand-made 6-knot trajectory (dt 1 s): EE 0.1 m off the nominal at every knot, joint offset ``drift`` [rad],
+    3/4 of it in the null space; separation 0.3 m (safe) before t = 3 s and 0.1 m after; windows at knots 0, 2, 3."""
+    metrics = Metrics(dst=0.5, vis=1.0, leg=0.3, leg_goal=0.5, nom=0.6)
+    frame_times = np.linspace(0.0, 5.0, 11)
+    return MethodEvaluation(
+        method="fake",
+        metrics=metrics,
+        latencies=(0.01,) * len(window_smoothness),
+        statuses=("Solve_Succeeded",) * len(window_smoothness),
+        fallbacks=0,
+        frame_times=frame_times,
+        separation=np.where(frame_times < 3.0, 0.3, 0.1),
+        ee_knots=np.zeros((6, 3)),
+        knot_times=np.arange(6.0),
+        joint_drift=np.full(6, drift),
+        null_drift=np.full(6, 0.75 * drift),
+        ee_drift=np.full(6, 0.1),
+        smoothness=np.array([1.0, 1.0, 1.0, 4.0, 6.0]),
+        window_knots=(0, 2, 3)[-len(window_smoothness) :],
+        window_smoothness=window_smoothness,
+    )
 
 
 def _fake_scene(name: str, value: float) -> SceneEvaluation:
@@ -98,6 +130,64 @@ def test_per_scene_note_counts_and_names_the_largest_dst_gap():
     )
 
 
+def test_diagnose_splits_at_the_knot_by_hand():
+    diagnostic = diagnose(_drift_method(2.0, (1.0, 3.0, 20.0)), knot=3)
+    assert diagnostic.knot == 3
+    assert (diagnostic.joint_drift, diagnostic.null_drift, diagnostic.ee_drift) == (2.0, 1.5, 0.1)
+    assert diagnostic.nom_before == pytest.approx(0.3) and diagnostic.nom_last == pytest.approx(0.3)
+    assert (diagnostic.dst_before, diagnostic.dst_last) == (1.0, 0.0)  # frames t < 3 s are safe, t >= 3 s not
+    assert (diagnostic.smoothness_before, diagnostic.smoothness_last) == (1.0, 5.0)
+    assert (diagnostic.window_last, diagnostic.window_others) == (20.0, 2.0)
+
+
+def test_diagnose_of_a_single_window_has_no_other_windows():
+    diagnostic = diagnose(_drift_method(0.5, (7.0,)), knot=3)
+    assert diagnostic.window_last == 7.0 and np.isnan(diagnostic.window_others)
+
+
+def test_diagnose_rejects_a_knot_outside_the_trajectory():
+    with pytest.raises(ConfigError, match="diagnostic knot 5"):
+        diagnose(_drift_method(1.0, (1.0, 2.0, 3.0)), knot=5)
+
+
+def _drift_scene(nmpc_drift: float, full_drift: float) -> SceneEvaluation:
+    methods = {NMPC: _drift_method(nmpc_drift, (1.0, 3.0, 20.0)), FULL_HORIZON: _drift_method(full_drift, (7.0,))}
+    methods[FULL_HORIZON] = replace(methods[FULL_HORIZON], metrics=replace(methods[NMPC].metrics, nom=0.4))
+    return SceneEvaluation("s", methods, np.zeros(0), np.zeros((0, 3)), np.zeros((1, 3)))
+
+
+def test_diagnostic_notes_name_the_reconfiguration_when_the_numbers_show_it():
+    notes = diagnostic_notes([_drift_scene(2.0, 0.5)], NMPC, FULL_HORIZON)
+    assert "on the 1/1 scenes (s)" in notes[0] and "knot 3" in notes[0]
+    assert "2.000 rad for NMPC vs 0.500 rad for Full-horizon (4.0x); 75% of NMPC's offset" in notes[1]
+    assert "smoothness 20.00 vs a median 2.00 over its other windows (10.0x)" in notes[2]
+    assert notes[3].startswith("Cause (from these numbers): NMPC reaches its last window 4.0x farther")
+    assert "Nom worse by +0.000 / +0.000 before / in the last window" in notes[3]
+    assert notes[4].startswith("Per scene, the same test finds the last-window reconfiguration on 1/1 of those scenes")
+    assert "s (joint distance 2.000 vs 0.500 rad, last-window smoothness 20.00 vs median 2.00" in notes[4]
+
+
+def test_diagnostic_notes_do_not_claim_the_cause_without_the_drift():
+    notes = diagnostic_notes([_drift_scene(1.0, 1.0)], NMPC, FULL_HORIZON)
+    assert notes[3].startswith("The last-window reconfiguration is not what these numbers show")
+    assert "measured 1.0x, 10.0x, 75%" in notes[3]
+    assert notes[4] == "Per scene, the same test finds the last-window reconfiguration on 0/1 of those scenes."
+
+
+def test_diagnostic_notes_name_few_losing_scenes_or_the_rest():
+    scenes = [_drift_scene(2.0, 0.5) for _ in range(7)]
+    scenes = [replace(scene, scene=f"s{i}") for i, scene in enumerate(scenes)]
+    assert "on the 7/7 scenes (all) where" in diagnostic_notes(scenes, NMPC, FULL_HORIZON)[0]
+    scenes[0] = replace(scenes[0], methods={method: scenes[0].methods[NMPC] for method in (NMPC, FULL_HORIZON)})
+    assert "on the 6/7 scenes (all but s0) where" in diagnostic_notes(scenes, NMPC, FULL_HORIZON)[0]
+
+
+def test_diagnostic_notes_when_the_nmpc_never_loses():
+    assert diagnostic_notes([_fake_scene("a", 0.0)], NMPC, FULL_HORIZON) == [
+        "NMPC loses to Full-horizon (Nom worse or Dst lower) on no scene: nothing to diagnose."
+    ]
+
+
 def test_paper_columns_are_quoted_from_the_files(data_dir):
     table = paper_columns(data_dir)
     quoted = read_paper_metrics(data_dir / "comoto-paper" / "paper-metrics.txt")
@@ -145,8 +235,13 @@ def test_uola_dev_rejects_bad_jobs_and_unusable_scenes(data_dir, tmp_path):
         uola_dev(data_dir, tmp_path, predictor="recorded", scenes=[3000])
 
 
-def test_paper_table_end_to_end_on_one_scene(data_dir, tmp_path):
-    table = paper_table(data_dir, tmp_path, compiled=False, scenes=(120,), log=lambda _: None)
+@pytest.fixture(scope="module")
+def calibration(data_dir):
+    return calibrate(data_dir)
+
+
+def test_paper_table_end_to_end_on_one_scene(data_dir, tmp_path, calibration):
+    table = paper_table(data_dir, tmp_path, compiled=False, scenes=(120,), log=lambda _: None, calibration=calibration)
     text = (tmp_path / "paper_table.md").read_text()
     assert text.startswith("<!-- Made by: casadi-hri eval --paper")
     assert (
@@ -165,12 +260,39 @@ def test_paper_table_end_to_end_on_one_scene(data_dir, tmp_path):
     assert (tmp_path / "paper_spider.png").is_file() and (tmp_path / "paper_120.png").is_file()
 
 
-def test_uola_dev_end_to_end_on_one_scene(data_dir, tmp_path):
-    table = uola_dev(data_dir, tmp_path, predictor="recorded", compiled=False, scenes=[120], log=lambda _: None)
+def test_uola_dev_end_to_end_on_one_scene_with_both_weight_sets(data_dir, tmp_path, calibration):
+    table = uola_dev(
+        data_dir,
+        tmp_path,
+        predictor="recorded",
+        compiled=False,
+        scenes=[120],
+        log=lambda _: None,
+        calibration=calibration,
+    )
     text = (tmp_path / "uola_dev.md").read_text()
     assert "uola-3000: 61 rows" in text
+    assert "| metric | " + " | ".join(PAPER_METHODS) + " |" in text
+    assert "Per scene, NMPC (calibrated) vs Full-horizon (calibrated): Nom no worse in" in text
+    assert "the calibration used 0 of these 1 scenes, so the calibrated columns are in-sample on uola-dev" in text
     assert table["Nom"][NOMINAL][0] == pytest.approx(0.0, abs=1e-12)
+    assert table["Dst"][weighted(FULL_HORIZON, CALIBRATED)] is not None
+    payload = json.loads((tmp_path / "uola_dev.json").read_text())
+    diagnostic = payload["diagnostics"]["uola-120"][CALIBRATED][weighted(NMPC, CALIBRATED)]
+    assert diagnostic["knot"] == 14 and diagnostic["joint_drift"] >= diagnostic["null_drift"] >= 0.0
+    assert payload["diagnostics"]["uola-120"][CALIBRATED][weighted(FULL_HORIZON, CALIBRATED)]["window_others"] is None
     assert (tmp_path / "uola_dev.png").is_file()
+
+
+def test_evaluated_drifts_add_up_to_nom(data_dir):
+    scenario = load_scenario("paper-303", data_dir)
+    scene = evaluate_scene(scenario, SolverCache(SolverOptions(), compiled=False))
+    for evaluation in scene.methods.values():
+        assert np.sum(evaluation.ee_drift) == pytest.approx(evaluation.metrics.nom, rel=1e-9, abs=1e-12)
+        assert np.all(evaluation.null_drift <= evaluation.joint_drift + 1e-12)
+    nmpc = scene.methods[NMPC]
+    assert nmpc.window_knots == (0, 2, 4, 6, 8, 10, 12, 14)
+    assert nmpc.window_smoothness[-1] == pytest.approx(np.sum(nmpc.smoothness[14:]), rel=1e-6)
 
 
 def test_cli_eval_needs_a_data_folder(capsys):
