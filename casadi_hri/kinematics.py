@@ -99,6 +99,4 @@ def forward_kinematics(robot: Robot) -> casadi.Function:
 
     points = casadi.horzcat(*[frame_pose(name).translation for name in robot.point_frames])
     ee = frame_pose(robot.ee_frame)
-    return casadi.Function(
-        "fk", [q], [points, ee.translation, ee.rotation], ["q"], ["points", "ee_pos", "ee_rot"]
-    )
+    return casadi.Function("fk", [q], [points, ee.translation, ee.rotation], ["q"], ["points", "ee_pos", "ee_rot"])

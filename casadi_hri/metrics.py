@@ -101,9 +101,7 @@ def clamp_paper_joints(q: np.ndarray, joint_names: Sequence[str]) -> np.ndarray:
     """
     q = np.array(q, dtype=float)
     if q.ndim < 1 or q.shape[-1] != len(joint_names):
-        raise ConfigError(
-            f"q has shape {q.shape}; expected (..., {len(joint_names)}) for joints {joint_names}"
-        )
+        raise ConfigError(f"q has shape {q.shape}; expected (..., {len(joint_names)}) for joints {joint_names}")
     missing = [name for name in PAPER_CLAMPED_JOINTS if name not in joint_names]
     if missing:
         raise ConfigError(f"joints {missing} not found; expected them among {list(joint_names)}")
@@ -188,9 +186,7 @@ def visibility_angle(ee: np.ndarray, head: np.ndarray, obj: np.ndarray) -> np.nd
     for name, vectors in (("ee", to_ee), ("obj", to_obj)):
         degenerate = np.flatnonzero(np.linalg.norm(vectors, axis=1) == 0.0)
         if degenerate.size:
-            raise ConfigError(
-                f"{name} coincides with the head at frames {degenerate.tolist()}; angle undefined"
-            )
+            raise ConfigError(f"{name} coincides with the head at frames {degenerate.tolist()}; angle undefined")
     cross = np.linalg.norm(np.cross(to_ee, to_obj), axis=1)
     dot = np.einsum("fi,fi->f", to_ee, to_obj)
     return np.arctan2(cross, dot)
@@ -275,11 +271,7 @@ def leg_goal(ee_knots: np.ndarray, goals: np.ndarray, true_goal: int) -> float:
     """
     ee_knots = _knots(ee_knots)
     goals = _points(goals, "goals", leading=1)
-    if (
-        isinstance(true_goal, bool)
-        or not isinstance(true_goal, int | np.integer)
-        or not 0 <= true_goal < len(goals)
-    ):
+    if isinstance(true_goal, bool) or not isinstance(true_goal, int | np.integer) or not 0 <= true_goal < len(goals):
         raise ConfigError(f"true_goal = {true_goal!r}; expected an integer in 0..{len(goals) - 1}")
     start = ee_knots[0]
     travelled = np.cumsum(np.linalg.norm(np.diff(ee_knots, axis=0), axis=1))  # C(S->E_k), k = 1..K-1
@@ -319,9 +311,7 @@ def latency_stats(latencies_s: Sequence[float]) -> dict[str, float]:
     """
     latencies_ms = 1000.0 * _finite_vector(np.asarray(latencies_s, dtype=float), "latencies_s")
     if np.any(latencies_ms < 0.0):
-        raise ConfigError(
-            f"negative latencies {latencies_ms[latencies_ms < 0.0] / 1000.0} [s]; expected >= 0"
-        )
+        raise ConfigError(f"negative latencies {latencies_ms[latencies_ms < 0.0] / 1000.0} [s]; expected >= 0")
     return {
         "median": float(np.median(latencies_ms)),
         "p95": float(np.percentile(latencies_ms, LATENCY_PERCENTILE)),
@@ -454,9 +444,7 @@ def evaluate(
         ee_nominal_knots=np.asarray(ee_nominal_knots),
     )
     human_frames = _points(human_frames, "human_frames", leading=2)
-    _same_length(
-        origins_frames=np.asarray(origins_frames), ee_frames=np.asarray(ee_frames), human_frames=human_frames
-    )
+    _same_length(origins_frames=np.asarray(origins_frames), ee_frames=np.asarray(ee_frames), human_frames=human_frames)
     head = human_frames[:, joint_index("head"), :]
     return Metrics(
         dst=dst(separation(origins_frames, human_frames)),
@@ -513,9 +501,7 @@ def read_paper_joint_trajs(path: Path | str) -> dict[int, np.ndarray]:
     """
     lines = [(number, line.strip()) for number, line in enumerate(_read_lines(path), start=1) if line.strip()]
     if not lines or len(lines) % 2:
-        raise DataFileError(
-            f"{path}: expected pairs of lines (scenario number, joint list); got {len(lines)} lines"
-        )
+        raise DataFileError(f"{path}: expected pairs of lines (scenario number, joint list); got {len(lines)} lines")
     trajs: dict[int, np.ndarray] = {}
     for (head_number, head), (body_number, body) in zip(lines[::2], lines[1::2], strict=True):
         if not head.isdigit():
@@ -523,13 +509,9 @@ def read_paper_joint_trajs(path: Path | str) -> dict[int, np.ndarray]:
         try:
             q = np.asarray(json.loads(body), dtype=float)
         except (json.JSONDecodeError, TypeError, ValueError) as error:
-            raise DataFileError(
-                f"{path}, line {body_number}: expected a list of joint vectors ({error})"
-            ) from error
+            raise DataFileError(f"{path}, line {body_number}: expected a list of joint vectors ({error})") from error
         if q.ndim != 2 or len(q) == 0 or not np.all(np.isfinite(q)):
-            raise DataFileError(
-                f"{path}, line {body_number}: expected a (K, n) list of finite numbers; got {q.shape}"
-            )
+            raise DataFileError(f"{path}, line {body_number}: expected a (K, n) list of finite numbers; got {q.shape}")
         if int(head) in trajs:
             raise DataFileError(f"{path}, line {head_number}: scenario {head} appears twice")
         trajs[int(head)] = q

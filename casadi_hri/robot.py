@@ -51,9 +51,7 @@ SOURCE_URDF = "urdf"
 CONTINUOUS_JOINT_TYPES = frozenset(
     {"JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned"}
 )
-PRISMATIC_JOINT_TYPES = frozenset(
-    {"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"}
-)
+PRISMATIC_JOINT_TYPES = frozenset({"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"})
 # Key -> expected type (as a name for messages); "position_limits" is a table with "lower" and "upper".
 _ROBOT_KEYS = {
     "name": "string",
@@ -137,15 +135,11 @@ class Robot:
         for field in ("lower", "upper", "velocity_limit", "continuous"):
             value = np.array(getattr(self, field), dtype=bool if field == "continuous" else float)
             if value.shape != (self.nq,):
-                raise ConfigError(
-                    f"{field} of robot {self.name!r} has shape {value.shape}; expected ({self.nq},)"
-                )
+                raise ConfigError(f"{field} of robot {self.name!r} has shape {value.shape}; expected ({self.nq},)")
             value.setflags(write=False)
             object.__setattr__(self, field, value)
         if np.any(self.lower > self.upper):
-            raise ConfigError(
-                f"lower limits {self.lower} exceed upper limits {self.upper} for robot {self.name!r}"
-            )
+            raise ConfigError(f"lower limits {self.lower} exceed upper limits {self.upper} for robot {self.name!r}")
         if not np.all(np.isfinite(self.velocity_limit) & (self.velocity_limit > 0)):
             raise ConfigError(
                 f"velocity_limit {self.velocity_limit} of robot {self.name!r}; expected finite values > 0"
@@ -291,9 +285,7 @@ def _read_config(path: Path) -> dict[str, Any]:
             raise ConfigError(f"missing key 'robot.{key}' in {path}")
     source_keys = {SOURCE_ERD: "example_robot_data", SOURCE_URDF: "urdf"}
     if config["source"] not in source_keys:
-        raise ConfigError(
-            f"robot.source = {config['source']!r} in {path}; expected one of {', '.join(source_keys)}"
-        )
+        raise ConfigError(f"robot.source = {config['source']!r} in {path}; expected one of {', '.join(source_keys)}")
     wanted = source_keys[config["source"]]
     for source, key in source_keys.items():
         if (key in config) != (key == wanted):
@@ -332,14 +324,11 @@ def _erd_urdf(erd_name: str, config_path: Path) -> tuple[Path, tuple[Path, ...]]
 
     if erd_name not in ROBOTS:
         raise ConfigError(
-            f"robot.example_robot_data = {erd_name!r} in {config_path}; "
-            f"expected one of {', '.join(sorted(ROBOTS))}"
+            f"robot.example_robot_data = {erd_name!r} in {config_path}; expected one of {', '.join(sorted(ROBOTS))}"
         )
     loader = ROBOTS[erd_name]
     if not loader.urdf_filename or loader.free_flyer:
-        raise ConfigError(
-            f"robot.example_robot_data = {erd_name!r} in {config_path} is not a fixed-base URDF robot"
-        )
+        raise ConfigError(f"robot.example_robot_data = {erd_name!r} in {config_path} is not a fixed-base URDF robot")
     subpath = Path(loader.path) / loader.urdf_subpath / loader.urdf_filename
     model_path = Path(getModelPath(str(subpath)))
     return (model_path / subpath).resolve(), (model_path.resolve().parent.parent,)
@@ -356,16 +345,12 @@ def _resolve_urdf(urdf: str, data_dir: Path | None, config_path: Path) -> Path:
     for candidate in candidates:
         if candidate.is_file():
             return candidate.resolve()
-    hint = (
-        " (pass --data-dir, the folder that holds it)" if data_dir is None and not path.is_absolute() else ""
-    )
+    hint = " (pass --data-dir, the folder that holds it)" if data_dir is None and not path.is_absolute() else ""
     tried = ", ".join(str(candidate) for candidate in candidates)
     raise DataFileError(f"URDF {urdf!r} of {config_path} not found; tried {tried}{hint}")
 
 
-def _numbers(
-    values: Sequence[float], size: int, what: str, where: str, *, positive: bool = False
-) -> np.ndarray:
+def _numbers(values: Sequence[float], size: int, what: str, where: str, *, positive: bool = False) -> np.ndarray:
     """``values`` as a float array of shape (size,), or ConfigError naming ``what`` and ``where``."""
     array = np.asarray(values, dtype=float)
     if array.shape != (size,):
@@ -418,9 +403,7 @@ def load_robot(
                 f"robot.locked_joints entry {joint_name!r} in {config_path} is not a joint; "
                 f"valid joints: {', '.join(joint_names[1:])}"
             )
-    model = pin.buildReducedModel(
-        full_model, [full_model.getJointId(name) for name in locked], pin.neutral(full_model)
-    )
+    model = pin.buildReducedModel(full_model, [full_model.getJointId(name) for name in locked], pin.neutral(full_model))
 
     _check_joints(model, str(urdf_path))
     joints = list(model.joints)[1:]
@@ -443,9 +426,7 @@ def load_robot(
             urdf_limit[:] = user
 
     if velocity_limit is not None:
-        velocity = _numbers(
-            velocity_limit, nq, "velocity_limit", "the velocity_limit argument", positive=True
-        )
+        velocity = _numbers(velocity_limit, nq, "velocity_limit", "the velocity_limit argument", positive=True)
     elif "velocity_limit" in config:
         velocity = _numbers(config["velocity_limit"], nq, "robot.velocity_limit", where, positive=True)
     else:

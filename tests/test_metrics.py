@@ -59,9 +59,7 @@ def _paper_metrics(data_dir: Path, iiwa, clamp_columns: list[int]) -> tuple[list
     legs, noms = [], []
     for scenario in PAPER_SCENARIOS:
         q = trajs[scenario].copy()
-        q[:, clamp_columns] = np.clip(
-            q[:, clamp_columns], -metrics.PAPER_CLAMP_LIMIT, metrics.PAPER_CLAMP_LIMIT
-        )
+        q[:, clamp_columns] = np.clip(q[:, clamp_columns], -metrics.PAPER_CLAMP_LIMIT, metrics.PAPER_CLAMP_LIMIT)
         start = metrics.clamp_paper_joints(PAPER_JOINT_START, IIWA_JOINTS)
         nominal = np.linspace(start, PAPER_JOINT_TARGET, len(q))
         ee = ee_positions(q)
@@ -110,13 +108,9 @@ def test_evaluate_paper_scene(data_dir: Path, iiwa) -> None:
     means = np.loadtxt(data_dir / "comoto-paper" / "120-means-fmt.csv", delimiter=",", skiprows=1)
     human = means.reshape(len(means), N_JOINTS, 3)
     knot_times = PAPER_DT * np.arange(len(q))
-    times, q_frames, human_frames = metrics.evaluation_frames(
-        knot_times, q, PAPER_DT * np.arange(len(human)), human
-    )
+    times, q_frames, human_frames = metrics.evaluation_frames(knot_times, q, PAPER_DT * np.arange(len(human)), human)
     assert len(times) == 1 + round((len(q) - 1) * PAPER_DT * metrics.EVALUATION_RATE_HZ)
-    nominal = np.linspace(
-        metrics.clamp_paper_joints(PAPER_JOINT_START, IIWA_JOINTS), PAPER_JOINT_TARGET, len(q)
-    )
+    nominal = np.linspace(metrics.clamp_paper_joints(PAPER_JOINT_START, IIWA_JOINTS), PAPER_JOINT_TARGET, len(q))
     result = metrics.evaluate(
         knot_times,
         q,
@@ -192,9 +186,7 @@ def test_visibility_angle_known_values() -> None:
     head = np.zeros((4, 3))
     obj = np.array([1.0, 0.0, 0.0])
     ee = np.array([[2.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 3.0], [-1.0, 0.0, 0.0]])
-    np.testing.assert_allclose(
-        metrics.visibility_angle(ee, head, obj), [0.0, math.pi / 4, math.pi / 2, math.pi]
-    )
+    np.testing.assert_allclose(metrics.visibility_angle(ee, head, obj), [0.0, math.pi / 4, math.pi / 2, math.pi])
 
 
 def test_visibility_angle_on_the_axis_is_exactly_zero() -> None:
@@ -298,9 +290,7 @@ def test_evaluation_frames_interpolate_linearly() -> None:
 def test_evaluation_frames_hold_the_human_outside_its_samples() -> None:
     human = np.zeros((2, N_JOINTS, 3))
     human[1, joint_index("head")] = [0.0, 0.0, 1.0]
-    _, _, human_frames = metrics.evaluation_frames(
-        np.array([0.0, 0.5]), np.zeros((2, 7)), np.array([0.0, 0.2]), human
-    )
+    _, _, human_frames = metrics.evaluation_frames(np.array([0.0, 0.5]), np.zeros((2, 7)), np.array([0.0, 0.2]), human)
     np.testing.assert_allclose(human_frames[-1], human[1])
 
 

@@ -227,9 +227,7 @@ def test_bad_config(tmp_path: Path, text: str, error: type, match: str) -> None:
 
 
 def test_position_limits_tighten(tmp_path: Path) -> None:
-    robot = load_robot(
-        two_link(tmp_path, "[robot.position_limits]\nlower = [-0.5, 0.1]\nupper = [0.5, 0.3]\n")
-    )
+    robot = load_robot(two_link(tmp_path, "[robot.position_limits]\nlower = [-0.5, 0.1]\nupper = [0.5, 0.3]\n"))
     np.testing.assert_allclose(robot.lower, [-0.5, 0.1])
     np.testing.assert_allclose(robot.upper, [0.5, 0.3])
 
@@ -246,9 +244,7 @@ def test_velocity_limit_sources(tmp_path: Path) -> None:
 
 
 def test_zero_urdf_velocity_needs_toml(tmp_path: Path) -> None:
-    with pytest.raises(
-        ConfigError, match=r"no positive velocity limit for joints \['j1'\].*robot.velocity_limit"
-    ):
+    with pytest.raises(ConfigError, match=r"no positive velocity limit for joints \['j1'\].*robot.velocity_limit"):
         load_robot(two_link(tmp_path, velocity="0"))
 
 

@@ -49,6 +49,4 @@ def distance_cost(n_points: int, n_human: int, eps: float = 1e-2) -> ca.Function
         mahalanobis_sq = ca.sum1(offsets * ca.mtimes(precision, offsets))
         cost += ca.sum2(1.0 / (mahalanobis_sq + eps))
 
-    return ca.Function(
-        "distance", [points, means, precisions], [cost], ["points", "means", "precisions"], ["cost"]
-    )
+    return ca.Function("distance", [points, means, precisions], [cost], ["points", "means", "precisions"], ["cost"])
