@@ -30,6 +30,7 @@ from pathlib import Path
 
 import casadi as ca
 
+from casadi_hri import cache
 from casadi_hri.exceptions import CodegenError, ConfigError
 from casadi_hri.human import JOINT_NAMES
 from casadi_hri.problem import HEAD_JOINT, Problem, ProblemSpec
@@ -40,16 +41,6 @@ DEFAULT_FLAGS = ("-O1",)
 # Bump when the generated functions change in a way the structure key cannot see.
 CODEGEN_VERSION = 1
 PROGRESS_PERIOD = 5.0  # seconds between "still compiling" messages
-
-
-def _default_cache_dir() -> Path:
-    env = os.environ.get("CASADI_HRI_CACHE")
-    return Path(env) if env else Path.home() / ".cache" / "casadi_hri"
-
-
-def cache_dir() -> Path:
-    """The cache folder: ``$CASADI_HRI_CACHE``, else ``~/.cache/casadi_hri``."""
-    return _default_cache_dir()
 
 
 @dataclass(frozen=True)
@@ -300,7 +291,7 @@ def build_artifact(
         CodegenError: no compiler, or the compiler failed.
     """
     flags = tuple(DEFAULT_FLAGS if flags is None else flags)
-    folder = Path(cache_dir) if cache_dir is not None else _default_cache_dir()
+    folder = Path(cache_dir) if cache_dir is not None else cache.cache_dir()
     version = _compiler_version(compiler)
     key = cache_key(problem, options.backend, compiler, version, flags)
     try:

@@ -25,6 +25,7 @@ import numpy as np
 from scipy.optimize import minimize
 from sklearn.mixture import GaussianMixture
 
+from casadi_hri import cache
 from casadi_hri.exceptions import ConfigError, PredictorError
 from casadi_hri.human import (
     N_ARM_JOINTS,
@@ -746,11 +747,6 @@ def load_predictor(path: Path) -> LearnedPredictor:
         raise PredictorError(f"{path}: cannot read the predictor model ({error}); expected a saved model") from error
 
 
-def default_cache_dir() -> Path:
-    """``$CASADI_HRI_CACHE``, or else ``~/.cache/casadi_hri``."""
-    return Path(os.environ.get("CASADI_HRI_CACHE") or Path.home() / ".cache" / "casadi_hri")
-
-
 def predictor_cache_path(
     kind: str,
     data_dir: Path,
@@ -772,7 +768,7 @@ def predictor_cache_path(
     for path in files:
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
-    return Path(cache_dir or default_cache_dir()) / "predictors" / f"{kind}-{digest.hexdigest()}.npz"
+    return Path(cache_dir or cache.cache_dir()) / "predictors" / f"{kind}-{digest.hexdigest()}.npz"
 
 
 def cached_predictor(
@@ -811,7 +807,7 @@ def make_predictor(
         prediction: The stored prediction to replay (kind ``recorded`` only).
         seed: Training seed (learned kinds).
         settings: Training settings (learned kinds).
-        cache_dir: Model cache folder; :func:`default_cache_dir` when None.
+        cache_dir: Model cache folder; :func:`casadi_hri.cache.cache_dir` when None.
 
     Raises:
         ConfigError: Unknown kind, or a missing argument that the kind needs.
