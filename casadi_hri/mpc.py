@@ -76,6 +76,7 @@ class HumanSource:
 
 
 NOMINAL_MODES = ("task", "window")
+WARM_STARTS = ("shifted", "nominal")
 
 
 @dataclass(frozen=True)
@@ -93,6 +94,9 @@ class LoopSettings:
         target_in_last_window: with ``windows``, the last window fixes its final knot to the joint target (the
             paper's code does this: its final window is a CoMOTO problem with a goal constraint).
         nominal: "task" (track the task's joint line by absolute knot) or "window" (re-anchor it at each window).
+        warm_start: initial guess of each window: "shifted" (the previous plan shifted by the executed knots) or
+            "nominal" (the window's nominal joint path; slower, but no solution drifts along with the guesses: on the
+            paper scenes it keeps the arm near the joint line in the arm's null space).
     """
 
     replan_every: int = 2
@@ -104,6 +108,7 @@ class LoopSettings:
     stop_knots: int = 2
     target_in_last_window: bool = False
     nominal: str = "task"
+    warm_start: str = "shifted"
 
     def __post_init__(self) -> None:
         if not isinstance(self.replan_every, int) or self.replan_every < 1:
@@ -112,6 +117,8 @@ class LoopSettings:
             raise ConfigError(f"windows must be an integer >= 1 or absent, got {self.windows!r}")
         if not self.time_limit > 0:
             raise ConfigError(f"time_limit must be > 0 s, got {self.time_limit!r}")
+        if self.warm_start not in WARM_STARTS:
+            raise ConfigError(f"warm_start must be one of {list(WARM_STARTS)}, got {self.warm_start!r}")
         if self.nominal not in NOMINAL_MODES:
             raise ConfigError(f"nominal must be one of {list(NOMINAL_MODES)}, got {self.nominal!r}")
         if not isinstance(self.stop_knots, int) or self.stop_knots < 1:
@@ -225,6 +232,12 @@ class RecedingHorizon:
         self._head_row = JOINT_NAMES.index(HEAD_JOINT)
 
     # --- one window -------------------------------------------------------------------------------------------
+    def _nominal_guess(self, q: np.ndarray, knot: int) -> tuple[np.ndarray, np.ndarray]:
+        """The window's nominal joint path, started at q, as an initial guess (X, U)."""
+        X = self.nominal(q, knot)
+        X[0] = q
+        return X, np.diff(X, axis=0) / self.problem.spec.dt
+
     def nominal(self, q: np.ndarray, knot: int) -> np.ndarray:
         """The nominal joint path of a window starting at ``knot`` from q: (N+1, nq) [rad], held at the target.
 
@@ -313,6 +326,8 @@ class RecedingHorizon:
                 terminal = self.task.target if last and s.target_in_last_window else None
                 try:
                     p = self.pack(q, knot, means, covs)
+                    if s.warm_start == "nominal":
+                        guess, duals = self._nominal_guess(q, knot), None
                     plan = self.solver.solve(q, p, guess, duals, terminal)
                     status = plan.status
                 except Exception as e:  # packing or the solver call failed (e.g. a compiled library gone)

@@ -85,6 +85,7 @@ _SCHEMA: dict[str, dict[str, str]] = {
         "goal_tolerance": "number",
         "target_in_last_window": "bool",
         "nominal": "string",
+        "warm_start": "string",
     },
     "weights": dict.fromkeys(TERM_NAMES, "number"),
 }
@@ -335,6 +336,7 @@ def load_scenario(
         goal_tolerance=float(planner.get("goal_tolerance", 0.01)),
         target_in_last_window=planner.get("target_in_last_window", False),
         nominal=planner.get("nominal", "task"),
+        warm_start=planner.get("warm_start", "shifted"),
     )
     w = {**data.get("weights", {}), **(weights or {})}
     unknown = [k for k in w if k not in TERM_NAMES]

@@ -272,3 +272,20 @@ def test_uola_scene_runs_online_with_each_predictor(data_dir, tmp_path, kind):
     robot = scenario.robot
     q = np.asarray(result.q)
     assert np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9)
+
+
+def test_nominal_warm_start_runs_within_limits():
+    from dataclasses import replace
+
+    from casadi_hri.mpc import LoopSettings
+
+    with pytest.raises(ConfigError, match=r"warm_start must be one of \['shifted', 'nominal'\]"):
+        LoopSettings(warm_start="previous")
+    scenario = load_scenario("default")
+    scenario = replace(scenario, loop=replace(scenario.loop, warm_start="nominal", windows=4))
+    result = run_scenario(scenario)
+    robot = scenario.robot
+    q, u = np.asarray(result.q), np.asarray(result.u)
+    assert len(result.replans) == 4 and all(r.fallback == "none" for r in result.replans)
+    assert np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9)
+    assert np.all(np.abs(u) <= robot.velocity_limit + 1e-9)
