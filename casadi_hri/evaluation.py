@@ -11,6 +11,9 @@ Our choices, stated in the outputs as well:
   rad and Nom's nominal starts from the start clamped that way (see :mod:`casadi_hri.metrics`). Every method
   here plans within those limits from that start (:func:`with_paper_limits`), so the metric's clamp changes
   nothing and the Nominal's Nom is exactly 0.
+- **Variants** (:class:`Variant`): each column of a planner is one named variant, a weight set (the paper's or the
+  calibrated one) plus overrides of the loop settings (e.g. the nominal warm start). A variant that changes only
+  the loop runs no full-horizon of its own: it is compared with the full-horizon of the variant it names.
 - **Latency** is the NMPC's per-replan latency (parameter packing, warm start and solve), measured with the
   compiled solver when :mod:`casadi_hri.codegen` is available, else with the interpreted one; the outputs say
   which. The full-horizon latency is its single planning call. The Nominal makes no planning call.
@@ -32,7 +35,7 @@ import platform
 import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import casadi as ca
@@ -57,6 +60,7 @@ from casadi_hri.metrics import (
     separation,
     summarize,
 )
+from casadi_hri.mpc import LoopSettings
 from casadi_hri.problem import Problem
 from casadi_hri.result import RunResult, finite_or_none
 from casadi_hri.robot import Robot
@@ -66,18 +70,72 @@ from casadi_hri.solver import SolverOptions, WindowSolver
 NMPC, FULL_HORIZON, NOMINAL = "NMPC", "Full-horizon", "Nominal"
 METHODS: tuple[str, ...] = (NMPC, FULL_HORIZON, NOMINAL)
 PAPER_WEIGHTS, CALIBRATED = "paper weights", "calibrated"  # the weight sets of the paper table
+CALIBRATED_NOMINAL = "calibrated, nominal warm start"  # the calibrated weights, each window warm-started nominally
 PLANNERS: tuple[str, ...] = (NMPC, FULL_HORIZON)
+LOOP_FIELDS: tuple[str, ...] = tuple(item.name for item in fields(LoopSettings))
 
 
 def weighted(method: str, label: str) -> str:
-    """The column name of a planner run with a named weight set, e.g. "NMPC (calibrated)"."""
+    """The column name of a planner run in a named variant, e.g. "NMPC (calibrated)"."""
     return f"{method} ({label})"
 
 
-PAPER_METHODS: tuple[str, ...] = (
-    *(weighted(method, label) for method in PLANNERS for label in (PAPER_WEIGHTS, CALIBRATED)),
-    NOMINAL,
-)
+@dataclass(frozen=True)
+class Variant:
+    """A named way to run the planners on a scene: weight overrides and loop-setting overrides.
+
+    Attributes:
+        label: Name in the columns, e.g. "calibrated" gives "NMPC (calibrated)".
+        weights: Weight overrides by term name ({}: the scenario's weights).
+        loop: Overrides of :class:`casadi_hri.mpc.LoopSettings` fields for the NMPC, e.g. {"warm_start": "nominal"}.
+        full_horizon: Label of the variant whose Full-horizon the NMPC is compared with; None: this variant runs
+            its own Full-horizon. A variant that only changes the loop names another one: the Full-horizon is one
+            NLP, which the loop settings do not change.
+
+    Raises:
+        ConfigError: If ``loop`` names a field that :class:`casadi_hri.mpc.LoopSettings` does not have.
+    """
+
+    label: str
+    weights: Mapping[str, float]
+    loop: Mapping[str, object] = field(default_factory=dict)
+    full_horizon: str | None = None
+
+    def __post_init__(self) -> None:
+        unknown = sorted(set(self.loop) - set(LOOP_FIELDS))
+        if unknown:
+            raise ConfigError(
+                f"variant {self.label!r}: unknown loop settings {unknown}; expected names in {LOOP_FIELDS}"
+            )
+
+    @property
+    def baseline(self) -> str:
+        """The Full-horizon column this variant's NMPC is compared with."""
+        return weighted(FULL_HORIZON, self.full_horizon or self.label)
+
+
+def paper_variants(calibrated: Mapping[str, float]) -> tuple[Variant, ...]:
+    """The variants of the paper and UOLA dev tables: paper weights, calibrated, and calibrated with the nominal
+    warm start (compared with the calibrated Full-horizon).
+
+    Args:
+        calibrated: The calibrated weights.
+    """
+    return (
+        Variant(PAPER_WEIGHTS, {}),
+        Variant(CALIBRATED, dict(calibrated)),
+        Variant(CALIBRATED_NOMINAL, dict(calibrated), {"warm_start": "nominal"}, full_horizon=CALIBRATED),
+    )
+
+
+def variant_columns(variants: Sequence[Variant]) -> tuple[str, ...]:
+    """The columns of the variants: every NMPC, then every Full-horizon that runs, then the Nominal."""
+    nmpc = [weighted(NMPC, variant.label) for variant in variants]
+    full = [weighted(FULL_HORIZON, variant.label) for variant in variants if variant.full_horizon is None]
+    return (*nmpc, *full, NOMINAL)
+
+
+PAPER_METHODS: tuple[str, ...] = variant_columns(paper_variants({}))  # the names do not depend on the weights
 PAPER_NMPC, PAPER_COMOTO = "Paper NMPC (quoted)", "Paper CoMOTO (quoted)"
 PAPER_COLUMNS: dict[str, str] = {PAPER_NMPC: "Julia NMPC", PAPER_COMOTO: "CoMOTO"}  # -> read_paper_metrics keys
 METRIC_ROWS: dict[str, str] = {"Dst": "dst", "Vis": "vis", "Leg": "leg", "Leg-goal": "leg_goal", "Nom": "nom"}
@@ -117,6 +175,7 @@ METHOD_COLORS: dict[str, str] = {
     weighted(NMPC, CALIBRATED): "tab:blue",
     weighted(FULL_HORIZON, PAPER_WEIGHTS): "tab:red",
     weighted(FULL_HORIZON, CALIBRATED): "tab:orange",
+    weighted(NMPC, CALIBRATED_NOMINAL): "tab:cyan",
 }
 
 Cell = tuple[float, float] | None  # (mean, population std), or None when the method has no such value
@@ -332,32 +391,58 @@ def _goals(scenario: Scenario) -> np.ndarray:
     return np.vstack([scenario.task.legible_goal, np.asarray(scenario.task.other_goals).reshape(-1, 3)])
 
 
+def check_variants(variants: Sequence[Variant]) -> None:
+    """Check that the labels are unique and that every compared full-horizon is run by a variant.
+
+    Raises:
+        ConfigError: If not.
+    """
+    labels = [variant.label for variant in variants]
+    if len(set(labels)) < len(labels):
+        raise ConfigError(f"variant labels {labels}; expected unique labels")
+    running = [variant.label for variant in variants if variant.full_horizon is None]
+    for variant in variants:
+        if variant.full_horizon is not None and variant.full_horizon not in running:
+            raise ConfigError(
+                f"variant {variant.label!r} is compared with the full-horizon of {variant.full_horizon!r}; expected "
+                f"one of the variants that run it: {running}"
+            )
+
+
 def evaluate_scene(
-    scenario: Scenario, solvers: SolverCache, weight_sets: Mapping[str, Mapping[str, float]] | None = None
+    scenario: Scenario, solvers: SolverCache, variants: Sequence[Variant] | None = None
 ) -> SceneEvaluation:
     """Run NMPC, full-horizon and nominal on one scenario (with the paper's limits) and score them.
 
     Args:
         scenario: The scenario, as loaded.
         solvers: Where the solvers come from (and are kept for the next scene).
-        weight_sets: Named weight overrides (e.g. :data:`PAPER_WEIGHTS`: {}, :data:`CALIBRATED`: {...}); each
-            runs the NMPC and the full-horizon, named by :func:`weighted`. None: the scenario's weights, methods
+        variants: Named variants (e.g. :func:`paper_variants`); each runs the NMPC, and the full-horizon unless it
+            names another variant's, in columns named by :func:`weighted`. None: the scenario as loaded, methods
             named as :data:`METHODS`.
 
     Returns:
         The evaluation of the methods.
+
+    Raises:
+        ConfigError: If two variants share a label or one names a full-horizon that no variant runs.
     """
     scenario = with_paper_limits(scenario)
-    variants = (
-        {"": scenario}
-        if weight_sets is None
-        else {f" ({label})": with_weights(scenario, weights) for label, weights in weight_sets.items()}
-    )
-    results = {}
-    for suffix, variant in variants.items():
-        whole = full_horizon_scenario(variant)
-        results[NMPC + suffix] = run_scenario(variant, solvers.options, solvers.get(variant))
-        results[FULL_HORIZON + suffix] = full_horizon(variant, solvers.options, solvers.get(whole))
+    if variants is None:
+        results = {
+            NMPC: run_scenario(scenario, solvers.options, solvers.get(scenario)),
+            FULL_HORIZON: full_horizon(scenario, solvers.options, solvers.get(full_horizon_scenario(scenario))),
+        }
+    else:
+        check_variants(variants)
+        results = {}
+        for variant in variants:
+            weighted_scenario = with_weights(scenario, variant.weights)
+            looped = replace(weighted_scenario, loop=replace(weighted_scenario.loop, **variant.loop))
+            results[weighted(NMPC, variant.label)] = run_scenario(looped, solvers.options, solvers.get(looped))
+            if variant.full_horizon is None:
+                whole = full_horizon_scenario(weighted_scenario)
+                results[variant.baseline] = full_horizon(weighted_scenario, solvers.options, solvers.get(whole))
     results[NOMINAL] = nominal(scenario)
     methods = {method: evaluate_result(method, result, scenario) for method, result in results.items()}
     truth = scenario.human.truth
@@ -802,7 +887,9 @@ def plot_boxes(
     for ax, row in zip(axes, rows, strict=True):
         shown = [m for m in methods if all(scene_value(s.methods[m], row) is not None for s in scenes)]
         data = [[scene_value(s.methods[m], row) for s in scenes] for m in shown]
-        boxes = ax.boxplot(data, tick_labels=[m.replace(" (", "\n(") for m in shown], patch_artist=True)
+        boxes = ax.boxplot(
+            data, tick_labels=[m.replace(" (", "\n(").replace(", ", ",\n") for m in shown], patch_artist=True
+        )
         for box, method in zip(boxes["boxes"], shown, strict=True):
             box.set(facecolor=METHOD_COLORS[method], alpha=0.5)
         ax.set_title(row + (" ↓" if row in LOWER_IS_BETTER else " ↑"))
@@ -825,9 +912,9 @@ def paper_table(
 ) -> Table:
     """Run the methods on the paper scenes and write ``paper_table.md/.json``, the spider and scene plots.
 
-    The NMPC and the full-horizon run twice: with the paper's weights and with the calibrated ones
-    (:mod:`casadi_hri.calibration`, computed on uola/dev without the paper's recordings); columns
-    :data:`PAPER_METHODS`.
+    The NMPC and the full-horizon run in the variants of :func:`paper_variants`: with the paper's weights, with the
+    calibrated ones (:mod:`casadi_hri.calibration`, computed on uola/dev without the paper's recordings), and the
+    NMPC once more with the calibrated weights and the nominal warm start; columns :data:`PAPER_METHODS`.
 
     Args:
         data_dir: The shared data folder.
@@ -840,28 +927,28 @@ def paper_table(
         calibration: The calibrated weights; default: :func:`casadi_hri.calibration.calibrate` on ``data_dir``.
 
     Returns:
-        The table: our five columns and the two quoted paper columns.
+        The table: our columns and the two quoted paper columns.
     """
     options = options or SolverOptions()
     calibration = calibration or calibrate(data_dir, log=log)
-    weight_sets = {PAPER_WEIGHTS: {}, CALIBRATED: calibration.weights}
+    variants = paper_variants(calibration.weights)
     solvers = SolverCache(options, compiled)
     evaluations, paper_weights = [], {}
     for number in scenes:
         start = time.perf_counter()
         scenario = load_scenario(f"paper-{number}", data_dir)
         paper_weights = scenario.weights
-        evaluations.append(evaluate_scene(scenario, solvers, weight_sets))
+        evaluations.append(evaluate_scene(scenario, solvers, variants))
         log(f"paper-{number}: done in {time.perf_counter() - start:.1f} s")
-    table = summary_table(evaluations, PAPER_METHODS)
+    table = summary_table(evaluations, variant_columns(variants))
     for row, cells in paper_columns(data_dir).items():
         table[row].update(cells)
     out_dir = Path(out_dir)
     machine = machine_description()
-    latencies = {column: pooled_latency(evaluations, column) for column in _nmpc_columns(weight_sets)}
+    latencies = {column: pooled_latency(evaluations, column) for column in _nmpc_columns(variants)}
     notes = [
         f"Machine: {machine}.",
-        *_solver_notes(evaluations, solvers.mode, options, _planner_columns(weight_sets)),
+        *_solver_notes(evaluations, solvers.mode, options, _planner_columns(variants)),
     ]
     for column, lat in latencies.items():
         notes += [
@@ -870,11 +957,11 @@ def paper_table(
             f"our {column} median {lat['median']:.2f} ms = {PAPER_LATENCY_MS / lat['median']:.1f}x.",
         ]
     notes += [
-        *weight_set_notes(table, evaluations, weight_sets),
+        *variant_notes(table, evaluations, variants),
         _calibration_note(paper_weights, calibration) + " No paper scenario used: out of sample here.",
         *_choices_notes(),
     ]
-    columns = [*PAPER_METHODS, *PAPER_COLUMNS]
+    columns = [*variant_columns(variants), *PAPER_COLUMNS]
     text = "\n".join(
         [
             f"<!-- Made by: {command} (scripts/paper_table.py runs the same). -->",
@@ -899,15 +986,16 @@ def paper_table(
         "columns": columns,
         "table": _json_table(table),
         "scenes": _scenes_json(evaluations),
-        "diagnostics": _diagnostics_json(evaluations, weight_sets),
+        "diagnostics": _diagnostics_json(evaluations, variants),
         "weights": {PAPER_WEIGHTS: dict(paper_weights), CALIBRATED: calibration.weights},
+        "variants": _variants_json(variants),
         "calibration": calibration.to_dict(),
         "nmpc_latency_ms": latencies,
         "paper_latency_ratio": {column: PAPER_LATENCY_MS / lat["median"] for column, lat in latencies.items()},
         "notes": notes,
     }
     _write_text(out_dir / "paper_table.json", json.dumps(payload, indent=1) + "\n")
-    plot_spider(table, out_dir / "paper_spider.png", command, PAPER_METHODS)
+    plot_spider(table, out_dir / "paper_spider.png", command, variant_columns(variants))
     for evaluation in evaluations:
         plot_scene(evaluation, out_dir / f"paper_{evaluation.scene.removeprefix('paper-')}.png", command)
     log(f"wrote {out_dir / 'paper_table.md'}, .json, paper_spider.png and {len(evaluations)} scene plots")
@@ -932,12 +1020,12 @@ def _weights_text(values: Mapping[str, float]) -> str:
     return "{" + ", ".join(f"{name} {value:.4g}" for name, value in values.items()) + "}"
 
 
-def _nmpc_columns(weight_sets: Mapping[str, Mapping[str, float]]) -> list[str]:
-    return [weighted(NMPC, label) for label in weight_sets]
+def _nmpc_columns(variants: Sequence[Variant]) -> list[str]:
+    return [weighted(NMPC, variant.label) for variant in variants]
 
 
-def _planner_columns(weight_sets: Mapping[str, Mapping[str, float]]) -> list[str]:
-    return [weighted(method, label) for method in PLANNERS for label in weight_sets]
+def _planner_columns(variants: Sequence[Variant]) -> list[str]:
+    return [column for column in variant_columns(variants) if column != NOMINAL]
 
 
 def _latency_note(scenes: Sequence[SceneEvaluation], column: str, lat: Mapping[str, float], mode: str) -> str:
@@ -948,13 +1036,20 @@ def _latency_note(scenes: Sequence[SceneEvaluation], column: str, lat: Mapping[s
     )
 
 
-def weight_set_notes(
-    table: Table, scenes: Sequence[SceneEvaluation], weight_sets: Mapping[str, Mapping[str, float]]
-) -> list[str]:
-    """Per weight set: the NMPC-versus-full-horizon comparison, the per-scene counts and the diagnostic."""
+def variant_notes(table: Table, scenes: Sequence[SceneEvaluation], variants: Sequence[Variant]) -> list[str]:
+    """Per variant: what it changes in the loop (if anything), the NMPC-versus-full-horizon comparison, the per-scene
+    counts and the diagnostic."""
     notes = []
-    for label in weight_sets:
-        nmpc, full = weighted(NMPC, label), weighted(FULL_HORIZON, label)
+    for variant in variants:
+        nmpc, full = weighted(NMPC, variant.label), variant.baseline
+        if variant.loop:
+            overrides = ", ".join(f"{name} = {value!r}" for name, value in variant.loop.items())
+            notes.append(
+                f"{nmpc}: the NMPC with loop settings {overrides} (casadi_hri.mpc.LoopSettings), compared with "
+                f"{full}"
+                + ("" if variant.full_horizon is None else ", one NLP that the loop settings do not change")
+                + "."
+            )
         notes += [
             *comparison_notes(table, nmpc, full),
             per_scene_note(scenes, nmpc, full),
@@ -976,19 +1071,28 @@ def _plain_number(value: float) -> float | int | None:
     return value if isinstance(value, int) else finite_or_none(value)
 
 
-def _diagnostics_json(scenes: Sequence[SceneEvaluation], weight_sets: Mapping[str, Mapping[str, float]]) -> dict:
-    """Per scene and weight set, the :class:`Diagnostic` of the NMPC and the full-horizon (plain floats)."""
+def _diagnostics_json(scenes: Sequence[SceneEvaluation], variants: Sequence[Variant]) -> dict:
+    """Per scene and variant, the :class:`Diagnostic` of the NMPC and the full-horizon it is compared with (plain
+    floats)."""
     return {
         scene.scene: {
-            label: {
+            variant.label: {
                 method: {name: _plain_number(value) for name, value in asdict(diagnostic).items()}
                 for method, diagnostic in scene_diagnostics(
-                    scene, weighted(NMPC, label), weighted(FULL_HORIZON, label)
+                    scene, weighted(NMPC, variant.label), variant.baseline
                 ).items()
             }
-            for label in weight_sets
+            for variant in variants
         }
         for scene in scenes
+    }
+
+
+def _variants_json(variants: Sequence[Variant]) -> dict:
+    """Per variant: its weight overrides, loop overrides and the full-horizon column it is compared with."""
+    return {
+        variant.label: {"weights": dict(variant.weights), "loop": dict(variant.loop), "compared_with": variant.baseline}
+        for variant in variants
     }
 
 
@@ -1021,12 +1125,12 @@ def _uola_scene(
     predictor: str,
     options: SolverOptions,
     compiled: bool,
-    weight_sets: Mapping[str, Mapping[str, float]],
+    variants: Sequence[Variant],
 ):
     """Evaluate one UOLA scene in a worker process (its own solvers); returns (evaluation, solver mode)."""
     solvers = SolverCache(options, compiled)
     scenario = load_scenario(f"uola-{number}", data_dir, predictor=predictor)
-    return evaluate_scene(scenario, solvers, weight_sets), solvers.mode
+    return evaluate_scene(scenario, solvers, variants), solvers.mode
 
 
 def _progress(done: int, total: int, start: float) -> str:
@@ -1049,8 +1153,8 @@ def uola_dev(
 ) -> Table:
     """Run the methods online on the UOLA dev scenes; write ``uola_dev.md/.json`` and ``uola_dev.png``.
 
-    As in :func:`paper_table`, the NMPC and the full-horizon run with the paper's weights and with the calibrated
-    ones (columns :data:`PAPER_METHODS`). The calibration is measured on uola/dev itself, so the calibrated columns
+    As in :func:`paper_table`, the NMPC and the full-horizon run in the variants of :func:`paper_variants` (columns
+    :data:`PAPER_METHODS`). The calibration is measured on uola/dev itself, so the calibrated columns
     are in-sample on every scene it used (the outputs say on how many).
 
     Args:
@@ -1065,7 +1169,7 @@ def uola_dev(
         calibration: The calibrated weights; default: :func:`casadi_hri.calibration.calibrate` on ``data_dir``.
 
     Returns:
-        The table of our five columns.
+        The table of our columns (:data:`PAPER_METHODS`).
 
     Raises:
         ConfigError: If ``jobs`` < 1 or a requested scene is not usable.
@@ -1082,7 +1186,7 @@ def uola_dev(
     if not usable:
         raise ConfigError(f"no usable UOLA dev scene in {data_dir}; skipped: {skipped}")
     calibration = calibration or calibrate(data_dir, log=log)
-    weight_sets = {PAPER_WEIGHTS: {}, CALIBRATED: calibration.weights}
+    variants = paper_variants(calibration.weights)
     first = load_scenario(f"uola-{usable[0]}", data_dir, predictor=predictor)  # trains (or loads) the model once
     start = time.perf_counter()
     evaluations: dict[int, SceneEvaluation] = {}
@@ -1091,14 +1195,14 @@ def uola_dev(
         solvers = SolverCache(options, compiled)
         for number in usable:
             scenario = load_scenario(f"uola-{number}", data_dir, predictor=predictor)
-            evaluations[number] = evaluate_scene(scenario, solvers, weight_sets)
+            evaluations[number] = evaluate_scene(scenario, solvers, variants)
             log(_progress(len(evaluations), len(usable), start))
         modes |= solvers.modes
     else:
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
             futures = {
-                pool.submit(_uola_scene, number, Path(data_dir), predictor, options, compiled, weight_sets): number
+                pool.submit(_uola_scene, number, Path(data_dir), predictor, options, compiled, variants): number
                 for number in usable
             }
             for future in as_completed(futures):
@@ -1106,7 +1210,7 @@ def uola_dev(
                 modes |= set(mode.split("+"))
                 log(_progress(len(evaluations), len(usable), start))
     ordered = [evaluations[number] for number in usable]
-    table = summary_table(ordered, PAPER_METHODS)
+    table = summary_table(ordered, variant_columns(variants))
     run = UolaRun(
         predictor=predictor,
         mode="+".join(sorted(modes)),
@@ -1114,6 +1218,7 @@ def uola_dev(
         command=UOLA_COMMAND.format(predictor=predictor, jobs=jobs),
         paper_weights=dict(first.weights),
         calibration=calibration,
+        variants=variants,
         skipped=skipped,
     )
     _write_uola(ordered, table, run, Path(out_dir))
@@ -1132,6 +1237,7 @@ class UolaRun:
         command: The command named in the files' headers.
         paper_weights: The scenarios' (paper) weights.
         calibration: The calibrated weights and where they come from.
+        variants: The variants run (:func:`paper_variants`).
         skipped: Skipped scene numbers and why.
     """
 
@@ -1141,19 +1247,21 @@ class UolaRun:
     command: str
     paper_weights: dict[str, float]
     calibration: Calibration
+    variants: tuple[Variant, ...]
     skipped: Mapping[int, str]
 
 
 def _write_uola(scenes: Sequence[SceneEvaluation], table: Table, run: UolaRun, out_dir: Path) -> None:
     machine = machine_description()
     weight_sets = {PAPER_WEIGHTS: run.paper_weights, CALIBRATED: run.calibration.weights}
-    latencies = {column: pooled_latency(scenes, column) for column in _nmpc_columns(weight_sets)}
+    columns = variant_columns(run.variants)
+    latencies = {column: pooled_latency(scenes, column) for column in _nmpc_columns(run.variants)}
     in_sample = [scene.scene for scene in scenes if int(scene.scene.removeprefix("uola-")) in run.calibration.scenes]
     notes = [
         f"Machine: {machine}.",
-        *_solver_notes(scenes, run.mode, run.options, _planner_columns(weight_sets)),
+        *_solver_notes(scenes, run.mode, run.options, _planner_columns(run.variants)),
         *[_latency_note(scenes, column, lat, run.mode) for column, lat in latencies.items()],
-        *weight_set_notes(table, scenes, weight_sets),
+        *variant_notes(table, scenes, run.variants),
         _calibration_note(run.paper_weights, run.calibration)
         + f" In-sample here: the calibration used {len(in_sample)} of these {len(scenes)} scenes, so the "
         "calibrated columns are in-sample on uola-dev (out of sample only on the held-out paper recordings).",
@@ -1170,7 +1278,7 @@ def _write_uola(scenes: Sequence[SceneEvaluation], table: Table, run: UolaRun, o
             "",
             "Cells: mean (population std) over the scenes. ↑ higher is better, ↓ lower is better.",
             "",
-            markdown_table(table, PAPER_METHODS),
+            markdown_table(table, columns),
             "",
             "Scenes: " + ", ".join(scene.scene for scene in scenes) + ".",
             "",
@@ -1196,12 +1304,13 @@ def _write_uola(scenes: Sequence[SceneEvaluation], table: Table, run: UolaRun, o
             "max_iter": run.options.max_iter,
             "tol": run.options.tol,
         },
-        "columns": list(PAPER_METHODS),
+        "columns": list(columns),
         "table": _json_table(table),
         "scenes": _scenes_json(scenes),
-        "diagnostics": _diagnostics_json(scenes, weight_sets),
+        "diagnostics": _diagnostics_json(scenes, run.variants),
         "skipped": {str(number): reason for number, reason in run.skipped.items()},
         "weights": weight_sets,
+        "variants": _variants_json(run.variants),
         "calibration": run.calibration.to_dict(),
         "calibration_in_sample": in_sample,
         "nmpc_latency_ms": latencies,
@@ -1209,4 +1318,4 @@ def _write_uola(scenes: Sequence[SceneEvaluation], table: Table, run: UolaRun, o
     }
     _write_text(out_dir / "uola_dev.json", json.dumps(payload, indent=1) + "\n")
     title = f"UOLA dev, {len(scenes)} scenes, online {run.predictor} predictor ({run.command})"
-    plot_boxes(scenes, out_dir / "uola_dev.png", run.command, title, PAPER_METHODS)
+    plot_boxes(scenes, out_dir / "uola_dev.png", run.command, title, columns)

@@ -95,8 +95,8 @@ class LoopSettings:
             paper's code does this: its final window is a CoMOTO problem with a goal constraint).
         nominal: "task" (track the task's joint line by absolute knot) or "window" (re-anchor it at each window).
         warm_start: initial guess of each window: "shifted" (the previous plan shifted by the executed knots) or
-            "nominal" (the window's nominal joint path; slower, but no solution drifts along with the guesses: on the
-            paper scenes it keeps the arm near the joint line in the arm's null space).
+            "nominal" (the window's nominal joint path; each window starts afresh near the task's line instead of
+            from the previous local optimum; more iterations).
     """
 
     replan_every: int = 2

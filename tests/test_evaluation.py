@@ -11,6 +11,7 @@ from casadi_hri.calibration import calibrate
 from casadi_hri.cli import main
 from casadi_hri.evaluation import (
     CALIBRATED,
+    CALIBRATED_NOMINAL,
     FULL_HORIZON,
     LAT_MEAN,
     LAT_MEDIAN,
@@ -25,6 +26,8 @@ from casadi_hri.evaluation import (
     MethodEvaluation,
     SceneEvaluation,
     SolverCache,
+    Variant,
+    check_variants,
     comparison_notes,
     diagnose,
     diagnostic_notes,
@@ -34,10 +37,12 @@ from casadi_hri.evaluation import (
     markdown_table,
     paper_columns,
     paper_table,
+    paper_variants,
     per_scene_note,
     summary_table,
     uola_dev,
     uola_dev_selection,
+    variant_columns,
     weighted,
     with_paper_limits,
 )
@@ -188,6 +193,41 @@ def test_diagnostic_notes_when_the_nmpc_never_loses():
     ]
 
 
+def test_paper_variants_and_their_columns():
+    variants = paper_variants({"visibility": 0.5})
+    assert [variant.baseline for variant in variants] == [
+        weighted(FULL_HORIZON, PAPER_WEIGHTS),
+        weighted(FULL_HORIZON, CALIBRATED),
+        weighted(FULL_HORIZON, CALIBRATED),
+    ]
+    assert variants[2].loop == {"warm_start": "nominal"} and variants[2].weights == variants[1].weights
+    assert (
+        variant_columns(variants)
+        == PAPER_METHODS
+        == (
+            "NMPC (paper weights)",
+            "NMPC (calibrated)",
+            "NMPC (calibrated, nominal warm start)",
+            "Full-horizon (paper weights)",
+            "Full-horizon (calibrated)",
+            NOMINAL,
+        )
+    )
+
+
+def test_variant_rejects_an_unknown_loop_setting():
+    with pytest.raises(ConfigError, match=r"unknown loop settings \['warmstart'\]; expected names in .*'warm_start'"):
+        Variant("typo", {}, {"warmstart": "nominal"})
+
+
+def test_check_variants_rejects_duplicate_labels_and_a_missing_full_horizon():
+    with pytest.raises(ConfigError, match="expected unique labels"):
+        check_variants([Variant("a", {}), Variant("a", {})])
+    with pytest.raises(ConfigError, match=r"full-horizon of 'b'; expected one of the variants that run it: \['a'\]"):
+        check_variants([Variant("a", {}), Variant(CALIBRATED_NOMINAL, {}, {"warm_start": "nominal"}, "b")])
+    check_variants(paper_variants({}))
+
+
 def test_paper_columns_are_quoted_from_the_files(data_dir):
     table = paper_columns(data_dir)
     quoted = read_paper_metrics(data_dir / "comoto-paper" / "paper-metrics.txt")
@@ -244,12 +284,13 @@ def test_paper_table_end_to_end_on_one_scene(data_dir, tmp_path, calibration):
     table = paper_table(data_dir, tmp_path, compiled=False, scenes=(120,), log=lambda _: None, calibration=calibration)
     text = (tmp_path / "paper_table.md").read_text()
     assert text.startswith("<!-- Made by: casadi-hri eval --paper")
-    assert (
-        "| NMPC (paper weights) | NMPC (calibrated) | Full-horizon (paper weights) | Full-horizon (calibrated) |"
-        in text
-    )
-    assert "| Nominal | Paper NMPC (quoted) | Paper CoMOTO (quoted) |" in text
+    assert "| metric | " + " | ".join(PAPER_METHODS) + " | Paper NMPC (quoted) | Paper CoMOTO (quoted) |" in text
     assert "318 ms" in text and "Machine:" in text
+    nominal_start = weighted(NMPC, CALIBRATED_NOMINAL)
+    assert f"our {nominal_start} median" in text
+    assert f"- {nominal_start} Nom " in text and " vs Full-horizon (calibrated) " in text
+    assert f"Per scene, {nominal_start} vs Full-horizon (calibrated): Nom no worse in" in text
+    assert f"{nominal_start}: the NMPC with loop settings warm_start = 'nominal'" in text
     payload = json.loads((tmp_path / "paper_table.json").read_text())
     assert payload["schema"] == "casadi_hri.eval/1"
     assert payload["table"]["Nom"][NOMINAL]["mean"] == pytest.approx(0.0, abs=1e-12)
@@ -257,6 +298,9 @@ def test_paper_table_end_to_end_on_one_scene(data_dir, tmp_path, calibration):
         table["Dst"][weighted(NMPC, CALIBRATED)] is not None and table["Dst"][weighted(NMPC, PAPER_WEIGHTS)] is not None
     )
     assert payload["weights"][CALIBRATED]["visibility"] < payload["weights"][PAPER_WEIGHTS]["visibility"]
+    assert payload["variants"][CALIBRATED_NOMINAL]["loop"] == {"warm_start": "nominal"}
+    assert set(payload["diagnostics"]["paper-120"][CALIBRATED_NOMINAL]) == {nominal_start, "Full-horizon (calibrated)"}
+    assert table["Nom"][nominal_start] != table["Nom"][weighted(NMPC, CALIBRATED)]  # the warm start was applied
     assert (tmp_path / "paper_spider.png").is_file() and (tmp_path / "paper_120.png").is_file()
 
 
