@@ -52,7 +52,7 @@ from casadi_hri.costs import (
     visibility_cost,
 )
 from casadi_hri.exceptions import ConfigError
-from casadi_hri.human import HumanMotion, joint_index, load_uola_scene, uola_dev_scenes
+from casadi_hri.human import HumanMotion, future_truth_issue, joint_index, load_uola_scene, uola_dev_scenes
 from casadi_hri.kinematics import forward_kinematics
 from casadi_hri.metrics import clamp_paper_joints
 from casadi_hri.problem import HEAD_JOINT
@@ -152,12 +152,12 @@ class Calibration:
 
 # --- samples ----------------------------------------------------------------------------------------------------
 def calibration_scenes(data_dir: Path) -> tuple[int, ...]:
-    """The UOLA dev scenes used: ground truth lasting :data:`MIN_FUTURE_TRUTH` after the observation, paper's 4 held
-    out."""
+    """The UOLA dev scenes used: recorded motion (padding excluded, no motion-capture jump) lasting
+    :data:`MIN_FUTURE_TRUTH` after the observation (:func:`human.future_truth_issue`), the paper's 4 held out."""
     usable = []
     for number in uola_dev_scenes(Path(data_dir)):
         scene = load_uola_scene(Path(data_dir), number)
-        if number not in HELD_OUT_SCENES and scene.motion.times[-1] - scene.observed_until >= MIN_FUTURE_TRUTH:
+        if number not in HELD_OUT_SCENES and not future_truth_issue(scene, MIN_FUTURE_TRUTH):
             usable.append(number)
     return tuple(usable)
 

@@ -44,7 +44,7 @@ import numpy as np
 from casadi_hri.baselines import full_horizon, full_horizon_scenario, nominal, nominal_line
 from casadi_hri.calibration import Calibration, calibrate
 from casadi_hri.exceptions import ConfigError, DataFileError
-from casadi_hri.human import joint_index, load_uola_scene, uola_dev_scenes
+from casadi_hri.human import future_truth_issue, joint_index, load_uola_scene, uola_dev_scenes
 from casadi_hri.kinematics import forward_kinematics
 from casadi_hri.metrics import (
     PAPER_CLAMP_LIMIT,
@@ -1100,18 +1100,16 @@ def _variants_json(variants: Sequence[Variant]) -> dict:
 def uola_dev_selection(data_dir: Path, predictor: str) -> tuple[list[int], dict[int, str]]:
     """The UOLA dev scenes usable for an online run, and the reason each other one is skipped.
 
-    A scene is skipped when its ground truth ends less than :data:`MIN_FUTURE_TRUTH` after the observation, or
+    A scene is skipped when its recorded motion (padding excluded) gives less than :data:`MIN_FUTURE_TRUTH` of
+    ground truth after the observation, or has a motion-capture jump there (:func:`human.future_truth_issue`), or
     (predictor "recorded") when it has no usable stored prediction.
     """
     usable, skipped = [], {}
     for number in uola_dev_scenes(Path(data_dir)):
         scene = load_uola_scene(Path(data_dir), number)
-        future = float(scene.motion.times[-1]) - scene.observed_until
-        if future < MIN_FUTURE_TRUTH:
-            skipped[number] = (
-                f"{len(scene.motion.times)} rows: {future:.2f} s of ground truth after the observation "
-                f"(< {MIN_FUTURE_TRUTH} s)"
-            )
+        issue = future_truth_issue(scene, MIN_FUTURE_TRUTH)
+        if issue:
+            skipped[number] = issue
         elif predictor == "recorded" and scene.prediction is None:
             skipped[number] = f"no usable stored prediction ({scene.prediction_issue})"
         else:

@@ -350,6 +350,40 @@ def write_fmt_prediction(prediction: StoredPrediction, means_csv: Path, vars_csv
     _write_table(vars_csv, prediction.covs.reshape(rows, -1))
 
 
+MOCAP_JUMP = 0.5  # [m] in one row: larger steps of an arm joint are motion-capture errors (marker swaps)
+
+
+def recorded_rows(arm: np.ndarray) -> int:
+    """Rows of real recording in a UOLA arm motion (T, 4, 3): up to the last change; the rest repeats it (padding).
+
+    A frozen recording (no row ever changes) has 0 rows of real motion.
+    """
+    moving = np.flatnonzero(np.any(np.diff(arm.reshape(len(arm), -1), axis=0) != 0, axis=1))
+    return int(moving[-1] + 2) if moving.size else 0
+
+
+def jump_rows(arm: np.ndarray) -> np.ndarray:
+    """Indices of the rows of an arm motion (T, 4, 3) that end a step larger than :data:`MOCAP_JUMP`."""
+    steps = np.linalg.norm(np.diff(arm, axis=0), axis=-1).max(axis=1)
+    return np.flatnonzero(steps > MOCAP_JUMP) + 1
+
+
+def future_truth_issue(scene: UolaScene, needed: float) -> str:
+    """Why the scene's recorded motion after the observation cannot serve as ground truth ("" when it can): a frozen
+    recording, motion that stops less than ``needed`` [s] after the observation, or a motion-capture jump in it."""
+    arm = scene.motion.joints[:, : len(ARM_JOINT_NAMES)]
+    rows = recorded_rows(arm)
+    if rows == 0:
+        return "frozen recording (one repeated row)"
+    future = float(scene.motion.times[rows - 1]) - scene.observed_until
+    if future < needed:
+        return f"the recorded motion stops {future:.2f} s after the observation (< {needed} s; the rest is padding)"
+    first = int(np.searchsorted(scene.motion.times, scene.observed_until, side="right"))
+    if np.any(jump_rows(arm[:rows]) >= first):
+        return f"motion-capture jump > {MOCAP_JUMP} m in one row after the observation"
+    return ""
+
+
 def read_uola_recording(path: Path) -> np.ndarray:
     """Read a UOLA recording (``traj_N.csv``): rows of 12 numbers, x,y,z of the 4 right-arm joints.
 

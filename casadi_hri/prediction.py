@@ -36,6 +36,7 @@ from casadi_hri.human import (
     complete_skeleton,
     joint_index,
     read_uola_recording,
+    recorded_rows,
     uola_train_files,
 )
 
@@ -156,9 +157,7 @@ def _grid_interpolate(
 
 def _trim_padding(arm: np.ndarray) -> np.ndarray:
     """Drop the trailing rows that repeat the previous row exactly (the recordings are padded that way)."""
-    moving = np.flatnonzero(np.any(np.diff(arm.reshape(len(arm), -1), axis=0) != 0, axis=1))
-    last = moving[-1] + 2 if moving.size else 1
-    return arm[:last]
+    return arm[: max(recorded_rows(arm), 1)]
 
 
 def training_files(data_dir: Path, max_files: int | None = None) -> tuple[Path, ...]:

@@ -13,7 +13,7 @@ Definitions (arm joints only: right shoulder, elbow, wrist, palm; the rest of th
   - *padding*: trailing rows that repeat the previous row exactly are not measurements; the ground truth ends
     at the last changing row. A frozen recording (one row repeated throughout: scenes 524, 565, 604, 621,
     640, 669, 674) has no ground truth at all.
-  - *jumps*: a row where an arm joint moves more than :data:`JUMP_STEP` (0.5 m in 0.01 s) from the previous
+  - *jumps*: a row where an arm joint moves more than ``human.MOCAP_JUMP`` (0.5 m in 0.01 s) from the previous
     row is a mocap error (a marker swap between frames). The ground truth of an origin ends before the first
     jump after t0, and an origin with a jump in the :data:`JUMP_GUARD` before t0 (the history the predictors
     use) is skipped.
@@ -36,7 +36,16 @@ from pathlib import Path
 
 import numpy as np
 
-from casadi_hri.human import N_ARM_JOINTS, UOLA_ROW_PERIOD, UolaScene, load_uola_scene, uola_dev_scenes
+from casadi_hri.human import (
+    MOCAP_JUMP,
+    N_ARM_JOINTS,
+    UOLA_ROW_PERIOD,
+    UolaScene,
+    jump_rows,
+    load_uola_scene,
+    recorded_rows,
+    uola_dev_scenes,
+)
 from casadi_hri.prediction import (
     CHI2_3DOF_95,
     Predictor,
@@ -48,7 +57,6 @@ from casadi_hri.prediction import (
 BENCH_COMMAND = "casadi-hri bench predict --data-dir ../shared/data"
 LATENCY_KNOTS = 6
 LATENCY_KNOT_PERIOD = 0.25  # [s]
-JUMP_STEP = 0.5  # [m] per row: larger steps are mocap errors
 JUMP_GUARD = 0.2  # [s] history before an origin that must be free of jumps
 BENCH_PREDICTORS: tuple[str, ...] = ("recorded", "zero", "cv", "gmr")
 ORIGIN_MODES: tuple[str, ...] = ("observation_end", "sliding", "sliding_all")
@@ -92,12 +100,8 @@ def _origin_rows(scene: UolaScene, mode: str, stride_rows: int) -> list[int]:
 
 def _ground_truth_rows(scene: UolaScene) -> tuple[int, np.ndarray]:
     """Rows of real ground truth (padding removed) and the rows that end a jump (see the module docstring)."""
-    arm = scene.motion.joints[:, :N_ARM_JOINTS].reshape(len(scene.motion.times), -1)
-    steps = np.diff(arm, axis=0)
-    changing = np.flatnonzero(np.any(steps != 0, axis=1))
-    real_rows = changing[-1] + 2 if changing.size else 0
-    step_norms = np.linalg.norm(steps.reshape(len(steps), N_ARM_JOINTS, 3), axis=-1).max(axis=1)
-    return int(real_rows), np.flatnonzero(step_norms > JUMP_STEP) + 1
+    arm = scene.motion.joints[:, :N_ARM_JOINTS]
+    return recorded_rows(arm), jump_rows(arm)
 
 
 def _usable_future_rows(row: int, real_rows: int, jumps: np.ndarray, horizon_rows: int) -> int:
@@ -198,7 +202,7 @@ def format_markdown(result: dict, horizons: tuple[float, ...]) -> str:
         f"Made by `{BENCH_COMMAND}` ({len(result['scenes'])} uola/dev scenes). Definitions: "
         "`casadi_hri/prediction_bench.py`. Errors over the 4 right-arm joints; coverage of the 95% ellipsoid "
         f"(chi-square 3 dof, {CHI2_3DOF_95}); n = origins whose ground truth reaches the horizon. Ground truth "
-        f"ends at trailing padding (frozen scenes have none) and before mocap jumps > {JUMP_STEP} m/row; origins "
+        f"ends at trailing padding (frozen scenes have none) and before mocap jumps > {MOCAP_JUMP} m/row; origins "
         f"with a jump in the {JUMP_GUARD} s before them are skipped. Models trained on uola/train only.",
         "",
     ]

@@ -32,7 +32,7 @@ from casadi_hri.mpc import RecedingHorizon
 from casadi_hri.problem import Problem
 from casadi_hri.scenario import load_scenario
 
-FEW_SCENES = (101, 281)
+FEW_SCENES = (281, 4001)
 
 
 @pytest.fixture(scope="module")

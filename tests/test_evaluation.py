@@ -261,11 +261,13 @@ def test_the_nominal_scores_nom_zero(data_dir):
     assert len(evaluation.separation) == len(evaluation.frame_times) == 476  # 4.75 s at 100 Hz
 
 
-def test_uola_selection_skips_short_recordings_with_a_reason(data_dir):
+def test_uola_selection_skips_scenes_without_recorded_future_motion(data_dir):
     usable, skipped = uola_dev_selection(data_dir, "gmr")
-    assert {3000, 3001, 1} <= set(skipped)
-    assert "61 rows" in skipped[3000]
-    assert {120, 303, 524, 669} <= set(usable)
+    assert {3000, 3001, 1, 101, 524, 669, 999} <= set(skipped)
+    assert "the recorded motion stops 0.00 s after the observation" in skipped[3000]
+    assert skipped[669] == "frozen recording (one repeated row)"
+    assert "motion-capture jump" in skipped[999]
+    assert {120, 303} <= set(usable)
 
 
 def test_uola_dev_rejects_bad_jobs_and_unusable_scenes(data_dir, tmp_path):
@@ -315,7 +317,7 @@ def test_uola_dev_end_to_end_on_one_scene_with_both_weight_sets(data_dir, tmp_pa
         calibration=calibration,
     )
     text = (tmp_path / "uola_dev.md").read_text()
-    assert "uola-3000: 61 rows" in text
+    assert "uola-3000: the recorded motion stops" in text
     assert "| metric | " + " | ".join(PAPER_METHODS) + " |" in text
     assert "Per scene, NMPC (calibrated) vs Full-horizon (calibrated): Nom no worse in" in text
     assert "the calibration used 0 of these 1 scenes, so the calibrated columns are in-sample on uola-dev" in text

@@ -240,3 +240,14 @@ def test_minimum_jerk_reach():
         minimum_jerk_reach(start, end, shoulder, 0.0, 0.0, times)
     with pytest.raises(ConfigError, match="equals end_palm"):
         minimum_jerk_reach(start, start, shoulder, 0.0, 1.0, times)
+
+
+def test_recorded_rows_and_jumps():
+    from casadi_hri.human import jump_rows, recorded_rows
+
+    arm = np.zeros((6, 4, 3))
+    assert recorded_rows(arm) == 0  # frozen
+    arm[1:, 0, 0] = 0.1
+    arm[3:, 0, 0] = 0.9  # a 0.8 m jump at row 3, then padding
+    assert recorded_rows(arm) == 4
+    np.testing.assert_array_equal(jump_rows(arm), [3])
