@@ -1,4 +1,4 @@
-"""The ``casadi-hri`` command line: run, codegen, replay, eval, bench, train-predictor.
+"""The ``casadi-hri`` command line: run, codegen, replay, eval, calibrate, bench, train-predictor.
 
 User mistakes (a :class:`CasadiHriError`) print one line on stderr and exit with status 2, never a traceback.
 """
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from casadi_hri.exceptions import CasadiHriError
+from casadi_hri.exceptions import CasadiHriError, DataFileError
 
 
 # --- validators for numeric and structured options -----------------------------------------------------------
@@ -99,7 +99,10 @@ def _window_solver(args: argparse.Namespace, scenario) -> tuple:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from casadi_hri.scenario import load_scenario, point_clearance, run_scenario
+    from casadi_hri.scenario import load_scenario, run_scenario
+
+    if args.out is not None and args.out.is_dir():
+        raise DataFileError(f"--out {args.out} is a folder; expected a file name such as {args.out / 'run.json'}")
 
     scenario = load_scenario(
         args.scenario,
@@ -137,13 +140,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
     result = run_scenario(scenario, options, nlpsol, on_window=report)
     lat = 1e3 * result.latencies
     task = result.task
-    print(f"latency [ms]: median {np.median(lat):.2f}, max {np.max(lat):.2f} over {len(lat)} replans")
+    if len(lat):
+        print(f"latency [ms]: median {np.median(lat):.2f}, max {np.max(lat):.2f} over {len(lat)} replans")
+    else:
+        print("no replan: the start already satisfies the goal")
     print(
         f"final EE position error {1e3 * result.metrics['final_position_error']:.2f} mm, "
         f"orientation error {result.metrics['final_orientation_error']:.4f} rad "
         f"(goal {np.round(task['goal_pos'], 3).tolist()} m)"
     )
-    print(f"min distance from robot points to the human joints: {point_clearance(result):.3f} m")
+    print(f"min distance from robot points to the human joints: {result.metrics['min_point_distance']:.3f} m")
     if args.out:
         result.save(args.out)
         print(f"wrote {args.out}")

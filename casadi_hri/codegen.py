@@ -25,7 +25,7 @@ import tempfile
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import casadi as ca
@@ -234,9 +234,12 @@ def read_artifact(folder: Path, key: str) -> Artifact | None:
         return None
     if artifact.key != key or artifact.casadi_version != ca.__version__ or not so.is_file():
         return None
-    if so.stat().st_size != artifact.size or _sha256(so) != artifact.sha256:
+    try:
+        if so.stat().st_size != artifact.size or _sha256(so) != artifact.sha256:
+            return None
+    except OSError:
         return None
-    return artifact
+    return replace(artifact, path=str(so))  # the file that was checked, wherever the cache now lives
 
 
 def _compile(

@@ -15,6 +15,7 @@ Degraded-mode policy (the safety invariant of DESIGN.md):
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
@@ -115,6 +116,10 @@ class LoopSettings:
             raise ConfigError(f"replan_every must be an integer >= 1, got {self.replan_every!r}")
         if self.windows is not None and (not isinstance(self.windows, int) or self.windows < 1):
             raise ConfigError(f"windows must be an integer >= 1 or absent, got {self.windows!r}")
+        for name in ("goal_tolerance", "rot_tolerance", "rest_tolerance"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
         if not self.time_limit > 0:
             raise ConfigError(f"time_limit must be > 0 s, got {self.time_limit!r}")
         if self.warm_start not in WARM_STARTS:
@@ -335,10 +340,6 @@ class RecedingHorizon:
             if plan is not None and plan.success:
                 X, U = enforce_limits(q, plan.U, robot.lower, robot.upper, robot.velocity_limit, dt)
                 fallback, planned = "none", N
-                guess = (
-                    np.vstack([X[R:], np.repeat(X[-1:], R, 0)]),
-                    np.vstack([U[R:], np.zeros((R, robot.nq))]),
-                )
                 duals = (plan.lam_x, plan.lam_g)
             else:
                 last_v = Uexec[-1] if Uexec else np.zeros(robot.nq)
@@ -346,7 +347,9 @@ class RecedingHorizon:
                 U = np.vstack([pending, stop])[:N]
                 fallback = "shifted_plan" if planned >= R else "decelerate"
                 X, U = enforce_limits(q, U, robot.lower, robot.upper, robot.velocity_limit, dt)
-                guess, duals = (X, U), None
+                duals = None
+            # The next window starts R knots later: shift the emitted plan, holding its last state.
+            guess = (np.vstack([X[R:], np.repeat(X[-1:], R, 0)]), np.vstack([U[R:], np.zeros((R, robot.nq))]))
             latency = time.perf_counter() - t0
             execute = N if last else R
             Q.extend(X[1 : execute + 1])
@@ -363,7 +366,7 @@ class RecedingHorizon:
                 status=status,
                 fallback=fallback,
                 predictor=getattr(self.human.predictor, "name", type(self.human.predictor).__name__),
-                cost=self.solver.cost_breakdown(plan, p) if plan is not None else {},
+                cost=self.solver.cost_breakdown(plan, p) if fallback == "none" else {},
                 human_means=(means[:, self._joint_rows] if means is not None else np.zeros((0,))).tolist(),
                 human_covs=(covs[:, self._joint_rows] if covs is not None else np.zeros((0,))).tolist(),
                 plan_q=X.tolist(),

@@ -63,7 +63,11 @@ class ProblemSpec:
     goal_delta: float = 0.05
 
     def __post_init__(self) -> None:
-        if not isinstance(self.horizon, int) or self.horizon < 1:
+        for name in ("terms", "human_joints"):
+            values = getattr(self, name)
+            if len(set(values)) != len(values):
+                raise ConfigError(f"{name} has duplicates: {list(values)}")
+        if not isinstance(self.horizon, int) or isinstance(self.horizon, bool) or self.horizon < 1:
             raise ConfigError(f"horizon must be an integer >= 1, got {self.horizon!r}")
         if not (isinstance(self.dt, int | float) and math.isfinite(self.dt) and self.dt > 0):
             raise ConfigError(f"dt must be a positive number of seconds, got {self.dt!r}")
@@ -79,6 +83,10 @@ class ProblemSpec:
             raise ConfigError("the visibility term needs the 'head' joint among human_joints")
         if self.z_floor is not None and not math.isfinite(self.z_floor):
             raise ConfigError(f"z_floor must be finite or None, got {self.z_floor!r}")
+        # 0 and 0.0 must give the same structure key (it hashes repr(spec)).
+        object.__setattr__(self, "dt", float(self.dt))
+        if self.z_floor is not None:
+            object.__setattr__(self, "z_floor", float(self.z_floor))
 
     @property
     def knots(self) -> int:

@@ -95,11 +95,18 @@ class RunResult:
     def save(self, path: Path) -> None:
         """Write the JSON atomically (temporary file, then rename)."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        with os.fdopen(fd, "w") as f:
-            json.dump(self.to_dict(), f)
-        os.replace(tmp, path)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        except OSError as e:
+            raise DataFileError(f"cannot write the result to {path}: {e.strerror}") from None
+        try:
+            with os.fdopen(fd, "w") as f:
+                json.dump(self.to_dict(), f, allow_nan=False)
+            os.replace(tmp, path)
+        except (OSError, ValueError) as e:
+            os.unlink(tmp)
+            raise DataFileError(f"cannot write the result to {path}: {e}") from None
 
     @property
     def latencies(self) -> np.ndarray:

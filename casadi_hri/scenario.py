@@ -25,6 +25,8 @@ import numpy as np
 from casadi_hri.costs import TERM_NAMES, orientation_error
 from casadi_hri.exceptions import ConfigError, DataFileError, LimitError, UnreachableGoal
 from casadi_hri.human import (
+    DEFAULT_OBSERVED_ROWS,
+    DEFAULT_STATION,
     HumanMotion,
     StoredPrediction,
     load_uola_scene,
@@ -210,7 +212,6 @@ def _vector(values: Any, size: int, where: str) -> np.ndarray:
 
 def _human_source(
     human: Mapping[str, Any],
-    family: str | None,
     number: int | None,
     data_dir: Path | None,
     predictor: str | None,
@@ -233,8 +234,9 @@ def _human_source(
             )
         return HumanSource(truth=truth, predictor=RecordedPredictor(stored), start_time=0.0)
     if source == "uola":
-        station = tuple(human.get("station", (0.19, 0.72, 1.48)))
-        scene = load_uola_scene(data_dir, number, station=station, observed_rows=human.get("observed_rows", 100))
+        station = tuple(_vector(human.get("station", DEFAULT_STATION), 3, f"{where}: human.station"))
+        rows = human.get("observed_rows", DEFAULT_OBSERVED_ROWS)
+        scene = load_uola_scene(data_dir, number, station=station, observed_rows=rows)
         if kind == "recorded":
             if scene.prediction is None:
                 raise DataFileError(f"uola-{number}: no usable stored prediction ({scene.prediction_issue})")
@@ -291,7 +293,10 @@ def load_scenario(
     path, family, number = _resolve(name, data_dir)
     data = read_scenario_file(path)
     where = name if family else str(path)
-    if data["human"].get("source", "synthetic") != "synthetic" and data_dir is None:
+    source = data["human"].get("source", "synthetic")
+    if source in FAMILIES and number is None:
+        raise ConfigError(f"{where}: human.source {source!r} needs a scenario name {source}-N (the scene number)")
+    if source != "synthetic" and data_dir is None:
         raise ConfigError(f"scenario {where} reads data: pass --data-dir (the folder holding comoto-paper/ and uola/)")
     meta, task_cfg, human, planner = data["scenario"], data["task"], data["human"], data["planner"]
     robot_name = robot or meta.get("robot", "panda")
@@ -342,7 +347,7 @@ def load_scenario(
     unknown = [k for k in w if k not in TERM_NAMES]
     if unknown:
         raise ConfigError(f"unknown weight name(s) {unknown}; allowed: {list(TERM_NAMES)}")
-    source = _human_source(human, family, number, data_dir, predictor, spec.dt, where)
+    source = _human_source(human, number, data_dir, predictor, spec.dt, where)
     label = f"{family}-{number}" if family else (path.stem if path.parent == SCENARIOS_DIR else str(path))
     return Scenario(label, str(meta.get("description", "")), rob, task, source, spec, loop, w)
 

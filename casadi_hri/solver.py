@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -35,7 +36,7 @@ class SolverOptions:
             raise ConfigError(f"unknown solver {self.backend!r}; allowed: {list(BACKENDS)}")
         if not isinstance(self.max_iter, int) or self.max_iter < 1:
             raise ConfigError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
-        if not (self.tol > 0):
+        if not (isinstance(self.tol, int | float) and math.isfinite(self.tol) and self.tol > 0):
             raise ConfigError(f"tol must be > 0, got {self.tol!r}")
 
     def nlpsol_options(self, expand: bool) -> dict:

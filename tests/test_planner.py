@@ -289,3 +289,32 @@ def test_nominal_warm_start_runs_within_limits():
     assert len(result.replans) == 4 and all(r.fallback == "none" for r in result.replans)
     assert np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9)
     assert np.all(np.abs(u) <= robot.velocity_limit + 1e-9)
+
+
+def test_cli_run_edge_cases_are_one_line(tmp_path, capsys):
+    """A folder as --out or a family source in a scenario file: one line, exit 2; a start at the goal: no replan."""
+    text = (load_scenario.__globals__["SCENARIOS_DIR"] / "default.toml").read_text()
+    assert main(["run", "--no-codegen", "--out", str(tmp_path)]) == 2
+    assert "is a folder" in capsys.readouterr().err
+    paper = tmp_path / "paper.toml"
+    paper.write_text((load_scenario.__globals__["SCENARIOS_DIR"] / "paper.toml").read_text())
+    assert main(["run", "--no-codegen", "--scenario", str(paper), "--data-dir", str(tmp_path)]) == 2
+    assert "needs a scenario name paper-N" in capsys.readouterr().err
+    at_goal = tmp_path / "at_goal.toml"
+    at_goal.write_text(
+        text.replace("target = [-0.3414, 0.3241", "target = [0.3412, 0.3242").replace(
+            "-0.4985, -1.7535, 0.1711, 2.0346, -0.1094]", "0.4986, -1.7535, -0.1711, 2.0346, 1.6803]"
+        )
+    )
+    assert main(["run", "--no-codegen", "--scenario", str(at_goal)]) == 0
+    assert "no replan: the start already satisfies the goal" in capsys.readouterr().out
+
+
+def test_family_source_needs_a_member_name(data_dir, tmp_path):
+    text = (load_scenario.__globals__["SCENARIOS_DIR"] / "uola.toml").read_text()
+    scenario_dir = tmp_path / "s"
+    scenario_dir.mkdir()
+    with pytest.raises(ConfigError, match="needs a scenario name uola-N"):
+        path = scenario_dir / "u.toml"
+        path.write_text(text)
+        load_scenario(str(path), data_dir)
