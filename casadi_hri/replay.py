@@ -13,7 +13,7 @@ Scene tree (under ``/meshcat``):
 - ``human/truth``: the ground-truth skeleton (spheres and cylinders), when the result has it.
 - ``human/prediction``: the means that the current replan used, translucent, at the animation time.
 - ``human/ellipsoids``: their 95 % covariance ellipsoids, when the replan records carry ``human_covs``
-  ((N+1, J, 3, 3) [m^2]); the result schema does not store covariances yet, so they are skipped with a note.
+  ((N+1, J, 3, 3) [m^2]); records without them are drawn without ellipsoids, with a note.
 - ``task/goals``, ``task/object``, ``paths/ee_trail`` (one dot per executed knot, shown once passed) and
   ``paths/nominal`` (the nominal EE path, a thin line).
 
@@ -47,7 +47,7 @@ from casadi_hri.robot import Robot, load_robot
 FRAME_RATE = 20.0  # [Hz] task-time sampling of the animation
 ALERT_SEPARATION = 0.2  # [m] separation below which the closest robot segment turns red
 CONFIDENCE = 0.95  # probability mass inside the drawn covariance ellipsoids
-COVS_KEY = "human_covs"  # proposed replan-record field: (N+1, J, 3, 3) [m^2]
+COVS_KEY = "human_covs"  # replan-record field: (N+1, J, 3, 3) [m^2]
 ROOT = "/meshcat"
 LINK_RADIUS = 0.04  # [m] capsule robot
 ALERT_RADIUS = 0.06  # [m]
@@ -487,7 +487,7 @@ def _prediction(b: _SceneBuilder, result: RunResult, frame_times: np.ndarray, no
         if not rec.human_means:
             continue
         means = _array(rec.human_means, (None, len(names), 3), f"replans[{i}].human_means")
-        covs = getattr(rec, COVS_KEY, None)
+        covs = getattr(rec, COVS_KEY, None) or None  # results without covariances store []
         if covs is not None:
             covs = _array(covs, (len(means), len(names), 3, 3), f"replans[{i}].{COVS_KEY}")
         windows.append((float(rec.time), means, covs))

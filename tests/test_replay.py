@@ -218,3 +218,10 @@ def test_browser_screenshot_is_not_blank(chromium_page: Path, tmp_path: Path) ->
     background = np.median(image, axis=1, keepdims=True)
     foreground = np.any(np.abs(image - background) > COLOUR_TOLERANCE, axis=-1)
     assert foreground.mean() > MIN_FOREGROUND, f"only {foreground.mean():.4f} of the pixels are foreground"
+
+
+def test_records_without_covariances_are_drawn_without_ellipsoids(default_result: RunResult) -> None:
+    records = [replace(r, human_covs=[]) for r in default_result.replans]
+    scene = replay.build_scene(replace(default_result, replans=records))
+    assert not any("human/ellipsoids/" in c["path"] for c in scene.commands if c["type"] == "set_object")
+    assert any("human_covs" in note for note in scene.notes)
