@@ -184,13 +184,18 @@ def run_bench(
 
     per_solver = {name: _summary(runs[name]) for name in solvers}
     ref_lat = per_solver[REFERENCE]["latency_ms"]
-    ref_cost = np.concatenate([run["cost"] for run in runs[REFERENCE]])
     for name, summary in per_solver.items():
         lat = summary["latency_ms"]
         summary["speedup_median"] = ref_lat["median"] / lat["median"]
         summary["speedup_mean"] = ref_lat["mean"] / lat["mean"]
-        cost = np.concatenate([run["cost"] for run in runs[name]])
-        summary["max_cost_diff_vs_reference"] = float(np.max(np.abs(cost - ref_cost)))
+        # Replan by replan, on the runs where both solvers planned the same windows (without a fixed window count,
+        # a run ends when the goal is reached, which can differ between solvers).
+        diffs = [
+            np.abs(np.asarray(run["cost"]) - np.asarray(ref["cost"]))
+            for run, ref in zip(runs[name], runs[REFERENCE], strict=True)
+            if len(run["cost"]) == len(ref["cost"])
+        ]
+        summary["max_cost_diff_vs_reference"] = float(max((d.max() for d in diffs if d.size), default=np.nan))
         summary["one_time"] = asdict(prepared[name][1])
     return {
         "schema": SCHEMA,
