@@ -30,7 +30,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from casadi_hri import cache
+from casadi_hri import storage
 from casadi_hri.exceptions import CodegenError, ConfigError
 from casadi_hri.human import JOINT_NAMES
 from casadi_hri.problem import HEAD_JOINT, Problem, ProblemSpec
@@ -215,15 +215,6 @@ def _locked(path: Path) -> Iterator[None]:
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 def read_artifact(folder: Path, key: str) -> Artifact | None:
     """The valid cached artifact of ``key``, or None when it is missing, corrupt, truncated or stale."""
     meta, so = folder / f"{key}.json", folder / f"{key}.so"
@@ -294,7 +285,7 @@ def build_artifact(
         CodegenError: no compiler, or the compiler failed.
     """
     flags = tuple(DEFAULT_FLAGS if flags is None else flags)
-    folder = Path(cache_dir) if cache_dir is not None else cache.cache_dir()
+    folder = Path(cache_dir) if cache_dir is not None else storage.cache_dir()
     version = _compiler_version(compiler)
     key = cache_key(problem, options.backend, compiler, version, flags)
     try:
@@ -335,7 +326,7 @@ def build_artifact(
             generate_time=generate_time,
             compile_time=compile_time,
         )
-        _write_atomic(folder / f"{key}.json", json.dumps(asdict(artifact), indent=1))
+        storage.atomic_write(folder / f"{key}.json", json.dumps(asdict(artifact), indent=1))
         if progress is not None:
             progress(f"  compiled in {compile_time:.1f} s: {so} ({artifact.size / 1e6:.2f} MB)")
         return artifact, True

@@ -66,6 +66,7 @@ from casadi_hri.result import RunResult, finite_or_none
 from casadi_hri.robot import Robot
 from casadi_hri.scenario import PAPER_SCENES, Scenario, load_scenario, run_scenario, with_weights
 from casadi_hri.solver import SolverOptions, WindowSolver
+from casadi_hri.storage import atomic_write
 
 NMPC, FULL_HORIZON, NOMINAL = "NMPC", "Full-horizon", "Nominal"
 METHODS: tuple[str, ...] = (NMPC, FULL_HORIZON, NOMINAL)
@@ -801,13 +802,6 @@ def _scenes_json(scenes: Sequence[SceneEvaluation]) -> dict:
     }
 
 
-def _write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 # --- plots -------------------------------------------------------------------------------------------------------
 def _pyplot():
     import matplotlib
@@ -977,7 +971,7 @@ def paper_table(
             "",
         ]
     )
-    _write_text(out_dir / "paper_table.md", text)
+    atomic_write(out_dir / "paper_table.md", text)
     payload = {
         "schema": SCHEMA,
         "command": command,
@@ -994,7 +988,7 @@ def paper_table(
         "paper_latency_ratio": {column: PAPER_LATENCY_MS / lat["median"] for column, lat in latencies.items()},
         "notes": notes,
     }
-    _write_text(out_dir / "paper_table.json", json.dumps(payload, indent=1) + "\n")
+    atomic_write(out_dir / "paper_table.json", json.dumps(payload, indent=1) + "\n")
     plot_spider(table, out_dir / "paper_spider.png", command, variant_columns(variants))
     for evaluation in evaluations:
         plot_scene(evaluation, out_dir / f"paper_{evaluation.scene.removeprefix('paper-')}.png", command)
@@ -1290,7 +1284,7 @@ def _write_uola(scenes: Sequence[SceneEvaluation], table: Table, run: UolaRun, o
             "",
         ]
     )
-    _write_text(out_dir / "uola_dev.md", text)
+    atomic_write(out_dir / "uola_dev.md", text)
     payload = {
         "schema": SCHEMA,
         "command": run.command,
@@ -1314,6 +1308,6 @@ def _write_uola(scenes: Sequence[SceneEvaluation], table: Table, run: UolaRun, o
         "nmpc_latency_ms": latencies,
         "notes": notes,
     }
-    _write_text(out_dir / "uola_dev.json", json.dumps(payload, indent=1) + "\n")
+    atomic_write(out_dir / "uola_dev.json", json.dumps(payload, indent=1) + "\n")
     title = f"UOLA dev, {len(scenes)} scenes, online {run.predictor} predictor ({run.command})"
     plot_boxes(scenes, out_dir / "uola_dev.png", run.command, title, columns)

@@ -13,9 +13,8 @@ keyed by the SHA-256 of the training files and settings.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
-import os
-import tempfile
 import zipfile
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -25,7 +24,7 @@ import numpy as np
 from scipy.optimize import minimize
 from sklearn.mixture import GaussianMixture
 
-from casadi_hri import cache
+from casadi_hri import storage
 from casadi_hri.exceptions import ConfigError, PredictorError
 from casadi_hri.human import (
     N_ARM_JOINTS,
@@ -695,21 +694,14 @@ _CLASSES: dict[str, type] = {
 
 def save_predictor(predictor: LearnedPredictor, path: Path) -> None:
     """Write a fitted predictor as an ``.npz`` of plain arrays, atomically (temporary file, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     arrays = {
         **predictor.to_arrays(),
         "kind": np.array(predictor.name),
         "version": np.array(MODEL_FORMAT_VERSION),
     }
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            np.savez(stream, **arrays)
-        os.replace(temporary, path)
-    finally:
-        if os.path.exists(temporary):
-            os.remove(temporary)
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    storage.atomic_write(Path(path), buffer.getvalue())
 
 
 def load_predictor(path: Path) -> LearnedPredictor:
@@ -767,7 +759,7 @@ def predictor_cache_path(
     for path in files:
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
-    return Path(cache_dir or cache.cache_dir()) / "predictors" / f"{kind}-{digest.hexdigest()}.npz"
+    return Path(cache_dir or storage.cache_dir()) / "predictors" / f"{kind}-{digest.hexdigest()}.npz"
 
 
 def cached_predictor(
@@ -806,7 +798,7 @@ def make_predictor(
         prediction: The stored prediction to replay (kind ``recorded`` only).
         seed: Training seed (learned kinds).
         settings: Training settings (learned kinds).
-        cache_dir: Model cache folder; :func:`casadi_hri.cache.cache_dir` when None.
+        cache_dir: Model cache folder; :func:`casadi_hri.storage.cache_dir` when None.
 
     Raises:
         ConfigError: Unknown kind, or a missing argument that the kind needs.

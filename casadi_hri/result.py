@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -13,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from casadi_hri.exceptions import DataFileError
+from casadi_hri.storage import atomic_write
 
 SCHEMA = "casadi_hri.result/1"
 
@@ -94,18 +93,9 @@ class RunResult:
 
     def save(self, path: Path) -> None:
         """Write the JSON atomically (temporary file, then rename)."""
-        path = Path(path)
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        except OSError as e:
-            raise DataFileError(f"cannot write the result to {path}: {e.strerror}") from None
-        try:
-            with os.fdopen(fd, "w") as f:
-                json.dump(self.to_dict(), f, allow_nan=False)
-            os.replace(tmp, path)
+            atomic_write(Path(path), json.dumps(self.to_dict(), allow_nan=False))
         except (OSError, ValueError) as e:
-            os.unlink(tmp)
             raise DataFileError(f"cannot write the result to {path}: {e}") from None
 
     @property

@@ -12,7 +12,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from casadi_hri import cache, codegen
+from casadi_hri import codegen, storage
 from casadi_hri.exceptions import CodegenError
 from casadi_hri.problem import Problem, ProblemSpec
 from casadi_hri.robot import load_robot
@@ -111,9 +111,9 @@ def test_cache_hit_and_miss(problem: Problem, compiled: tuple[Path, codegen.Arti
 
 def test_cache_dir_from_environment(monkeypatch: pytest.MonkeyPatch, tmp_path: Path):
     monkeypatch.setenv("CASADI_HRI_CACHE", str(tmp_path))
-    assert cache.cache_dir() == tmp_path
+    assert storage.cache_dir() == tmp_path
     monkeypatch.delenv("CASADI_HRI_CACHE")
-    assert cache.cache_dir() == Path.home() / ".cache" / "casadi_hri"
+    assert storage.cache_dir() == Path.home() / ".cache" / "casadi_hri"
 
 
 @pytest.mark.parametrize("damage", ["truncate_so", "garbage_so", "garbage_meta", "casadi_version"])
@@ -138,7 +138,7 @@ CONCURRENT_BUILD = """
 import sys
 from pathlib import Path
 import numpy as np
-from casadi_hri import cache, codegen
+from casadi_hri import codegen, storage
 from casadi_hri.problem import Problem, ProblemSpec
 from casadi_hri.robot import load_robot
 from casadi_hri.solver import SolverOptions
