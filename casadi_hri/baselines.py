@@ -18,7 +18,7 @@ import casadi as ca
 import numpy as np
 
 from casadi_hri.exceptions import ConfigError
-from casadi_hri.kinematics import forward_kinematics
+from casadi_hri.kinematics import forward_kinematics, positions
 from casadi_hri.result import RunResult
 from casadi_hri.scenario import Scenario, run_scenario
 from casadi_hri.solver import SolverOptions
@@ -107,10 +107,7 @@ def nominal(scenario: Scenario) -> RunResult:
     """
     task, robot, spec = scenario.task, scenario.robot, scenario.spec
     q = nominal_line(task.start, task.target, _task_knots(scenario))
-    fk = forward_kinematics(robot).map(len(q))
-    points, ee, _ = fk(q.T)
-    n_points = len(robot.point_frames)
-    points = np.asarray(points).reshape(3, n_points, len(q), order="F").transpose(2, 1, 0)
+    points, ee = positions(forward_kinematics(robot), q)
     truth = scenario.human.truth
     return RunResult(
         scenario=scenario.name,
@@ -120,7 +117,7 @@ def nominal(scenario: Scenario) -> RunResult:
         times=(scenario.human.start_time + spec.dt * np.arange(len(q))).tolist(),
         q=q.tolist(),
         u=(np.diff(q, axis=0) / spec.dt).tolist(),
-        ee=np.asarray(ee).T.tolist(),
+        ee=ee.tolist(),
         points=points.tolist(),
         replans=[],
         settings={"method": NOMINAL, "dt": spec.dt},

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import casadi as ca
@@ -184,16 +184,14 @@ def scenario_samples(scenario: Scenario) -> Samples:
     spec, loop, task, human = scenario.spec, scenario.loop, scenario.task, scenario.human
     if loop.windows is None:
         raise ConfigError(f"scenario {scenario.name!r} has windows = None; expected a fixed number of windows")
-    start = clamp_paper_joints(task.start, scenario.robot.joint_names)
-    last_knot = task.task_knots - 1
+    task = replace(task, start=clamp_paper_joints(task.start, scenario.robot.joint_names))
     fk = forward_kinematics(scenario.robot)
     parts: dict[str, list[np.ndarray]] = {name: [] for name in ("q", "u", "step", "start_ee", "means", "covs")}
     steps = np.arange(spec.knots)
     for window in range(loop.windows):
         knots = window * loop.replan_every + steps
-        fraction = np.minimum(knots, last_knot) / last_knot
-        q = start[None, :] + fraction[:, None] * (task.target - start)[None, :]
-        u = np.vstack([np.diff(q, axis=0) / spec.dt, np.zeros((1, len(start)))])
+        q = task.nominal_at(knots)
+        u = np.vstack([np.diff(q, axis=0) / spec.dt, np.zeros((1, len(task.start)))])
         times = human.start_time + spec.dt * knots
         history_times, history_joints = human.history(float(times[0]))
         _, covs = human.predictor.predict(history_times, history_joints, times)

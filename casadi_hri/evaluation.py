@@ -45,7 +45,7 @@ from casadi_hri.baselines import full_horizon, full_horizon_scenario, nominal, n
 from casadi_hri.calibration import Calibration, calibrate
 from casadi_hri.exceptions import ConfigError, DataFileError
 from casadi_hri.human import future_truth_issue, joint_index, load_uola_scene, uola_dev_scenes
-from casadi_hri.kinematics import forward_kinematics
+from casadi_hri.kinematics import forward_kinematics, positions
 from casadi_hri.metrics import (
     PAPER_CLAMP_LIMIT,
     PAPER_CLAMPED_JOINTS,
@@ -310,13 +310,6 @@ class SceneEvaluation:
     goals: np.ndarray
 
 
-def _fk_points(fk: ca.Function, q: np.ndarray, n_points: int) -> tuple[np.ndarray, np.ndarray]:
-    """Distance-point origins (F, m, 3) [m] and EE positions (F, 3) [m] of F configurations (F, nq)."""
-    points, ee, _ = fk.map(len(q))(q.T)
-    points = np.asarray(points).reshape(3, n_points, len(q), order="F").transpose(2, 1, 0)
-    return points, np.asarray(ee).T
-
-
 def evaluate_result(method: str, result: RunResult, scenario: Scenario) -> MethodEvaluation:
     """Score one result against the scenario's ground truth (PROTOCOL.md).
 
@@ -339,9 +332,9 @@ def evaluate_result(method: str, result: RunResult, scenario: Scenario) -> Metho
     truth_times = np.asarray(result.human_truth["times"])
     truth_joints = np.asarray(result.human_truth["joints"])
     frame_times, frame_q, frame_human = evaluation_frames(knot_times, q, truth_times, truth_joints)
-    origins, ee_frames = _fk_points(fk, frame_q, len(robot.point_frames))
+    origins, ee_frames = positions(fk, frame_q)
     q_nominal = nominal_line(task.start, task.target, len(q))
-    _, ee_nominal = _fk_points(fk, q_nominal, len(robot.point_frames))
+    _, ee_nominal = positions(fk, q_nominal)
     ee_knots = np.asarray(result.ee)
     weight = float(result.settings.get("weights", scenario.weights).get(SMOOTHNESS, 0.0))
     u = np.asarray(result.u).reshape(-1, robot.nq)

@@ -100,3 +100,15 @@ def forward_kinematics(robot: Robot) -> casadi.Function:
     points = casadi.horzcat(*[frame_pose(name).translation for name in robot.point_frames])
     ee = frame_pose(robot.ee_frame)
     return casadi.Function("fk", [q], [points, ee.translation, ee.rotation], ["q"], ["points", "ee_pos", "ee_rot"])
+
+
+def positions(fk: casadi.Function, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Numeric distance-point origins (K, m, 3) [m] and EE positions (K, 3) [m] of K configurations Q (K, nq).
+
+    Args:
+        fk: the Function of :func:`forward_kinematics`.
+        Q: configurations [rad], one per row.
+    """
+    Q = np.asarray(Q, dtype=float)
+    points, ee, _ = fk.map(len(Q))(Q.T)
+    return np.asarray(points).reshape(3, len(Q), -1).transpose(1, 2, 0), np.asarray(ee).T

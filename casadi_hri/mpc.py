@@ -26,6 +26,7 @@ import numpy as np
 from casadi_hri.costs import orientation_error
 from casadi_hri.exceptions import CasadiHriError, ConfigError
 from casadi_hri.human import JOINT_NAMES, HumanMotion
+from casadi_hri.kinematics import positions
 from casadi_hri.prediction import Predictor
 from casadi_hri.problem import HEAD_JOINT, Problem
 from casadi_hri.result import ReplanRecord, RunResult
@@ -51,6 +52,12 @@ class Task:
     other_goals: np.ndarray
     object: np.ndarray
     task_knots: int
+
+    def nominal_at(self, knots: np.ndarray) -> np.ndarray:
+        """The task's straight joint line from start to target over ``task_knots``, at the given knot indices, held
+        at the target after its last knot: (len(knots), nq) [rad]."""
+        frac = np.minimum(np.asarray(knots, dtype=float) / max(self.task_knots - 1, 1), 1.0)
+        return self.start[None, :] + frac[:, None] * (self.target - self.start)[None, :]
 
     def to_dict(self) -> dict:
         return {k: np.asarray(v).tolist() if isinstance(v, np.ndarray) else v for k, v in asdict(self).items()}
@@ -252,8 +259,7 @@ class RecedingHorizon:
         """
         steps = np.arange(self.problem.spec.knots)
         if self.settings.nominal == "task":
-            frac = np.minimum((knot + steps) / max(self.task.task_knots - 1, 1), 1.0)
-            return self.task.start[None, :] + frac[:, None] * (self.task.target - self.task.start)[None, :]
+            return self.task.nominal_at(knot + steps)
         remaining = max(self.task.task_knots - 1 - knot, 1)
         frac = np.minimum(steps / remaining, 1.0)
         return q[None, :] + frac[:, None] * (self.task.target - q)[None, :]
@@ -378,17 +384,21 @@ class RecedingHorizon:
             window += 1
         return self._result(scenario, np.asarray(Q), np.asarray(Uexec).reshape(-1, robot.nq), records)
 
-    def _at_goal(self, q: np.ndarray, Uexec: list) -> bool:
+    def goal_errors(self, q: np.ndarray) -> tuple[float, float]:
+        """EE position error [m] and orientation error [rad] of configuration q to the goal pose."""
         _, ee, rot = self.problem.fk(q)
-        pos_err = float(np.linalg.norm(np.asarray(ee).ravel() - self.goal_pos))
-        rot_err = orientation_error(np.asarray(rot), self.goal_rot)
+        return float(np.linalg.norm(np.asarray(ee).ravel() - self.goal_pos)), orientation_error(
+            np.asarray(rot), self.goal_rot
+        )
+
+    def _at_goal(self, q: np.ndarray, Uexec: list) -> bool:
+        pos_err, rot_err = self.goal_errors(q)
         at_rest = not Uexec or float(np.max(np.abs(Uexec[-1]))) <= self.settings.rest_tolerance
         return pos_err <= self.settings.goal_tolerance and rot_err <= self.settings.rot_tolerance and at_rest
 
     def _result(self, scenario: str, Q: np.ndarray, U: np.ndarray, records: list[ReplanRecord]) -> RunResult:
         spec, robot = self.problem.spec, self.problem.robot
-        points, ee, _ = self.problem.fk.map(len(Q))(Q.T)
-        points = np.asarray(points).reshape(3, len(robot.point_frames), len(Q), order="F").transpose(2, 1, 0)
+        points, ee = positions(self.problem.fk, Q)
         truth = self.human.truth
         return RunResult(
             scenario=scenario,
@@ -398,7 +408,7 @@ class RecedingHorizon:
             times=(self.human.start_time + spec.dt * np.arange(len(Q))).tolist(),
             q=Q.tolist(),
             u=U.tolist(),
-            ee=np.asarray(ee).T.tolist(),
+            ee=ee.tolist(),
             points=points.tolist(),
             replans=records,
             settings={

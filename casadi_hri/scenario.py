@@ -22,7 +22,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from casadi_hri.costs import TERM_NAMES, orientation_error
+from casadi_hri.costs import TERM_NAMES
 from casadi_hri.exceptions import ConfigError, DataFileError, LimitError, UnreachableGoal
 from casadi_hri.human import (
     DEFAULT_OBSERVED_ROWS,
@@ -375,9 +375,9 @@ def run_scenario(
     solver = WindowSolver(problem, options, nlpsol)
     loop = RecedingHorizon(solver, scenario.task, scenario.human, scenario.weights, scenario.loop, on_window)
     result = loop.run(scenario.name)
-    _, ee, rot = problem.fk(np.asarray(result.q[-1]))
-    result.metrics["final_position_error"] = float(np.linalg.norm(np.asarray(ee).ravel() - loop.goal_pos))
-    result.metrics["final_orientation_error"] = orientation_error(np.asarray(rot), loop.goal_rot)
+    pos_err, rot_err = loop.goal_errors(np.asarray(result.q[-1]))
+    result.metrics["final_position_error"] = pos_err
+    result.metrics["final_orientation_error"] = rot_err
     result.metrics["min_point_distance"] = point_clearance(result)
     return result
 
