@@ -230,7 +230,7 @@ class RecedingHorizon:
                 f"replan_every ({self.settings.replan_every}) must be <= the horizon ({self.problem.spec.horizon})"
             )
         self.weights = dict(weights)
-        self._weights = self.problem.weights_vector(weights)
+        self._weights = self.problem.spec.weights_vector(weights)
         self.on_window = on_window
         robot = self.problem.robot
         robot.check_within_limits(task.start, "start")

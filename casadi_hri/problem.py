@@ -93,6 +93,16 @@ class ProblemSpec:
         """Number of knots N+1."""
         return self.horizon + 1
 
+    def weights_vector(self, weights: Mapping[str, float]) -> np.ndarray:
+        """Weights by name -> the packed vector in ``terms`` order; unknown names are rejected, missing ones are 0."""
+        unknown = [name for name in weights if name not in self.terms]
+        if unknown:
+            raise ConfigError(f"unknown weight name(s) {unknown}; allowed: {list(self.terms)}")
+        values = np.array([float(weights.get(name, 0.0)) for name in self.terms])
+        if not np.all(np.isfinite(values)) or np.any(values < 0):
+            raise ConfigError(f"weights must be finite and >= 0, got {dict(weights)}")
+        return values
+
 
 @dataclass(frozen=True)
 class ParameterLayout:
@@ -232,16 +242,6 @@ class Problem:
                 ("head_sigma", (s.knots,)),
             )
         )
-
-    def weights_vector(self, weights: Mapping[str, float]) -> np.ndarray:
-        """Weights by name -> the packed vector; unknown names are rejected, missing ones are 0."""
-        unknown = [name for name in weights if name not in self.spec.terms]
-        if unknown:
-            raise ConfigError(f"unknown weight name(s) {unknown}; allowed: {list(self.spec.terms)}")
-        values = np.array([float(weights.get(name, 0.0)) for name in self.spec.terms])
-        if not np.all(np.isfinite(values)) or np.any(values < 0):
-            raise ConfigError(f"weights must be finite and >= 0, got {dict(weights)}")
-        return values
 
     def _stage_function(self) -> ca.Function:
         """Per-knot Function (x, u, p_knot, p_global) -> (weighted terms, path constraints)."""

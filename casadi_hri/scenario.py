@@ -344,9 +344,7 @@ def load_scenario(
         warm_start=planner.get("warm_start", "shifted"),
     )
     w = {**data.get("weights", {}), **(weights or {})}
-    unknown = [k for k in w if k not in TERM_NAMES]
-    if unknown:
-        raise ConfigError(f"unknown weight name(s) {unknown}; allowed: {list(TERM_NAMES)}")
+    spec.weights_vector(w)  # checked here, before any solver is built
     source = _human_source(human, number, data_dir, predictor, spec.dt, where)
     label = f"{family}-{number}" if family else (path.stem if path.parent == SCENARIOS_DIR else str(path))
     return Scenario(label, str(meta.get("description", "")), rob, task, source, spec, loop, w)

@@ -36,7 +36,7 @@ def window_parameters(problem: Problem) -> np.ndarray:
     _, ee0, _ = (np.asarray(v) for v in problem.fk(Q0))
     human = np.tile(ee0.ravel() + [0.0, 0.6, 0.2], (K, J, 1)) + np.linspace(0, 0.1, J)[None, :, None]
     return problem.layout.pack(
-        weights=problem.weights_vector({t: 1.0 for t in SPEC.terms}),
+        weights=problem.spec.weights_vector({t: 1.0 for t in SPEC.terms}),
         goal_pos=ee.ravel(),
         goal_rot=rot,
         legible_goal=ee.ravel(),

@@ -130,12 +130,12 @@ def test_nlp_cost_and_constraints_match_a_direct_evaluation():
 
 def test_weights_by_name():
     pb = Problem(load_robot("ur5"), ProblemSpec(horizon=2, n_goals=1))
-    v = pb.weights_vector({"goal": 2.0})
+    v = pb.spec.weights_vector({"goal": 2.0})
     assert v[pb.spec.terms.index("goal")] == 2.0 and v.sum() == 2.0
     with pytest.raises(ConfigError, match=r"unknown weight name\(s\) \['speed'\]"):
-        pb.weights_vector({"speed": 1.0})
+        pb.spec.weights_vector({"speed": 1.0})
     with pytest.raises(ConfigError, match=">= 0"):
-        pb.weights_vector({"goal": -1.0})
+        pb.spec.weights_vector({"goal": -1.0})
 
 
 # --- safety filter ------------------------------------------------------------------------------------------------
