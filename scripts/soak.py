@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import gc
-import os
 import platform
 import sys
 import time
@@ -24,6 +23,7 @@ import casadi as ca
 import numpy as np
 import psutil
 
+from casadi_hri.evaluation import machine_description
 from casadi_hri.mpc import RecedingHorizon, invariant_violations
 from casadi_hri.problem import Problem
 from casadi_hri.result import ReplanRecord
@@ -103,14 +103,6 @@ def report(soak: Soak, info: dict, command: str) -> tuple[str, bool]:
     growth = after_warmup[-1] - after_warmup[0]
     peak_growth = max(after_warmup) - after_warmup[0]
     ok = not soak.violations and growth <= MEMORY_LIMIT_MB
-    cpu = next(
-        (
-            line.split(":", 1)[1].strip()
-            for line in Path("/proc/cpuinfo").read_text().splitlines()
-            if "model name" in line
-        ),
-        platform.processor(),
-    )
 
     def row(name: str, values: np.ndarray) -> str:
         cells = " | ".join(f"{np.percentile(values, p):.2f}" for p in PERCENTILES)
@@ -125,7 +117,7 @@ def report(soak: Soak, info: dict, command: str) -> tuple[str, bool]:
         f"**{len(soak.records)} consecutive replans** in {info['wall_time']:.0f} s.",
         f"- Solver: {info['solver']}, Ipopt, {SolverOptions().max_iter} iterations max; build/load "
         f"{info['build_time']:.1f} s (cache hit or build; not counted).",
-        f"- Machine: {cpu}, {os.cpu_count()} logical CPUs (shared), one thread; Python {platform.python_version()}, "
+        f"- Machine: {machine_description()} (shared), one thread; Python {platform.python_version()}, "
         f"CasADi {ca.__version__}.",
         "",
         "## Latency [ms] (prediction available to plan returned)",
