@@ -165,7 +165,17 @@ def run_bench(
         for scenario in scenarios:
             for name in order:
                 solver = prepared[name][0]
-                loop = RecedingHorizon(solver, scenario.task, scenario.human, scenario.weights, scenario.loop)
+                function_times: list[float] = []
+                loop = RecedingHorizon(
+                    solver,
+                    scenario.task,
+                    scenario.human,
+                    scenario.weights,
+                    scenario.loop,
+                    on_window=lambda record, _q, s=solver, out=function_times: out.append(
+                        _function_time(s) if record.iterations >= 0 else 0.0
+                    ),
+                )
                 result = loop.run(scenario.name)
                 runs[name].append(
                     {
@@ -173,6 +183,7 @@ def run_bench(
                         "repeat": repeat,
                         "latency": [r.latency for r in result.replans],
                         "solver_time": [r.solver_time for r in result.replans],
+                        "function_time": function_times,
                         "iterations": [r.iterations for r in result.replans],
                         "cost": [float(sum(r.cost.values())) for r in result.replans],
                         "status": [r.status for r in result.replans],
@@ -225,6 +236,12 @@ def run_bench(
     }
 
 
+def _function_time(solver: WindowSolver) -> float:
+    """Wall time [s] the last solve spent evaluating the NLP functions (f, g, their derivatives, the Hessian)."""
+    stats = solver.nlpsol.stats()
+    return float(sum(value for key, value in stats.items() if key.startswith("t_wall_nlp_")))
+
+
 def _summary(runs: list[dict]) -> dict:
     def pooled(key: str) -> list:
         return [value for run in runs for value in run[key]]
@@ -234,6 +251,8 @@ def _summary(runs: list[dict]) -> dict:
     return {
         "latency_ms": latency_stats(pooled("latency")),
         "solver_ms": latency_stats(pooled("solver_time")),
+        "function_ms": latency_stats(pooled("function_time")),
+        "solver_own_ms": latency_stats(list(np.subtract(pooled("solver_time"), pooled("function_time")))),
         "iterations_mean": float(np.mean(iterations)),
         "iterations_max": int(np.max(iterations)),
         "cost_mean": float(np.mean(pooled("cost"))),
@@ -269,23 +288,27 @@ def format_markdown(report: dict, command: str) -> str:
         f"{cfg['replans_per_solver']} replans per solver, solvers interleaved. Compiler flags "
         f"`{' '.join(cfg['flags'])}`.",
         "- Latency: PROTOCOL.md Lat (prediction available to plan returned, packing and warm start included); "
-        "solver: the time inside the solver call.",
+        "solver: the time inside the solver call, split into the NLP functions (f, g, their derivatives and the "
+        "Hessian, from the solver's own timers) and the solver's own work (linear algebra, line search, bookkeeping).",
         "",
-        "| solver | latency median [ms] | p95 | max | mean | solver median [ms] | speed-up (median) | "
-        "speed-up (mean) | iterations (mean / max) | cost (mean) | max cost diff | fallbacks |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| solver | latency median [ms] | p95 | max | mean | solver median [ms] | NLP functions median [ms] | "
+        "solver's own median [ms] | speed-up (median) | speed-up (mean) | iterations (mean / max) | cost (mean) | "
+        "max cost diff | fallbacks |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, s in report["solvers"].items():
         lat = s["latency_ms"]
         lines.append(
             f"| {name} | {lat['median']:.2f} | {lat['p95']:.2f} | {lat['max']:.2f} | {lat['mean']:.2f} | "
-            f"{s['solver_ms']['median']:.2f} | {s['speedup_median']:.1f}x | {s['speedup_mean']:.1f}x | "
+            f"{s['solver_ms']['median']:.2f} | {s['function_ms']['median']:.2f} | {s['solver_own_ms']['median']:.2f} | "
+            f"{s['speedup_median']:.1f}x | {s['speedup_mean']:.1f}x | "
             f"{s['iterations_mean']:.1f} / {s['iterations_max']} | {s['cost_mean']:.6f} | "
             f"{s['max_cost_diff_vs_reference']:.1e} | {s['fallbacks']} |"
         )
     lines += [
         "",
         f"Cost diff: max over the replans of |cost - cost of {REFERENCE}| at the same replan.",
+        *_amdahl_lines(report),
         "",
         "## One-time costs",
         "",
@@ -314,6 +337,21 @@ def format_markdown(report: dict, command: str) -> str:
         medians = s["per_scenario_median_ms"]
         lines.append(f"| {name} | " + " | ".join(f"{medians[n]:.2f}" for n in scenarios) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _amdahl_lines(report: dict) -> list[str]:
+    """The speed-up compiled Ipopt could reach over the reference if its NLP functions took no time at all."""
+    solvers = report["solvers"]
+    if COMPILED_IPOPT not in solvers:
+        return []
+    compiled, reference = solvers[COMPILED_IPOPT], solvers[REFERENCE]
+    rest = compiled["latency_ms"]["median"] - compiled["function_ms"]["median"]
+    return [
+        "",
+        f"Bound: with NLP functions that took no time, {COMPILED_IPOPT} would still need {rest:.2f} ms (latency "
+        f"median minus functions median), a speed-up of at most {reference['latency_ms']['median'] / rest:.1f}x "
+        f"over {REFERENCE}: beyond that only the solver's own work can be cut.",
+    ]
 
 
 def write_report(report: dict, out_dir: Path, command: str) -> tuple[Path, Path]:

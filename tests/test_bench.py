@@ -31,6 +31,9 @@ def test_bench_cli_writes_the_side_by_side_report(tmp_path: Path, capsys):
     for name, summary in solvers.items():
         assert set(summary["latency_ms"]) == {"median", "p95", "max", "mean"}
         assert summary["fallbacks"] == 0, name
+        # The solver call splits into the NLP functions and the solver's own work; both take time.
+        assert 0 < summary["function_ms"]["median"] < summary["solver_ms"]["max"]
+        assert summary["solver_own_ms"]["median"] > 0
         one = summary["one_time"]
         if bench.SOLVERS[name][1]:  # compiled
             assert one["cold_compile"] > 0 and one["c_lines"] > 0 and one["cached_load"] < 0.5
@@ -38,6 +41,7 @@ def test_bench_cli_writes_the_side_by_side_report(tmp_path: Path, capsys):
             assert one["cold_compile"] is None and one["setup"] > 0
     md = (tmp_path / "bench.md").read_text()
     assert md.startswith("# Solver benchmark") and report["command"] in md and "cold compile" in md
+    assert "NLP functions median [ms]" in md and "a speed-up of at most" in md
 
 
 def test_bench_rejects_bad_configurations():
