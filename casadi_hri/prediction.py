@@ -42,7 +42,7 @@ from casadi_hri.human import (
 PREDICTOR_KINDS: tuple[str, ...] = ("recorded", "cv", "zero", "gmr")
 LEARNED_KINDS: tuple[str, ...] = ("cv", "zero", "gmr")
 COVARIANCE_FLOOR = 1e-6  # [m^2] added to every predicted covariance (1 mm standard deviation)
-MODEL_FORMAT_VERSION = 2
+MODEL_FORMAT_VERSION = 3
 CHI2_3DOF_95 = 7.815  # 95% quantile of chi-square with 3 degrees of freedom
 CALIBRATION_EVERY = 5  # GMR: every 5th training recording calibrates the covariance
 _DIMENSIONS = 3
@@ -86,6 +86,9 @@ class TrainingSettings:
         max_files: Use only this many training recordings (evenly spaced), or all when None.
         medoid_rows: GMR: "now" and "one lag ago" are medoids of this many rows (robust to the one-row mocap
             spikes of uola/dev).
+        innovation_lookbacks: GMR: how long ago [s] the predictions are made that each call checks against what
+            has since been observed, to inflate its covariance when the person moves unlike the training data
+            (:meth:`GMRPredictor.inflation`); empty for none.
     """
 
     horizon_grid: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
@@ -96,6 +99,7 @@ class TrainingSettings:
     cv_history: int = 50
     max_files: int | None = None
     medoid_rows: int = 3
+    innovation_lookbacks: tuple[float, ...] = (0.1, 0.2, 0.3)
 
     def __post_init__(self) -> None:
         grid = np.asarray(self.horizon_grid)
@@ -108,6 +112,11 @@ class TrainingSettings:
             raise ConfigError(f"max_files {self.max_files}; expected >= 1 or None")
         if self.velocity_lag <= 0:
             raise ConfigError(f"velocity_lag {self.velocity_lag}; expected > 0 [s]")
+        if any(not 0 < lookback <= self.horizon_grid[-1] for lookback in self.innovation_lookbacks):
+            raise ConfigError(
+                f"innovation_lookbacks {self.innovation_lookbacks}; expected offsets in "
+                f"(0, {self.horizon_grid[-1]}] [s]"
+            )
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -506,10 +515,12 @@ class GMRPredictor:
         means: np.ndarray,
         covariances: np.ndarray,
         covariance_scale: np.ndarray | None = None,
+        innovation_lookbacks: np.ndarray | tuple[float, ...] = (),
     ) -> None:
         """Args: the grid [s] (G,), the velocity lag [s], the medoid window [rows], the mixture's weights (M,),
-        means (M, D), full covariances (M, D, D) over (inputs, outputs), and the calibration scale of the
-        predicted covariance per grid offset (G,), ones when None."""
+        means (M, D), full covariances (M, D, D) over (inputs, outputs), the calibration scale of the
+        predicted covariance per grid offset (G,), ones when None, and the look-backs of :meth:`inflation` [s]."""
+        self.innovation_lookbacks = np.asarray(innovation_lookbacks, dtype=float).reshape(-1)
         self.horizon_grid = np.asarray(horizon_grid, dtype=float)
         self.velocity_lag = float(velocity_lag)
         self.medoid_rows = int(medoid_rows)
@@ -554,11 +565,9 @@ class GMRPredictor:
         pose, velocity, future = _origin_samples(held_out, settings)
         features, frames = gmr_features(pose, velocity)
         local_future = np.einsum("nab,ngjb->ngja", frames, future)
-        squared = np.empty(future.shape[:3])
-        for index, feature in enumerate(features):
-            mean, covs = model._conditional(feature)
-            error = local_future[index] - mean
-            squared[index] = np.sum(error * np.linalg.solve(covs, error[..., None])[..., 0], axis=-1)
+        mean, covs = model._conditional(features)
+        error = local_future - mean
+        squared = np.sum(error * np.linalg.solve(covs, error[..., None])[..., 0], axis=-1)
         scale = np.quantile(squared.reshape(len(squared), len(settings.horizon_grid), -1), 0.95, axis=(0, 2))
         model.covariance_scale = scale / CHI2_3DOF_95
         return model
@@ -593,21 +602,23 @@ class GMRPredictor:
             mixture.weights_,
             mixture.means_,
             mixture.covariances_,
+            innovation_lookbacks=settings.innovation_lookbacks,
         )
 
     def _conditional(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Moment-matched conditional displacements (G, 4, 3) [m] and covariances (G, 4, 3, 3), arm frame,
-        unscaled."""
-        whitened = np.einsum("mij,mj->mi", self._whiten, features[None, :] - self._input_mean)
-        log_resp = self._log_norm - 0.5 * np.sum(whitened**2, axis=1)
-        resp = np.exp(log_resp - np.max(log_resp))
-        resp /= resp.sum()
-        component_means = self._output_mean + np.einsum("moi,mi->mo", self._gain, features - self._input_mean)
-        component_means = component_means.reshape(self._shape)
-        mean = np.einsum("m,mgjx->gjx", resp, component_means)
-        spread = component_means - mean
-        covs = np.einsum("m,gjmxy->gjxy", resp, self._conditional_blocks) + np.einsum(
-            "m,mgjx,mgjy->gjxy", resp, spread, spread
+        """Moment-matched conditional displacements (B, G, 4, 3) [m] and covariances (B, G, 4, 3, 3) [m^2] for
+        inputs (B, n_inputs), arm frame, unscaled."""
+        centred = features[:, None, :] - self._input_mean[None]
+        whitened = np.einsum("mij,bmj->bmi", self._whiten, centred)
+        log_resp = self._log_norm - 0.5 * np.sum(whitened**2, axis=2)
+        resp = np.exp(log_resp - np.max(log_resp, axis=1, keepdims=True))
+        resp /= resp.sum(axis=1, keepdims=True)
+        component_means = self._output_mean + np.einsum("moi,bmi->bmo", self._gain, centred)
+        component_means = component_means.reshape(len(features), *self._shape)
+        mean = np.einsum("bm,bmgjx->bgjx", resp, component_means)
+        spread = component_means - mean[:, None]
+        covs = np.einsum("bm,gjmxy->bgjxy", resp, self._conditional_blocks) + np.einsum(
+            "bm,bmgjx,bmgjy->bgjxy", resp, spread, spread
         )
         return mean, covs + COVARIANCE_FLOOR * np.eye(_DIMENSIONS)
 
@@ -621,28 +632,60 @@ class GMRPredictor:
             "means": self.means,
             "covariances": self.covariances,
             "covariance_scale": self.covariance_scale,
+            "innovation_lookbacks": self.innovation_lookbacks,
         }
+
+    def _world(self, features: np.ndarray, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Calibrated displacements (B, G, 4, 3) [m] and covariances (B, G, 4, 3, 3) [m^2] in the world frame, for
+        inputs (B, n_inputs) and their arm frames (B, 3, 3)."""
+        mean, covs = self._conditional(features)
+        world_covs = np.einsum("bxa,bgjxy,byc->bgjac", frames, covs, frames)
+        return np.einsum("bgjx,bxy->bgjy", mean, frames), self.covariance_scale[:, None, None, None] * world_covs
+
+    def inflation(self, pose: np.ndarray, past_poses: np.ndarray, predictions: tuple, offsets: np.ndarray) -> float:
+        """Covariance inflation (>= 1) from this predictor's own recent errors (covariance matching).
+
+        A prediction made ``offsets[i]`` seconds ago from ``past_poses[i]`` is compared with the pose observed now:
+        the mean normalised squared error over those predictions and the arm joints has expectation 3 (chi-square,
+        3 dof) when the covariances are right. When it is larger, the person moves unlike the training data (faster
+        or noisier), and every predicted covariance is scaled by that mean / 3.
+
+        Args:
+            pose: The robust arm pose now (4, 3) [m].
+            past_poses: The robust poses at the past origins (L, 4, 3) [m].
+            predictions: Their :meth:`_world` predictions: displacements (L, G, 4, 3), covariances (L, G, 4, 3, 3).
+            offsets: The time from each past origin to now (L,) [s].
+        """
+        squared = []
+        for past, displacements, covs, offset in zip(past_poses, *predictions, offsets, strict=True):
+            mean, cov = _grid_interpolate(self.horizon_grid, displacements, covs, np.array([offset]))
+            error = pose - past - mean[0]
+            cov = cov[0] + COVARIANCE_FLOOR * np.eye(_DIMENSIONS)
+            squared.append(np.sum(error * np.linalg.solve(cov, error[..., None])[..., 0], axis=-1))
+        return max(1.0, float(np.mean(squared)) / _DIMENSIONS) if squared else 1.0
 
     def predict(
         self, history_times: np.ndarray, history_joints: np.ndarray, query_times: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """See :class:`Predictor`. The history is taken as uniformly sampled at its median period; a history
-        shorter than the velocity lag gives velocity zero."""
+        shorter than the velocity lag gives velocity zero. The covariances are scaled by :meth:`inflation`, from the
+        predictions that would have been made ``innovation_lookbacks`` ago, where the history holds them."""
         _check_history(history_times, history_joints, query_times)
         arm = history_joints[:, _ARM]
         last = len(arm) - 1
         period = float(np.median(np.diff(history_times[-self.medoid_rows - 1 :]))) if last else UOLA_ROW_PERIOD
-        lag_rows = int(round(self.velocity_lag / period))
-        pose, velocity = _robust_state(arm, np.array([last]), max(lag_rows, 1), self.medoid_rows, period)
+        lag_rows = max(int(round(self.velocity_lag / period)), 1)
+        back_rows = np.unique(np.round(self.innovation_lookbacks / period).astype(int))
+        past_rows = last - back_rows[(back_rows >= 1) & (last - back_rows >= lag_rows + self.medoid_rows - 1)]
+        pose, velocity = _robust_state(arm, np.concatenate([[last], past_rows]), lag_rows, self.medoid_rows, period)
         if lag_rows > last:
             velocity = np.zeros_like(velocity)
         features, frames = gmr_features(pose, velocity)
-        mean, covs = self._conditional(features[0])
-        rotation = frames[0]
-        covs = self.covariance_scale[:, None, None, None] * (rotation.T @ covs @ rotation)
+        displacements, covs = self._world(features, frames)
+        inflation = self.inflation(pose[0], pose[1:], (displacements[1:], covs[1:]), (last - past_rows) * period)
         offsets = np.asarray(query_times, dtype=float) - history_times[-1]
-        displacement, cov = _grid_interpolate(self.horizon_grid, mean @ rotation, covs, offsets)
-        return _full_output(pose + displacement, cov)
+        displacement, cov = _grid_interpolate(self.horizon_grid, displacements[0], inflation * covs[0], offsets)
+        return _full_output(pose[0] + displacement, cov)
 
 
 # ----------------------------------------------------------------------------------------------------------

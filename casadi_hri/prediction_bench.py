@@ -22,7 +22,8 @@ Definitions (arm joints only: right shoulder, elbow, wrist, palm; the rest of th
   and over the arm joints, averaged over the origins.
 - FDE(h) [m]: the same error at t0 + h only.
 - Coverage(h): fraction of (origin, arm joint) pairs at t0 + h whose squared Mahalanobis distance is at most
-  7.815, the 95% quantile of chi-square with 3 degrees of freedom.
+  7.815, the 95% quantile of chi-square with 3 degrees of freedom. Its 95% interval is Clopper-Pearson over the
+  pairs taken as independent; the four joints of one origin are correlated, so the true interval is wider.
 - NLL(h) [nats]: mean negative log-likelihood of the truth at t0 + h under the predicted 3-D Gaussian of each
   arm joint.
 - Latency [ms]: wall-clock time of one ``predict`` call with the MPC's query times (6 knots, 0.25 s apart,
@@ -35,6 +36,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import beta
 
 from casadi_hri.human import (
     MOCAP_JUMP,
@@ -115,22 +117,35 @@ def _usable_future_rows(row: int, real_rows: int, jumps: np.ndarray, horizon_row
 
 
 def _summarise(records: list, horizons: tuple[float, ...]) -> dict:
-    """Metrics per horizon from per-origin records (row errors (H,), Mahalanobis^2 (H, 4), NLL (H, 4))."""
-    summary: dict = {"n_origins": {}, "ade": {}, "fde": {}, "coverage": {}, "nll": {}}
+    """Metrics per horizon from per-origin records (row errors (H,), Mahalanobis^2 (H, 4), NLL (H, 4), scene)."""
+    metrics = ("n_origins", "n_scenes", "ade", "fde", "coverage", "coverage_ci", "nll")
+    summary: dict = {metric: {} for metric in metrics}
     for horizon in horizons:
         rows = int(round(horizon / UOLA_ROW_PERIOD))
         usable = [record for record in records if len(record[0]) >= rows]
         key = _horizon_key(horizon)
         summary["n_origins"][key] = len(usable)
+        summary["n_scenes"][key] = len({record[3] for record in usable})
         if not usable:
             for metric in ("ade", "fde", "coverage", "nll"):
                 summary[metric][key] = float("nan")
+            summary["coverage_ci"][key] = [float("nan"), float("nan")]
             continue
         summary["ade"][key] = float(np.mean([record[0][:rows].mean() for record in usable]))
         summary["fde"][key] = float(np.mean([record[0][rows - 1] for record in usable]))
-        summary["coverage"][key] = float(np.mean([record[1][rows - 1] <= CHI2_3DOF_95 for record in usable]))
+        inside = np.concatenate([record[1][rows - 1] <= CHI2_3DOF_95 for record in usable])
+        summary["coverage"][key] = float(np.mean(inside))
+        summary["coverage_ci"][key] = coverage_interval(int(inside.sum()), inside.size)
         summary["nll"][key] = float(np.mean([record[2][rows - 1] for record in usable]))
     return summary
+
+
+def coverage_interval(inside: int, total: int, level: float = 0.95) -> list[float]:
+    """Clopper-Pearson interval [low, high] of a coverage of ``inside`` out of ``total`` pairs."""
+    tail = (1.0 - level) / 2.0
+    low = float(beta.ppf(tail, inside, total - inside + 1)) if inside > 0 else 0.0
+    high = float(beta.ppf(1.0 - tail, inside + 1, total - inside)) if inside < total else 1.0
+    return [low, high]
 
 
 def run_prediction_bench(
@@ -179,7 +194,7 @@ def run_prediction_bench(
                     if available < 1:
                         continue
                     *errors, latency = _errors_at_origin(predictor, scene, row, available)
-                    records.append(errors)
+                    records.append((*errors, scene.scene))
                     latencies[kind].append(latency)
             result[mode][kind] = _summarise(records, horizons)
     for kind, values in latencies.items():
@@ -201,7 +216,8 @@ def format_markdown(result: dict, horizons: tuple[float, ...]) -> str:
     lines = [
         f"Made by `{BENCH_COMMAND}` ({len(result['scenes'])} uola/dev scenes). Definitions: "
         "`casadi_hri/prediction_bench.py`. Errors over the 4 right-arm joints; coverage of the 95% ellipsoid "
-        f"(chi-square 3 dof, {CHI2_3DOF_95}); n = origins whose ground truth reaches the horizon. Ground truth "
+        f"(chi-square 3 dof, {CHI2_3DOF_95}); n = origins whose ground truth reaches the horizon, scenes = the scenes "
+        "they come from. Ground truth "
         f"ends at trailing padding (frozen scenes have none) and before mocap jumps > {MOCAP_JUMP} m/row; origins "
         f"with a jump in the {JUMP_GUARD} s before them are skipped. Models trained on uola/train only.",
         "",
@@ -212,14 +228,20 @@ def format_markdown(result: dict, horizons: tuple[float, ...]) -> str:
         "sliding_all": f"Sliding origins over the whole recording (every 0.1 s from {JUMP_GUARD} s on)",
     }
     for mode in ORIGIN_MODES:
-        lines += [f"### {titles[mode]}", "", "| predictor | h [s] | n | ADE [m] | FDE [m] | coverage | NLL |"]
-        lines.append("|---|---|---|---|---|---|---|")
+        lines += [
+            f"### {titles[mode]}",
+            "",
+            "| predictor | h [s] | n | scenes | ADE [m] | FDE [m] | coverage | coverage 95% interval | NLL |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
         for kind, summary in result[mode].items():
             for horizon in horizons:
                 key = _horizon_key(horizon)
                 lines.append(
-                    f"| {kind} | {key} | {summary['n_origins'][key]} | {summary['ade'][key]:.4f} | "
+                    f"| {kind} | {key} | {summary['n_origins'][key]} | {summary['n_scenes'][key]} | "
+                    f"{summary['ade'][key]:.4f} | "
                     f"{summary['fde'][key]:.4f} | {summary['coverage'][key]:.3f} | "
+                    f"{summary['coverage_ci'][key][0]:.2f}–{summary['coverage_ci'][key][1]:.2f} | "
                     f"{summary['nll'][key]:.2f} |"
                 )
         lines.append("")
