@@ -15,6 +15,9 @@ import numpy as np
 
 from casadi_hri.exceptions import CasadiHriError, DataFileError
 
+# codegen.DEFAULT_FLAGS, written out so that --help does not import CasADi (a test keeps the two equal).
+FLAGS_HELP = 'compiler flags, e.g. --flags="-O2" (default: -O3 -march=native, see results/codegen_flags.md)'
+
 
 # --- validators for numeric and structured options -----------------------------------------------------------
 def _integer_at_least(minimum: int, what: str) -> Callable[[str], int]:
@@ -305,7 +308,7 @@ def build_parser() -> argparse.ArgumentParser:
     # [codegen subcommand + run --no-codegen/--solver: codegen.py]
     run.add_argument("--no-codegen", action="store_true", help="use the interpreted solver (SX, expanded)")
     run.add_argument("--solver", choices=("ipopt", "fatrop"), default="ipopt", help="NLP solver (default: ipopt)")
-    run.add_argument("--flags", type=_flags, help='compiler flags, e.g. --flags="-O2" (default: -O1)')
+    run.add_argument("--flags", type=_flags, help=FLAGS_HELP)
     gen = sub.add_parser("codegen", help="generate, compile and cache a compiled window solver")
     structure = gen.add_mutually_exclusive_group()
     structure.add_argument("--scenario", help="take the structure of this scenario (default: default)")
@@ -314,7 +317,7 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--dt", type=_positive_float, default=0.25, help="with --robot: knot spacing [s] (default: 0.25)")
     gen.add_argument("--human-joints", type=_positive_int, default=11, help="with --robot: human joints (default: 11)")
     gen.add_argument("--solver", choices=("ipopt", "fatrop"), default="ipopt", help="NLP solver (default: ipopt)")
-    gen.add_argument("--flags", type=_flags, help='compiler flags, e.g. --flags="-O2" (default: -O1)')
+    gen.add_argument("--flags", type=_flags, help=FLAGS_HELP)
     gen.add_argument("--compiler", default="gcc", help="C compiler command (default: gcc)")
     gen.add_argument("--force", action="store_true", help="rebuild even when the cache holds a valid artifact")
     gen.add_argument("--data-dir", type=_existing_dir, help="the shared data folder (paper-N, uola-N, iiwa14)")
@@ -335,7 +338,7 @@ def build_parser() -> argparse.ArgumentParser:
     # bench solver options (bench.py)
     bench.add_argument("--out-dir", type=Path, default=Path("results"), help="solver: output folder (default: results)")
     bench.add_argument("--repeats", type=_positive_int, default=3, help="solver: runs of each scenario (default: 3)")
-    bench.add_argument("--flags", type=_flags, help='solver: compiler flags, e.g. --flags="-O2" (default: -O1)')
+    bench.add_argument("--flags", type=_flags, help="solver: " + FLAGS_HELP)
     bench.add_argument("--windows", type=_positive_int, help="solver: plan only this many windows per scenario")
     # [replay subcommand + run --viz: replay.py]
     run.add_argument("--viz", action="store_true", help="show the plan live in Meshcat (127.0.0.1), then replay it")

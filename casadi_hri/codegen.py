@@ -37,7 +37,7 @@ from casadi_hri.problem import HEAD_JOINT, Problem, ProblemSpec
 from casadi_hri.robot import load_robot
 from casadi_hri.solver import SolverOptions, WindowSolver, problem_nlpsol_options
 
-DEFAULT_FLAGS = ("-O1",)
+DEFAULT_FLAGS = ("-O3", "-march=native")  # chosen by scripts/codegen_flags.py (results/codegen_flags.md)
 # Bump when the generated functions change in a way the structure key cannot see.
 CODEGEN_VERSION = 1
 PROGRESS_PERIOD = 5.0  # seconds between "still compiling" messages
@@ -190,8 +190,31 @@ def compiled_options(problem: Problem, options: SolverOptions) -> dict:
     return opts
 
 
-def cache_key(problem: Problem, backend: str, compiler: str, compiler_version: str, flags: Sequence[str]) -> str:
-    """SHA-256 of the problem's structure, the backend, the compiler and its flags."""
+_CPU_LINES = ("model name", "flags", "Features", "CPU implementer", "CPU part")  # x86 and Arm /proc/cpuinfo
+
+
+def native_target(compiler: str, flags: Sequence[str]) -> str:
+    """What the ``native`` flags (``-march=native``, ``-mtune=native``) resolve to on this host, or "" without them.
+
+    Code built for one CPU may not run on another, so this enters the cache key: a cache folder shared between
+    machines never hands one machine's build to the other. It is the target options the compiler resolves
+    (``-Q --help=target``), or the CPU description of /proc/cpuinfo when the compiler cannot print them.
+    """
+    native = [flag for flag in flags if flag.endswith("=native")]
+    if not native:
+        return ""
+    out = subprocess.run([compiler, *native, "-Q", "--help=target"], capture_output=True, text=True, check=False)
+    if out.returncode == 0 and out.stdout.strip():
+        return out.stdout
+    cpuinfo = Path("/proc/cpuinfo")
+    text = cpuinfo.read_text() if cpuinfo.is_file() else ""
+    return "\n".join(line for line in text.splitlines() if line.startswith(_CPU_LINES))
+
+
+def cache_key(
+    problem: Problem, backend: str, compiler: str, compiler_version: str, flags: Sequence[str], target: str = ""
+) -> str:
+    """SHA-256 of the problem's structure, the backend, the compiler, its flags and the :func:`native_target`."""
     extra = json.dumps(
         {
             "codegen": CODEGEN_VERSION,
@@ -199,6 +222,7 @@ def cache_key(problem: Problem, backend: str, compiler: str, compiler_version: s
             "compiler": compiler,
             "compiler_version": compiler_version,
             "flags": list(flags),
+            "target": hashlib.sha256(target.encode()).hexdigest() if target else "",
         },
         sort_keys=True,
     )
@@ -287,7 +311,7 @@ def build_artifact(
     flags = tuple(DEFAULT_FLAGS if flags is None else flags)
     folder = Path(cache_dir) if cache_dir is not None else storage.cache_dir()
     version = _compiler_version(compiler)
-    key = cache_key(problem, options.backend, compiler, version, flags)
+    key = cache_key(problem, options.backend, compiler, version, flags, native_target(compiler, flags))
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as e:

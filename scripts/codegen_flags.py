@@ -1,4 +1,5 @@
-"""Compiler flags study: cold compile time against solve time for -O1, -O2 and -O3 -> results/codegen_flags.md.
+"""Compiler flags study: cold compile time against solve time for -O1, -O2 and -O3, each with and without
+-march=native -> results/codegen_flags.md.
 
 For each flag set and each compiled solver (Ipopt, fatrop), the paper configuration is generated and compiled into a
 fresh temporary cache (cold compile); then all the builds plan the 4 paper scenarios in receding-horizon order with
@@ -23,7 +24,7 @@ from casadi_hri.problem import Problem
 from casadi_hri.solver import SolverOptions, WindowSolver
 
 REPO = Path(__file__).resolve().parents[1]
-FLAG_SETS = (("-O1",), ("-O2",), ("-O3",))
+FLAG_SETS = tuple((level, *native) for native in ((), ("-march=native",)) for level in ("-O1", "-O2", "-O3"))
 BACKENDS = ("ipopt", "fatrop")
 # Rule for the default: a higher level must cut the median latency of every solver by this fraction to be chosen.
 MIN_GAIN = 0.05
@@ -100,8 +101,9 @@ def main() -> None:
         + base
         + "`: "
         + ", ".join(f"`{flags}` {100 * gain:+.1f}%" for flags, gain in gains.items())
-        + f". Rule: choose a higher level only if it gains at least {100 * MIN_GAIN:.0f}% for both solvers, "
-        f"since it compiles longer. Chosen: `{chosen}` (``codegen.DEFAULT_FLAGS`` is "
+        + f". Rule: choose other flags only if they gain at least {100 * MIN_GAIN:.0f}% for both solvers, "
+        "since they compile longer (and -march=native builds only for this CPU; the cache key then holds the "
+        f"resolved target). Chosen: `{chosen}` (``codegen.DEFAULT_FLAGS`` is "
         f"`{' '.join(codegen.DEFAULT_FLAGS)}`).",
     ]
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -109,6 +109,27 @@ def test_cache_hit_and_miss(problem: Problem, compiled: tuple[Path, codegen.Arti
     assert codegen.cache_key(problem, "fatrop", "gcc", artifact.compiler_version, FAST_FLAGS) != artifact.key
 
 
+def test_native_flags_key_the_cache_by_the_host_cpu(problem: Problem, monkeypatch: pytest.MonkeyPatch):
+    """-march=native code may not run on another CPU: the resolved target enters the key, so a shared cache folder
+    never gives one machine another's build."""
+    assert codegen.native_target("gcc", ("-O1",)) == ""
+    native = ("-O1", "-march=native")
+    here = codegen.native_target("gcc", native)
+    assert "-march=" in here and "native" not in here.split("-march=")[1].split()[0]  # resolved to a CPU name
+    key = codegen.cache_key(problem, "ipopt", "gcc", "gcc 12", native, here)
+    assert key == codegen.cache_key(problem, "ipopt", "gcc", "gcc 12", native, codegen.native_target("gcc", native))
+    assert key != codegen.cache_key(problem, "ipopt", "gcc", "gcc 12", native, here + " -mavx512f")
+    # A compiler that cannot print its target options: the CPU description of /proc/cpuinfo stands in.
+    monkeypatch.setattr(codegen.subprocess, "run", lambda *a, **k: subprocess.CompletedProcess(a, 1, "", "no"))
+    assert codegen.native_target("clang-like", native).strip()
+
+
+def test_cli_help_names_the_default_flags():
+    from casadi_hri.cli import FLAGS_HELP
+
+    assert f"(default: {' '.join(codegen.DEFAULT_FLAGS)}," in FLAGS_HELP
+
+
 def test_cache_dir_from_environment(monkeypatch: pytest.MonkeyPatch, tmp_path: Path):
     monkeypatch.setenv("CASADI_HRI_CACHE", str(tmp_path))
     assert storage.cache_dir() == tmp_path
