@@ -498,10 +498,11 @@ class GMRPredictor:
     displacement of each arm joint from its robust current position at each offset of the horizon grid.
     Prediction conditions every component on the inputs (the regression matrices are precomputed) and
     moment-matches the conditional mixture; the per-joint 3x3 blocks of the full conditional covariance are
-    rotated back to the world frame and interpolated linearly between grid offsets.
+    rotated back to the world frame and interpolated linearly between grid offsets, and scaled by
+    :meth:`inflation` when the predictor's own recent predictions missed.
 
-    Chosen by measurement over the ``gmr`` package (``GMM.from_samples`` + ``condition().to_mvn()``): see
-    ``results/prediction.md``.
+    Chosen by measurement over the ``gmr`` package (``GMM.from_samples`` + ``condition().to_mvn()``): the same
+    conditional to 1e-14 on a well-conditioned mixture, and the fit took 100 s here against 308 s there.
     """
 
     name = "gmr"
