@@ -137,6 +137,9 @@ class LoopSettings:
             raise ConfigError(f"stop_knots must be an integer >= 1, got {self.stop_knots!r}")
 
 
+SOLVER_OVERSHOOT = 1e-6  # [rad] a plan beyond a position limit by at most this is clipped knot-wise (enforce_limits)
+
+
 def enforce_limits(
     x0: np.ndarray, U: np.ndarray, lower: np.ndarray, upper: np.ndarray, vmax: np.ndarray, dt: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -155,8 +158,14 @@ def enforce_limits(
     U = np.clip(np.where(np.isfinite(U), U, 0.0), -vmax, vmax)
     x0 = np.clip(x0, lower, upper)
     X = np.cumsum(np.vstack([x0, dt * U]), axis=0)
-    if np.all((X >= lower) & (X <= upper)):  # the common case: no position limit is active
+    if np.all((X >= lower) & (X <= upper)):  # no position limit is active
         return X, U
+    # The common case: the solver's plan touches a limit, overshooting by its bound tolerance (~2e-8 rad). Clipping
+    # the knots then changes the velocities by that much over dt; keep it when they stay within their limits.
+    clipped = np.clip(X, lower, upper)
+    velocities = np.diff(clipped, axis=0) / dt
+    if np.max(np.abs(clipped - X)) <= SOLVER_OVERSHOOT and np.all(np.abs(velocities) <= vmax):
+        return clipped, velocities
     X = np.empty((len(U) + 1, len(x0)))
     X[0] = x0
     out = np.empty_like(U)
