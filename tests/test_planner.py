@@ -154,12 +154,13 @@ def test_enforce_limits_clips_velocity_and_position():
 def test_enforce_limits_keeps_a_plan_that_overshoots_by_the_solver_tolerance():
     """Ipopt's solutions touch a limit within its bound tolerance (~2e-8 rad on the paper scenes): the knots are
     clipped onto the limit and the velocities follow, changing by the overshoot over dt."""
-    lower, upper, vmax, dt = np.array([-1.0, -1.0]), np.array([1.0, 1.0]), np.array([2.0, 2.0]), 0.25
-    U = np.array([[2.0 + 8e-8, 0.4], [0.0, 0.4], [-1.0, 0.4]])  # knot 1 ends 2e-8 above the limit of joint 0
+    lower, upper, vmax, dt = np.array([-1.0, -1.0]), np.array([1.0, 1.0]), np.array([3.0, 3.0]), 0.25
+    U = np.array([[2.0 + 8e-8, 0.4], [0.0, 0.4], [-1.0, 0.4]])  # knots 1 and 2 end 2e-8 above the limit of joint 0
     X, Uc = enforce_limits(np.array([0.5, 0.0]), U, lower, upper, vmax, dt)
     assert np.all(X <= upper) and np.all(X >= lower) and np.all(np.abs(Uc) <= vmax)
     np.testing.assert_allclose(X[1:], X[:-1] + dt * Uc, atol=1e-15)
     assert X[1, 0] == 1.0 and X[2, 0] == 1.0
+    assert X[3, 0] == pytest.approx(0.75 + 2e-8, abs=1e-15)  # the plan's own knot (the loop would give 0.75)
     np.testing.assert_allclose(Uc, U, atol=1e-7)
 
 
