@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from casadi_hri.exceptions import CasadiHriError, DataFileError
+from casadi_hri.exceptions import CasadiHriError, ConfigError, DataFileError
 
 # codegen.DEFAULT_FLAGS, written out so that --help does not import CasADi (a test keeps the two equal).
 FLAGS_HELP = 'compiler flags, e.g. --flags="-O2" (default: -O3 -march=native, see results/codegen_flags.md)'
@@ -98,7 +98,9 @@ def _window_solver(args: argparse.Namespace, scenario) -> tuple:
     if args.no_codegen:
         return options, None
     problem = Problem(scenario.robot, scenario.spec)
-    return options, compiled_nlpsol(problem, options, flags=args.flags, progress=lambda m: print(m, flush=True))
+    return options, compiled_nlpsol(
+        problem, options, flags=args.flags, compiler=args.compiler, progress=lambda m: print(m, flush=True)
+    )
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -177,9 +179,14 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
     from casadi_hri.scenario import load_scenario
     from casadi_hri.solver import SolverOptions
 
+    shape = {"--horizon": (args.horizon, 5), "--dt": (args.dt, 0.25), "--human-joints": (args.human_joints, 11)}
     if args.robot:
-        problem = synthetic_problem(args.robot, args.horizon, args.dt, args.human_joints, args.data_dir)
+        horizon, dt, joints = (default if value is None else value for value, default in shape.values())
+        problem = synthetic_problem(args.robot, horizon, dt, joints, args.data_dir)
     else:
+        given = [name for name, (value, _) in shape.items() if value is not None]
+        if given:
+            raise ConfigError(f"{', '.join(given)} go with --robot; a scenario fixes its own structure")
         scenario = load_scenario(args.scenario or "default", args.data_dir, clamp_start=True)
         problem = Problem(scenario.robot, scenario.spec)
     spec = problem.spec
@@ -271,7 +278,6 @@ def _cmd_train_predictor(args: argparse.Namespace) -> int:
 
 def _bench_predict(args: argparse.Namespace) -> int:
     """``bench predict``: the prediction benchmark on uola/dev, written to ``--out``."""
-    from casadi_hri.exceptions import ConfigError
     from casadi_hri.prediction_bench import format_markdown, run_prediction_bench
 
     if args.data_dir is None:
@@ -309,13 +315,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--no-codegen", action="store_true", help="use the interpreted solver (SX, expanded)")
     run.add_argument("--solver", choices=("ipopt", "fatrop"), default="ipopt", help="NLP solver (default: ipopt)")
     run.add_argument("--flags", type=_flags, help=FLAGS_HELP)
+    run.add_argument("--compiler", default="gcc", help="C compiler command (default: gcc)")
     gen = sub.add_parser("codegen", help="generate, compile and cache a compiled window solver")
     structure = gen.add_mutually_exclusive_group()
     structure.add_argument("--scenario", help="take the structure of this scenario (default: default)")
     structure.add_argument("--robot", help="or this robot, with --horizon, --dt and --human-joints")
-    gen.add_argument("--horizon", type=_positive_int, default=5, help="with --robot: intervals N (default: 5)")
-    gen.add_argument("--dt", type=_positive_float, default=0.25, help="with --robot: knot spacing [s] (default: 0.25)")
-    gen.add_argument("--human-joints", type=_positive_int, default=11, help="with --robot: human joints (default: 11)")
+    gen.add_argument("--horizon", type=_positive_int, help="with --robot: intervals N (default: 5)")
+    gen.add_argument("--dt", type=_positive_float, help="with --robot: knot spacing [s] (default: 0.25)")
+    gen.add_argument("--human-joints", type=_positive_int, help="with --robot: human joints (default: 11)")
     gen.add_argument("--solver", choices=("ipopt", "fatrop"), default="ipopt", help="NLP solver (default: ipopt)")
     gen.add_argument("--flags", type=_flags, help=FLAGS_HELP)
     gen.add_argument("--compiler", default="gcc", help="C compiler command (default: gcc)")

@@ -242,6 +242,23 @@ def test_codegen_command_errors(monkeypatch: pytest.MonkeyPatch, tmp_path: Path,
     assert re.search(message, err)
 
 
+def test_run_command_takes_the_compiler(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys):
+    from casadi_hri.cli import main
+
+    monkeypatch.setenv("CASADI_HRI_CACHE", str(tmp_path))
+    assert main(["run", "--compiler", "no-such-cc"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and re.search("'no-such-cc' not found.*--no-codegen", err)
+
+
+def test_codegen_command_rejects_structure_options_with_a_scenario(capsys):
+    from casadi_hri.cli import main
+
+    assert main(["codegen", "--scenario", "default", "--horizon", "8", "--dt", "0.1"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == ("casadi-hri: error: --horizon, --dt go with --robot; a scenario fixes its own structure")
+
+
 def test_human_joint_subset_keeps_the_head():
     assert codegen.human_joint_subset(1) == ("head",)
     assert codegen.human_joint_subset(2) == ("right_shoulder", "head")
