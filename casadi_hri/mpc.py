@@ -136,6 +136,11 @@ class LoopSettings:
         if not isinstance(self.stop_knots, int) or self.stop_knots < 1:
             raise ConfigError(f"stop_knots must be an integer >= 1, got {self.stop_knots!r}")
 
+    def check_horizon(self, horizon: int) -> None:
+        """Raise ConfigError unless a window of ``horizon`` intervals holds the ``replan_every`` knots it executes."""
+        if self.replan_every > horizon:
+            raise ConfigError(f"replan_every ({self.replan_every}) must be <= the horizon ({horizon})")
+
 
 SOLVER_OVERSHOOT = 1e-6  # [rad] a plan beyond a position limit by at most this is clipped knot-wise (enforce_limits)
 
@@ -234,10 +239,7 @@ class RecedingHorizon:
         self.task = task
         self.human = human
         self.settings = settings or LoopSettings()
-        if self.settings.replan_every > self.problem.spec.horizon:
-            raise ConfigError(
-                f"replan_every ({self.settings.replan_every}) must be <= the horizon ({self.problem.spec.horizon})"
-            )
+        self.settings.check_horizon(self.problem.spec.horizon)
         self.weights = dict(weights)
         self._weights = self.problem.spec.weights_vector(weights)
         self.on_window = on_window

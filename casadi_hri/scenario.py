@@ -343,8 +343,9 @@ def load_scenario(
         nominal=planner.get("nominal", "task"),
         warm_start=planner.get("warm_start", "shifted"),
     )
+    loop.check_horizon(spec.horizon)  # checked here, before any solver is built, like the weights
     w = {**data.get("weights", {}), **(weights or {})}
-    spec.weights_vector(w)  # checked here, before any solver is built
+    spec.weights_vector(w)
     source = _human_source(human, number, data_dir, predictor, spec.dt, where)
     label = f"{family}-{number}" if family else (path.stem if path.parent == SCENARIOS_DIR else str(path))
     return Scenario(label, str(meta.get("description", "")), rob, task, source, spec, loop, w)

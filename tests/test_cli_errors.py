@@ -232,6 +232,16 @@ def test_malformed_scenario_toml(tmp_path, capsys, edit, expected):
     assert expected in line
 
 
+def test_replan_every_beyond_the_horizon_fails_when_the_scenario_loads(tmp_path):
+    """Before any solver is built (a compile would otherwise come first)."""
+    from casadi_hri.exceptions import ConfigError
+    from casadi_hri.scenario import load_scenario
+
+    path = scenario_toml(tmp_path, edit=(r"^replan_every = 2", "replan_every = 9"))
+    with pytest.raises(ConfigError, match=r"replan_every \(9\) must be <= the horizon \(5\)"):
+        load_scenario(str(path))
+
+
 def test_unknown_human_source(tmp_path, capsys):
     path = scenario_toml(tmp_path, edit=(r"^source = .*$", 'source = "video"'))
     line = run_cli(["run", "--scenario", str(path), "--data-dir", str(tmp_path)], capsys)
