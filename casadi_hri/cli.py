@@ -186,7 +186,7 @@ def _cmd_codegen(args: argparse.Namespace) -> int:
     else:
         given = [name for name, (value, _) in shape.items() if value is not None]
         if given:
-            raise ConfigError(f"{', '.join(given)} go with --robot; a scenario fixes its own structure")
+            raise ConfigError(f"{', '.join(given)}: only with --robot; a scenario fixes its own N, dt and human joints")
         scenario = load_scenario(args.scenario or "default", args.data_dir, clamp_start=True)
         problem = Problem(scenario.robot, scenario.spec)
     spec = problem.spec

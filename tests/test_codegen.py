@@ -256,7 +256,8 @@ def test_codegen_command_rejects_structure_options_with_a_scenario(capsys):
 
     assert main(["codegen", "--scenario", "default", "--horizon", "8", "--dt", "0.1"]) == 2
     err = capsys.readouterr().err
-    assert err.strip() == ("casadi-hri: error: --horizon, --dt go with --robot; a scenario fixes its own structure")
+    expected = "--horizon, --dt: only with --robot; a scenario fixes its own N, dt and human joints"
+    assert err.strip() == f"casadi-hri: error: {expected}"
 
 
 def test_human_joint_subset_keeps_the_head():
