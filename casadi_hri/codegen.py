@@ -16,6 +16,7 @@ The cache (DESIGN.md):
 from __future__ import annotations
 
 import fcntl
+import functools
 import hashlib
 import json
 import os
@@ -193,12 +194,14 @@ def compiled_options(problem: Problem, options: SolverOptions) -> dict:
 _CPU_LINES = ("model name", "flags", "Features", "CPU implementer", "CPU part")  # x86 and Arm /proc/cpuinfo
 
 
-def native_target(compiler: str, flags: Sequence[str]) -> str:
+@functools.cache
+def native_target(compiler: str, flags: tuple[str, ...]) -> str:
     """What the ``native`` flags (``-march=native``, ``-mtune=native``) resolve to on this host, or "" without them.
 
     Code built for one CPU may not run on another, so this enters the cache key: a cache folder shared between
     machines never hands one machine's build to the other. It is the target options the compiler resolves
-    (``-Q --help=target``), or the CPU description of /proc/cpuinfo when the compiler cannot print them.
+    (``-Q --help=target``), or the CPU description of /proc/cpuinfo when the compiler cannot print them. Asked
+    once per process for each (compiler, flags): the host does not change while it runs.
     """
     native = [flag for flag in flags if flag.endswith("=native")]
     if not native:
