@@ -238,8 +238,7 @@ def run_bench(
 
 def _function_time(solver: WindowSolver) -> float:
     """Wall time [s] the last solve spent evaluating the NLP functions (f, g, their derivatives, the Hessian)."""
-    stats = solver.nlpsol.stats()
-    return float(sum(value for key, value in stats.items() if key.startswith("t_wall_nlp_")))
+    return float(sum(value for key, value in solver.stats.items() if key.startswith("t_wall_nlp_")))
 
 
 def _summary(runs: list[dict]) -> dict:

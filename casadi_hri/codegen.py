@@ -184,10 +184,10 @@ def generate_c(problem: Problem, options: SolverOptions, folder: Path, name: str
 
 
 def compiled_options(problem: Problem, options: SolverOptions) -> dict:
-    """The nlpsol options of a compiled solver (Ipopt's library holds no ``nlp_grad``, so no ``lam_p``)."""
+    """The nlpsol options of a compiled solver (Ipopt's library holds no ``nlp_grad``: ``lam_p`` is not computed)."""
     opts = problem_nlpsol_options(problem, options, False)
     if options.backend == "ipopt":
-        opts.update(no_nlp_grad=True, calc_lam_p=False)
+        opts["no_nlp_grad"] = True
     return opts
 
 

@@ -13,6 +13,9 @@ from casadi_hri.exceptions import ConfigError
 from casadi_hri.problem import Problem
 
 BACKENDS = ("ipopt", "fatrop")
+_ACCUMULATED_STATS = ("n_call_", "t_wall_", "t_proc_")
+# casadi runs Ipopt's intermediate callback at the iterations that are multiples of this step: only at iteration 0.
+_CALLBACK_STEP = 2**30
 
 
 @dataclass(frozen=True)
@@ -41,10 +44,13 @@ class SolverOptions:
 
     def nlpsol_options(self, expand: bool) -> dict:
         """The ``casadi.nlpsol`` options dict for this backend."""
-        opts: dict = {"print_time": False, "error_on_fail": False}
+        # The planner never uses the multipliers of the parameters: do not compute them.
+        opts: dict = {"print_time": False, "error_on_fail": False, "calc_lam_p": False}
         if expand:
             opts["expand"] = True
         if self.backend == "ipopt":
+            # Nor Ipopt's per-iteration callback, whose copies of the iterate feed only the iteration history.
+            opts["iteration_callback_step"] = _CALLBACK_STEP
             opts["ipopt"] = {
                 "print_level": 0,
                 "sb": "yes",
@@ -52,6 +58,8 @@ class SolverOptions:
                 "tol": self.tol,
                 "hessian_approximation": "exact",
                 "warm_start_init_point": "yes" if self.warm_start_duals else "no",
+                # Refine a linear solve only when its residual asks for it (max_refinement_steps still applies).
+                "min_refinement_steps": 0,
             }
         else:
             opts["fatrop"] = {"print_level": 0, "max_iter": self.max_iter, "tol": self.tol}
@@ -115,8 +123,19 @@ class WindowSolver:
             )
         self.nlpsol = nlpsol
         self._order = problem.constraint_order(backend)  # the solver sees g[order]
-        self._lbg, self._ubg = problem.lbg[self._order], problem.ubg[self._order]
         self._breakdown = problem.breakdown.expand()
+        # The solver is called through a FunctionBuffer bound to these arrays: converting NumPy arrays to and from
+        # casadi.DM at every call costs about 0.3 ms, a tenth of a compiled solve.
+        self._buffer, self._evaluate = nlpsol.buffer()
+        self._in = {name: np.zeros(nlpsol.nnz_in(i)) for i, name in enumerate(nlpsol.name_in())}
+        self._out = {name: np.zeros(nlpsol.nnz_out(i)) for i, name in enumerate(nlpsol.name_out())}
+        for i, name in enumerate(nlpsol.name_in()):
+            self._buffer.set_arg(i, memoryview(self._in[name]))
+        for i, name in enumerate(nlpsol.name_out()):
+            self._buffer.set_res(i, memoryview(self._out[name]))
+        self._in["lbg"][:], self._in["ubg"][:] = problem.lbg[self._order], problem.ubg[self._order]
+        self.stats: dict = {}  # the solver's statistics of the last solve (iterations, status, timers [s])
+        self._totals: dict = {}
 
     def initial_guess(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A guess that holds the arm still at x0: X (N+1, nq), U (N, nq)."""
@@ -144,27 +163,35 @@ class WindowSolver:
         X0 = np.array(X0, dtype=float)
         X0[0] = x0
         lbx, ubx = self.problem.bounds(x0, x_terminal)
-        w0 = np.clip(self.problem.decision.join(X0, U0), lbx, ubx)
-        args = {"x0": w0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": self._lbg, "ubg": self._ubg}
+        args, out = self._in, self._out
+        np.clip(self.problem.decision.join(X0, U0), lbx, ubx, out=args["x0"])
+        args["p"][:], args["lbx"][:], args["ubx"][:] = p, lbx, ubx
         if duals is not None and self.options.warm_start_duals:
-            args["lam_x0"], args["lam_g0"] = duals[0], np.asarray(duals[1])[self._order]
+            args["lam_x0"][:], args["lam_g0"][:] = duals[0], np.asarray(duals[1])[self._order]
+        else:
+            args["lam_x0"][:], args["lam_g0"][:] = 0.0, 0.0
+        out["x"][:] = np.nan  # a solver that fails before writing its result must not return the previous one
         start = time.perf_counter()
-        sol = self.nlpsol(**args)
+        self._evaluate()
         wall = time.perf_counter() - start
-        stats = self.nlpsol.stats()
-        w = np.asarray(sol["x"]).ravel()
+        stats = self._buffer.stats()
+        # The buffer's memory accumulates the call counters and timers over its solves: keep this solve's share.
+        totals = {key: value for key, value in stats.items() if key.startswith(_ACCUMULATED_STATS)}
+        self.stats = stats = {**stats, **{key: value - self._totals.get(key, 0) for key, value in totals.items()}}
+        self._totals = totals
+        w = out["x"].copy()
         X, U = self.problem.decision.split(w)
         lam_g = np.empty(len(self._order))
-        lam_g[self._order] = np.asarray(sol["lam_g"]).ravel()
+        lam_g[self._order] = out["lam_g"]
         return PlanResult(
             status=str(stats.get("return_status", "unknown")),
             success=bool(stats.get("success", False)) and bool(np.all(np.isfinite(w))),
             X=X,
             U=U,
-            cost=float(sol["f"]),
+            cost=float(out["f"][0]),
             iterations=int(stats.get("iter_count", -1)),
             wall_time=wall,
-            lam_x=np.asarray(sol["lam_x"]).ravel(),
+            lam_x=out["lam_x"].copy(),
             lam_g=lam_g,
         )
 

@@ -331,3 +331,37 @@ def test_family_source_needs_a_member_name(data_dir, tmp_path):
         path = scenario_dir / "u.toml"
         path.write_text(text)
         load_scenario(str(path), data_dir)
+
+
+def test_window_solver_matches_a_plain_call_and_reports_per_solve_stats():
+    """The FunctionBuffer path returns what a plain ``nlpsol(**args)`` call returns, and its stats are per solve
+    (casadi accumulates the buffer's call counters and timers over solves)."""
+    from casadi_hri.mpc import RecedingHorizon
+    from casadi_hri.solver import WindowSolver
+
+    scenario = load_scenario("default")
+    problem = Problem(scenario.robot, scenario.spec)
+    solver = WindowSolver(problem)
+    loop = RecedingHorizon(solver, scenario.task, scenario.human, scenario.weights, scenario.loop)
+    q = np.asarray(scenario.task.start, dtype=float)
+    p = loop.pack(q, 0, *loop.predict(scenario.human.start_time))
+    first = solver.solve(q, p)
+    first_stats = dict(solver.stats)
+    second = solver.solve(q, p)
+    assert first.success and second.success and first.iterations == second.iterations > 0
+    for key in ("n_call_nlp_f", "n_call_nlp_hess_l"):
+        assert solver.stats[key] == first_stats[key] > 0
+    functions = sum(v for k, v in solver.stats.items() if k.startswith("t_wall_nlp_"))
+    assert 0 < functions < second.wall_time
+
+    lbx, ubx = problem.bounds(q, None)
+    plain = solver.nlpsol(
+        x0=np.clip(problem.decision.join(*solver.initial_guess(q)), lbx, ubx),
+        p=p,
+        lbx=lbx,
+        ubx=ubx,
+        lbg=problem.lbg[problem.constraint_order("ipopt")],
+        ubg=problem.ubg[problem.constraint_order("ipopt")],
+    )
+    np.testing.assert_array_equal(problem.decision.join(second.X, second.U), np.asarray(plain["x"]).ravel())
+    assert second.cost == float(plain["f"])

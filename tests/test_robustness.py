@@ -47,24 +47,45 @@ def nlpsol(problem) -> ca.Function:
 
 
 class FailingAfter:
-    """An nlpsol stand-in: the first ``good`` calls go to ``solver``, later ones to ``failing`` (or raise)."""
+    """An nlpsol stand-in: the first ``good`` solves go to ``solver``, later ones to ``failing`` (or raise).
+
+    It offers what :class:`WindowSolver` uses of a ``casadi.Function``: the input and output names and sizes, and
+    ``buffer()``, whose arguments and results are bound to the buffers of both solvers.
+    """
 
     def __init__(self, solver: ca.Function, good: int, failing: ca.Function | None = None) -> None:
         self.solver, self.good, self.failing, self.calls = solver, good, failing, 0
+        self.name_in, self.name_out = solver.name_in, solver.name_out
+        self.nnz_in, self.nnz_out = solver.nnz_in, solver.nnz_out
 
-    def __call__(self, **args):
-        self.calls += 1
-        if self.calls <= self.good:
-            self.current = self.solver
-        elif self.failing is None:
-            # What casadi raises when the compiled library of an external solver cannot be loaded.
-            raise RuntimeError("/cache/window.so: cannot open shared object file: No such file or directory")
-        else:
-            self.current = self.failing
-        return self.current(**args)
+    def buffer(self):
+        buffers = {f: f.buffer() for f in (self.solver, self.failing) if f is not None}
+        stand_in = self
 
-    def stats(self) -> dict:
-        return self.current.stats()
+        class Buffer:
+            def set_arg(self, i, view):
+                for buf, _ in buffers.values():
+                    buf.set_arg(i, view)
+
+            def set_res(self, i, view):
+                for buf, _ in buffers.values():
+                    buf.set_res(i, view)
+
+            def stats(self):
+                return buffers[stand_in.current][0].stats()
+
+        def evaluate():
+            self.calls += 1
+            if self.calls <= self.good:
+                self.current = self.solver
+            elif self.failing is None:
+                # What casadi raises when the compiled library of an external solver cannot be loaded.
+                raise RuntimeError("/cache/window.so: cannot open shared object file: No such file or directory")
+            else:
+                self.current = self.failing
+            buffers[self.current][1]()
+
+        return Buffer(), evaluate
 
 
 class FaultyPredictor:
