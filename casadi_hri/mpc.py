@@ -23,6 +23,7 @@ from dataclasses import asdict, dataclass
 import casadi as ca
 import numpy as np
 
+from casadi_hri.bound_function import BoundFunction
 from casadi_hri.costs import orientation_error
 from casadi_hri.exceptions import CasadiHriError, ConfigError
 from casadi_hri.human import JOINT_NAMES, HumanMotion
@@ -247,7 +248,9 @@ class RecedingHorizon:
         robot.check_within_limits(task.start, "start")
         q_sym = ca.SX.sym("q", robot.nq)
         # EE positions of the window's start and its N+1 nominal knots, in one call.
-        self._ee_many = ca.Function("ee", [q_sym], [self.problem.fk(q_sym)[1]]).map(self.problem.spec.knots + 1)
+        self._ee_many = BoundFunction(
+            ca.Function("ee", [q_sym], [self.problem.fk(q_sym)[1]], ["q"], ["ee"]).map(self.problem.spec.knots + 1)
+        )
         _, goal_pos, goal_rot = self.problem.fk(task.target)
         self.goal_pos = np.asarray(goal_pos).ravel()
         self.goal_rot = np.asarray(goal_rot)
@@ -278,7 +281,9 @@ class RecedingHorizon:
     def pack(self, q: np.ndarray, knot: int, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
         """The parameter vector of the window starting at ``knot`` from q, for a prediction (N+1, 11, 3[, 3])."""
         rows = self._joint_rows
-        ee = np.asarray(self._ee_many(np.vstack([q, self.nominal(q, knot)]).T)).T
+        self._ee_many.inputs["q"][:] = np.vstack([q, self.nominal(q, knot)]).ravel()  # column-major (nq, N+2)
+        self._ee_many()
+        ee = self._ee_many.outputs["ee"].reshape(-1, 3)
         precisions = np.linalg.inv(covs[:, rows])
         head = covs[:, self._head_row]
         return self.problem.layout.pack(

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from casadi_hri.bound_function import BoundFunction
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.problem import Problem
 
@@ -124,16 +125,9 @@ class WindowSolver:
         self.nlpsol = nlpsol
         self._order = problem.constraint_order(backend)  # the solver sees g[order]
         self._breakdown = problem.breakdown.expand()
-        # The solver is called through a FunctionBuffer bound to these arrays: converting NumPy arrays to and from
-        # casadi.DM at every call costs about 0.3 ms, a tenth of a compiled solve.
-        self._buffer, self._evaluate = nlpsol.buffer()
-        self._in = {name: np.zeros(nlpsol.nnz_in(i)) for i, name in enumerate(nlpsol.name_in())}
-        self._out = {name: np.zeros(nlpsol.nnz_out(i)) for i, name in enumerate(nlpsol.name_out())}
-        for i, name in enumerate(nlpsol.name_in()):
-            self._buffer.set_arg(i, memoryview(self._in[name]))
-        for i, name in enumerate(nlpsol.name_out()):
-            self._buffer.set_res(i, memoryview(self._out[name]))
-        self._in["lbg"][:], self._in["ubg"][:] = problem.lbg[self._order], problem.ubg[self._order]
+        self._call = BoundFunction(nlpsol)
+        self._call.inputs["lbg"][:] = problem.lbg[self._order]
+        self._call.inputs["ubg"][:] = problem.ubg[self._order]
         self.stats: dict = {}  # the solver's statistics of the last solve (iterations, status, timers [s])
         self._totals: dict = {}
 
@@ -163,7 +157,7 @@ class WindowSolver:
         X0 = np.array(X0, dtype=float)
         X0[0] = x0
         lbx, ubx = self.problem.bounds(x0, x_terminal)
-        args, out = self._in, self._out
+        args, out = self._call.inputs, self._call.outputs
         np.clip(self.problem.decision.join(X0, U0), lbx, ubx, out=args["x0"])
         args["p"][:], args["lbx"][:], args["ubx"][:] = p, lbx, ubx
         if duals is not None and self.options.warm_start_duals:
@@ -172,10 +166,10 @@ class WindowSolver:
             args["lam_x0"][:], args["lam_g0"][:] = 0.0, 0.0
         out["x"][:] = np.nan  # a solver that fails before writing its result must not return the previous one
         start = time.perf_counter()
-        self._evaluate()
+        self._call()
         wall = time.perf_counter() - start
-        stats = self._buffer.stats()
-        # The buffer's memory accumulates the call counters and timers over its solves: keep this solve's share.
+        stats = self._call.stats()
+        # The call counters and timers add up over the solves: keep this solve's share.
         totals = {key: value for key, value in stats.items() if key.startswith(_ACCUMULATED_STATS)}
         self.stats = stats = {**stats, **{key: value - self._totals.get(key, 0) for key, value in totals.items()}}
         self._totals = totals

@@ -365,3 +365,20 @@ def test_window_solver_matches_a_plain_call_and_reports_per_solve_stats():
     )
     np.testing.assert_array_equal(problem.decision.join(second.X, second.U), np.asarray(plain["x"]).ravel())
     assert second.cost == float(plain["f"])
+
+
+def test_bound_function_matches_a_plain_call():
+    import casadi as ca
+
+    from casadi_hri.bound_function import BoundFunction
+
+    x, y = ca.SX.sym("x", 2, 3), ca.SX.sym("y")
+    f = ca.Function("f", [x, y], [x * y, ca.sum1(x)], ["x", "y"], ["a", "b"])
+    bound = BoundFunction(f)
+    X = np.arange(6.0).reshape(2, 3)
+    bound.inputs["x"][:] = X.ravel(order="F")  # column-major
+    for y_value in (2.0, 3.0):  # the arrays stay bound: a second call sees the new input
+        bound.inputs["y"][:] = y_value
+        bound()
+        np.testing.assert_array_equal(bound.outputs["a"].reshape(3, 2).T, np.asarray(f(X, y_value)[0]))
+        np.testing.assert_array_equal(bound.outputs["b"], X.sum(axis=0))

@@ -49,7 +49,7 @@ def nlpsol(problem) -> ca.Function:
 class FailingAfter:
     """An nlpsol stand-in: the first ``good`` solves go to ``solver``, later ones to ``failing`` (or raise).
 
-    It offers what :class:`WindowSolver` uses of a ``casadi.Function``: the input and output names and sizes, and
+    It offers what :class:`BoundFunction` uses of a ``casadi.Function``: the input and output names and sizes, and
     ``buffer()``, whose arguments and results are bound to the buffers of both solvers.
     """
 
