@@ -26,8 +26,11 @@ from casadi_hri.solver import SolverOptions, WindowSolver
 REPO = Path(__file__).resolve().parents[1]
 FLAG_SETS = tuple((level, *native) for native in ((), ("-march=native",)) for level in ("-O1", "-O2", "-O3"))
 BACKENDS = ("ipopt", "fatrop")
-# Rule for the default: a higher level must cut the median latency of every solver by this fraction to be chosen.
+# Rule for the default: a higher level must cut the median latency of every solver by this fraction to be chosen,
+# and the current default stays while its gain is within TIE of the best one (the same flags gained 12.5 % and
+# 9.2 % in two runs of this study on one machine: closer gains are noise).
 MIN_GAIN = 0.05
+TIE = 0.02
 
 
 def main() -> None:
@@ -95,6 +98,9 @@ def main() -> None:
         for flags in (" ".join(f) for f in FLAG_SETS)
     }
     chosen = max((f for f in gains if gains[f] >= MIN_GAIN), key=gains.get, default=base)
+    default = " ".join(codegen.DEFAULT_FLAGS)
+    if gains.get(default, -1.0) >= max(MIN_GAIN, gains[chosen] - TIE):
+        chosen = default
     lines += [
         "",
         "Smallest gain in median latency over both solvers, against `"
@@ -103,7 +109,8 @@ def main() -> None:
         + ", ".join(f"`{flags}` {100 * gain:+.1f}%" for flags, gain in gains.items())
         + f". Rule: choose other flags only if they gain at least {100 * MIN_GAIN:.0f}% for both solvers, "
         "since they compile longer (and -march=native builds only for this CPU; the cache key then holds the "
-        f"resolved target). Chosen: `{chosen}` (``codegen.DEFAULT_FLAGS`` is "
+        f"resolved target); the current default stays while its gain is within {100 * TIE:.0f} points of the best. "
+        f"Chosen: `{chosen}` (``codegen.DEFAULT_FLAGS`` is "
         f"`{' '.join(codegen.DEFAULT_FLAGS)}`).",
     ]
     args.out.parent.mkdir(parents=True, exist_ok=True)
