@@ -1,7 +1,7 @@
 """Calling a ``casadi.Function`` in a loop without converting NumPy arrays to and from ``casadi.DM``.
 
-Each conversion costs 20-60 µs per argument (a tenth of a compiled window solve for the solver's 14 inputs and
-outputs); a ``casadi.FunctionBuffer`` bound to NumPy arrays once costs about 1 µs a call.
+Each conversion costs 20-60 µs per argument: 0.4-0.6 ms of a 3-4 ms compiled window solve with its 14 inputs and
+outputs (results/call_overhead.md). A ``casadi.FunctionBuffer`` bound to NumPy arrays once costs about 1 µs a call.
 """
 
 from __future__ import annotations
