@@ -32,7 +32,6 @@ from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from functools import cached_property, partial
 
-import casadi as ca
 import numpy as np
 
 from casadi_hri.core.bound_function import BoundFunction
@@ -40,13 +39,15 @@ from casadi_hri.core.codegen import make_solver
 from casadi_hri.core.problem import Problem, ProblemSpec
 from casadi_hri.core.robot import Robot
 from casadi_hri.core.separation import SeparationSettings
-from casadi_hri.core.solver import PlanResult, SolverOptions, WindowSolver
+from casadi_hri.core.solver import PlanResult, SolverOptions, WindowSolver, helper_functions
 from casadi_hri.exceptions import CasadiHriError, ConfigError, ParameterError
 from casadi_hri.human.model import HumanModel
 from casadi_hri.safety.filter import SafetyFilter
 from casadi_hri.safety.monitor import MonitorSettings
 
 NOMINAL_MODES = ("task", "window")
+NOT_FINITE = "prediction_failed: prediction contains NaN or Inf"
+NOT_POSITIVE_DEFINITE = "prediction_failed: prediction has a covariance that is not positive definite"
 WARM_STARTS = ("shifted", "nominal")
 
 
@@ -342,14 +343,23 @@ class Planner:
         self.problem: Problem = solver.problem
         self._rows = human.rows(spec.human_joints)
         self._head = human.index(spec.head) if spec.head is not None and spec.head in human.points else None
-        q_sym = ca.SX.sym("q", robot.nq)
-        # EE positions of the window's start and its N+1 nominal knots, in one call.
-        self._ee_many = BoundFunction(
-            ca.Function("ee", [q_sym], [self.problem.fk(q_sym)[1]], ["q"], ["ee"]).map(spec.knots + 1)
-        )
+        self._all_rows = self._rows == list(range(human.size))  # the forecast's rows are the spec's points
+        layout = self.problem.layout
+        self._p = np.zeros(layout.size)  # the parameter vector: constants written by set_weights and set_task
+        # The window's parameters, written into their slices of _p by one call.
+        window = {name: self._p[layout.slice(name)] for name in self.problem.window_entries}
+        # A solver without helpers (a stand-in of one's own) gets the problem's interpreted ones.
+        helpers = getattr(solver, "helpers", None) or helper_functions(self.problem)
+        self._window = BoundFunction(helpers["window_parameters"], outputs=window)
+        self._nominals: dict[int, np.ndarray] = {}  # nominal = "task": the nominal path by (capped) start knot
         self._knot_offsets = spec.dt * np.arange(spec.knots)
         s = self.settings
-        self.filter = SafetyFilter(robot, self.problem.fk, spec.dt, spec.z_floor, s.safety, s.monitor)
+        self.filter = SafetyFilter(
+            robot, self.problem.fk, spec.dt, spec.z_floor, s.safety, s.monitor, helpers["plan_filter"]
+        )
+        if spec.separation:
+            self._p[layout.slice("human_radii")] = np.asarray(human.radii)[self._rows]
+            self._p[layout.slice("separation")] = s.separation.vector()
         self.set_weights(weights)
         self.set_task(task)
 
@@ -358,6 +368,7 @@ class Planner:
         """Replace the cost weights (by term name); takes effect at the next step, no recompilation."""
         self._weights = self.spec.weights_vector(weights)
         self.weights = dict(weights)
+        self._p[self.problem.layout.slice("weights")] = self._weights
 
     def set_task(self, task: Task) -> None:
         """Replace the task and start it afresh (see :meth:`reset`); no recompilation.
@@ -370,6 +381,17 @@ class Planner:
         _, goal_pos, goal_rot = self.problem.fk(task.target)
         self.goal_pos = np.asarray(goal_pos).ravel()
         self.goal_rot = np.asarray(goal_rot)
+        layout = self.problem.layout
+        constants = {
+            "goal_pos": self.goal_pos,
+            "goal_rot": self.goal_rot,
+            "legible_goal": task.legible_goal,
+            "other_goals": task.other_goals,
+            "object": task.object,
+        }
+        for name, value in constants.items():
+            self._p[layout.slice(name)] = np.asarray(value, dtype=float).ravel()
+        self._nominals.clear()
         self.reset()
 
     def _check_task(self, task: Task) -> None:
@@ -415,40 +437,54 @@ class Planner:
 
     def pack(self, q: np.ndarray, knot: int, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
         """The parameter vector of the window starting at ``knot`` from q, for a forecast at its knots
-        (N+1, J, 3[, 3]) of the human model's points."""
-        rows = self._rows
-        self._ee_many.inputs["q"][:] = np.vstack([q, self.nominal(q, knot)]).ravel()  # column-major (nq, N+2)
-        self._ee_many()
-        ee = self._ee_many.outputs["ee"].reshape(-1, 3)
-        precisions = np.linalg.inv(covs[:, rows])
-        if self._head is not None:
-            head = covs[:, self._head]
-            head_sigma = np.sqrt(np.trace(head, axis1=-2, axis2=-1) / 3.0)
+        (N+1, J, 3[, 3]) of the human model's points (a new array).
+
+        Raises:
+            ParameterError: a parameter is NaN or Inf (e.g. the precisions of a near-singular covariance overflow).
+        """
+        self._write_window(q, knot, means, covs)
+        self._check_finite()
+        return self._p.copy()
+
+    def _write_window(self, q: np.ndarray, knot: int, means: np.ndarray, covs: np.ndarray) -> bool:
+        """Write the window's parameters into ``_p`` (one call of the solver's ``window_parameters``); whether the
+        covariances of the spec's points are positive definite."""
+        window = self._window
+        inputs = window.inputs
+        inputs["q"][:] = q
+        if self.settings.nominal == "task":  # the same for every window that starts at this knot: kept
+            key = min(knot, self.task.task_knots)
+            nominal = self._nominals.get(key)
+            if nominal is None:
+                nominal = self._nominals[key] = self.nominal(q, key).ravel()
         else:
-            head_sigma = np.ones(self.spec.knots)
-        chance = (
-            {
-                "human_covs": covs[:, rows],
-                "human_radii": np.asarray(self.human.radii)[rows],
-                "separation": self.settings.separation.vector(),
-            }
-            if self.spec.separation
-            else {}
-        )
-        return self.problem.layout.pack(
-            **chance,
-            weights=self._weights,
-            goal_pos=self.goal_pos,
-            goal_rot=self.goal_rot,
-            legible_goal=self.task.legible_goal,
-            other_goals=self.task.other_goals,
-            object=self.task.object,
-            start_ee=ee[0],
-            nominal_ee=ee[1:],
-            human_means=means[:, rows],
-            human_precisions=0.5 * (precisions + np.swapaxes(precisions, -1, -2)),
-            head_sigma=head_sigma,
-        )
+            nominal = self.nominal(q, knot).ravel()
+        inputs["nominal"][:] = nominal  # C order (N+1, nq) = column-major (nq, N+1)
+        if self._all_rows:
+            inputs["means"][:], inputs["covs"][:] = means.reshape(-1), covs.reshape(-1)
+        else:
+            inputs["means"][:], inputs["covs"][:] = means[:, self._rows].reshape(-1), covs[:, self._rows].reshape(-1)
+        window()
+        return bool(window.outputs["pd"][0] > 0)
+
+    def _check_finite(self) -> None:
+        if not np.isfinite(self._p).all():
+            layout = self.problem.layout
+            bad = next(name for name in layout.names if not np.isfinite(self._p[layout.slice(name)]).all())
+            raise ParameterError(f"parameter {bad!r} contains NaN or Inf")
+
+    def _forecast_at(self, forecast: Forecast, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
+        """The forecast at ``times``, and "" or why its data are not finite (ConfigError: another human model)."""
+        J = forecast.means.shape[1]
+        if J != self.human.size:
+            raise ConfigError(
+                f"the forecast has {J} points per row but the human model {self.human.name!r} has "
+                f"{self.human.size} ({list(self.human.points)})"
+            )
+        if not (np.isfinite(forecast.means).all() and np.isfinite(forecast.covs).all()):
+            return forecast.means, forecast.covs, NOT_FINITE
+        means, covs = forecast.at(times)
+        return means, covs, ""
 
     def check_forecast(self, forecast: Forecast, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
         """The forecast at the window's knot times, and "" or why its data are unusable.
@@ -456,18 +492,10 @@ class Planner:
         Raises:
             ConfigError: the forecast holds another number of points than the human model (structural).
         """
-        J = forecast.means.shape[1]
-        if J != self.human.size:
-            raise ConfigError(
-                f"the forecast has {J} points per row but the human model {self.human.name!r} has "
-                f"{self.human.size} ({list(self.human.points)})"
-            )
-        if not (np.all(np.isfinite(forecast.means)) and np.all(np.isfinite(forecast.covs))):
-            return forecast.means, forecast.covs, "prediction_failed: prediction contains NaN or Inf"
-        means, covs = forecast.at(times)
-        if not _positive_definite(covs):
-            return means, covs, "prediction_failed: prediction has a covariance that is not positive definite"
-        return means, covs, ""
+        means, covs, status = self._forecast_at(forecast, times)
+        if not status and not _positive_definite(covs):
+            status = NOT_POSITIVE_DEFINITE
+        return means, covs, status
 
     def step(
         self,
@@ -522,13 +550,19 @@ class Planner:
         status = f"prediction_failed: {missing_reason}"
         t_pack = t_solve = 0.0
         if forecast is not None:
-            means, covs, status = self.check_forecast(forecast, times)
+            means, covs, status = self._forecast_at(forecast, times)
+        start = time.perf_counter()
+        # The positive-definite test of the spec's points comes with the parameters (the other points': NumPy).
+        if not status and not (
+            self._write_window(q, knot, means, covs) and (self._all_rows or _positive_definite(covs))
+        ):
+            status = NOT_POSITIVE_DEFINITE
         if status:
             means = covs = None
         else:
-            start = time.perf_counter()
             try:
-                p = self.pack(q, knot, means, covs)
+                self._check_finite()
+                p = self._p
             except ParameterError as e:  # finite data whose precisions overflow (a near-singular covariance)
                 p, status = None, f"solve_failed: ParameterError: {e}"
             if s.warm_start == "nominal":
@@ -578,7 +612,7 @@ class Planner:
             fallback=fallback,
             iterations=plan.iterations if plan is not None else -1,
             timings={"pack": t_pack, "solve": t_solve, "filter": t_filter, "total": total},
-            breakdown=partial(self.solver.cost_breakdown, plan, p) if fallback == "none" else None,
+            breakdown=partial(self.solver.cost_breakdown, plan, p.copy()) if fallback == "none" else None,
             human_means=means[:, rows] if means is not None else None,
             human_covs=covs[:, rows] if covs is not None else None,
             plan=plan,

@@ -103,6 +103,29 @@ def test_compiled_matches_interpreted(problem: Problem, compiled: tuple[Path, co
     assert artifact.c_lines > 0 and artifact.size == Path(artifact.path).stat().st_size
 
 
+def test_compiled_helpers_match_interpreted(problem: Problem, compiled: tuple[Path, codegen.Artifact]):
+    """The window parameters and the safety filter's rules, from the library, equal their SX Functions."""
+    _, artifact = compiled
+    fast = WindowSolver(problem, IPOPT, codegen.load_nlpsol(problem, IPOPT, artifact), artifact.path).helpers
+    slow = WindowSolver(problem, IPOPT).helpers
+    assert fast.keys() == slow.keys() == {"window_parameters", "plan_filter"}
+    r, K, J = problem.robot, SPEC.knots, len(SPEC.human_joints)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        A = rng.normal(size=(K, J, 3, 3))
+        covs = 0.01 * A @ np.swapaxes(A, -1, -2) + 1e-4 * np.eye(3)
+        args = [Q0 + rng.normal(size=6), rng.normal(size=(6, K)), rng.normal(size=K * J * 3), covs.ravel()]
+        for a, b in zip(fast["window_parameters"](*args), slow["window_parameters"](*args), strict=True):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-14)
+        U = rng.normal(size=(6, SPEC.horizon)) * r.velocity_limit[:, None] * rng.choice([0.1, 3.0])
+        limits = (Q0 + 0.3 * rng.normal(size=6), r.lower, r.upper, r.velocity_limit)
+        pairs = zip(
+            fast["plan_filter"](limits[0], U, *limits[1:]), slow["plan_filter"](limits[0], U, *limits[1:]), strict=True
+        )
+        for a, b in pairs:
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-12)
+
+
 def test_cache_hit_and_miss(problem: Problem, compiled: tuple[Path, codegen.Artifact]):
     folder, artifact = compiled
     again, built = codegen.build_artifact(problem, IPOPT, flags=FAST_FLAGS, cache_dir=folder)
@@ -278,6 +301,28 @@ def test_codegen_command_rejects_structure_options_with_a_scenario(capsys):
     err = capsys.readouterr().err
     expected = "--horizon, --dt: only with --robot; a scenario fixes its own N, dt and human joints"
     assert err.strip() == f"casadi-hri: error: {expected}"
+
+
+def test_compiled_fatrop_counts_its_iterations_without_the_statistics(problem: Problem, fatrop_cache: Path):
+    """A converged compiled-fatrop solve takes its iterations from the library's Hessian counter, not from casadi's
+    statistics: they equal the statistics' iter_count, free and terminal, and a solve that does not converge
+    (fatrop's error_on_fail) still gets its status and iterations from the statistics."""
+    rng = np.random.default_rng(4)
+    for max_iter, converges in ((200, True), (2, False)):
+        options = SolverOptions(backend="fatrop", max_iter=max_iter)
+        nlpsol, artifact = codegen.compiled_library(problem, options, flags=FAST_FLAGS, cache_dir=fatrop_cache)
+        solver = WindowSolver(problem, options, nlpsol, artifact.path)
+        for terminal in (None, TARGET, None, TARGET):
+            p = window_parameters(problem)
+            p[problem.layout.slice("human_means")] += (
+                0.05 * rng.normal(size=problem.layout.shape("human_means")).ravel()
+            )
+            plan = solver.solve(Q0, p, x_terminal=terminal)
+            assert plan.success == converges
+            assert plan.status == ("Solve_Succeeded" if converges else "Maximum_Iterations_Exceeded")
+            assert solver._pending == (terminal is not None if converges else None)
+            assert plan.iterations == solver.stats["iter_count"] > 0
+            assert solver.stats["success"] == converges
 
 
 def test_human_joint_subset_keeps_the_head():

@@ -6,8 +6,12 @@ outputs (results/call_overhead.md). A ``casadi.FunctionBuffer`` bound to NumPy a
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import casadi as ca
 import numpy as np
+
+from casadi_hri.exceptions import ConfigError
 
 
 class BoundFunction:
@@ -18,13 +22,24 @@ class BoundFunction:
 
     Args:
         function: the Function (dense inputs and outputs).
+        outputs: arrays to write outputs into, by name (contiguous float64 of the output's size, e.g. slices of a
+            parameter vector); the others get their own arrays.
     """
 
-    def __init__(self, function: ca.Function) -> None:
+    def __init__(self, function: ca.Function, outputs: Mapping[str, np.ndarray] | None = None) -> None:
         self.function = function
         self._buffer, self._evaluate = function.buffer()
+        given = dict(outputs or {})
         self.inputs = {name: np.zeros(function.nnz_in(i)) for i, name in enumerate(function.name_in())}
-        self.outputs = {name: np.zeros(function.nnz_out(i)) for i, name in enumerate(function.name_out())}
+        self.outputs = {
+            name: given.pop(name) if name in given else np.zeros(function.nnz_out(i))
+            for i, name in enumerate(function.name_out())
+        }
+        if given:
+            raise ConfigError(f"{function.name()} has no output(s) {list(given)}")
+        for i, (name, array) in enumerate(self.outputs.items()):
+            if array.dtype != np.float64 or array.size != function.nnz_out(i) or not array.flags.c_contiguous:
+                raise ConfigError(f"output {name!r} needs a contiguous float64 array of {function.nnz_out(i)} entries")
         for i, array in enumerate(self.inputs.values()):
             self._buffer.set_arg(i, memoryview(array))
         for i, array in enumerate(self.outputs.values()):

@@ -41,6 +41,8 @@ from casadi_hri import storage
 from casadi_hri.core.problem import HEAD_JOINT, Problem, ProblemSpec
 from casadi_hri.core.robot import load_robot
 from casadi_hri.core.solver import (
+    HELPERS,
+    HESSIAN_COUNTER,
     OUTPUT_BOUND,
     RTISolver,
     SolverOptions,
@@ -53,7 +55,8 @@ from casadi_hri.human.model import UOLA_SKELETON
 
 DEFAULT_FLAGS = ("-O3", "-march=native")  # chosen by scripts/codegen_flags.py (results/codegen_flags.md)
 # Bump when the generated functions change in a way the structure key cannot see.
-CODEGEN_VERSION = 3  # 2: the library exports its key (casadi_hri_key); 3: outputs clipped to +-OUTPUT_BOUND
+# 2: the library exports its key (casadi_hri_key); 3: outputs clipped to +-OUTPUT_BOUND
+CODEGEN_VERSION = 5  # 5: the helpers (Problem.window_function, .filter_function) and the Hessian counter
 PROGRESS_PERIOD = 5.0  # seconds between "still compiling" messages
 KEY_SYMBOL = "casadi_hri_key"
 STALE_BUILD_AGE = 86400.0  # [s] a .build-* folder of an older version (no key in its name) this old is removed
@@ -113,7 +116,7 @@ def solver_functions(problem: Problem, backend: str) -> dict[str, ca.Function]:
     """The functions a compiled solver of ``backend`` loads by name, built stage-wise.
 
     ``nlp`` (the oracle), ``nlp_f``, ``nlp_g``, ``nlp_grad_f``, ``nlp_jac_g``, ``nlp_hess_l`` (and for fatrop
-    ``nlp_grad``), with the inputs
+    ``nlp_grad``), plus the window solver's :data:`~casadi_hri.core.solver.HELPERS`, with the inputs
     and outputs the backend's CasADi interface expects (Ipopt: the upper triangle of the Hessian, and the cost with
     its gradient; fatrop: the full Hessian with the Lagrangian gradient). Every cost, gradient and Hessian value goes
     through :func:`bounded`, so that the solver never sees a NaN or an Inf. The Lagrangian Hessian is block diagonal
@@ -206,6 +209,7 @@ def solver_functions(problem: Problem, backend: str) -> dict[str, ca.Function]:
                 ["f", "g", "grad_gamma_x", "grad_gamma_p"],
             ),
         ]
+    functions += [getattr(problem, attribute) for attribute in HELPERS.values()]
     return {function.name(): function for function in functions}
 
 
@@ -216,10 +220,23 @@ def generate_c(problem: Problem, options: SolverOptions, folder: Path, name: str
     for function in solver_functions(problem, options.backend).values():
         generator.add(function)
     c_file = Path(generator.generate(f"{folder}{os.sep}"))
+    # Count the Lagrangian Hessian's evaluations (one per solver iteration): WindowSolver reads the iterations of a
+    # converged solve there instead of in casadi's statistics dict (~40 us a solve).
+    code = c_file.read_text()
+    if code.count(_HESSIAN_ENTRY) != 1:
+        raise CodegenError(f"casadi {ca.__version__} generated nlp_hess_l in an unexpected form; cannot count it")
+    counter = f"CASADI_SYMBOL_EXPORT unsigned long long {HESSIAN_COUNTER} = 0;\n"
+    c_file.write_text(code.replace(_HESSIAN_ENTRY, f"{counter}{_HESSIAN_ENTRY}\n  ++{HESSIAN_COUNTER};"))
     with open(c_file, "a") as f:
         f.write("\n/* The cache key this library was built for (casadi_hri.core.codegen._key_marker). */\n")
         f.write(f'const char* {KEY_SYMBOL}(void) {{ return "{_key_marker(key).decode()}" + {len(KEY_SYMBOL) + 1}; }}\n')
     return c_file
+
+
+_HESSIAN_ENTRY = (
+    "CASADI_SYMBOL_EXPORT int nlp_hess_l(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, "
+    "int mem){"
+)
 
 
 def _key_marker(key: str) -> bytes:
@@ -510,15 +527,19 @@ def compiled_nlpsol(
     Raises:
         CodegenError: no compiler, the compiler failed, or the rebuilt artifact does not load.
     """
-    kw = {"flags": flags, "compiler": compiler, "cache_dir": cache_dir, "progress": progress}
+    return compiled_library(problem, options, flags=flags, compiler=compiler, cache_dir=cache_dir, progress=progress)[0]
+
+
+def compiled_library(problem: Problem, options: SolverOptions, **kw) -> tuple[ca.Function, Artifact]:
+    """:func:`compiled_nlpsol` and the artifact it was loaded from (its helpers: ``WindowSolver(library=...)``)."""
     artifact, built = build_artifact(problem, options, **kw)
     try:
-        return load_nlpsol(problem, options, artifact)
+        return load_nlpsol(problem, options, artifact), artifact
     except CodegenError:
         if built:
             raise
     artifact, _ = build_artifact(problem, options, **kw, force=True)
-    return load_nlpsol(problem, options, artifact)
+    return load_nlpsol(problem, options, artifact), artifact
 
 
 def human_joint_subset(count: int) -> tuple[str, ...]:
@@ -574,9 +595,12 @@ def make_solver(problem: Problem, options: SolverOptions | None = None, codegen:
     :func:`compiled_nlpsol`) or interpreted."""
     options = options or SolverOptions()
     if not options.rti_steps:
-        return WindowSolver(problem, options, compiled_nlpsol(problem, options, **kw) if codegen else None)
+        if not codegen:
+            return WindowSolver(problem, options)
+        nlpsol, artifact = compiled_library(problem, options, **kw)
+        return WindowSolver(problem, options, nlpsol, artifact.path)
     if not codegen:
         return RTISolver(problem, options, WindowSolver(problem, options), rti_nlpsol(problem, options))
     artifact, _ = build_artifact(problem, options, **kw)
-    converged = WindowSolver(problem, options, load_nlpsol(problem, options, artifact))
-    return RTISolver(problem, options, converged, rti_nlpsol(problem, options, artifact))
+    converged = WindowSolver(problem, options, load_nlpsol(problem, options, artifact), artifact.path)
+    return RTISolver(problem, options, converged, rti_nlpsol(problem, options, artifact), artifact.path)

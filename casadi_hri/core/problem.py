@@ -31,6 +31,7 @@ from casadi_hri.core.costs import (
     visibility_cost,
 )
 from casadi_hri.core.kinematics import forward_kinematics
+from casadi_hri.core.plan_filter import plan_filter_function
 from casadi_hri.core.robot import Robot
 from casadi_hri.core.separation import separation_constraints
 from casadi_hri.exceptions import ConfigError, ParameterError
@@ -38,6 +39,9 @@ from casadi_hri.human.model import UOLA_SKELETON
 from casadi_hri.limits import check_at_least, check_at_most
 
 HEAD_JOINT = "head"
+# The parameter entries that change from window to window, computed from the raw window data by
+# :attr:`Problem.window_function` (with the separation, also ``human_covs``).
+WINDOW_ENTRIES = ("start_ee", "nominal_ee", "human_means", "human_precisions", "head_sigma")
 
 
 def _separation_entries(knots: int, J: int) -> tuple:
@@ -345,6 +349,70 @@ class Problem:
         q = np.where(np.isfinite(r.lower) & np.isfinite(r.upper), 0.5 * (r.lower + r.upper), 0.0)
         points = np.asarray(self.fk(q)[0])
         return [float(v) for v in np.linalg.norm(np.diff(points, axis=1), axis=0)]
+
+    @property
+    def window_entries(self) -> tuple[str, ...]:
+        """The names of the parameter entries that :attr:`window_function` computes."""
+        return WINDOW_ENTRIES + (("human_covs",) if self.spec.separation else ())
+
+    @cached_property
+    def window_function(self) -> ca.Function:
+        """SX Function ``(q, nominal, means, covs) -> (start_ee, nominal_ee, human_means, human_precisions,
+        head_sigma[, human_covs], pd)``: the per-window parameters from the raw window data.
+
+        Inputs, flattened in C order: the window's start q (nq,) [rad], its nominal joint path (N+1, nq) [rad], the
+        forecast at the knots of the spec's points (N+1, J, 3) [m] and their covariances (N+1, J, 3, 3) [m^2].
+        Outputs: the :attr:`window_entries` in C order (the EE of q and of the nominal knots, the means, the
+        symmetrised inverse covariances, the head's sigma sqrt(trace/3) [m] or 1 without a head among the points,
+        and the covariances themselves for the separation), and ``pd``, the smallest leading minor of the
+        covariances' symmetric parts (> 0: all positive definite, Sylvester's criterion). Compiled into the solver's
+        library (:mod:`casadi_hri.core.codegen`), so that packing a window costs one C call.
+        """
+        s, nq, K = self.spec, self.robot.nq, self.spec.knots
+        J = len(s.human_joints)
+        q, nominal = ca.SX.sym("q", nq), ca.SX.sym("nominal", nq, K)
+        means, covs = ca.SX.sym("means", 3 * J * K), ca.SX.sym("covs", 9 * J * K)
+        start_ee = self.fk(q)[1]
+        nominal_ee = ca.horzcat(*[self.fk(nominal[:, k])[1] for k in range(K)])
+        precisions, minors = [], []
+        for block in range(J * K):
+            # row-major 3x3 entries of the covariance: C = [[a, b, c], [d, e, f], [g, h, i]]
+            a, b, c, d, e, f, g, h, i = (covs[9 * block + n] for n in range(9))
+            cof = [e * i - f * h, c * h - b * i, b * f - c * e]
+            cof += [f * g - d * i, a * i - c * g, c * d - a * f]
+            cof += [d * h - e * g, b * g - a * h, a * e - b * d]
+            det = a * cof[0] + b * cof[3] + c * cof[6]
+            inverse = [v / det for v in cof]  # row-major
+            precisions += [0.5 * (inverse[3 * r + col] + inverse[3 * col + r]) for r in range(3) for col in range(3)]
+            bs, cs, es = 0.5 * (b + d), 0.5 * (c + g), 0.5 * (f + h)  # the symmetric part's off-diagonals
+            minor2 = a * e - bs * bs
+            det_sym = a * (e * i - es * es) - bs * (bs * i - es * cs) + cs * (bs * es - e * cs)
+            minors += [a, minor2, det_sym]
+        if s.head is not None and s.head in s.human_joints:
+            head = s.human_joints.index(s.head)
+            traces = [sum(covs[9 * (k * J + head) + 4 * n] for n in range(3)) for k in range(K)]
+            head_sigma = ca.vertcat(*[ca.sqrt(t / 3.0) for t in traces])
+        else:
+            head_sigma = ca.SX.ones(K)
+        outputs = [start_ee, ca.vec(nominal_ee), means, ca.vertcat(*precisions), head_sigma]
+        names = list(WINDOW_ENTRIES)
+        if s.separation:
+            outputs.append(covs)
+            names.append("human_covs")
+        pd = ca.mmin(ca.vertcat(*minors))
+        return ca.Function(
+            "window_parameters",
+            [q, nominal, means, covs],
+            [ca.densify(v) for v in (*outputs, pd)],
+            ["q", "nominal", "means", "covs"],
+            [*names, "pd"],
+        )
+
+    @cached_property
+    def filter_function(self) -> ca.Function:
+        """The limit and table rules of the safety filter for this robot and spec (:mod:`.plan_filter`)."""
+        s = self.spec
+        return plan_filter_function(self.fk, self.robot.nq, s.horizon, s.dt, s.z_floor)
 
     def stage_inputs(self, w: ca.MX, p: ca.MX) -> tuple[ca.MX, ca.MX, ca.MX, ca.MX, ca.MX]:
         """The arguments of ``stage.map(knots)`` for decision vector w and parameters p (symbolic).

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -47,6 +48,14 @@ DEFAULT_RANGE = (-1e12, 1e12)
 RTI_STEPS = (1, 2)  # SQP steps per window of the real-time-iteration mode
 # What sqpmethod returns after its steps: the plan is a usable RTI plan (its limits are then enforced by the loop).
 RTI_STATUSES = ("Solve_Succeeded", "Maximum_Iterations_Exceeded")
+# The helper functions a window solver carries besides the NLP (compiled into the same library): the per-window
+# parameters (Problem.window_function) and the safety filter's limit and table rules (Problem.filter_function).
+HELPERS = {"window_parameters": "window_function", "plan_filter": "filter_function"}
+# fatrop's nlpsol raises (error_on_fail) when a solve does not converge: a converged solve then needs no statistics.
+NLPSOL_FAILED = "nlpsol process failed"
+# The compiled library counts the evaluations of its Lagrangian Hessian here: one per solver iteration
+# (casadi_hri.core.codegen; tests/test_codegen.py checks it against the solver's iter_count).
+HESSIAN_COUNTER = "casadi_hri_hessians"
 # casadi runs Ipopt's intermediate callback at the iterations that are multiples of this step: only at iteration 0.
 _CALLBACK_STEP = 2**30
 
@@ -121,6 +130,7 @@ class SolverOptions:
         else:
             opts["fatrop"] = solver = {"print_level": 0, "max_iter": self.max_iter, "tol": self.tol}
             opts["structure_detection"] = "auto"
+            opts["error_on_fail"] = True  # a converged solve is known without the statistics (WindowSolver.solve)
         if self.mu_init is not None:
             solver["mu_init"] = float(self.mu_init)
         return opts
@@ -170,6 +180,14 @@ def parameter_ranges(layout: ParameterLayout) -> tuple[np.ndarray, np.ndarray]:
     return lower, upper
 
 
+def helper_functions(problem: Problem, library: str | None = None) -> dict[str, ca.Function]:
+    """The :data:`HELPERS` by name: loaded from a compiled ``library``, or the problem's SX Functions."""
+    return {
+        name: ca.external(name, library) if library is not None else getattr(problem, attribute)
+        for name, attribute in HELPERS.items()
+    }
+
+
 class WindowSolver:
     """Solves the window NLP of a :class:`Problem` with Ipopt or fatrop.
 
@@ -182,10 +200,22 @@ class WindowSolver:
         options: numerical options.
         nlpsol: a ready solver Function (for example a compiled one from :mod:`casadi_hri.core.codegen`); when None, an
             interpreted solver is built from the expanded (SX) problem.
+        library: the compiled library the :data:`HELPERS` are loaded from (:mod:`casadi_hri.core.codegen` puts them
+            beside the NLP functions); when None, they are the problem's SX Functions (casadi's virtual machine).
+
+    Attributes:
+        helpers: the :data:`HELPERS` Functions by name.
     """
 
-    def __init__(self, problem: Problem, options: SolverOptions | None = None, nlpsol: ca.Function | None = None):
+    def __init__(
+        self,
+        problem: Problem,
+        options: SolverOptions | None = None,
+        nlpsol: ca.Function | None = None,
+        library: str | None = None,
+    ):
         self.problem = problem
+        self.helpers = helper_functions(problem, library)
         self.options = options or SolverOptions()
         backend = self.options.backend
         if nlpsol is None:
@@ -198,6 +228,13 @@ class WindowSolver:
         self._calls: dict[bool, BoundFunction] = {}  # by pattern of fixed bounds: terminal knot fixed or not
         self._raw: dict[bool, dict] = {}  # per bound call: its statistics after its last solve (accumulated)
         self._last: tuple[dict, dict] = ({}, {})  # the raw statistics after and before the last solve
+        self._pending: bool | None = None  # the bound call whose last solve's statistics were not fetched yet
+        # A compiled fatrop: the library's Hessian counter gives the iterations of a converged solve.
+        self._hessians = (
+            ctypes.c_ulonglong.in_dll(ctypes.CDLL(library), HESSIAN_COUNTER)
+            if library is not None and backend == "fatrop"
+            else None
+        )
         self._p_lower, self._p_upper = parameter_ranges(problem.layout)
         # Where X (N+1, nq) and U (N, nq) sit in the decision vector: copied in and out by index, without temporaries.
         index = np.arange(problem.decision.size)
@@ -210,10 +247,19 @@ class WindowSolver:
         """The solver's statistics of the last solve (iterations, status, timers [s]); empty if it did not run.
 
         casadi adds a bound call's counters and timers up over its solves: this is the last solve's share (computed
-        on demand: the loop itself needs only the status and the iterations).
+        on demand: the loop itself needs only the status and the iterations). A converged compiled-fatrop solve does
+        not fetch them; read after it, they cover the solves of its bound call since they were last fetched.
         """
+        if self._pending is not None:
+            self._fetch(self._pending)
         raw, before = self._last
         return {**raw, **{k: v - before.get(k, 0) for k, v in raw.items() if k.startswith(_ACCUMULATED_STATS)}}
+
+    def _fetch(self, terminal: bool) -> dict:
+        """The raw (accumulated) statistics of a bound call, now; they become the last solve's."""
+        stats = self._calls[terminal].stats()
+        self._last, self._raw[terminal], self._pending = (stats, self._raw.get(terminal, {})), stats, None
+        return stats
 
     def _call(self, terminal: bool) -> BoundFunction:
         """The bound call of one pattern of fixed bounds, its constant inputs written once (made on first use)."""
@@ -276,7 +322,7 @@ class WindowSolver:
             lbx[-nq:] = ubx[-nq:] = x_terminal  # ... and xN closes it
         invalid = self._invalid_input(w0, p, x_terminal)
         if invalid:
-            self._last = ({}, {})
+            self._last, self._pending = ({}, {}), None
             w = np.clip(np.nan_to_num(w0), lbx, ubx)
             X, U = w[self._x_index], w[self._u_index]
             return PlanResult(invalid, False, X, U, math.nan, 0, 0.0, np.zeros(len(w)), np.zeros(len(self._order)))
@@ -290,21 +336,31 @@ class WindowSolver:
         self.last_inputs = args
         x = out["x"]
         x.fill(np.nan)  # a solver that fails before writing its result must not return the previous one
+        hessians = self._hessians.value if self._hessians is not None else 0
         start = time.perf_counter()
-        call()
+        try:
+            call()
+            converged = True
+        except RuntimeError as e:
+            if NLPSOL_FAILED not in str(e) or "KeyboardInterrupt" in str(e):
+                raise
+            converged = False  # fatrop's error_on_fail: the solve ran and did not converge
         wall = time.perf_counter() - start
-        stats = call.stats()
-        self._last = (stats, self._raw.get(terminal, {}))
-        self._raw[terminal] = stats
         lam_g = np.empty(len(self._order))
         lam_g[self._order] = out["lam_g"]
         cost = float(out["f"][0])
         # A clipped objective (OUTPUT_BOUND) means the solver saw a NaN or an overflow: never a success.
         finite = bool(np.isfinite(x).all()) and abs(cost) < OUTPUT_BOUND
-        success = bool(stats.get("success", False)) and finite
-        iterations = int(stats.get("iter_count", -1))
+        if converged and finite and self._hessians is not None:
+            self._pending = terminal
+            success, iterations, status = True, self._hessians.value - hessians, "Solve_Succeeded"
+        else:
+            stats = self._fetch(terminal)
+            success = bool(stats.get("success", False)) and finite
+            iterations = int(stats.get("iter_count", -1))
+            status = self._status(str(stats.get("return_status", "unknown")), success, iterations)
         return PlanResult(
-            status=self._status(str(stats.get("return_status", "unknown")), success, iterations),
+            status=status,
             success=success,
             X=x[self._x_index],
             U=x[self._u_index],
@@ -363,11 +419,26 @@ class RTISolver(WindowSolver):
         options: options with ``rti_steps`` set.
         converged: the converged window solver (fatrop).
         sqp: the SQP Function (``casadi.nlpsol`` "sqpmethod" with :func:`sqp_options`, constraints in fatrop's order).
+        library: the compiled library of the helpers (see :class:`WindowSolver`).
     """
 
-    def __init__(self, problem: Problem, options: SolverOptions, converged: WindowSolver, sqp: ca.Function) -> None:
-        super().__init__(problem, options, sqp)
+    def __init__(
+        self,
+        problem: Problem,
+        options: SolverOptions,
+        converged: WindowSolver,
+        sqp: ca.Function,
+        library: str | None = None,
+    ) -> None:
+        super().__init__(problem, options, sqp, library)
+        self._hessians = None  # the SQP's statuses come from its statistics
         self.converged = converged
+        self._delegated = False  # whether the last window went to ``converged``
+
+    @property
+    def stats(self) -> dict:
+        """The statistics of the last window's solve (the SQP's or the converged solver's)."""
+        return self.converged.stats if self._delegated else super().stats
 
     def solve(
         self,
@@ -380,8 +451,9 @@ class RTISolver(WindowSolver):
         """As :meth:`WindowSolver.solve`: converged without a guess or with ``x_terminal``, else the SQP steps."""
         if guess is None or x_terminal is not None:
             plan = self.converged.solve(x0, p, guess, duals, x_terminal)
-            self._last, self.last_inputs = self.converged._last, self.converged.last_inputs
+            self._delegated, self.last_inputs = True, self.converged.last_inputs
             return plan
+        self._delegated = False
         plan = super().solve(x0, p, guess, duals, x_terminal)
         usable = plan.status in RTI_STATUSES and bool(np.isfinite(plan.X).all()) and abs(plan.cost) < OUTPUT_BOUND
         return replace(plan, success=usable)

@@ -1,8 +1,9 @@
 """The safety filter between any plan (solved or fallback) and the robot: limits, workspace, monitor.
 
-1. :meth:`SafetyFilter.limits`: the joint position and velocity limits (:func:`.limits.enforce_limits`),
+1. :meth:`SafetyFilter.limits`: the joint position and velocity limits (the rules of :func:`.limits.enforce_limits`),
    and the workspace: a plan whose knot would put a distance point below the table plane ``z_floor`` (lower than it
-   already is) is held at the knot before.
+   already is) is held at the knot before. Both in one call of :func:`casadi_hri.core.plan_filter.plan_filter_function`
+   (compiled with the NLP library when the solver is).
 2. :meth:`SafetyFilter.execute`: the plan is executed at the control rate (``MonitorSettings.rate``, 100 Hz) along its
    path, the piecewise-linear joint path through its knots, with a path parameter s advancing at sdot in [0, 1]
    times the planned speed. At every control step the speed-and-separation monitor chooses sdot from the *measured*
@@ -24,11 +25,11 @@ import casadi as ca
 import numpy as np
 
 from casadi_hri.core.bound_function import BoundFunction
+from casadi_hri.core.plan_filter import plan_filter_function
 from casadi_hri.core.robot import Robot
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.human.model import UOLA_SKELETON
 from casadi_hri.human.motion import human_spheres
-from casadi_hri.safety.limits import enforce_limits
 from casadi_hri.safety.monitor import NORMAL, SLOWED, STOPPED, Monitor, MonitorSettings
 
 MAX_HALVINGS = 4
@@ -70,6 +71,9 @@ class SafetyFilter:
         z_floor: table plane [m] for every distance point, or None.
         monitor: the monitor's settings.
         enabled: whether the monitor acts (False: it only observes; the table check stays).
+        plan_filter: a ready :func:`~casadi_hri.core.plan_filter.plan_filter_function` of this robot, dt and
+            z_floor (e.g. the compiled one of ``WindowSolver.helpers``) for plans of its length; plans of other
+            lengths get one built on first use.
     """
 
     def __init__(
@@ -80,6 +84,7 @@ class SafetyFilter:
         z_floor: float | None,
         monitor: MonitorSettings,
         enabled: bool = True,
+        plan_filter: ca.Function | None = None,
     ) -> None:
         self.robot, self.fk, self.dt, self.z_floor, self.enabled = robot, fk, float(dt), z_floor, enabled
         self.monitor = Monitor(monitor, robot.body_radius)
@@ -91,24 +96,23 @@ class SafetyFilter:
         q = ca.SX.sym("q", robot.nq)
         self._points = BoundFunction(ca.Function("points", [q], [fk(q)[0]], ["q"], ["points"]))
         self._radii = UOLA_SKELETON.sphere_radii()
-        self._points_of: dict[int, BoundFunction] = {}  # mapped over a plan's knots, by plan length
+        self._filters: dict[int, BoundFunction] = {}  # the limit and table rules, by plan length
+        if plan_filter is not None:
+            self._bind_filter(plan_filter)
+
+    def _bind_filter(self, function: ca.Function) -> BoundFunction:
+        """Bind a plan filter Function with the robot's limits written once."""
+        call = BoundFunction(function)
+        r = self.robot
+        call.inputs["lower"][:], call.inputs["upper"][:], call.inputs["vmax"][:] = r.lower, r.upper, r.velocity_limit
+        self._filters[function.size2_in(1)] = call
+        return call
 
     def origins(self, q: np.ndarray) -> np.ndarray:
         """Distance-point positions (m, 3) [m] of configuration q."""
         self._points.inputs["q"][:] = q
         self._points()
         return self._points.outputs["points"].reshape(-1, 3).copy()
-
-    def _origins_of_knots(self, X: np.ndarray) -> np.ndarray:
-        """Distance-point positions (K, m, 3) [m] of the knots X (K, nq), in one mapped call."""
-        call = self._points_of.get(len(X))
-        if call is None:
-            q = ca.SX.sym("q", self.robot.nq)
-            mapped = ca.Function("points", [q], [self.fk(q)[0]], ["q"], ["points"]).map(len(X))
-            call = self._points_of[len(X)] = BoundFunction(mapped)
-        call.inputs["q"][:] = X.ravel()  # column-major (nq, K)
-        call()
-        return call.outputs["points"].reshape(len(X), -1, 3).copy()
 
     def _table_ok(self, new: np.ndarray, old: np.ndarray) -> bool:
         """No distance point below the table, or lower than it already was."""
@@ -122,19 +126,14 @@ class SafetyFilter:
         Returns:
             X (N+1, nq), U (N, nq) with x[k+1] = x[k] + dt u[k].
         """
-        r = self.robot
-        X, U = enforce_limits(x0, U, r.lower, r.upper, r.velocity_limit, self.dt)
-        if self.z_floor is None:
-            return X, U
-        lowest = self._origins_of_knots(X)[:, :, 2].min(axis=1)  # [m] each knot's lowest point, one call for all
-        # Knot k is refused when it goes below the table, or lower than knot k-1 already was (_table_ok).
-        refused = lowest[1:] < np.minimum(self.z_floor, lowest[:-1]) - RATE_TOLERANCE
-        if refused.any():
-            k = int(np.argmax(refused)) + 1
-            U = U.copy()
-            U[k - 1 :] = 0.0
-            X = np.vstack([X[:k], np.repeat(X[k - 1 : k], len(X) - k, axis=0)])
-        return X, U
+        nq, N = self.robot.nq, len(U)
+        call = self._filters.get(N)
+        if call is None:
+            call = self._bind_filter(plan_filter_function(self.fk, nq, N, self.dt, self.z_floor))
+        call.inputs["x0"][:] = x0
+        call.inputs["U"][:] = U.reshape(-1)  # C order (N, nq) = column-major (nq, N)
+        call()
+        return call.outputs["X"].reshape(N + 1, nq).copy(), call.outputs["U_safe"].reshape(N, nq).copy()
 
     def execute(self, X: np.ndarray, t0: float, n_steps: int, observe: Callable[[float], np.ndarray]) -> Execution:
         """Execute plan knots X (N+1, nq) from X[0] for n_steps control steps, from time t0 [s].

@@ -116,8 +116,9 @@ def _prepare(
         return solver, OneTime(setup=time.perf_counter() - start)
     if not fresh_cache:
         start = time.perf_counter()
-        nlpsol = codegen.compiled_nlpsol(problem, options, flags=flags, progress=progress)
-        return WindowSolver(problem, options, nlpsol), OneTime(cached_load=time.perf_counter() - start)
+        nlpsol, artifact = codegen.compiled_library(problem, options, flags=flags, progress=progress)
+        solver = WindowSolver(problem, options, nlpsol, artifact.path)
+        return solver, OneTime(cached_load=time.perf_counter() - start)
     with tempfile.TemporaryDirectory(prefix="casadi_hri_bench_") as fresh:
         progress(f"{name}: cold compile in a fresh cache")
         artifact, _ = codegen.build_artifact(problem, options, flags=flags, cache_dir=Path(fresh), progress=progress)
@@ -128,7 +129,7 @@ def _prepare(
         if built:
             raise ConfigError(f"the cache in {fresh} missed a key it had just built ({artifact.key})")
         start = time.perf_counter()
-        solver = WindowSolver(problem, options, nlpsol)
+        solver = WindowSolver(problem, options, nlpsol, cached.path)
         setup = time.perf_counter() - start
     # The library is loaded in memory; the temporary cache folder may go.
     return solver, OneTime(
