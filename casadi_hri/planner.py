@@ -568,11 +568,7 @@ class Planner:
             if s.warm_start == "nominal":
                 guess, self._duals = self._nominal_guess(q, knot), None
             elif len(self._X):  # the previous plan, shifted by the knots executed since, holding its last state
-                X_prev, U_prev = self._X, self._U
-                guess = (
-                    np.vstack([X_prev[executed:], np.repeat(X_prev[-1:], executed, 0)]),
-                    np.vstack([U_prev[executed:], np.zeros((executed, nq))]),
-                )
+                guess = self._X_held[executed : executed + N + 1], self._U_held[executed : executed + N]
             else:
                 guess = None  # the solver's default: hold still at q
             t_pack = time.perf_counter() - start
@@ -599,6 +595,9 @@ class Planner:
             X, U = self.filter.limits(q, U)
             self._duals = None
         self._X, self._U, self._t_prev = X, U, t
+        # The plan followed by N copies of its last state and N zero controls: every shifted guess is a slice.
+        self._X_held = np.concatenate([X, np.broadcast_to(X[-1], X[1:].shape)])
+        self._U_held = np.concatenate([U, np.zeros_like(U)])
         t_filter = time.perf_counter() - start
         total = time.perf_counter() - t0
         rows = self._rows

@@ -19,7 +19,7 @@ from __future__ import annotations
 import casadi as ca
 
 SOLVER_OVERSHOOT = 1e-6  # [rad] a plan beyond a position limit by at most this is clipped knot-wise
-RATE_TOLERANCE = 1e-9  # [m] tolerance of the table rule
+RATE_TOLERANCE = 1e-9  # tolerance of the table rule [m] (and of the safety filter's rate check [-])
 
 
 def _clip(x: ca.SX, lower: ca.SX, upper: ca.SX) -> ca.SX:

@@ -224,6 +224,8 @@ class WindowSolver:
             )
         self.nlpsol = nlpsol
         self._order = problem.constraint_order(backend)  # the solver sees g[order]
+        self._from_backend = np.argsort(self._order)  # g = g_backend[_from_backend]
+        self._dual_guess: dict[bool, bool] = {}  # per bound call: whether its multiplier guesses may be nonzero
         self._breakdown = problem.breakdown.expand()
         self._calls: dict[bool, BoundFunction] = {}  # by pattern of fixed bounds: terminal knot fixed or not
         self._raw: dict[bool, dict] = {}  # per bound call: its statistics after its last solve (accumulated)
@@ -330,9 +332,11 @@ class WindowSolver:
         args["p"][:] = p
         if duals is not None and self.options.warm_start_duals:
             args["lam_x0"][:], args["lam_g0"][:] = duals[0], np.asarray(duals[1])[self._order]
-        else:
+            self._dual_guess[terminal] = True
+        elif self._dual_guess.get(terminal, True):  # zero (the bound call's arrays start at zero)
             args["lam_x0"].fill(0.0)
             args["lam_g0"].fill(0.0)
+            self._dual_guess[terminal] = False
         self.last_inputs = args
         x = out["x"]
         x.fill(np.nan)  # a solver that fails before writing its result must not return the previous one
@@ -346,8 +350,7 @@ class WindowSolver:
                 raise
             converged = False  # fatrop's error_on_fail: the solve ran and did not converge
         wall = time.perf_counter() - start
-        lam_g = np.empty(len(self._order))
-        lam_g[self._order] = out["lam_g"]
+        lam_g = out["lam_g"][self._from_backend]
         cost = float(out["f"][0])
         # A clipped objective (OUTPUT_BOUND) means the solver saw a NaN or an overflow: never a success.
         finite = bool(np.isfinite(x).all()) and abs(cost) < OUTPUT_BOUND

@@ -25,7 +25,7 @@ import casadi as ca
 import numpy as np
 
 from casadi_hri.core.bound_function import BoundFunction
-from casadi_hri.core.plan_filter import plan_filter_function
+from casadi_hri.core.plan_filter import RATE_TOLERANCE, plan_filter_function
 from casadi_hri.core.robot import Robot
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.human.model import UOLA_SKELETON
@@ -33,7 +33,6 @@ from casadi_hri.human.motion import human_spheres
 from casadi_hri.safety.monitor import NORMAL, SLOWED, STOPPED, Monitor, MonitorSettings
 
 MAX_HALVINGS = 4
-RATE_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True, eq=False)

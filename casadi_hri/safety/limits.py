@@ -1,10 +1,14 @@
-"""The joint-limit part of the safety filter: clip a plan's velocities so that it respects the joint limits."""
+"""The joint-limit part of the safety filter: clip a plan's velocities so that it respects the joint limits.
+
+:func:`enforce_limits` is the NumPy statement of the rules; the planner runs them, with the table rule, as one
+generated function (:mod:`casadi_hri.core.plan_filter`), which the tests compare with it.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-SOLVER_OVERSHOOT = 1e-6  # [rad] a plan beyond a position limit by at most this is clipped knot-wise (enforce_limits)
+from casadi_hri.core.plan_filter import SOLVER_OVERSHOOT
 
 
 def enforce_limits(
