@@ -203,9 +203,13 @@ class Forecast:
                 "expected (K,), (K, J, 3), (K, J, 3, 3)"
             )
 
+    def is_at(self, times: np.ndarray) -> bool:
+        """Whether the forecast's rows are at ``times`` [s] (to 1 ns): then :meth:`at` returns them as they are."""
+        return times.shape == self.times.shape and bool(np.max(np.abs(times - self.times)) <= 1e-9)
+
     def at(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Means and covariances linearly interpolated at ``times`` [s], held beyond the forecast's ends."""
-        if times.shape == self.times.shape and np.max(np.abs(times - self.times)) <= 1e-9:
+        if self.is_at(times):
             return self.means, self.covs
         if np.any(np.diff(self.times) <= 0):
             raise ConfigError(f"forecast times must increase, got {self.times.tolist()}")
@@ -419,6 +423,7 @@ class Planner:
         self._t_prev: float | None = None
         self._t_start: float | None = None
         self._horizon = N
+        self._X_held, self._U_held = np.zeros((2 * N + 1, nq)), np.zeros((2 * N, nq))
 
     # --- one step ---------------------------------------------------------------------------------------------
     def nominal(self, q: np.ndarray, knot: int) -> np.ndarray:
@@ -446,9 +451,9 @@ class Planner:
         self._check_finite()
         return self._p.copy()
 
-    def _write_window(self, q: np.ndarray, knot: int, means: np.ndarray, covs: np.ndarray) -> bool:
-        """Write the window's parameters into ``_p`` (one call of the solver's ``window_parameters``); whether the
-        covariances of the spec's points are positive definite."""
+    def _write_window(self, q: np.ndarray, knot: int, means: np.ndarray, covs: np.ndarray) -> str:
+        """Write the window's parameters into ``_p`` (one call of the solver's ``window_parameters``); "" or why the
+        data of the spec's points are unusable (NaN or Inf; a covariance that is not positive definite)."""
         window = self._window
         inputs = window.inputs
         inputs["q"][:] = q
@@ -465,7 +470,9 @@ class Planner:
         else:
             inputs["means"][:], inputs["covs"][:] = means[:, self._rows].reshape(-1), covs[:, self._rows].reshape(-1)
         window()
-        return bool(window.outputs["pd"][0] > 0)
+        if window.outputs["nonfinite"][0]:
+            return NOT_FINITE
+        return "" if window.outputs["pd"][0] > 0 else NOT_POSITIVE_DEFINITE
 
     def _check_finite(self) -> None:
         if not np.isfinite(self._p).all():
@@ -473,14 +480,17 @@ class Planner:
             bad = next(name for name in layout.names if not np.isfinite(self._p[layout.slice(name)]).all())
             raise ParameterError(f"parameter {bad!r} contains NaN or Inf")
 
-    def _forecast_at(self, forecast: Forecast, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
-        """The forecast at ``times``, and "" or why its data are not finite (ConfigError: another human model)."""
+    def _check_points(self, forecast: Forecast) -> None:
         J = forecast.means.shape[1]
         if J != self.human.size:
             raise ConfigError(
                 f"the forecast has {J} points per row but the human model {self.human.name!r} has "
                 f"{self.human.size} ({list(self.human.points)})"
             )
+
+    def _forecast_at(self, forecast: Forecast, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
+        """The forecast at ``times``, and "" or why its data are not finite (ConfigError: another human model)."""
+        self._check_points(forecast)
         if not (np.isfinite(forecast.means).all() and np.isfinite(forecast.covs).all()):
             return forecast.means, forecast.covs, NOT_FINITE
         means, covs = forecast.at(times)
@@ -550,13 +560,17 @@ class Planner:
         status = f"prediction_failed: {missing_reason}"
         t_pack = t_solve = 0.0
         if forecast is not None:
-            means, covs, status = self._forecast_at(forecast, times)
+            if self._all_rows and forecast.is_at(times):  # the window function sees all of it: it checks it
+                self._check_points(forecast)
+                means, covs, status = forecast.means, forecast.covs, ""
+            else:
+                means, covs, status = self._forecast_at(forecast, times)
         start = time.perf_counter()
-        # The positive-definite test of the spec's points comes with the parameters (the other points': NumPy).
-        if not status and not (
-            self._write_window(q, knot, means, covs) and (self._all_rows or _positive_definite(covs))
-        ):
-            status = NOT_POSITIVE_DEFINITE
+        # The finite and positive-definite tests of the spec's points come with the parameters (other points: NumPy).
+        if not status:
+            status = self._write_window(q, knot, means, covs)
+            if not (status or self._all_rows or _positive_definite(covs)):
+                status = NOT_POSITIVE_DEFINITE
         if status:
             means = covs = None
         else:
@@ -596,8 +610,7 @@ class Planner:
             self._duals = None
         self._X, self._U, self._t_prev = X, U, t
         # The plan followed by N copies of its last state and N zero controls: every shifted guess is a slice.
-        self._X_held = np.concatenate([X, np.broadcast_to(X[-1], X[1:].shape)])
-        self._U_held = np.concatenate([U, np.zeros_like(U)])
+        self._X_held[: N + 1], self._X_held[N + 1 :], self._U_held[:N] = X, X[-1], U
         t_filter = time.perf_counter() - start
         total = time.perf_counter() - t0
         rows = self._rows

@@ -129,3 +129,13 @@ def test_the_window_function_flags_a_covariance_that_is_not_positive_definite(pr
     pd = float(function(np.zeros(problem.robot.nq), np.zeros((problem.robot.nq, K)), means.ravel(), covs.ravel())[-1])
     assert not _positive_definite(covs)
     assert not pd > 0
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_the_window_function_counts_nan_and_inf(problem: Problem, bad: float):
+    K, J = SPEC.knots, len(SPEC.human_joints)
+    means, covs = _forecast(K, J, 6)
+    args = [np.zeros(problem.robot.nq), np.zeros((problem.robot.nq, K))]
+    assert float(problem.window_function(*args, means.ravel(), covs.ravel())[-1]) == 0
+    means[2, 1, 0], covs[4, 2, 1, 1] = bad, bad
+    assert float(problem.window_function(*args, means.ravel(), covs.ravel())[-1]) == 2

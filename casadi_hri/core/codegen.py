@@ -56,7 +56,7 @@ from casadi_hri.human.model import UOLA_SKELETON
 DEFAULT_FLAGS = ("-O3", "-march=native")  # chosen by scripts/codegen_flags.py (results/codegen_flags.md)
 # Bump when the generated functions change in a way the structure key cannot see.
 # 2: the library exports its key (casadi_hri_key); 3: outputs clipped to +-OUTPUT_BOUND
-CODEGEN_VERSION = 5  # 5: the helpers (Problem.window_function, .filter_function) and the Hessian counter
+CODEGEN_VERSION = 7  # 5: the helpers (Problem.window_function, .filter_function) and the Hessian counter; 7: mapped
 PROGRESS_PERIOD = 5.0  # seconds between "still compiling" messages
 KEY_SYMBOL = "casadi_hri_key"
 STALE_BUILD_AGE = 86400.0  # [s] a .build-* folder of an older version (no key in its name) this old is removed

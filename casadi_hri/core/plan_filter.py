@@ -1,4 +1,4 @@
-"""The limit and table rules of the safety filter as one SX Function, compiled with the NLP library.
+"""The limit and table rules of the safety filter as one Function, compiled with the NLP library.
 
 :func:`plan_filter_function` computes in one call what ``safety.limits.enforce_limits`` followed by the table rule
 of :meth:`casadi_hri.safety.filter.SafetyFilter.limits` compute in NumPy (that pair stays the reference; the tests
@@ -27,7 +27,7 @@ def _clip(x: ca.SX, lower: ca.SX, upper: ca.SX) -> ca.SX:
 
 
 def plan_filter_function(fk: ca.Function, nq: int, horizon: int, dt: float, z_floor: float | None) -> ca.Function:
-    """SX Function ``(x0, U, lower, upper, vmax) -> (X, U_safe)`` of the rules above.
+    """Function ``(x0, U, lower, upper, vmax) -> (X, U_safe)`` of the rules above.
 
     Args:
         fk: the robot's forward kinematics (its first output: the distance points (3, m) [m]).
@@ -37,10 +37,27 @@ def plan_filter_function(fk: ca.Function, nq: int, horizon: int, dt: float, z_fl
         z_floor: the table plane [m], or None for no table rule.
 
     Inputs and outputs are flattened in C order: x0 (nq,), U (N, nq) [rad/s], the position limits (nq,) (+-inf
-    allowed) and the velocity limits (nq,) > 0; X (N+1, nq) [rad], U_safe (N, nq) [rad/s].
+    allowed) and the velocity limits (nq,) > 0; X (N+1, nq) [rad], U_safe (N, nq) [rad/s]. The knots' forward
+    kinematics is one SX Function mapped over them, so that the generated code stays small (it runs between solver
+    calls, with cold caches).
     """
-    x0, U_in = ca.SX.sym("x0", nq), ca.SX.sym("U", nq, horizon)
-    lower, upper, vmax = ca.SX.sym("lower", nq), ca.SX.sym("upper", nq), ca.SX.sym("vmax", nq)
+    args = ca.SX.sym("x0", nq), ca.SX.sym("U", nq, horizon), *(ca.SX.sym(n, nq) for n in ("lower", "upper", "vmax"))
+    X, U = _limits(*args, horizon, dt)
+    names = ["x0", "U", "lower", "upper", "vmax"]
+    limits = ca.Function("plan_limits", list(args), [X, U], names, ["X", "U_safe"])
+    mx = [ca.MX.sym(n, *a.shape) for n, a in zip(names, args, strict=True)]
+    X_mx, U_mx = limits(*mx)
+    if z_floor is not None:
+        q = ca.SX.sym("q", nq)
+        lowest = ca.Function("lowest_point", [q], [ca.mmin(fk(q)[0][2, :])]).map(horizon + 1, "serial")(X_mx)
+        Xs, Us, low = ca.SX.sym("X", nq, horizon + 1), ca.SX.sym("U", nq, horizon), ca.SX.sym("lowest", 1, horizon + 1)
+        table = ca.Function("plan_table", [Xs, Us, low], list(_table(Xs, Us, low, horizon, z_floor)))
+        X_mx, U_mx = table(X_mx, U_mx, lowest)
+    return ca.Function("plan_filter", mx, [ca.vec(X_mx), ca.vec(U_mx)], names, ["X", "U_safe"])
+
+
+def _limits(x0: ca.SX, U_in: ca.SX, lower: ca.SX, upper: ca.SX, vmax: ca.SX, horizon: int, dt: float):
+    """Rules 1 and 2: the plan X (nq, N+1) and controls (nq, N) within the joint limits."""
     # |u| < inf is false for NaN and +-inf
     U = _clip(ca.if_else(ca.fabs(U_in) < ca.inf, U_in, 0), -ca.repmat(vmax, 1, horizon), ca.repmat(vmax, 1, horizon))
     start = _clip(x0, lower, upper)
@@ -66,18 +83,16 @@ def plan_filter_function(fk: ca.Function, nq: int, horizon: int, dt: float, z_fl
         stepped.append(_clip(stepped[k] + dt * u, lower, upper))
     X_out = [ca.if_else(inside, x, ca.if_else(small, c, s)) for x, c, s in zip(X, clipped, stepped, strict=True)]
     U_out = [ca.if_else(inside, U[:, k], ca.if_else(small, velocities[k], stepped_u[k])) for k in range(horizon)]
-    if z_floor is not None:
-        lowest = [ca.mmin(fk(x)[0][2, :]) for x in X_out]
-        held = ca.SX(0)
-        for k in range(1, horizon + 1):
-            refused = lowest[k] < ca.fmin(z_floor, lowest[k - 1]) - RATE_TOLERANCE
-            held = ca.logic_or(held, refused)
-            X_out[k] = ca.if_else(held, X_out[k - 1], X_out[k])
-            U_out[k - 1] = ca.if_else(held, 0, U_out[k - 1])
-    return ca.Function(
-        "plan_filter",
-        [x0, U_in, lower, upper, vmax],
-        [ca.densify(ca.vertcat(*X_out)), ca.densify(ca.vertcat(*U_out))],
-        ["x0", "U", "lower", "upper", "vmax"],
-        ["X", "U_safe"],
-    )
+    return ca.horzcat(*X_out), ca.horzcat(*U_out)
+
+
+def _table(X: ca.SX, U: ca.SX, lowest: ca.SX, horizon: int, z_floor: float) -> tuple[ca.SX, ca.SX]:
+    """Rule 3 on knots X (nq, N+1) with their lowest points (1, N+1) [m] and controls U (nq, N)."""
+    X_out, U_out = [X[:, k] for k in range(horizon + 1)], [U[:, k] for k in range(horizon)]
+    held = ca.SX(0)
+    for k in range(1, horizon + 1):
+        refused = lowest[k] < ca.fmin(z_floor, lowest[k - 1]) - RATE_TOLERANCE
+        held = ca.logic_or(held, refused)
+        X_out[k] = ca.if_else(held, X_out[k - 1], X_out[k])
+        U_out[k - 1] = ca.if_else(held, 0, U_out[k - 1])
+    return ca.horzcat(*X_out), ca.horzcat(*U_out)

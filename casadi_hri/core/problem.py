@@ -357,55 +357,58 @@ class Problem:
 
     @cached_property
     def window_function(self) -> ca.Function:
-        """SX Function ``(q, nominal, means, covs) -> (start_ee, nominal_ee, human_means, human_precisions,
-        head_sigma[, human_covs], pd)``: the per-window parameters from the raw window data.
+        """Function ``(q, nominal, means, covs) -> (start_ee, nominal_ee, human_means, human_precisions,
+        head_sigma[, human_covs], pd, nonfinite)``: the per-window parameters from the raw window data.
 
         Inputs, flattened in C order: the window's start q (nq,) [rad], its nominal joint path (N+1, nq) [rad], the
         forecast at the knots of the spec's points (N+1, J, 3) [m] and their covariances (N+1, J, 3, 3) [m^2].
         Outputs: the :attr:`window_entries` in C order (the EE of q and of the nominal knots, the means, the
         symmetrised inverse covariances, the head's sigma sqrt(trace/3) [m] or 1 without a head among the points,
         and the covariances themselves for the separation), and ``pd``, the smallest leading minor of the
-        covariances' symmetric parts (> 0: all positive definite, Sylvester's criterion). Compiled into the solver's
+        covariances' symmetric parts (> 0: all positive definite, Sylvester's criterion; meaningful when
+        ``nonfinite``, the number of NaN or Inf entries of the means and covariances, is 0). Compiled into the solver's
         library (:mod:`casadi_hri.core.codegen`), so that packing a window costs one C call.
         """
         s, nq, K = self.spec, self.robot.nq, self.spec.knots
         J = len(s.human_joints)
-        q, nominal = ca.SX.sym("q", nq), ca.SX.sym("nominal", nq, K)
-        means, covs = ca.SX.sym("means", 3 * J * K), ca.SX.sym("covs", 9 * J * K)
-        start_ee = self.fk(q)[1]
-        nominal_ee = ca.horzcat(*[self.fk(nominal[:, k])[1] for k in range(K)])
-        precisions, minors = [], []
-        for block in range(J * K):
-            # row-major 3x3 entries of the covariance: C = [[a, b, c], [d, e, f], [g, h, i]]
-            a, b, c, d, e, f, g, h, i = (covs[9 * block + n] for n in range(9))
-            cof = [e * i - f * h, c * h - b * i, b * f - c * e]
-            cof += [f * g - d * i, a * i - c * g, c * d - a * f]
-            cof += [d * h - e * g, b * g - a * h, a * e - b * d]
-            det = a * cof[0] + b * cof[3] + c * cof[6]
-            inverse = [v / det for v in cof]  # row-major
-            precisions += [0.5 * (inverse[3 * r + col] + inverse[3 * col + r]) for r in range(3) for col in range(3)]
-            bs, cs, es = 0.5 * (b + d), 0.5 * (c + g), 0.5 * (f + h)  # the symmetric part's off-diagonals
-            minor2 = a * e - bs * bs
-            det_sym = a * (e * i - es * es) - bs * (bs * i - es * cs) + cs * (bs * es - e * cs)
-            minors += [a, minor2, det_sym]
+        # One knot's EE and one covariance's precision and minors as SX Functions mapped over the window, so that
+        # the generated code stays small (it runs between solver calls, with cold caches).
+        x = ca.SX.sym("q", nq)
+        ee = ca.Function("window_ee", [x], [self.fk(x)[1]]).map(K + 1, "serial")
+        cov = ca.SX.sym("cov", 9)
+        a, b, c, d, e, f, g, h, i = (cov[n] for n in range(9))  # row-major C = [[a, b, c], [d, e, f], [g, h, i]]
+        cof = [e * i - f * h, c * h - b * i, b * f - c * e, f * g - d * i, a * i - c * g, c * d - a * f]
+        cof += [d * h - e * g, b * g - a * h, a * e - b * d]
+        det = a * cof[0] + b * cof[3] + c * cof[6]
+        inverse = [v / det for v in cof]  # row-major
+        precision = [0.5 * (inverse[3 * r + col] + inverse[3 * col + r]) for r in range(3) for col in range(3)]
+        bs, cs, es = 0.5 * (b + d), 0.5 * (c + g), 0.5 * (f + h)  # the symmetric part's off-diagonals
+        minors = [a, a * e - bs * bs, a * (e * i - es * es) - bs * (bs * i - es * cs) + cs * (bs * es - e * cs)]
+        inverse_fn = ca.Function("window_precision", [cov], [ca.vertcat(*precision), ca.vertcat(*minors)])
+
+        q, nominal = ca.MX.sym("q", nq), ca.MX.sym("nominal", nq, K)
+        means, covs = ca.MX.sym("means", 3 * J * K), ca.MX.sym("covs", 9 * J * K)
+        ees = ee(ca.horzcat(q, nominal))
+        precisions, all_minors = inverse_fn.map(J * K, "serial")(ca.reshape(covs, 9, J * K))
         if s.head is not None and s.head in s.human_joints:
             head = s.human_joints.index(s.head)
-            traces = [sum(covs[9 * (k * J + head) + 4 * n] for n in range(3)) for k in range(K)]
-            head_sigma = ca.vertcat(*[ca.sqrt(t / 3.0) for t in traces])
+            diagonal = [9 * (k * J + head) + 4 * n for k in range(K) for n in range(3)]
+            head_sigma = ca.sqrt(ca.sum1(ca.reshape(covs[diagonal], 3, K)).T / 3.0)
         else:
-            head_sigma = ca.SX.ones(K)
-        outputs = [start_ee, ca.vec(nominal_ee), means, ca.vertcat(*precisions), head_sigma]
+            head_sigma = ca.MX.ones(K)
+        outputs = [ees[:, 0], ca.vec(ees[:, 1:]), means, ca.vec(precisions), head_sigma]
         names = list(WINDOW_ENTRIES)
         if s.separation:
             outputs.append(covs)
             names.append("human_covs")
-        pd = ca.mmin(ca.vertcat(*minors))
+        data = ca.vertcat(means, covs)
+        nonfinite = data.numel() - ca.sum1(ca.fabs(data) < ca.inf)  # |NaN| < inf is false, as |Inf| < inf
         return ca.Function(
             "window_parameters",
             [q, nominal, means, covs],
-            [ca.densify(v) for v in (*outputs, pd)],
+            [ca.densify(v) for v in (*outputs, ca.mmin(all_minors), nonfinite)],
             ["q", "nominal", "means", "covs"],
-            [*names, "pd"],
+            [*names, "pd", "nonfinite"],
         )
 
     @cached_property

@@ -328,7 +328,7 @@ class WindowSolver:
             w = np.clip(np.nan_to_num(w0), lbx, ubx)
             X, U = w[self._x_index], w[self._u_index]
             return PlanResult(invalid, False, X, U, math.nan, 0, 0.0, np.zeros(len(w)), np.zeros(len(self._order)))
-        np.clip(w0, lbx, ubx, out=w0)
+        np.minimum(np.maximum(w0, lbx, out=w0), ubx, out=w0)  # np.clip without its Python overhead
         args["p"][:] = p
         if duals is not None and self.options.warm_start_duals:
             args["lam_x0"][:], args["lam_g0"][:] = duals[0], np.asarray(duals[1])[self._order]
