@@ -625,8 +625,8 @@ class Planner:
             iterations=plan.iterations if plan is not None else -1,
             timings={"pack": t_pack, "solve": t_solve, "filter": t_filter, "total": total},
             breakdown=partial(self.solver.cost_breakdown, plan, p.copy()) if fallback == "none" else None,
-            human_means=means[:, rows] if means is not None else None,
-            human_covs=covs[:, rows] if covs is not None else None,
+            human_means=means if means is None or self._all_rows else means[:, rows],
+            human_covs=covs if covs is None or self._all_rows else covs[:, rows],
             plan=plan,
         )
 

@@ -582,15 +582,19 @@ def format_markdown(report: dict, command: str, previous: dict | None = None) ->
             "## Planner.step over the bare loop",
             "",
             f"The {overhead['windows']} windows above, replayed in lockstep on the default compiled solver by the loop "
-            "body as it was before the planner API (pack, solve, limit filter, shift) and by `Planner.step` "
-            "(studies/planner_overhead.py), alternating which goes first; both emit the same plans "
-            f"(max difference {overhead['max_plan_difference']:.1e} rad).",
+            "body as it was before the planner API (pack, solve, limit filter in NumPy, shift), by `Planner.step` "
+            "(forecast checks, the limit and table rules in one generated call, bookkeeping) and by the bare loop "
+            "with the step's generated filter (studies/planner_overhead.py), rotating which goes first; all emit the "
+            f"same plans (max difference {overhead['max_plan_difference']:.1e} rad).",
             "",
             "| bare loop median [ms] | Planner.step median [ms] | difference of the medians [ms] | "
-            "median of the per-window differences [ms] |",
-            "|---|---|---|---|",
+            "median of the per-window differences [ms] | bare loop with the generated filter [ms] | "
+            "step minus it, median per window [ms] |",
+            "|---|---|---|---|---|---|",
             f"| {1e3 * overhead['bare_median']:.3f} | {1e3 * overhead['step_median']:.3f} | "
-            f"{1e3 * overhead['overhead_median']:.3f} | {1e3 * overhead['overhead_of_medians_per_window']:.3f} |",
+            f"{1e3 * overhead['overhead_median']:.3f} | {1e3 * overhead['overhead_of_medians_per_window']:.3f} | "
+            f"{1e3 * overhead.get('bare_generated_filter_median', np.nan):.3f} | "
+            f"{1e3 * overhead.get('bookkeeping_of_medians_per_window', np.nan):.3f} |",
         ]
     return "\n".join(lines) + "\n"
 
