@@ -13,9 +13,10 @@ Degraded mode (the safety invariant of DESIGN.md):
 2. When that plan runs out, the arm decelerates: its velocity falls linearly to zero over ``stop_knots`` knots,
    then holds at rest (fallback ``decelerate``).
 3. Every plan, solved or fallback, passes the safety filter (:class:`~casadi_hri.safety.filter.SafetyFilter`,
-   ``Planner.filter``): ``safety.limits.enforce_limits`` clips each velocity to the velocity limits and to what keeps
-   the next knot inside the position limits, then integrates from the measured state, and a plan that would take a
-   distance point below the table plane is held before it. Between steps, the robot's control loop runs the
+   ``Planner.filter``): the rules of ``safety.limits.enforce_limits`` clip each velocity to the velocity limits and
+   to what keeps the next knot inside the position limits, then integrate from the measured state, and a plan that
+   would take a distance point below the table plane is held before it (one generated call, compiled with the
+   solver's library: :mod:`casadi_hri.core.plan_filter`). Between steps, the robot's control loop runs the
    speed-and-separation monitor on the emitted plan at the control rate (``Planner.filter.execute``; the simulated
    loop does), from the measured person.
 

@@ -54,7 +54,8 @@ HELPERS = {"window_parameters": "window_function", "plan_filter": "filter_functi
 # fatrop's nlpsol raises (error_on_fail) when a solve does not converge: a converged solve then needs no statistics.
 NLPSOL_FAILED = "nlpsol process failed"
 # The compiled library counts the evaluations of its Lagrangian Hessian here: one per solver iteration
-# (casadi_hri.core.codegen; tests/test_codegen.py checks it against the solver's iter_count).
+# (casadi_hri.core.codegen; tests/test_codegen.py checks it against the solver's iter_count). One counter per loaded
+# library: solvers of one library that solve at the same time in several threads would share it.
 HESSIAN_COUNTER = "casadi_hri_hessians"
 # casadi runs Ipopt's intermediate callback at the iterations that are multiples of this step: only at iteration 0.
 _CALLBACK_STEP = 2**30
