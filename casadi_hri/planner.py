@@ -347,7 +347,6 @@ class Planner:
         self.solver = solver
         self.problem: Problem = solver.problem
         self._rows = human.rows(spec.human_joints)
-        self._head = human.index(spec.head) if spec.head is not None and spec.head in human.points else None
         self._all_rows = self._rows == list(range(human.size))  # the forecast's rows are the spec's points
         layout = self.problem.layout
         self._p = np.zeros(layout.size)  # the parameter vector: constants written by set_weights and set_task
@@ -356,7 +355,6 @@ class Planner:
         # A solver without helpers (a stand-in of one's own) gets the problem's interpreted ones.
         helpers = getattr(solver, "helpers", None) or helper_functions(self.problem)
         self._window = BoundFunction(helpers["window_parameters"], outputs=window)
-        self._nominals: dict[int, np.ndarray] = {}  # nominal = "task": the nominal path by (capped) start knot
         self._knot_offsets = spec.dt * np.arange(spec.knots)
         s = self.settings
         self.filter = SafetyFilter(
@@ -396,7 +394,6 @@ class Planner:
         }
         for name, value in constants.items():
             self._p[layout.slice(name)] = np.asarray(value, dtype=float).ravel()
-        self._nominals.clear()
         self.reset()
 
     def _check_task(self, task: Task) -> None:
@@ -458,14 +455,7 @@ class Planner:
         window = self._window
         inputs = window.inputs
         inputs["q"][:] = q
-        if self.settings.nominal == "task":  # the same for every window that starts at this knot: kept
-            key = min(knot, self.task.task_knots)
-            nominal = self._nominals.get(key)
-            if nominal is None:
-                nominal = self._nominals[key] = self.nominal(q, key).ravel()
-        else:
-            nominal = self.nominal(q, knot).ravel()
-        inputs["nominal"][:] = nominal  # C order (N+1, nq) = column-major (nq, N+1)
+        inputs["nominal"][:] = self.nominal(q, knot).ravel()  # C order (N+1, nq) = column-major (nq, N+1)
         if self._all_rows:
             inputs["means"][:], inputs["covs"][:] = means.reshape(-1), covs.reshape(-1)
         else:
