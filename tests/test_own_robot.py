@@ -125,6 +125,8 @@ def test_a_missing_mesh_gives_one_note_and_capsules(tmp_path: Path) -> None:
         ("tool_axis", "[0, 0, 0]", ConfigError, "not all zero"),
         ("packages", "1", ConfigError, "expected a table"),
         ("mesh_dirs", '"meshes"', ConfigError, "expected a list of strings"),
+        ("contact_area", "0", ConfigError, "contact_area of robot"),
+        ("contact_area", '"big"', ConfigError, "contact_area"),
     ],
 )
 def test_bad_own_robot_keys(tmp_path: Path, key: str, value: str, error: type, match: str) -> None:
@@ -137,6 +139,13 @@ def test_bad_own_robot_keys(tmp_path: Path, key: str, value: str, error: type, m
     path.write_text(text)
     with pytest.raises(error, match=match):
         load_robot(path)
+
+
+def test_contact_area_is_read(tmp_path: Path) -> None:
+    path = tmp_path / "area.toml"
+    path.write_text(AIRO_TOML.read_text().replace("[robot]\n", "[robot]\ncontact_area = 2.5\n"))
+    assert load_robot(path).contact_area == 2.5
+    assert load_robot(AIRO_TOML).contact_area == 1.0
 
 
 def test_package_map_values_must_be_strings(tmp_path: Path) -> None:

@@ -69,6 +69,29 @@ def test_permitted_speed_annex_a() -> None:
         permitted_speed("knee", 15.0)
 
 
+def test_permitted_speed_pressure_based() -> None:
+    # chest, m_R = 15 kg: mu = (1/40 + 1/15)^-1 = 10.909 kg, k = 25 N/mm. Force-based 2 x 140 N -> 0.5362 m/s;
+    # pressure-based (sternum 120 N/cm^2, x 2, A = 1 cm^2 -> 240 N) -> 0.4596 m/s: the lower one binds.
+    assert permitted_speed("chest", 15.0, 1.0) == pytest.approx(0.459565, abs=1e-6)
+    assert permitted_speed("chest", 15.0) == pytest.approx(0.536159, abs=1e-6)
+    # back/shoulders: 2 x 160 N/cm^2 x 1 cm^2 = 320 N < 2 x 210 N; k = 35 N/mm -> 0.5179 m/s instead of 0.6797
+    assert permitted_speed("back_shoulders", 15.0, 1.0) == pytest.approx(0.517871, abs=1e-6)
+    # hand, A = 1 cm^2: 2 x 190 = 380 N > 280 N, the force binds (1.3461 m/s); A = 0.5 cm^2: 190 N -> 0.9134 m/s
+    assert permitted_speed("hand_finger", 15.0, 1.0) == pytest.approx(1.346072, abs=1e-6)
+    assert permitted_speed("hand_finger", 15.0, 0.5) == pytest.approx(0.913406, abs=1e-6)
+    assert permitted_speed("skull_forehead", 15.0, 10.0) == 0.0
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(ConfigError, match="contact_area"):
+            permitted_speed("chest", 15.0, bad)
+
+
+def test_monitor_uses_the_contact_area() -> None:
+    force_only = Monitor(MonitorSettings(), 0.15)
+    pressure = Monitor(MonitorSettings(), 0.15, 1.0)
+    assert np.all(pressure.permitted <= force_only.permitted)
+    assert np.min(pressure.permitted[pressure.permitted > 0]) == pytest.approx(0.459565, abs=1e-6)  # the chest
+
+
 def test_protective_distance_terms() -> None:
     s = MonitorSettings(reaction_time=0.1, max_deceleration=2.0, intrusion=0.05, human_uncertainty=0.02)
     # S_h = 1.6 (0.1 + 1/2) = 0.96, S_r = 0.1, S_s = 1/4, margin 0.05 + 0.02 + 0.001

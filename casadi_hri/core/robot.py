@@ -15,6 +15,7 @@ A robot is described by a TOML file (``models/robots/<name>.toml`` for the known
     velocity_limit = [2.0, 2.0]                     # optional [rad/s]/[m/s], overrides the URDF
     mesh_dirs = ["meshes"]                          # optional: folders searched for the URDF's meshes
     body_radius = 0.15                              # optional [m]: capsule radius between the distance points
+    contact_area = 1.0                              # optional [cm^2]: ISO/TS 15066 Annex A contact area
     [robot.position_limits]                         # optional, tightens the URDF limits
     lower = [-1.0, -1.0]
     upper = [1.0, 1.0]
@@ -82,6 +83,7 @@ _ROBOT_KEYS = {
     "locked_joints": "list of strings",
     "velocity_limit": "list of numbers",
     "body_radius": "number",
+    "contact_area": "number",
     "position_limits": "table",
     "tool_axis": "list of numbers",
     "mesh_dirs": "list of strings",
@@ -89,6 +91,12 @@ _ROBOT_KEYS = {
 }
 _REQUIRED_KEYS = ("name", "source", "ee_frame", "point_frames")
 BODY_RADIUS = 0.15  # [m] default body capsule radius: the PROTOCOL metric's robot sphere radius
+# [cm^2] default Annex A contact area A of the pressure-based permitted speed v = p_T A / sqrt(mu k) (ISO/TS 15066
+# eq. A.6; A is the smaller of the robot's and the body part's contact surface, A.3.5). 1 cm^2 is an assumption: the
+# reference area that Annex A calculators use for the Table A.2 pressures (e.g. the ISO 10218-2:2025 Annex A
+# calculator at safety.stimba.sk/en/pfl: "k is calibrated for ~1 cm^2; larger A is non-conservative"). A rounded
+# link touches over more, an edge or a tool tip over less: measure it for the real tool.
+CONTACT_AREA = 1.0
 _LIMIT_KEYS = ("lower", "upper")
 
 
@@ -135,6 +143,8 @@ class Robot:
         tool_axis: Unit axis of the EE frame that points out of the tool, in the EE frame, shape (3,).
         packages: ``package://`` names and the folders they stand for (for replay meshes).
         body_radius: Radius [m] of the body capsules between consecutive distance points (safety.geometry).
+        contact_area: Annex A contact area [cm^2] of the pressure-based permitted contact speed (safety.monitor;
+            default :data:`CONTACT_AREA`).
     """
 
     name: str
@@ -154,6 +164,7 @@ class Robot:
     tool_axis: np.ndarray = (0.0, 0.0, 1.0)
     packages: tuple[tuple[str, Path], ...] = ()
     body_radius: float = BODY_RADIUS
+    contact_area: float = CONTACT_AREA
 
     def __post_init__(self) -> None:
         _check_joints(self.model, f"robot {self.name!r}")
@@ -181,6 +192,9 @@ class Robot:
         radius = self.body_radius
         if not (isinstance(radius, int | float) and math.isfinite(radius) and radius >= 0):
             raise ConfigError(f"body_radius of robot {self.name!r} is {self.body_radius!r}; expected a number >= 0 [m]")
+        area = self.contact_area
+        if not (isinstance(area, int | float) and math.isfinite(area) and area > 0):
+            raise ConfigError(f"contact_area of robot {self.name!r} is {area!r}; expected a number > 0 [cm^2]")
         if np.any(self.lower > self.upper):
             raise ConfigError(f"lower limits {self.lower} exceed upper limits {self.upper} for robot {self.name!r}")
         if not np.all(np.isfinite(self.velocity_limit) & (self.velocity_limit > 0)):
@@ -549,6 +563,7 @@ def load_robot(
         tool_axis=_numbers(config.get("tool_axis", [0.0, 0.0, 1.0]), 3, "robot.tool_axis", where),
         packages=packages,
         body_radius=float(config.get("body_radius", BODY_RADIUS)),
+        contact_area=float(config.get("contact_area", CONTACT_AREA)),
     )
 
 

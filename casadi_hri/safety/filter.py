@@ -82,7 +82,7 @@ class SafetyFilter:
         enabled: bool = True,
     ) -> None:
         self.robot, self.fk, self.dt, self.z_floor, self.enabled = robot, fk, float(dt), z_floor, enabled
-        self.monitor = Monitor(monitor, robot.body_radius)
+        self.monitor = Monitor(monitor, robot.body_radius, robot.contact_area)
         self.rate = monitor.rate
         steps = self.dt * self.rate
         if abs(steps - round(steps)) > RATE_TOLERANCE or round(steps) < 1:

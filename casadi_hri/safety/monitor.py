@@ -9,7 +9,8 @@ constant speeds over the stopping interval)::
     S_h = v_h (T_r + T_s)     S_r = v_r T_r     S_s = v_r^2 / (2 a)     T_s = v_r / a
 
 A pair is a *violation* when S < S_p and v_r exceeds the permitted transient-contact speed v_perm of the person's
-body region (ISO/TS 15066 Annex A). The monitor scales the speed along the planned path by sdot in [0, 1] so that
+body region (ISO/TS 15066 Annex A): the lower of the force-based and the pressure-based speed
+(:func:`permitted_speed`). The monitor scales the speed along the planned path by sdot in [0, 1] so that
 no pair is a violation: sdot = 1 (``normal``) when the full speed is safe; otherwise the largest sdot that keeps
 S >= S_p(sdot v_r), or that keeps sdot v_r <= v_perm once S_p is within reach (``slowed``); and sdot = 0, a
 protective stop (``stopped``), when the person is inside S_p even of the stopped robot and the path approaches
@@ -45,7 +46,20 @@ BODY_REGIONS: dict[str, tuple[float, float, float]] = {
     "hand_finger": (140.0, 75.0, 0.6),
 }
 NO_CONTACT_REGIONS = ("skull_forehead",)
-TRANSIENT_FACTOR = 2.0  # Annex A: transient contact limit = 2 x the quasi-static force
+TRANSIENT_FACTOR = 2.0  # Annex A: transient contact limit = 2 x the quasi-static force (and pressure)
+# ISO/TS 15066:2016 Annex A, Table A.2: maximum permissible quasi-static pressure p [N/cm^2] per body region, the
+# lowest of the region's body locations (skull: temple 110; neck: neck muscle 140; back/shoulders: shoulder joint 160;
+# chest: sternum 120; upper arm: deltoid 190; lower arm: forearm muscle / arm nerve 180; hand: back of the
+# non-dominant hand 190). Transient contact allows twice these (Table A.2, note to the transient column).
+BODY_PRESSURES: dict[str, float] = {
+    "skull_forehead": 110.0,
+    "neck": 140.0,
+    "back_shoulders": 160.0,
+    "chest": 120.0,
+    "upper_arm_elbow": 190.0,
+    "lower_arm_wrist": 180.0,
+    "hand_finger": 190.0,
+}
 # Body region of each PROTOCOL human segment (casadi_hri.human.motion.SEGMENTS order); neck-head counts as the head.
 SEGMENT_REGIONS: dict[tuple[str, str], str] = {
     ("right_shoulder", "right_elbow"): "upper_arm_elbow",
@@ -64,21 +78,34 @@ SPEED_TOLERANCE = 1e-9  # [m/s] slack of the violation test, for rounding
 DISTANCE_TOLERANCE = 1e-9  # [m] slack of the violation test, for rounding
 
 
-def permitted_speed(region: str, robot_mass: float) -> float:
-    """ISO/TS 15066 Annex A permitted transient-contact speed [m/s] of a body region.
+def permitted_speed(region: str, robot_mass: float, contact_area: float | None = None) -> float:
+    """ISO/TS 15066 Annex A permitted transient-contact speed [m/s] of a body region: the lower of the force- and
+    the pressure-based speed.
 
-    v = F_transient / sqrt(mu k), with the two-body reduced mass mu = (1/m_H + 1/m_R)^-1 (eq. A.2-A.6) and
-    F_transient = 2 F_quasi-static. 0 for a region where contact is not permitted.
+    Force-based: v_F = F_T / sqrt(mu k); pressure-based: v_p = p_T A / sqrt(mu k) (eq. A.6: the contact force is
+    p A); with the two-body reduced mass mu = (1/m_H + 1/m_R)^-1 (eq. A.2-A.5), F_T = 2 F and p_T = 2 p the
+    transient limits of Table A.2. 0 for a region where contact is not permitted.
 
     Args:
         region: A key of :data:`BODY_REGIONS`.
         robot_mass: Effective robot mass m_R = M/2 + m_payload [kg] (Annex A eq. A.5).
+        contact_area: A [cm^2], the smaller of the robot's and the body part's contact surface (Annex A.3.5); None
+            uses the force-based speed only.
+
+    Raises:
+        ConfigError: an unknown region, or a contact area that is not a finite number > 0.
     """
     if region not in BODY_REGIONS:
         raise ConfigError(f"unknown body region {region!r}; expected one of {sorted(BODY_REGIONS)}")
+    if contact_area is not None and not (
+        isinstance(contact_area, int | float) and math.isfinite(contact_area) and contact_area > 0
+    ):
+        raise ConfigError(f"contact_area = {contact_area!r}; expected a finite number > 0 [cm^2]")
     if region in NO_CONTACT_REGIONS:
         return 0.0
     force, k_n_per_mm, human_mass = BODY_REGIONS[region]
+    if contact_area is not None:
+        force = min(force, BODY_PRESSURES[region] * contact_area)  # [N]: p [N/cm^2] x A [cm^2]
     mu = 1.0 / (1.0 / human_mass + 1.0 / robot_mass)
     return TRANSIENT_FACTOR * force / math.sqrt(mu * k_n_per_mm * 1000.0)
 
@@ -207,12 +234,15 @@ class Monitor:
     Args:
         settings: the parameters.
         body_radius: robot capsule radius [m].
+        contact_area: the robot's Annex A contact area A [cm^2] (robot TOML ``contact_area``), or None for the
+            force-based permitted speeds only.
     """
 
-    def __init__(self, settings: MonitorSettings, body_radius: float) -> None:
+    def __init__(self, settings: MonitorSettings, body_radius: float, contact_area: float | None = None) -> None:
         self.settings = settings
         self.body_radius = float(body_radius)
-        per_segment = [permitted_speed(SEGMENT_REGIONS[seg], settings.robot_mass) for seg in SEGMENTS]
+        self.contact_area = contact_area
+        per_segment = [permitted_speed(SEGMENT_REGIONS[seg], settings.robot_mass, contact_area) for seg in SEGMENTS]
         self.permitted = np.repeat(per_segment, SPHERES_PER_SEGMENT)  # (S,) in human_spheres order
 
     def assess(
