@@ -47,6 +47,8 @@ from casadi_hri.safety.filter import SafetyFilter
 from casadi_hri.safety.monitor import MonitorSettings
 
 NOMINAL_MODES = ("task", "window")
+RETREAT_TERMS = ("distance", "smoothness")  # the cost terms of a retreat plan (Planner.step(retreat=True))
+TERMINAL_REACH = 0.5  # the terminal phase starts when the joint line to the target needs <= this share of the limits
 WARM_STARTS = ("shifted", "nominal")
 
 
@@ -134,6 +136,10 @@ class LoopSettings:
         warm_start: initial guess of each window: "shifted" (the previous plan shifted by the executed knots) or
             "nominal" (the window's nominal joint path; each window starts afresh near the task's line instead of
             from the previous local optimum; more iterations).
+        terminal_phase: without ``windows`` (run until the goal), fix each window's last knot to the joint target
+            once the task's nominal reaches it within the window and the joint line from the measured state reaches
+            it at <= :data:`TERMINAL_REACH` of the velocity limits (the paper protocol's terminal window, receding):
+            the soft goal and nominal terms alone leave the EE ~3 cm and 0.4 rad off the goal pose.
         monitor: whether the speed-and-separation monitor acts (``--no-monitor`` sets False; it still observes).
         safety: the monitor's parameters (the scenario's ``[monitor]`` table).
         separation: the numbers of the NLP's chance-constrained separation (used when ``ProblemSpec.separation``).
@@ -149,6 +155,7 @@ class LoopSettings:
     target_in_last_window: bool = False
     nominal: str = "task"
     warm_start: str = "shifted"
+    terminal_phase: bool = True
     monitor: bool = True
     safety: MonitorSettings = field(default_factory=MonitorSettings)
     separation: SeparationSettings = field(default_factory=SeparationSettings)
@@ -236,6 +243,7 @@ class Step:
         human_means: the forecast used at the knots, the spec's points (N+1, J, 3) [m], or None.
         human_covs: its covariances (N+1, J, 3, 3) [m^2], or None.
         plan: the solver's raw result, or None.
+        terminal: whether the plan's last knot was fixed to the joint target (``x_terminal`` or the terminal phase).
         breakdown: what computes ``cost`` (the solver's per-term breakdown of this plan), or None.
     """
 
@@ -251,6 +259,7 @@ class Step:
     human_means: np.ndarray | None = None
     human_covs: np.ndarray | None = None
     plan: PlanResult | None = field(default=None, repr=False)
+    terminal: bool = False
     breakdown: Callable[[], dict[str, float]] | None = field(default=None, repr=False)
 
     @cached_property
@@ -358,6 +367,10 @@ class Planner:
         """Replace the cost weights (by term name); takes effect at the next step, no recompilation."""
         self._weights = self.spec.weights_vector(weights)
         self.weights = dict(weights)
+        retreat = {name: weights.get(name, 0.0) for name in RETREAT_TERMS if name in self.spec.terms}
+        if "distance" in retreat:
+            retreat["distance"] = max(retreat["distance"], 1.0)
+        self._retreat_weights = self.spec.weights_vector(retreat)
 
     def set_task(self, task: Task) -> None:
         """Replace the task and start it afresh (see :meth:`reset`); no recompilation.
@@ -413,9 +426,12 @@ class Planner:
         frac = np.minimum(steps / remaining, 1.0)
         return q[None, :] + frac[:, None] * (self.task.target - q)[None, :]
 
-    def pack(self, q: np.ndarray, knot: int, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
+    def pack(
+        self, q: np.ndarray, knot: int, means: np.ndarray, covs: np.ndarray, weights: np.ndarray | None = None
+    ) -> np.ndarray:
         """The parameter vector of the window starting at ``knot`` from q, for a forecast at its knots
-        (N+1, J, 3[, 3]) of the human model's points."""
+        (N+1, J, 3[, 3]) of the human model's points; ``weights`` (the spec's weight vector) replaces the set
+        weights."""
         rows = self._rows
         self._ee_many.inputs["q"][:] = np.vstack([q, self.nominal(q, knot)]).ravel()  # column-major (nq, N+2)
         self._ee_many()
@@ -437,7 +453,7 @@ class Planner:
         )
         return self.problem.layout.pack(
             **chance,
-            weights=self._weights,
+            weights=self._weights if weights is None else weights,
             goal_pos=self.goal_pos,
             goal_rot=self.goal_rot,
             legible_goal=self.task.legible_goal,
@@ -478,6 +494,7 @@ class Planner:
         executed: int | None = None,
         x_terminal: np.ndarray | None = None,
         missing_reason: str = "no forecast",
+        retreat: bool = False,
     ) -> Step:
         """Plan the next window from the measured state at time t and return the plan to execute.
 
@@ -489,6 +506,10 @@ class Planner:
                 dt, rounded.
             x_terminal: fix the plan's last knot to these joint positions [rad] (a terminal constraint).
             missing_reason: why ``forecast`` is None, for the status.
+            retreat: plan a retreat: pass True while the speed-and-separation monitor holds the arm in a protective
+                stop. The window then weighs only :data:`RETREAT_TERMS` (the distance weight at least 1), starts
+                from holding still and has no terminal knot, so that the plan moves the arm away from the
+                predicted person, the motion the monitor allows; the next step plans toward the goal again.
 
         Returns:
             The :class:`Step`; its plan satisfies the joint limits whatever the solver or the forecast did.
@@ -517,6 +538,10 @@ class Planner:
         pending, planned = self._U[executed:], max(self._planned - executed, 0)
         knot = int(round((t - self._t_start) / dt))
         times = t + self._knot_offsets
+        if retreat:
+            x_terminal = None
+        elif x_terminal is None and self._terminal_phase(q, knot):
+            x_terminal = self.task.target
 
         means = covs = plan = p = None
         status = f"prediction_failed: {missing_reason}"
@@ -528,10 +553,12 @@ class Planner:
         else:
             start = time.perf_counter()
             try:
-                p = self.pack(q, knot, means, covs)
+                p = self.pack(q, knot, means, covs, self._retreat_weights if retreat else None)
             except ParameterError as e:  # finite data whose precisions overflow (a near-singular covariance)
                 p, status = None, f"solve_failed: ParameterError: {e}"
-            if s.warm_start == "nominal":
+            if retreat:
+                guess, self._duals = None, None  # from holding still at q
+            elif s.warm_start == "nominal":
                 guess, self._duals = self._nominal_guess(q, knot), None
             elif len(self._X):  # the previous plan, shifted by the knots executed since, holding its last state
                 X_prev, U_prev = self._X, self._U
@@ -582,7 +609,17 @@ class Planner:
             human_means=means[:, rows] if means is not None else None,
             human_covs=covs[:, rows] if covs is not None else None,
             plan=plan,
+            terminal=x_terminal is not None and fallback == "none",
         )
+
+    def _terminal_phase(self, q: np.ndarray, knot: int) -> bool:
+        """Whether the window starting at ``knot`` from q fixes its last knot to the target (see
+        ``LoopSettings.terminal_phase``)."""
+        s, N = self.settings, self.spec.horizon
+        if not s.terminal_phase or s.windows is not None or knot + N < self.task.task_knots - 1:
+            return False
+        need = np.abs(self.task.target - q) / (self.robot.velocity_limit * N * self.spec.dt)
+        return float(np.max(need)) <= TERMINAL_REACH
 
     def _nominal_guess(self, q: np.ndarray, knot: int) -> tuple[np.ndarray, np.ndarray]:
         """The window's nominal joint path, started at q, as an initial guess (X, U)."""

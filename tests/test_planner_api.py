@@ -21,6 +21,7 @@ from casadi_hri import (
 from casadi_hri.core.problem import Problem
 from casadi_hri.core.solver import WindowSolver
 from casadi_hri.exceptions import LimitError
+from casadi_hri.planner import LoopSettings
 from casadi_hri.safety.limits import invariant_violations
 
 START = np.array([0.3412, 0.3242, 0.4986, -1.7535, -0.1711, 2.0346, 1.6803])
@@ -206,3 +207,48 @@ def test_every_public_name_resolves_and_none_is_missing():
         assert getattr(casadi_hri, name) is not None
     with pytest.raises(AttributeError, match="has no attribute 'Nope'"):
         casadi_hri.Nope  # noqa: B018
+
+
+def test_the_terminal_phase_fixes_the_last_knot_once_the_nominal_arrives(robot, solver):
+    """Run until the goal: once the task's nominal reaches the target within the window (knot + N >= task_knots - 1)
+    and the target is within reach, the window's last knot is the joint target; not before, not when switched off."""
+    target = START + 0.5 * (TARGET - START)  # within reach of one window at half the velocity limits
+    task = Task.between(robot, START, target, task_knots=8)
+    N, far = SPEC.horizon, np.array([[5.0, 5.0, 5.0]] * 4)
+    early = _planner(robot, solver, task=task).step(START, 0.0, _forecast(0.0, far))
+    assert not early.terminal and not np.allclose(early.X[-1], target)
+    planner = _planner(robot, solver, task=task)
+    planner.step(START, 0.0, _forecast(0.0, far))
+    t = (task.task_knots - 1 - N) * SPEC.dt  # the first window whose nominal reaches the target
+    late = planner.step(START, t, _forecast(t, far))
+    assert late.terminal and np.allclose(late.X[-1], target, atol=1e-6)
+    off = _planner(robot, solver, task=task, settings=LoopSettings(terminal_phase=False))
+    off.step(START, 0.0, _forecast(0.0, far))
+    assert not off.step(START, t, _forecast(t, far)).terminal
+    # START -> TARGET needs 0.55 of joint 7's limit over one window (> TERMINAL_REACH): out of reach, no terminal knot
+    out_of_reach = Task.between(robot, START, TARGET, task_knots=2)
+    assert not _planner(robot, solver, task=out_of_reach).step(START, 0.0, _forecast(0.0, far)).terminal
+    fixed = _planner(robot, solver, task=task, settings=LoopSettings(windows=8))  # the paper protocol decides there
+    fixed.step(START, 0.0, _forecast(0.0, far))
+    assert not fixed.step(START, t, _forecast(t, far)).terminal
+
+
+def test_a_retreat_moves_the_arm_away_from_the_person(robot, solver):
+    """retreat=True (the monitor holds the arm in a protective stop): no terminal knot even in the terminal phase, and
+    the plan increases the distance of every distance point to the person instead of heading for the goal."""
+    target = START + 0.5 * (TARGET - START)
+    task = Task.between(robot, START, target, task_knots=2)  # the terminal phase from the first step
+    planner = _planner(robot, solver, task=task)
+    points = np.asarray(planner.problem.fk(START)[0]).reshape(3, -1, order="F").T
+    person = points[-2:] + np.array([0.0, 0.05, 0.0])  # the person's arm next to the arm's last two points
+    person = np.vstack([person, person + 0.02])
+    step = planner.step(START, 0.0, _forecast(0.0, person), retreat=True)
+    assert step.success and not step.terminal
+
+    def clearance(q: np.ndarray) -> float:
+        p = np.asarray(planner.problem.fk(q)[0]).reshape(3, -1, order="F").T
+        return float(np.min(np.linalg.norm(p[:, None] - person[None], axis=-1)))
+
+    assert clearance(step.X[-1]) > clearance(START) + 0.05
+    toward = _planner(robot, solver, task=task).step(START, 0.0, _forecast(0.0, person))
+    assert toward.terminal and np.allclose(toward.X[-1], target, atol=1e-6)

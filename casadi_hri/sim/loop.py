@@ -32,6 +32,7 @@ from casadi_hri.planner import (
     Task,
 )
 from casadi_hri.safety.filter import Execution, SafetyFilter
+from casadi_hri.safety.monitor import STOPPED
 from casadi_hri.sim.result import ReplanRecord, RunResult, finite_or_none
 
 
@@ -127,13 +128,14 @@ class RecedingHorizon:
         q = np.asarray(self.task.start, dtype=float)
         t = self.human.start_time
         Q, Uexec, records, executions = [q.copy()], [], [], []
-        window, execute = 0, 0
+        window, execute, arrived = 0, 0, False
         predictor_name = getattr(self.human.predictor, "name", type(self.human.predictor).__name__)
         while True:
             knot = len(Q) - 1
             if s.windows is not None and window >= s.windows:
                 break
-            if s.windows is None and (self._at_goal(q, Uexec) or t - self.human.start_time >= s.time_limit - 1e-9):
+            timed_out = t - self.human.start_time >= s.time_limit - 1e-9
+            if s.windows is None and (self._at_goal(q, Uexec, arrived) or timed_out):
                 break
             t_pred = time.perf_counter()
             forecast, reason = None, ""
@@ -146,11 +148,15 @@ class RecedingHorizon:
             predict_time = time.perf_counter() - t_pred
             last = s.windows is not None and window == s.windows - 1
             terminal = self.task.target if last and s.target_in_last_window else None
-            step = planner.step(q, t, forecast, executed=execute, x_terminal=terminal, missing_reason=reason)
-            execute = N if last else R
+            stopped = bool(executions) and executions[-1].states[-1] == STOPPED and s.monitor
+            step = planner.step(
+                q, t, forecast, executed=execute, x_terminal=terminal, missing_reason=reason, retreat=stopped
+            )
+            execute = N if last or step.terminal else R  # a terminal window is executed to its end
             spk = self.filter.steps_per_knot
             run = self.filter.execute(step.X, t, execute * spk, self.human.measure)
             executions.append(run)
+            arrived = step.terminal and run.s_end >= N  # at the end of a plan that stops at the target
             knots = np.vstack([run.q[spk::spk], run.q_end[None, :]])
             Uexec.extend(np.diff(np.vstack([q, knots]), axis=0) / dt)
             Q.extend(knots)
@@ -194,9 +200,11 @@ class RecedingHorizon:
             np.asarray(rot), self.goal_rot
         )
 
-    def _at_goal(self, q: np.ndarray, Uexec: list) -> bool:
+    def _at_goal(self, q: np.ndarray, Uexec: list, arrived: bool) -> bool:
+        """At the goal pose and at rest: the last executed velocity is within the rest tolerance, or the arm has
+        run a terminal plan (last knot fixed to the target) to its end and holds there."""
         pos_err, rot_err = self.goal_errors(q)
-        at_rest = not Uexec or float(np.max(np.abs(Uexec[-1]))) <= self.settings.rest_tolerance
+        at_rest = arrived or not Uexec or float(np.max(np.abs(Uexec[-1]))) <= self.settings.rest_tolerance
         return pos_err <= self.settings.goal_tolerance and rot_err <= self.settings.rot_tolerance and at_rest
 
     def _result(self, scenario: str, Q: np.ndarray, U: np.ndarray, records: list[ReplanRecord]) -> RunResult:
