@@ -288,7 +288,13 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     options = SolverOptions(backend=args.solver)
     if args.paper:
         paper_table(
-            args.data_dir, args.out_dir, options, compiled=not args.interpreted, log=_log, weight_sets=weight_sets
+            args.data_dir,
+            args.out_dir,
+            options,
+            compiled=not args.interpreted,
+            log=_log,
+            weight_sets=weight_sets,
+            monitored=not args.no_monitored,
         )
     else:
         uola_dev(
@@ -302,6 +308,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
             weight_sets=weight_sets,
             engine=args.engine,
             address=args.address,
+            monitored=not args.no_monitored,
         )
     return 0
 
@@ -514,6 +521,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--engine", choices=("processes", "ray"), default="processes", help="where --jobs > 1 scenes run"
     )
     evaluate.add_argument("--address", help="with --engine ray: a Ray cluster address (default: Ray on this machine)")
+    evaluate.add_argument(
+        "--no-monitored", action="store_true", help="skip the columns under the speed-and-separation monitor"
+    )
     evaluate.set_defaults(func=_cmd_eval)
     # [calibrate subcommand: calibration.py]
     calibrate = sub.add_parser(

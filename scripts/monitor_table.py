@@ -18,7 +18,7 @@ from casadi_hri.core.codegen import compiled_nlpsol
 from casadi_hri.core.problem import Problem
 from casadi_hri.core.solver import SolverOptions
 from casadi_hri.sim.scenario import PAPER_SCENES, load_scenario
-from casadi_hri.studies.monitored import markdown, monitored_scene, summary
+from casadi_hri.studies.monitored import markdown, monitored_scene, notes, summary
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -41,11 +41,13 @@ def main() -> None:
         f"Made by `python scripts/monitor_table.py` on {platform.processor() or platform.machine()} "
         "(a loaded shared machine). Every column runs until the goal is held or the 15 s time limit.\n\n"
         + markdown(table, len(names))
-        + "\n"
+        + "\n\n"
+        + "".join(f"- {note}\n" for note in notes(table))
     )
     args.out_dir.mkdir(parents=True, exist_ok=True)
     (args.out_dir / "monitor_table.md").write_text(text)
-    (args.out_dir / "monitor_table.json").write_text(json.dumps({"summary": table, "scenes": scenes}, indent=1))
+    payload = {"summary": table, "notes": notes(table), "scenes": scenes}
+    (args.out_dir / "monitor_table.json").write_text(json.dumps(payload, indent=1))
     print(text)
 
 

@@ -349,6 +349,16 @@ def test_paper_table_end_to_end_on_one_scene(data_dir, tmp_path, weight_sets):
     assert set(payload["diagnostics"]["paper-120"][CALIBRATED_NOMINAL]) == {nominal_start, "Full-horizon (calibrated)"}
     assert table["Nom"][nominal_start] != table["Nom"][weighted(NMPC, CALIBRATED)]  # the warm start was applied
     assert (tmp_path / "paper_spider.png").is_file() and (tmp_path / "paper_120.png").is_file()
+    # the columns under the monitor: a section of the page and a key of the JSON, 0 violations where monitored
+    assert "## Under the speed-and-separation monitor, run until the goal" in text
+    assert "| | NMPC + monitor | Nominal + monitor | Full-horizon + monitor | NMPC, no monitor |" in text
+    assert "| monitor violations (total; 0 where monitored) | 0 | 0 | 0 |" in text
+    monitored = payload["monitored"]
+    assert set(monitored["scenes"]["paper-120"]) == set(monitored["columns"])
+    for column in monitored["columns"][:3]:
+        assert monitored["summary"][column]["violations"] == 0
+        row = monitored["scenes"]["paper-120"][column]
+        assert {"success", "task_time", "stops", "stop_time", "slowdowns", "slow_time", "contact_frames"} <= set(row)
 
 
 def test_uola_dev_end_to_end_on_one_scene_with_both_weight_sets(data_dir, tmp_path, weight_sets):
@@ -360,8 +370,10 @@ def test_uola_dev_end_to_end_on_one_scene_with_both_weight_sets(data_dir, tmp_pa
         scenes=[120],
         log=lambda _: None,
         weight_sets=weight_sets,
+        monitored=False,
     )
     text = (tmp_path / "uola_dev.md").read_text()
+    assert "Under the speed-and-separation monitor" not in text
     assert "uola-3000: the recorded motion stops" in text
     assert "| metric | " + " | ".join(PAPER_METHODS) + " |" in text
     assert sum(line.startswith("- ") and "uola-" not in line for line in text.splitlines()) <= 8
@@ -374,7 +386,7 @@ def test_uola_dev_end_to_end_on_one_scene_with_both_weight_sets(data_dir, tmp_pa
     diagnostic = payload["diagnostics"]["uola-120"][CALIBRATED][weighted(NMPC, CALIBRATED)]
     assert diagnostic["knot"] == 14 and diagnostic["joint_drift"] >= diagnostic["null_drift"] >= 0.0
     assert payload["diagnostics"]["uola-120"][CALIBRATED][weighted(FULL_HORIZON, CALIBRATED)]["window_others"] is None
-    assert (tmp_path / "uola_dev.png").is_file()
+    assert (tmp_path / "uola_dev.png").is_file() and payload["monitored"] is None
 
 
 def test_evaluated_drifts_add_up_to_nom(data_dir):

@@ -28,6 +28,10 @@ Our choices, stated in the outputs as well:
   joint target as a terminal constraint) and measured there: joint-space distance to the nominal joint line (and
   its null-space part), Nom and Dst on each side, and the smoothness cost of that window against the others. The
   cause stated in the notes follows from those numbers (thresholds :data:`CAUSE_RATIO`, :data:`NULL_SHARE`).
+- **Under the monitor** (``monitored``, on by default): the columns of :mod:`casadi_hri.studies.monitored` (NMPC +
+  monitor, Nominal + monitor, Full-horizon + monitor, NMPC without the monitor), run until the goal is held or the
+  time limit, with the first variant's weights (the paper set by default) and the paper's limits, in a section of
+  their own: the paper-protocol columns above them are not changed by it.
 - **UOLA scenes** whose ground truth ends less than :data:`MIN_FUTURE_TRUTH` after the observation are skipped,
   with the reason written in the output.
 """
@@ -59,6 +63,7 @@ from casadi_hri.provenance import command_line
 from casadi_hri.sim.scenario import PAPER_SCENES, Scenario, load_scenario, run_scenario, with_weights
 from casadi_hri.studies.baselines import full_horizon, full_horizon_scenario, nominal
 from casadi_hri.studies.engine import Engine
+from casadi_hri.studies.monitored import monitored_scene
 from casadi_hri.studies.plots import (
     plot_boxes,
     plot_scene,
@@ -158,7 +163,7 @@ class SolverCache:
 
 
 def evaluate_scene(
-    scenario: Scenario, solvers: SolverCache, variants: Sequence[Variant] | None = None
+    scenario: Scenario, solvers: SolverCache, variants: Sequence[Variant] | None = None, monitored: bool = False
 ) -> SceneEvaluation:
     """Run NMPC, full-horizon and nominal on one scenario (with the paper's limits) and score them.
 
@@ -168,6 +173,8 @@ def evaluate_scene(
         variants: Named variants (e.g. :func:`paper_variants`); each runs the NMPC, and the full-horizon unless it
             names another variant's, in columns named by :func:`weighted`. None: the scenario as loaded, methods
             named as :data:`METHODS`.
+        monitored: also run the columns under the monitor (``SceneEvaluation.monitored``), with the first variant's
+            weights.
 
     Returns:
         The evaluation of the methods.
@@ -197,12 +204,17 @@ def evaluate_scene(
     frame_times = methods[NOMINAL].frame_times
     palm = truth.joints[:, joint_index(PALM_JOINT)]
     palm_path = interp_rows(frame_times, truth.times, palm)
+    under_monitor = None
+    if monitored:
+        weighted_scenario = with_weights(scenario, variants[0].weights) if variants else scenario
+        under_monitor = monitored_scene(weighted_scenario, solvers.get, solvers.get, solvers.options)
     return SceneEvaluation(
         scene=scenario.name,
         methods=methods,
         palm_times=frame_times,
         palm_path=palm_path,
         goals=goal_set(scenario),
+        monitored=under_monitor,
     )
 
 
@@ -216,6 +228,7 @@ def paper_table(
     command: str | None = None,
     log: Callable[[str], None] = print,
     weight_sets: Sequence[WeightSet] | None = None,
+    monitored: bool = True,
 ) -> Table:
     """Run the methods on the paper scenes and write ``paper_table.md/.json``, the spider and scene plots.
 
@@ -232,6 +245,7 @@ def paper_table(
         command: The command named in the files' headers (default: this process's command line).
         log: Where progress lines go.
         weight_sets: The stored weight sets to run (default: :data:`DEFAULT_WEIGHT_SETS`).
+        monitored: also run the columns under the monitor (:func:`evaluate_scene`).
 
     Returns:
         The table: our columns and the two quoted paper columns.
@@ -245,7 +259,7 @@ def paper_table(
     for number in bar(scenes, "eval --paper", unit="scene"):
         start = time.perf_counter()
         scenario = load_scenario(f"paper-{number}", data_dir)
-        evaluations.append(evaluate_scene(scenario, solvers, variants))
+        evaluations.append(evaluate_scene(scenario, solvers, variants, monitored))
         log(f"paper-{number}: done in {time.perf_counter() - start:.1f} s")
     table = summary_table(evaluations, variant_columns(variants))
     for row, cells in paper_columns(data_dir).items():
@@ -292,11 +306,12 @@ def _uola_scene(
     options: SolverOptions,
     compiled: bool,
     variants: Sequence[Variant],
+    monitored: bool = True,
 ):
     """Evaluate one UOLA scene in a worker process (its own solvers); returns (evaluation, solver mode)."""
     solvers = SolverCache(options, compiled)
     scenario = load_scenario(f"uola-{number}", data_dir, predictor=predictor)
-    return evaluate_scene(scenario, solvers, variants), solvers.mode
+    return evaluate_scene(scenario, solvers, variants, monitored), solvers.mode
 
 
 def uola_dev(
@@ -312,6 +327,7 @@ def uola_dev(
     engine: str = "processes",
     address: str | None = None,
     command: str | None = None,
+    monitored: bool = True,
 ) -> Table:
     """Run the methods online on the UOLA dev scenes; write ``uola_dev.md/.json`` and ``uola_dev.png``.
 
@@ -332,6 +348,7 @@ def uola_dev(
         engine: Where the scenes run when ``jobs`` > 1: "processes" or "ray" (``studies.engine.Engine``).
         address: A Ray cluster address (engine "ray"); None: Ray on this machine.
         command: The command named in the outputs (default: this process's command line).
+        monitored: also run the columns under the monitor (:func:`evaluate_scene`).
 
     Returns:
         The table of our columns (:data:`PAPER_METHODS` with the default weight sets).
@@ -361,14 +378,16 @@ def uola_dev(
         solvers = SolverCache(options, compiled)
         for number in bar(usable, "eval --scenes uola-dev", unit="scene"):
             scenario = load_scenario(f"uola-{number}", data_dir, predictor=predictor)
-            evaluations[number] = evaluate_scene(scenario, solvers, variants)
+            evaluations[number] = evaluate_scene(scenario, solvers, variants, monitored)
             log(f"uola-{number}: done ({len(evaluations)}/{len(usable)}, {time.perf_counter() - start:.0f} s)")
         modes |= solvers.modes
     else:
         scenes_bar = manual("eval --scenes uola-dev", len(usable), unit="scene")
         with Engine(engine, jobs, address) as runner:
             for number in usable:
-                runner.submit(number, _uola_scene, number, Path(data_dir), predictor, options, compiled, variants)
+                runner.submit(
+                    number, _uola_scene, number, Path(data_dir), predictor, options, compiled, variants, monitored
+                )
             while runner.pending:
                 done = runner.next_done()
                 if done.error:

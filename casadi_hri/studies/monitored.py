@@ -6,9 +6,12 @@ time limit, with no fixed window count: an arm that the monitor slows needs the 
 Full-horizon's plans (the joint line, the one whole-task NLP) are executed through the same safety filter at the
 control rate, along their path, from the scene's start time.
 
-Rows: successes, mean task time over the successful runs [s], stop time and slow-down time [s], protective stops,
-monitor violations (must be 0 in every monitored column), frames in contact (PROTOCOL spheres overlapping) and the
-minimum separation [m].
+Rows: successes, mean task time over the successful runs [s], stop time and slow-down time [s], protective stops and
+slow-downs, monitor violations (must be 0 in every monitored column), frames in contact (PROTOCOL spheres
+overlapping) and the minimum separation [m].
+
+Used by ``casadi-hri eval --paper`` / ``--scenes`` (a section of their pages and a ``monitored`` key of their JSON)
+and by ``scripts/monitor_table.py``.
 """
 
 from __future__ import annotations
@@ -20,10 +23,11 @@ import numpy as np
 
 from casadi_hri.core.costs import orientation_error
 from casadi_hri.core.kinematics import forward_kinematics
+from casadi_hri.core.solver import SolverOptions
 from casadi_hri.safety.filter import SafetyFilter
 from casadi_hri.sim.loop import trace_metrics
 from casadi_hri.sim.scenario import Scenario, run_scenario
-from casadi_hri.studies.baselines import full_horizon, nominal_line
+from casadi_hri.studies.baselines import full_horizon, full_horizon_scenario, nominal_line
 
 NMPC_MONITOR, NOMINAL_MONITOR, FULL_MONITOR, NMPC_FREE = (
     "NMPC + monitor",
@@ -38,6 +42,7 @@ ROWS = (
     "stop_time",
     "slow_time",
     "stops",
+    "slowdowns",
     "violations",
     "contact_frames",
     "min_separation_control",
@@ -73,20 +78,29 @@ def execute_plan(scenario: Scenario, X: np.ndarray) -> dict:
     return trace_metrics(trace, scenario.human, safety, goal_errors, loop)
 
 
-def monitored_scene(scenario: Scenario, nlpsol: Callable[[Scenario], object | None] = lambda s: None) -> dict:
+def monitored_scene(
+    scenario: Scenario,
+    nlpsol: Callable[[Scenario], object | None] = lambda s: None,
+    full_nlpsol: Callable[[Scenario], object | None] = lambda s: None,
+    options: SolverOptions | None = None,
+) -> dict:
     """The four columns on one scenario: {column: metrics}.
 
     Args:
         scenario: the scenario (its own weights and predictor).
-        nlpsol: a ready solver for a scenario's problem (e.g. a compiled one), or None for the interpreted one.
+        nlpsol: a ready solver for a scenario's window problem (e.g. a compiled one), or None for the interpreted
+            one.
+        full_nlpsol: the same for the full-horizon problem (:func:`full_horizon_scenario`).
+        options: solver options (default :class:`SolverOptions`).
     """
     out = {}
     for column, monitor in ((NMPC_MONITOR, True), (NMPC_FREE, False)):
         run = until_goal(scenario, monitor)
-        out[column] = {k: run_scenario(run, None, nlpsol(run)).metrics.get(k) for k in ROWS}
+        out[column] = {k: run_scenario(run, options, nlpsol(run)).metrics.get(k) for k in ROWS}
     task = scenario.task
     out[NOMINAL_MONITOR] = execute_plan(scenario, nominal_line(task.start, task.target, task.task_knots))
-    full = full_horizon(replace(scenario, loop=replace(scenario.loop, monitor=False)))
+    free = replace(scenario, loop=replace(scenario.loop, monitor=False))
+    full = full_horizon(free, options, full_nlpsol(full_horizon_scenario(free)))
     out[FULL_MONITOR] = execute_plan(scenario, np.asarray(full.replans[0].plan_q))
     return {column: {k: out[column].get(k) for k in ROWS} for column in COLUMNS}
 
@@ -104,6 +118,7 @@ def summary(scenes: Sequence[dict]) -> dict[str, dict[str, float]]:
             "stop_time": float(np.mean([r["stop_time"] for r in rows])),
             "slow_time": float(np.mean([r["slow_time"] for r in rows])),
             "stops": float(sum(r["stops"] for r in rows)),
+            "slowdowns": float(sum(r["slowdowns"] for r in rows)),
             "violations": float(sum(r["violations"] for r in rows)),
             "contact_frames": float(sum(r["contact_frames"] for r in rows)),
             "min_separation_control": float(min(r["min_separation_control"] for r in rows)),
@@ -119,12 +134,49 @@ def markdown(table: dict[str, dict[str, float]], n_scenes: int) -> str:
         "stop_time": "mean protective-stop time [s]",
         "slow_time": "mean slowed time [s]",
         "stops": "protective stops (total)",
+        "slowdowns": "slow-downs (total)",
         "violations": "monitor violations (total; 0 where monitored)",
         "contact_frames": "frames in contact (total; separation < 0)",
         "min_separation_control": "minimum separation [m] (negative: overlap)",
     }
     lines = ["| | " + " | ".join(COLUMNS) + " |", "|---" * (len(COLUMNS) + 1) + "|"]
     for row in ROWS:
-        cells = [f"{table[c][row]:.3g}" for c in COLUMNS]
+        cells = [_cell(row, table[c][row]) for c in COLUMNS]
         lines.append(f"| {labels[row]} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+COUNT_ROWS = ("success", "stops", "slowdowns", "violations", "contact_frames")
+
+
+def _cell(row: str, value: float) -> str:
+    """A count as an integer, a time to 0.01 s, a separation to 1 mm; "-" for NaN (no successful run)."""
+    if value != value:
+        return "-"
+    if row in COUNT_ROWS:
+        return f"{value:.0f}"
+    return f"{value:.3f}" if row == "min_separation_control" else f"{value:.2f}"
+
+
+def notes(table: dict[str, dict[str, float]]) -> list[str]:
+    """What the table shows, from its numbers: the anticipatory claim (NMPC + monitor against Nominal + monitor,
+    time lost to stops and slow-downs, task time, successes) and the must-shows (violations, contact above the
+    permitted speed)."""
+    nmpc, nominal = table[NMPC_MONITOR], table[NOMINAL_MONITOR]
+    lost_nmpc = nmpc["stop_time"] + nmpc["slow_time"]
+    lost_nominal = nominal["stop_time"] + nominal["slow_time"]
+    verdict = "supported" if lost_nmpc < lost_nominal and nmpc["success"] >= nominal["success"] else "not supported"
+    monitored = (NMPC_MONITOR, NOMINAL_MONITOR, FULL_MONITOR)
+    violations = sum(table[c]["violations"] for c in monitored)
+    return [
+        f"Anticipatory claim (under the same monitor, the NMPC loses less time than the fixed path): {verdict} here. "
+        f"Stopped + slowed per scene: NMPC + monitor {lost_nmpc:.2f} s, Nominal + monitor {lost_nominal:.2f} s; "
+        f"successes {nmpc['success']:.0f} vs {nominal['success']:.0f}; mean task time of the successes "
+        f"{_cell('task_time', nmpc['task_time'])} vs {_cell('task_time', nominal['task_time'])} s.",
+        f"Monitor violations in the monitored columns: {violations:.0f} (a contact frame above the permitted "
+        "Annex A speed counts as one, so contact above the permitted speed is included); "
+        f"without the monitor the NMPC has {table[NMPC_FREE]['violations']:.0f}.",
+        "Every column runs until the goal pose is held within the tolerances (1 cm, 0.05 rad) or the time limit; "
+        "the NMPC's terminal phase fixes the last knot to the joint target once the goal is within one window, "
+        "and after a protective stop it plans one retreat window (distance and smoothness terms only).",
+    ]

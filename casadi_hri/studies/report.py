@@ -15,6 +15,10 @@ from casadi_hri.studies.diagnostics import (
     diagnostic_notes,
     diagnostics_json,
 )
+from casadi_hri.studies.monitored import COLUMNS as MONITORED_COLUMNS
+from casadi_hri.studies.monitored import markdown as monitored_markdown
+from casadi_hri.studies.monitored import notes as monitored_notes
+from casadi_hri.studies.monitored import summary as monitored_summary
 from casadi_hri.studies.scoring import (
     LOWER_IS_BETTER,
     MISSING,
@@ -245,6 +249,40 @@ def short_notes(
     return notes[:MAX_NOTES]
 
 
+def monitored_section(scenes: Sequence[SceneEvaluation]) -> tuple[list[str], dict | None]:
+    """The page section and the JSON payload of the columns under the monitor (``SceneEvaluation.monitored``), or
+    ([], None) when they were not run. NaN (no successful run) is null in the JSON."""
+    runs = {scene.scene: scene.monitored for scene in scenes if scene.monitored is not None}
+    if not runs:
+        return [], None
+    table = monitored_summary(list(runs.values()))
+    notes = monitored_notes(table)
+    lines = [
+        "## Under the speed-and-separation monitor, run until the goal",
+        "",
+        f"{len(runs)} scenes; the first variant's weights; every column runs until the goal pose is held or the time "
+        "limit (no fixed window count). Times are means per scene, counts totals over the scenes.",
+        "",
+        monitored_markdown(table, len(runs)),
+        "",
+        *[line for note in notes for line in (note, "")],
+    ]
+
+    def finite(value: object) -> object:
+        return None if isinstance(value, float) and value != value else value
+
+    def cells(columns: Mapping[str, Mapping[str, object]]) -> dict:
+        return {c: {k: finite(v) for k, v in row.items()} for c, row in columns.items()}
+
+    payload = {
+        "columns": list(MONITORED_COLUMNS),
+        "summary": cells(table),
+        "notes": notes,
+        "scenes": {name: cells(run) for name, run in runs.items()},
+    }
+    return lines, payload
+
+
 def diagnostics_page(command: str, data_dir: str, title: str, notes: Sequence[str]) -> str:
     """The ``*_diagnostics.md`` page: every long note of a table, one bullet each."""
     return "\n".join(
@@ -300,6 +338,7 @@ def write_uola(scenes: Sequence[SceneEvaluation], table: Table, run: UolaRun, ou
     ]
     skipped_lines = [f"- uola-{number}: {reason}" for number, reason in run.skipped.items()] or ["- none"]
     short = short_notes(scenes, latencies, run.mode, run.variants, run.weight_sets, "uola_dev_diagnostics.md")
+    monitored_lines, monitored_payload = monitored_section(scenes)
     text = "\n".join(
         [
             f"<!-- Made by: {run.command} (scripts/uola_dev.py runs the same); data folder {run.data_dir}; "
@@ -316,6 +355,7 @@ def write_uola(scenes: Sequence[SceneEvaluation], table: Table, run: UolaRun, ou
             "",
             "Scenes: " + ", ".join(scene.scene for scene in scenes) + ".",
             "",
+            *monitored_lines,
             "## Skipped scenes",
             "",
             *skipped_lines,
@@ -348,6 +388,7 @@ def write_uola(scenes: Sequence[SceneEvaluation], table: Table, run: UolaRun, ou
         "variants": variants_json(run.variants),
         "nmpc_latency_ms": latencies,
         "notes": notes,
+        "monitored": monitored_payload,
     }
     atomic_write(out_dir / "uola_dev.json", json.dumps(payload, indent=1) + "\n")
 
@@ -387,6 +428,7 @@ def write_paper_table(
     short.insert(
         1, f"The paper's NMPC: {PAPER_LATENCY_MS} ms mean (Julia, another machine); quoted, never re-measured."
     )
+    monitored_lines, monitored_payload = monitored_section(evaluations)
     text = "\n".join(
         [
             f"<!-- Made by: {command} (scripts/paper_table.py runs the same); data folder {Path(data_dir).resolve()}; "
@@ -401,6 +443,7 @@ def write_paper_table(
             "",
             *[f"- {note}" for note in short],
             "",
+            *monitored_lines,
         ]
     )
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -424,5 +467,6 @@ def write_paper_table(
         "nmpc_latency_ms": latencies,
         "paper_latency_ratio": {column: PAPER_LATENCY_MS / lat["median"] for column, lat in latencies.items()},
         "notes": notes,
+        "monitored": monitored_payload,
     }
     atomic_write(out_dir / "paper_table.json", json.dumps(payload, indent=1) + "\n")

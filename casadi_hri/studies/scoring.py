@@ -125,6 +125,8 @@ class SceneEvaluation:
         palm_times: Times of the palm path [s], shape (F,).
         palm_path: The person's right palm (ground truth) at the evaluation frames [m], shape (F, 3).
         goals: The goal set [m], shape (G, 3); row 0 is the true goal.
+        monitored: The columns under the speed-and-separation monitor, run until the goal
+            (:func:`casadi_hri.studies.monitored.monitored_scene`): {column: metrics}, or None when not run.
     """
 
     scene: str
@@ -132,6 +134,7 @@ class SceneEvaluation:
     palm_times: np.ndarray
     palm_path: np.ndarray
     goals: np.ndarray
+    monitored: dict | None = None
 
 
 def evaluate_result(method: str, result: RunResult, scenario: Scenario) -> MethodEvaluation:
