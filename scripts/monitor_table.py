@@ -42,11 +42,11 @@ def main() -> None:
         "(a loaded shared machine). Every column runs until the goal is held or the 15 s time limit.\n\n"
         + markdown(table, len(names))
         + "\n\n"
-        + "".join(f"- {note}\n" for note in notes(table))
+        + "".join(f"- {note}\n" for note in notes(table, len(names)))
     )
     args.out_dir.mkdir(parents=True, exist_ok=True)
     (args.out_dir / "monitor_table.md").write_text(text)
-    payload = {"summary": table, "notes": notes(table), "scenes": scenes}
+    payload = {"summary": table, "notes": notes(table, len(names)), "scenes": scenes}
     (args.out_dir / "monitor_table.json").write_text(json.dumps(payload, indent=1))
     print(text)
 

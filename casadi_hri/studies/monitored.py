@@ -158,25 +158,43 @@ def _cell(row: str, value: float) -> str:
     return f"{value:.3f}" if row == "min_separation_control" else f"{value:.2f}"
 
 
-def notes(table: dict[str, dict[str, float]]) -> list[str]:
-    """What the table shows, from its numbers: the anticipatory claim (NMPC + monitor against Nominal + monitor,
-    time lost to stops and slow-downs, task time, successes) and the must-shows (violations, contact above the
-    permitted speed)."""
+def notes(table: dict[str, dict[str, float]], n_scenes: int) -> list[str]:
+    """What the table shows, from its numbers: the anticipatory claim (NMPC + monitor against Nominal + monitor:
+    time lost to stops and slow-downs, successes, task time), how the NMPC's failures end, and the must-shows
+    (violations, contact above the permitted speed)."""
     nmpc, nominal = table[NMPC_MONITOR], table[NOMINAL_MONITOR]
     lost_nmpc = nmpc["stop_time"] + nmpc["slow_time"]
     lost_nominal = nominal["stop_time"] + nominal["slow_time"]
-    verdict = "supported" if lost_nmpc < lost_nominal and nmpc["success"] >= nominal["success"] else "not supported"
+    checks = (
+        lost_nmpc < lost_nominal,
+        nmpc["success"] >= nominal["success"],
+        nmpc["task_time"] == nmpc["task_time"] and not nmpc["task_time"] > nominal["task_time"],  # NaN: no success
+    )
+    verdict = "supported" if all(checks) else "partly supported" if any(checks) else "not supported"
     monitored = (NMPC_MONITOR, NOMINAL_MONITOR, FULL_MONITOR)
     violations = sum(table[c]["violations"] for c in monitored)
-    return [
-        f"Anticipatory claim (under the same monitor, the NMPC loses less time than the fixed path): {verdict} here. "
+    failures = n_scenes - nmpc["success"]
+    lines = [
+        f"Anticipatory claim (under the same monitor the NMPC loses less time than the fixed path): {verdict}. "
         f"Stopped + slowed per scene: NMPC + monitor {lost_nmpc:.2f} s, Nominal + monitor {lost_nominal:.2f} s; "
-        f"successes {nmpc['success']:.0f} vs {nominal['success']:.0f}; mean task time of the successes "
-        f"{_cell('task_time', nmpc['task_time'])} vs {_cell('task_time', nominal['task_time'])} s.",
+        f"successes {nmpc['success']:.0f} vs {nominal['success']:.0f} of {n_scenes}; mean task time of the "
+        f"successes {_cell('task_time', nmpc['task_time'])} vs {_cell('task_time', nominal['task_time'])} s; frames "
+        f"in contact {nmpc['contact_frames']:.0f} vs {nominal['contact_frames']:.0f} (the fixed path passes through "
+        "the person at up to the Annex A speed, which the monitor permits).",
         f"Monitor violations in the monitored columns: {violations:.0f} (a contact frame above the permitted "
         "Annex A speed counts as one, so contact above the permitted speed is included); "
         f"without the monitor the NMPC has {table[NMPC_FREE]['violations']:.0f}.",
+    ]
+    if failures > 0:
+        lines.append(
+            f"The NMPC + monitor's {failures:.0f} failures: {nmpc['stops'] / failures:.1f} protective stops per failed "
+            "run on average, each followed by a retreat window and a new approach toward the target that again reaches "
+            "the person's inner protective distance (S_p of the stopped robot, a few cm) faster than the Annex A "
+            "speed; there the monitor stops rather than slows the path (its rule inside S_p(0))."
+        )
+    lines.append(
         "Every column runs until the goal pose is held within the tolerances (1 cm, 0.05 rad) or the time limit; "
         "the NMPC's terminal phase fixes the last knot to the joint target once the goal is within one window, "
-        "and after a protective stop it plans one retreat window (distance and smoothness terms only).",
-    ]
+        "and after a protective stop it plans one retreat window (distance and smoothness terms only)."
+    )
+    return lines

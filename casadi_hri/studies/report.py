@@ -256,7 +256,7 @@ def monitored_section(scenes: Sequence[SceneEvaluation]) -> tuple[list[str], dic
     if not runs:
         return [], None
     table = monitored_summary(list(runs.values()))
-    notes = monitored_notes(table)
+    notes = monitored_notes(table, len(runs))
     lines = [
         "## Under the speed-and-separation monitor, run until the goal",
         "",
