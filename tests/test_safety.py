@@ -150,6 +150,19 @@ def test_filter_slows_and_stops_for_a_person(panda_filter) -> None:
     np.testing.assert_array_equal(near.sdot[np.array(near.states) == STOPPED], 0.0)
 
 
+def test_filter_lets_an_overlapped_arm_move_away_and_stops_it_moving_in(panda_filter) -> None:
+    """No deadlock: with the person overlapping the arm (S < 0, inside S_p of the stopped robot), a plan that moves away
+    from the person runs at full speed; the same path run toward the person stops."""
+    robot, filt = panda_filter
+    q0 = np.clip(np.zeros(robot.nq), robot.lower, robot.upper)
+    X, _ = filt.limits(q0, np.tile(0.5 * robot.velocity_limit, (2, 1)))
+    person = np.tile(filt.origins(X[-1])[-1] + np.array([0.0, 0.0, 0.05]), (11, 1))
+    away = filt.execute(X[::-1].copy(), 0.0, 50, lambda t: person)
+    assert away.separation[0] < 0.0 and set(away.states) == {NORMAL} and away.s_end == pytest.approx(2.0)
+    toward = filt.execute(X, 0.0, 50, lambda t: person)
+    assert STOPPED in toward.states and toward.s_end < 1.0
+
+
 def test_filter_holds_the_plan_above_the_table(panda_filter) -> None:
     robot, filt = panda_filter
     q0 = np.clip(np.zeros(robot.nq), robot.lower, robot.upper)
