@@ -5,6 +5,11 @@ the emitted plans at the control rate through the planner's safety filter (the s
 the measured person, the ground truth interpolated; ``RunResult.monitor`` holds that trace, and the executed knots
 are its positions at the knot times) and the :class:`~casadi_hri.sim.result.RunResult`. Planning, the fallback
 chain and the safety filter are the planner's (see :mod:`casadi_hri.planner` for the degraded-mode policy).
+
+Two rules of the loop itself: a plan whose last knot is the joint target (the paper protocol's last window, or the
+planner's terminal phase when running until the goal) is executed to its end, and the run stops once the arm holds
+there; and when an executed segment ends in a protective stop, the next step asks the planner for a retreat
+(``Planner.step(retreat=True)``), so that a person who stays in the arm's way does not hold it stopped for good.
 """
 
 from __future__ import annotations
