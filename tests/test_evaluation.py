@@ -424,6 +424,7 @@ def test_eval_on_another_data_folder_fits_nothing_and_names_it(data_dir, tmp_pat
     monkeypatch.setattr("casadi_hri.human.prediction.cached_predictor", no_fit)
     out = tmp_path / "out"
     argv = ["eval", "--scenes", "uola-dev", "--data-dir", str(other), "--predictor", "recorded", "--interpreted"]
+    argv.append("--no-monitored")  # the columns under the monitor are tested in the paper table's test
     assert main([*argv, "--out-dir", str(out)]) == 0
     text = (out / "uola_dev.md").read_text()
     command = " ".join(["casadi-hri", *argv, "--out-dir", str(out)])
@@ -433,3 +434,4 @@ def test_eval_on_another_data_folder_fits_nothing_and_names_it(data_dir, tmp_pat
     payload = json.loads((out / "uola_dev.json").read_text())
     assert payload["data_dir"] == str(other) and list(payload["scenes"]) == ["uola-120"]
     assert "Sep p5 [m]" in payload["table"] and "Task time [s]" in payload["table"]
+    assert payload["monitored"] is None and "Under the speed-and-separation monitor" not in text
