@@ -69,6 +69,29 @@ def test_permitted_speed_annex_a() -> None:
         permitted_speed("knee", 15.0)
 
 
+def test_permitted_speed_pressure_based() -> None:
+    # chest, m_R = 15 kg: mu = (1/40 + 1/15)^-1 = 10.909 kg, k = 25 N/mm. Force-based 2 x 140 N -> 0.5362 m/s;
+    # pressure-based (sternum 120 N/cm^2, x 2, A = 1 cm^2 -> 240 N) -> 0.4596 m/s: the lower one binds.
+    assert permitted_speed("chest", 15.0, 1.0) == pytest.approx(0.459565, abs=1e-6)
+    assert permitted_speed("chest", 15.0) == pytest.approx(0.536159, abs=1e-6)
+    # back/shoulders: 2 x 160 N/cm^2 x 1 cm^2 = 320 N < 2 x 210 N; k = 35 N/mm -> 0.5179 m/s instead of 0.6797
+    assert permitted_speed("back_shoulders", 15.0, 1.0) == pytest.approx(0.517871, abs=1e-6)
+    # hand, A = 1 cm^2: 2 x 190 = 380 N > 280 N, the force binds (1.3461 m/s); A = 0.5 cm^2: 190 N -> 0.9134 m/s
+    assert permitted_speed("hand_finger", 15.0, 1.0) == pytest.approx(1.346072, abs=1e-6)
+    assert permitted_speed("hand_finger", 15.0, 0.5) == pytest.approx(0.913406, abs=1e-6)
+    assert permitted_speed("skull_forehead", 15.0, 10.0) == 0.0
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(ConfigError, match="contact_area"):
+            permitted_speed("chest", 15.0, bad)
+
+
+def test_monitor_uses_the_contact_area() -> None:
+    force_only = Monitor(MonitorSettings(), 0.15)
+    pressure = Monitor(MonitorSettings(), 0.15, 1.0)
+    assert np.all(pressure.permitted <= force_only.permitted)
+    assert np.min(pressure.permitted[pressure.permitted > 0]) == pytest.approx(0.459565, abs=1e-6)  # the chest
+
+
 def test_protective_distance_terms() -> None:
     s = MonitorSettings(reaction_time=0.1, max_deceleration=2.0, intrusion=0.05, human_uncertainty=0.02)
     # S_h = 1.6 (0.1 + 1/2) = 0.96, S_r = 0.1, S_s = 1/4, margin 0.05 + 0.02 + 0.001
@@ -125,6 +148,19 @@ def test_filter_slows_and_stops_for_a_person(panda_filter) -> None:
     near = filt.execute(X, 0.0, 50, lambda t: np.tile(tip + np.array([0.0, 0.0, 0.3]), (11, 1)))
     assert STOPPED in near.states and near.s_end < 2.0
     np.testing.assert_array_equal(near.sdot[np.array(near.states) == STOPPED], 0.0)
+
+
+def test_filter_lets_an_overlapped_arm_move_away_and_stops_it_moving_in(panda_filter) -> None:
+    """No deadlock: with the person overlapping the arm (S < 0, inside S_p of the stopped robot), a plan that moves away
+    from the person runs at full speed; the same path run toward the person stops."""
+    robot, filt = panda_filter
+    q0 = np.clip(np.zeros(robot.nq), robot.lower, robot.upper)
+    X, _ = filt.limits(q0, np.tile(0.5 * robot.velocity_limit, (2, 1)))
+    person = np.tile(filt.origins(X[-1])[-1] + np.array([0.0, 0.0, 0.05]), (11, 1))
+    away = filt.execute(X[::-1].copy(), 0.0, 50, lambda t: person)
+    assert away.separation[0] < 0.0 and set(away.states) == {NORMAL} and away.s_end == pytest.approx(2.0)
+    toward = filt.execute(X, 0.0, 50, lambda t: person)
+    assert STOPPED in toward.states and toward.s_end < 1.0
 
 
 def test_filter_holds_the_plan_above_the_table(panda_filter) -> None:
@@ -311,3 +347,26 @@ def test_no_monitor_is_recorded_and_fixed_plans_run_through_the_filter() -> None
     task = scenario.task
     fixed = execute_plan(scenario, nominal_line(task.start, task.target, task.task_knots))
     assert fixed["violations"] == 0 and fixed["success"] == (fixed["task_time"] is not None)
+
+
+def test_monitored_summary_and_notes_follow_the_numbers() -> None:
+    from casadi_hri.studies.monitored import COLUMNS, ROWS, markdown, notes, summary
+
+    def run(success: bool, stop: float, slow: float, stops: int = 0) -> dict:
+        row = dict.fromkeys(ROWS, 0.0)
+        row.update(success=success, task_time=5.0 if success else None, stop_time=stop, slow_time=slow, stops=stops)
+        return row
+
+    scenes = [
+        {c: run(True, 0.0, 0.5) for c in COLUMNS},
+        {**{c: run(False, 10.0, 1.0, 2) for c in COLUMNS}, COLUMNS[0]: run(False, 2.0, 1.0, 4)},
+    ]
+    table = summary(scenes)
+    assert table[COLUMNS[0]]["success"] == 1 and table[COLUMNS[0]]["stop_time"] == pytest.approx(1.0)
+    assert table[COLUMNS[0]]["stops"] == 4 and table[COLUMNS[1]]["task_time"] == pytest.approx(5.0)
+    text = notes(table, 2)
+    assert text[0].startswith("Anticipatory claim") and ": supported." in text[0]  # 1.75 s vs 5.75 s lost
+    assert "4.0 protective stops per failed run" in text[2]
+    assert "| successes (of 2) | 1 | 1 | 1 | 1 |" in markdown(table, 2)
+    scenes[0][COLUMNS[0]] = run(False, 9.0, 5.0)
+    assert ": not supported." in notes(summary(scenes), 2)[0]
