@@ -14,7 +14,14 @@ from casadi_hri.core import codegen
 from casadi_hri.core.kinematics import forward_kinematics
 from casadi_hri.core.problem import Problem, ProblemSpec
 from casadi_hri.core.robot import load_robot
-from casadi_hri.core.separation import SeparationSettings
+from casadi_hri.core.separation import (
+    SLACK_UNIT,
+    SOFT_MIN_BETA,
+    SeparationSettings,
+    pair_margins,
+    sigma_bound,
+    soft_min,
+)
 from casadi_hri.core.solver import SolverOptions, WindowSolver
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.human.model import UOLA_SKELETON
@@ -219,13 +226,13 @@ def sep_parameters(problem: Problem, offset: float, sigma: float = 0.05) -> np.n
 
 
 def _capsule_margins(problem: Problem, X: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Min over knots 1..N-1 (the constrained ones) of (capsule separation - kappa sigma - d_min) [m]."""
+    """Min over knots 1..N (the constrained ones) of (capsule separation - kappa sigma - d_min) [m]."""
     values = problem.layout.unpack(p)
     sigma = np.sqrt(values["human_covs"][0, 0, 0, 0])
     settings = SeparationSettings()
     radii = np.array(RADII)
     out = []
-    for k in range(1, len(X) - 1):
+    for k in range(1, len(X)):
         origins = np.asarray(problem.fk(X[k])[0]).T
         sep, _, _ = capsule_separation(origins, problem.robot.body_radius, values["human_means"][k], radii)
         out.append(np.min(sep) - settings.kappa * sigma - settings.d_min)
@@ -258,7 +265,7 @@ def test_separation_stage_derivatives_match_ad(sep_problem: Problem, backend: st
 
 def test_separation_holds_when_feasible_and_stays_soft(sep_problem: Problem, tmp_path) -> None:
     """A person 0.4 m off the straight way: the unconstrained plan comes closer than the margin, the constrained one
-    (Ipopt, compiled fatrop) keeps it at knots 1..N-1; an unavoidable margin: the NLP still converges (soft)."""
+    (Ipopt, compiled fatrop) keeps it at knots 1..N; an unavoidable margin: the NLP still converges (soft)."""
     p = sep_parameters(sep_problem, 0.4)
     ipopt = WindowSolver(sep_problem, SolverOptions()).solve(UR5_Q0, p)
     options = SolverOptions(backend="fatrop")
@@ -268,11 +275,77 @@ def test_separation_holds_when_feasible_and_stays_soft(sep_problem: Problem, tmp
     assert fatrop.cost == pytest.approx(ipopt.cost, abs=1e-5)
     for plan in (ipopt, fatrop):
         assert np.min(_capsule_margins(sep_problem, plan.X, p)) >= -1e-6
+        assert np.min(_exact_margins(sep_problem, plan.X, p)) >= -1e-6
     free = WindowSolver(replace_spec(sep_problem), SolverOptions()).solve(UR5_Q0, _without_separation(p, sep_problem))
     assert np.min(_capsule_margins(sep_problem, free.X, p)) < -1e-3  # the constraint was active
     p_on = sep_parameters(sep_problem, 0.0, sigma=2.0)  # kappa sigma = 3.3 m: no plan can keep it
     on = WindowSolver(sep_problem, SolverOptions()).solve(UR5_Q0, p_on)
     assert on.success and np.min(_capsule_margins(sep_problem, on.X, p_on)) < 0.0
+
+
+def _exact_margins(problem: Problem, X: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Per knot 1..N, min over pairs of the exact chance constraint d - r_R - r_j - kappa sqrt(n' Sigma n) - d_min."""
+    values, settings = problem.layout.unpack(p), SeparationSettings()
+    out = []
+    for k in range(1, len(X)):
+        origins = np.asarray(problem.fk(X[k])[0]).T
+        sep, normal, _ = capsule_separation(origins, problem.robot.body_radius, values["human_means"][k], RADII)
+        sigma = np.sqrt(np.einsum("ijx,jxy,ijy->ij", normal, values["human_covs"][k], normal))
+        out.append(np.min(sep - settings.kappa * sigma - settings.d_min))
+    return np.array(out)
+
+
+def test_sigma_bound_covers_every_direction() -> None:
+    cov = ca.SX.sym("cov", 3, 3)
+    bound = ca.Function("bound", [cov], [sigma_bound(cov)])
+    for _ in range(200):
+        a = RNG.normal(size=(3, 3)) * RNG.uniform(0.01, 0.3, size=3)
+        sigma2 = a @ a.T
+        n = RNG.normal(size=3)
+        n /= np.linalg.norm(n)
+        value = float(bound(sigma2))
+        assert np.sqrt(np.max(np.linalg.eigvalsh(sigma2))) <= value + 1e-9 <= np.sqrt(np.trace(sigma2) + 1e-8) + 1e-9
+        assert np.sqrt(n @ sigma2 @ n) <= value + 1e-9
+    assert float(bound(0.04 * np.eye(3))) == pytest.approx(0.2, abs=1e-6)  # isotropic: exact
+
+
+def test_pair_margins_keep_the_exact_zero_set_and_the_soft_min_is_below_the_min() -> None:
+    """h_ij >= 0 exactly where the capsule distance clears R_ij; the soft minimum never exceeds the min."""
+    m, J = 4, 5
+    points, means = ca.SX.sym("points", 3, m), ca.SX.sym("means", 3, J)
+    covs, radii, params = ca.SX.sym("covs", 9, J), ca.SX.sym("radii", J), ca.SX.sym("params", 3)
+    origins = RNG.normal(size=(m, 3)) * 0.4
+    lengths = list(np.linalg.norm(np.diff(origins, axis=0), axis=1))
+    pairs = pair_margins(points, 0.15, lengths, means, covs, radii, params)
+    f = ca.Function("f", [points, means, covs, radii, params], [pairs, soft_min(pairs, SOFT_MIN_BETA)])
+    settings = SeparationSettings()
+    for _ in range(50):
+        centres = RNG.normal(size=(J, 3)) * 0.5
+        cov = np.stack([0.01 * np.diag(RNG.uniform(0.1, 1.0, 3)) for _ in range(J)])
+        r = RNG.uniform(0.05, 0.2, J)
+        h, agg = f(origins.T, centres.T, cov.reshape(J, 9).T, r, settings.vector())
+        h = np.asarray(h).ravel()
+        sep, _, _ = capsule_separation(origins, 0.15, centres, r)
+        sigma = np.sqrt(cov[:, [0, 1, 2], [0, 1, 2]].max(axis=1))  # diagonal: the bound is the largest variance
+        margin = (sep - settings.kappa * sigma[None, :] - settings.d_min).ravel()
+        assert np.array_equal(h >= 0, margin >= 0)
+        assert float(agg) <= h.min() + 1e-12
+        assert float(agg) >= h.min() - np.log(h.size) / SOFT_MIN_BETA - 1e-12
+
+
+def test_separation_rows_are_the_next_knots(sep_problem: Problem) -> None:
+    """Stage k's row is knot k+1's separation value plus the slack's share: knots 1..N are covered, N included."""
+    p = sep_parameters(sep_problem, 0.2)
+    U = RNG.normal(size=(SEP_SPEC.horizon, 6))
+    X = np.vstack([UR5_Q0, UR5_Q0 + np.cumsum(SEP_SPEC.dt * U, axis=0)])  # dynamics hold
+    S = np.abs(RNG.normal(size=(SEP_SPEC.horizon, 1)))
+    g = ca.Function("g", [sep_problem.nlp["x"], sep_problem.nlp["p"]], [sep_problem.nlp["g"]])
+    rows = np.asarray(g(sep_problem.decision.join(X, U, S), p)).reshape(SEP_SPEC.horizon, -1)[:, -1]
+    values = sep_problem.layout.unpack(p)
+    for k in range(SEP_SPEC.horizon):
+        human = np.concatenate([values["human_means"][k + 1].ravel(), values["human_covs"][k + 1].ravel()])
+        h = float(sep_problem.separation_row(X[k + 1], human, values["human_radii"], values["separation"]))
+        assert rows[k] == pytest.approx(h + SLACK_UNIT * S[k, 0], abs=1e-12)
 
 
 def replace_spec(problem: Problem) -> Problem:

@@ -137,12 +137,15 @@ def solver_functions(problem: Problem, backend: str) -> dict[str, ca.Function]:
     grad_stage = ca.Function("stage_grad", stage_args, [bounded(cost), bounded(ca.gradient(cost, z))])
     path_stage = ca.Function("stage_path", [x], [path])
     sep_stage = ca.Function("stage_sep", stage_args, [separation, ca.jacobian(separation, z)])
-    lagrangian = (
-        lam_f * cost + (ca.dot(lam_path, path) if n_path else 0) + (ca.dot(lam_sep, separation) if n_sep else 0)
-    )
-    hess_stage = ca.Function(
-        "stage_hess", [*stage_args, lam_f, lam_path, lam_sep], [bounded(ca.hessian(lagrangian, z)[0])]
-    )
+    lagrangian = lam_f * cost + (ca.dot(lam_path, path) if n_path else 0)
+    hess = ca.hessian(lagrangian, z)[0]
+    if n_sep:  # the separation row is h(x + dt u) + linear in s: its Hessian is T' H_y T, H_y taken over y alone
+        y = ca.SX.sym("y", nq)
+        row = problem.separation_row(y, *problem.separation_inputs(p_knot, p_global))
+        hess_y = ca.substitute(ca.hessian(lam_sep[0] * row, y)[0], y, x + s.dt * u)
+        T = ca.horzcat(ca.SX.eye(nq), s.dt * ca.SX.eye(nq), ca.SX(nq, ns))
+        hess = hess + ca.mtimes([T.T, hess_y, T])
+    hess_stage = ca.Function("stage_hess", [*stage_args, lam_f, lam_path, lam_sep], [bounded(hess)])
 
     nlp = problem.solver_nlp(backend)
     w, p = nlp["x"], nlp["p"]

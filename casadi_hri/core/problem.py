@@ -32,17 +32,12 @@ from casadi_hri.core.costs import (
 )
 from casadi_hri.core.kinematics import forward_kinematics
 from casadi_hri.core.robot import Robot
-from casadi_hri.core.separation import separation_constraints
+from casadi_hri.core.separation import SLACK_UNIT, separation_constraints
 from casadi_hri.exceptions import ConfigError, ParameterError
 from casadi_hri.human.model import UOLA_SKELETON
 from casadi_hri.limits import check_at_least, check_at_most
 
 HEAD_JOINT = "head"
-
-
-def _separation_entries(knots: int, J: int) -> tuple:
-    """The parameter entries of the chance-constrained separation."""
-    return (("human_covs", (knots, J, 3, 3)), ("human_radii", (J,)), ("separation", (3,)))
 
 
 @dataclass(frozen=True)
@@ -60,11 +55,12 @@ class ProblemSpec:
         distance_eps: regulariser of the distance term [-].
         goal_delta: pseudo-Huber width of the goal term [m].
         separation: add the chance-constrained separation (:mod:`casadi_hri.core.separation`) of every body capsule
-            from every predicted human point at the knots that have a control, 0..N-1 (knot 0 is the measured state;
-            the last knot, 1.25 s ahead in the paper's window and replanned before it is reached, has no slack
-            variable in fatrop's stage structure), soft with one L1-penalised slack per stage. Its numbers
-            (d_min, kappa, penalty) are the ``separation`` parameter, the covariances ``human_covs``, the human
-            model's point radii ``human_radii``.
+            from every predicted human point at knots 1..N, soft with one L1-penalised slack per stage: stage k holds
+            the row of knot k+1, written through x_k + dt u_k (the dynamics are linear), so that each row involves
+            one stage's variables only, as fatrop's stage structure needs, and knot N is covered although its stage
+            has no slack. Knot 0 is the measured state, which no decision changes. Its numbers (d_min, kappa,
+            penalty) are the ``separation`` parameter, the covariances ``human_covs``, the human model's point radii
+            ``human_radii``.
     """
 
     horizon: int = 5
@@ -204,7 +200,8 @@ class ParameterLayout:
 class DecisionLayout:
     """Stage-wise layout of the decision vector: x0, u0, s0, x1, u1, s1, ..., x_{N-1}, u_{N-1}, s_{N-1}, xN.
 
-    s_k are the ``n_slack`` slack variables of stage k (none without the separation constraints).
+    s_k are the ``n_slack`` slack variables of stage k (none without the separation constraints): the separation
+    violation at knot k+1 they cover is ``SLACK_UNIT * s_k`` [m] (:mod:`casadi_hri.core.separation`).
     """
 
     nq: int
@@ -252,7 +249,8 @@ class Problem:
         breakdown: Function ``(w, p) -> terms`` giving the weighted cost of each term in ``spec.terms`` [-].
         fk: the robot's symbolic forward kinematics.
         stage: the per-knot SX Function ``(x, u, s, p_knot, p_global) -> (terms, path, separation, penalty)`` mapped
-            over the horizon (``separation`` of stage k is the chance constraint of knot k, with stage k's slack).
+            over the horizon (``separation`` of stage k is the chance constraint of knot k+1 at x + dt u, with stage
+            k's slack; ``p_knot`` of stage k carries the human of knot k+1 for it).
         n_path: number of path constraints per knot (the z of each distance point, or 0).
         n_sep: number of separation constraints per stage (0 without ``spec.separation``).
     """
@@ -316,20 +314,12 @@ class Problem:
         p_knot = ca.vertcat(nominal, ca.vec(means), ca.vec(precisions), head_sigma)
         p_global = ca.vertcat(weights, goal_pos, ca.vec(goal_rot), legible_goal, ca.vec(other_goals), obj, start_ee)
         separation, penalty = ca.SX(0, 1), ca.SX(0)
-        if s.separation:
-            covs = ca.SX.sym("human_covs", 9, J)
+        if s.separation:  # knot k+1's human (next_means, covs) and its robot at x + dt u
+            next_means, covs = ca.SX.sym("next_human_means", 3, J), ca.SX.sym("next_human_covs", 9, J)
             params, radii = ca.SX.sym("separation", 3), ca.SX.sym("human_radii", J)
-            separation = slack + separation_constraints(
-                points,
-                self.robot.body_radius,
-                self._axis_lengths(),
-                means,
-                covs,
-                radii,
-                params,
-            )
-            penalty = params[2] * ca.sum1(slack)
-            p_knot = ca.vertcat(p_knot, ca.vec(covs))
+            row = self.separation_row(x + s.dt * u, ca.vertcat(ca.vec(next_means), ca.vec(covs)), radii, params)
+            separation, penalty = row + SLACK_UNIT * slack, SLACK_UNIT * params[2] * ca.sum1(slack)
+            p_knot = ca.vertcat(p_knot, ca.vec(next_means), ca.vec(covs))
             p_global = ca.vertcat(p_global, radii, params)
         return ca.Function(
             "stage",
@@ -338,6 +328,25 @@ class Problem:
             ["x", "u", "s", "p_knot", "p_global"],
             ["terms", "path", "separation", "penalty"],
         )
+
+    @cached_property
+    def separation_row(self) -> ca.Function:
+        """SX Function ``(q, human, radii, params) -> h``: the separation value of one knot at joint positions q
+        [rad], without the slack (:func:`separation_constraints`; ``human`` is the knot's means then covariances)."""
+        nq, J = self.robot.nq, len(self.spec.human_joints)
+        q, human = ca.SX.sym("q", nq), ca.SX.sym("human", 12 * J)
+        radii, params = ca.SX.sym("human_radii", J), ca.SX.sym("separation", 3)
+        means, covs = ca.reshape(human[: 3 * J], 3, J), ca.reshape(human[3 * J :], 9, J)
+        points, lengths = self.fk(q)[0], self._axis_lengths()
+        h = separation_constraints(points, self.robot.body_radius, lengths, means, covs, radii, params)
+        names = ["q", "human", "human_radii", "separation"]
+        return ca.Function("separation_row", [q, human, radii, params], [h], names, ["h"])
+
+    def separation_inputs(self, p_knot: ca.SX, p_global: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+        """The ``human``, ``human_radii`` and ``separation`` arguments of :attr:`separation_row` within a stage's
+        ``p_knot`` and ``p_global`` (they end them)."""
+        J = len(self.spec.human_joints)
+        return p_knot[-12 * J :], p_global[-(J + 3) : -3], p_global[-3:]
 
     def _axis_lengths(self) -> list[float]:
         """Lengths [m] of the capsule axes between consecutive distance points (rigid: taken at the mid-range q)."""
@@ -375,8 +384,11 @@ class Problem:
             L.symbolic(p, "human_precisions", 9 * J),
             L.symbolic(p, "head_sigma", 1),
         )
-        if s.separation:
-            p_knots = ca.vertcat(p_knots, L.symbolic(p, "human_covs", 9 * J))
+        if s.separation:  # stage k's separation row is knot k+1's (knot N's entries repeat: its row is dropped)
+            covs = L.symbolic(p, "human_covs", 9 * J)
+            p_knots = ca.vertcat(
+                p_knots, ca.horzcat(means[:, 1:], means[:, -1:]), ca.horzcat(covs[:, 1:], covs[:, -1:])
+            )
             p_global = ca.vertcat(p_global, L.symbolic(p, "human_radii", J), L.symbolic(p, "separation", 3))
         # Knot N has no control: its smoothness term sees u = 0.
         U_ext, S_ext = ca.horzcat(U, ca.MX.zeros(nq, 1)), ca.horzcat(S, ca.MX.zeros(self.n_slack, 1))
@@ -393,7 +405,7 @@ class Problem:
         term_totals = ca.sum2(terms)
         dynamics = X[:, 1:] - X[:, :-1] - s.dt * U
         # Constraints in stage order: for k = 0..N-1 the dynamics gap of stage k, the path bounds of knot k+1, then
-        # the separation constraints of knot k (constant at the fixed knot 0; knot N, which has no slack, has none).
+        # the separation constraint of stage k (knot k+1's, through x_k + dt u_k; stage N's is not a constraint).
         g = ca.vec(ca.vertcat(dynamics, path[:, 1:], separation[:, : s.horizon]))
         self.n_path, self.n_sep = path.shape[0], separation.shape[0]
         self.nlp = {"x": w, "p": p, "f": ca.sum1(term_totals) + ca.sum2(penalty), "g": g}
@@ -407,7 +419,7 @@ class Problem:
 
         Ipopt takes the problem's order. fatrop needs ``[gap0, con0, gap1, con1, ...]`` where con_k only involves
         stage k: the gap of stage k, then the path bounds of knot k (knot 0 has none) and the separation
-        constraints of stage k (knot N has none), and knot N's path bounds last.
+        constraint of stage k (knot k+1's), and knot N's path bounds last.
         """
         nq, N, n_path = self.robot.nq, self.spec.horizon, self.n_path
         width = nq + n_path + self.n_sep

@@ -1,14 +1,25 @@
 """Chance-constrained separation for the NLP: every robot body capsule against every predicted human sphere.
 
 For capsule i (axis from link origin a_i to a_{i+1}, radius r_R) and predicted human point j (mean mu_j, covariance
-Sigma_j, radius r_j), with p the closest axis point to mu_j, d = |mu_j - p| and n = (mu_j - p) / d::
+Sigma_j, radius r_j), with p the closest axis point to mu_j and d = |mu_j - p|, the exact chance constraint is::
 
-    h_ij = d - r_R - r_j - kappa sigma_ij + s - d_min >= 0,      sigma_ij^2 = n' Sigma_j n
+    d - r_R - r_j - kappa sqrt(n' Sigma_j n) - d_min >= 0,      n = (mu_j - p) / d
 
 kappa = Phi^-1(confidence) makes the 1-D margin along n hold with that probability for a Gaussian forecast. The
-slack s >= 0 (one per stage) enters the cost as ``penalty * s``, an exact L1 penalty: the NLP stays feasible when
-the person comes closer than any plan can avoid, and the constraint holds exactly whenever it can and the penalty
-exceeds its multiplier.
+NLP uses a conservative, cheaper form of it (one row per knot, not one per pair; scripts/separation_latency.py):
+
+- sigma_j = sqrt(min(trace, Gershgorin bound) of Sigma_j) >= sqrt(lambda_max(Sigma_j)) >= sqrt(n' Sigma_j n) for
+  every direction n, so R_ij = r_R + r_j + d_min + kappa sigma_j is at least the exact required distance;
+- h_ij = (d^2 - R_ij^2) / (2 R_ij), which is >= 0 exactly when d >= R_ij, and has no 1/d curvature where a mean
+  nears a capsule axis (d and n are singular there);
+- the rows of one knot are aggregated by a soft minimum, h = -log(sum exp(-beta h_ij)) / beta <= min h_ij, so that
+  h >= 0 implies every h_ij >= 0 (the bound is at most ln(pairs) / beta below the min, when all pairs tie).
+
+Hence h >= 0 implies the exact constraint for every pair. The slack s >= 0 (one per stage) is scaled: the row is
+h + SLACK_UNIT s >= 0 and the cost penalty * SLACK_UNIT * s, an exact L1 penalty on the violation (penalty [1/m] times
+metres); the NLP stays feasible when the person comes closer than any plan can avoid. With the slack in metres its
+bound multiplier is the penalty (1000) wherever the constraint is inactive, far from where an interior-point solver
+starts it (1), and fatrop needed about twice the iterations to get there.
 """
 
 from __future__ import annotations
@@ -21,8 +32,14 @@ from scipy.stats import norm
 
 from casadi_hri.exceptions import ConfigError
 
-DISTANCE_EPS = 1e-6  # [m] keeps the distance differentiable where a mean sits on a capsule axis
 SIGMA_EPS = 1e-8  # [m^2] keeps sigma differentiable at a zero variance
+# [1/m] sharpness of the soft minimum over a knot's pairs: below the min by at most ln(77) / 100 = 4.3 cm (77 pairs
+# that tie), 0.7 cm for two that tie, ~0 when one pair is nearest by more than 5 cm.
+SOFT_MIN_BETA = 100.0
+# [m] separation violation covered by one unit of slack (row h + SLACK_UNIT s, cost penalty * SLACK_UNIT * s):
+# 0.1 m took the fewest fatrop iterations on the paper windows (1 m: 19 median, 0.1 m: 11; 0.01 m and 0.001 m: 10,
+# but a window failed) and kept the infeasible test windows converging.
+SLACK_UNIT = 0.1
 
 
 @dataclass(frozen=True)
@@ -58,16 +75,22 @@ class SeparationSettings:
         return [self.d_min, self.kappa, self.penalty]
 
 
-def separation_constraints(
-    points: ca.SX,
-    radius: float,
-    lengths: list[float],
-    means: ca.SX,
-    covs: ca.SX,
-    radii: ca.SX,
-    params: ca.SX,
+def sigma_bound(cov: ca.SX) -> ca.SX:
+    """An upper bound [m] of sqrt(n' cov n) over unit n: sqrt of min(trace, Gershgorin bound) of a PSD (3, 3) cov."""
+    gershgorin = ca.mmax(ca.vertcat(*[ca.sum2(ca.fabs(cov[i, :])) for i in range(3)]))
+    return ca.sqrt(ca.fmin(ca.trace(cov), gershgorin) + SIGMA_EPS)
+
+
+def soft_min(values: ca.SX, beta: float) -> ca.SX:
+    """-log(sum exp(-beta v)) / beta <= min v, shifted by the min so that no exponential overflows or underflows."""
+    low = ca.mmin(values)
+    return low - ca.log(ca.sum1(ca.exp(-beta * (values - low)))) / beta
+
+
+def pair_margins(
+    points: ca.SX, radius: float, lengths: list[float], means: ca.SX, covs: ca.SX, radii: ca.SX, params: ca.SX
 ) -> ca.SX:
-    """The constraint values h_ij - s (without the slack), capsule-major: ((m - 1) J,) [m].
+    """The pair values h_ij, capsule-major: ((m - 1) J,) [m]; h_ij >= 0 implies the exact chance constraint.
 
     Args:
         points: robot link origins (3, m) [m].
@@ -79,16 +102,21 @@ def separation_constraints(
         params: [d_min, kappa, penalty].
     """
     d_min, kappa = params[0], params[1]
+    required = [
+        radius + radii[j] + d_min + kappa * sigma_bound(ca.reshape(covs[:, j], 3, 3).T) for j in range(means.shape[1])
+    ]
     values = []
     for i, length in enumerate(lengths):
         a, step = points[:, i], points[:, i + 1] - points[:, i]
-        for j in range(means.shape[1]):
+        for j, R in enumerate(required):
             rel = means[:, j] - a
             t = ca.fmin(ca.fmax(ca.dot(rel, step) / length**2, 0), 1) if length > 0 else 0
-            offset = rel - t * step
-            dist = ca.sqrt(ca.sumsqr(offset) + DISTANCE_EPS**2)
-            n = offset / dist
-            cov = ca.reshape(covs[:, j], 3, 3).T
-            sigma = ca.sqrt(ca.mtimes([n.T, cov, n]) + SIGMA_EPS)
-            values.append(dist - radius - radii[j] - kappa * sigma - d_min)
+            values.append((ca.sumsqr(rel - t * step) - R**2) / (2 * R))
     return ca.vertcat(*values)
+
+
+def separation_constraints(
+    points: ca.SX, radius: float, lengths: list[float], means: ca.SX, covs: ca.SX, radii: ca.SX, params: ca.SX
+) -> ca.SX:
+    """The knot's constraint value h (without the slack), the soft minimum of :func:`pair_margins` [m]."""
+    return soft_min(pair_margins(points, radius, lengths, means, covs, radii, params), SOFT_MIN_BETA)
