@@ -1,28 +1,28 @@
 """Compiled latency with and without the chance-constrained separation, side by side in one process.
 
-The paper's 4 scenes in the receding horizon (warm starts), twice each, for each backend, with
-``ProblemSpec.separation`` off and on; the first (cold) window of each run is left out. Writes
-results/separation_latency.md.
+The paper's 4 scenes in the receding horizon (warm starts), for each backend, with ``ProblemSpec.separation`` off and
+on, interleaved: every repeat runs each scene once with every (backend, separation) solver, so that all of them share
+the machine's noise; the first (cold) window of each run is left out. Also what the constraints do to the plans (the
+first repeat; the plans do not depend on timing): the PROTOCOL minimum separation, Nom and the iterations per scene.
+Writes results/separation_latency.md.
 
 Usage: python scripts/separation_latency.py [--data-dir ../shared/data] [--out-dir results] [--backends ipopt fatrop]
+    [--repeats 2]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from casadi_hri.core.codegen import compiled_nlpsol
-from casadi_hri.core.problem import Problem
-from casadi_hri.core.solver import SolverOptions
-from casadi_hri.sim.scenario import PAPER_SCENES, load_scenario, run_scenario
+from casadi_hri.sim.scenario import PAPER_SCENES, load_scenario
+from casadi_hri.studies.bench import separation_latency, separation_markdown
+from casadi_hri.studies.scoring import evaluate_result
 
 REPO = Path(__file__).resolve().parents[1]
-REPEATS = 2
 
 
 def main() -> None:
@@ -30,37 +30,37 @@ def main() -> None:
     parser.add_argument("--data-dir", type=Path, default=REPO.parent / "shared" / "data")
     parser.add_argument("--out-dir", type=Path, default=REPO / "results")
     parser.add_argument("--backends", nargs="+", default=["ipopt", "fatrop"])
+    parser.add_argument("--repeats", type=int, default=2)
     args = parser.parse_args()
-    lines = [
-        "| backend | separation | median [ms] | p95 [ms] | max [ms] | windows | fallbacks | violations |",
+    scenarios = [load_scenario(f"paper-{number}", args.data_dir) for number in PAPER_SCENES]
+    plans = []
+
+    def on_run(backend: str, separation: bool, scenario, result) -> None:
+        evaluation = evaluate_result(backend, result, scenario)
+        its = [r.iterations for r in result.replans]
+        plans.append(
+            f"| {scenario.name} | {backend} | {'on' if separation else 'off'} | "
+            f"{evaluation.continuous.sep_min:+.3f} | {evaluation.metrics.dst:.3f} | "
+            f"{evaluation.metrics.nom:.3f} | {np.median(its):.1f} | {max(its)} |"
+        )
+
+    report = separation_latency(
+        scenarios, backends=args.backends, repeats=args.repeats, progress=lambda m: print(m, flush=True), on_run=on_run
+    )
+    plan_lines = [
+        "| scene | backend | separation | min separation [m] | Dst | Nom [m] | median iterations | max iterations |",
         "|---|---|---|---|---|---|---|---|",
+        *sorted(plans),
     ]
-    for backend in args.backends:
-        options = SolverOptions(backend=backend)
-        for separation in (False, True):
-            latencies, fallbacks, violations = [], 0, 0
-            for _ in range(REPEATS):
-                for number in PAPER_SCENES:
-                    scenario = load_scenario(f"paper-{number}", args.data_dir)
-                    scenario = replace(scenario, spec=replace(scenario.spec, separation=separation))
-                    result = run_scenario(
-                        scenario, options, compiled_nlpsol(Problem(scenario.robot, scenario.spec), options)
-                    )
-                    latencies += list(result.latencies[1:])
-                    fallbacks += sum(r.fallback != "none" for r in result.replans)
-                    violations += result.metrics["violations"]
-            ms = 1e3 * np.asarray(latencies)
-            row = (
-                f"| {backend} | {'on' if separation else 'off'} | {np.median(ms):.2f} | {np.percentile(ms, 95):.2f} | "
-            )
-            lines.append(row + f"{ms.max():.2f} | {len(ms)} | {fallbacks} | {violations} |")
-            print(lines[-1], flush=True)
-    load = os.getloadavg()[0]
     text = (
         "# Compiled latency with the chance-constrained separation\n\n"
-        f"Made by `python scripts/separation_latency.py`; paper scenes, {REPEATS} repeats, first window left out. "
-        f"Load average {load:.1f} on {os.cpu_count()} cores (a machine shared by several engineers): compare the rows "
-        "of one backend with each other, not with other files.\n\n" + "\n".join(lines) + "\n"
+        f"Made by `python scripts/separation_latency.py`; paper scenes, {args.repeats} repeats interleaved, first "
+        f"window of each run left out, on {os.cpu_count()} cores (a machine shared by several engineers): compare "
+        "the rows of one backend with each other, not with other files.\n\n"
+        + "\n".join(separation_markdown(report))
+        + "\n\n## The plans (PROTOCOL sphere model, evaluation frames)\n\n"
+        "Min separation and Dst as in the paper table; Nom: the EE distance to the nominal path summed over the "
+        "knots.\n\n" + "\n".join(plan_lines) + "\n"
     )
     args.out_dir.mkdir(parents=True, exist_ok=True)
     (args.out_dir / "separation_latency.md").write_text(text)

@@ -52,6 +52,12 @@ def test_bench_cli_writes_the_side_by_side_report(tmp_path: Path, capsys):
     md = (tmp_path / "bench.md").read_text()
     assert md.startswith("# Solver benchmark") and report["command"] in md and "cold compile" in md
     assert "NLP functions median" in md and "## By window kind" in md and "## Cost gap to converged Ipopt" in md
+    rows = report["separation"]["rows"]  # compiled latency with the chance constraints, side by side
+    expected = [(b, s) for b in bench.SEPARATION_BACKENDS for s in (False, True)]
+    assert [(r["backend"], r["separation"]) for r in rows] == expected
+    assert all(r["median_ms"] > 0 and r["windows"] == 1 and r["fallbacks"] == 0 for r in rows)
+    assert [r["ratio"] for r in rows if not r["separation"]] == [1.0, 1.0]
+    assert "## With the chance-constrained separation" in md and "| fatrop | on |" in md
 
 
 def test_bench_rejects_bad_configurations():

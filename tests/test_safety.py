@@ -348,6 +348,16 @@ def test_separation_rows_are_the_next_knots(sep_problem: Problem) -> None:
         assert rows[k] == pytest.approx(h + SLACK_UNIT * S[k, 0], abs=1e-12)
 
 
+def test_separation_formulation_version_enters_the_cache_key(sep_problem: Problem, monkeypatch) -> None:
+    """A cached library of an older formulation is never loaded; a problem without the constraints keeps its key."""
+    from casadi_hri.core import problem as problem_module
+
+    plain = replace_spec(sep_problem)
+    keys = sep_problem.structure_key(), plain.structure_key()
+    monkeypatch.setattr(problem_module, "SEPARATION_VERSION", problem_module.SEPARATION_VERSION + 1)
+    assert sep_problem.structure_key() != keys[0] and plain.structure_key() == keys[1]
+
+
 def replace_spec(problem: Problem) -> Problem:
     return Problem(problem.robot, dataclasses.replace(problem.spec, separation=False))
 

@@ -32,7 +32,7 @@ from casadi_hri.core.costs import (
 )
 from casadi_hri.core.kinematics import forward_kinematics
 from casadi_hri.core.robot import Robot
-from casadi_hri.core.separation import SLACK_UNIT, separation_constraints
+from casadi_hri.core.separation import SEPARATION_VERSION, SLACK_UNIT, separation_constraints
 from casadi_hri.exceptions import ConfigError, ParameterError
 from casadi_hri.human.model import UOLA_SKELETON
 from casadi_hri.limits import check_at_least, check_at_most
@@ -457,8 +457,11 @@ class Problem:
         return self.decision.join(lower, -vel, slack), self.decision.join(upper, vel, slack + np.inf)
 
     def structure_key(self, extra: str = "") -> str:
-        """SHA-256 of everything that shapes the generated code (robot, frames, spec, CasADi version, ``extra``)."""
+        """SHA-256 of everything that shapes the generated code (robot, frames, spec, CasADi version, ``extra``, and
+        with the separation constraints their formulation's version)."""
         h = hashlib.sha256()
+        if self.spec.separation:  # a problem without them keeps its key (and its cached library)
+            h.update(f"separation {SEPARATION_VERSION}".encode())
         h.update(self.robot.urdf_bytes)
         h.update(repr((self.robot.ee_frame, self.robot.point_frames, self.robot.joint_names)).encode())
         h.update(repr(self.spec).encode())

@@ -32,6 +32,8 @@ from scipy.stats import norm
 
 from casadi_hri.exceptions import ConfigError
 
+# Bump when the formulation changes: it enters the compiled solver's cache key (Problem.structure_key).
+SEPARATION_VERSION = 2  # 1: one row per pair at knots 0..N-1; 2: one soft-min row per knot at knots 1..N
 SIGMA_EPS = 1e-8  # [m^2] keeps sigma differentiable at a zero variance
 # [1/m] sharpness of the soft minimum over a knot's pairs: below the min by at most ln(77) / 100 = 4.3 cm (77 pairs
 # that tie), 0.7 cm for two that tie, ~0 when one pair is nearest by more than 5 cm.

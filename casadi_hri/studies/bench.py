@@ -268,6 +268,102 @@ def run_bench(
     }
 
 
+SEPARATION_BACKENDS = ("fatrop", "ipopt")
+
+
+def separation_latency(
+    scenarios: Sequence[Scenario],
+    *,
+    backends: Sequence[str] = SEPARATION_BACKENDS,
+    repeats: int = DEFAULT_REPEATS,
+    flags: Sequence[str] | None = None,
+    progress: Callable[[str], None] | None = None,
+    on_run: Callable[[str, bool, Scenario, object], None] | None = None,
+) -> dict:
+    """Compiled latency with and without the chance-constrained separation (``ProblemSpec.separation``), per backend,
+    side by side: every repeat plans each scenario once with every (backend, separation) solver, in a rotating
+    order; the first (cold) window of each run is left out (unless it is the only one).
+
+    Args:
+        scenarios: the scenarios (one structure; the compiled solvers come from the shared cache).
+        backends: the backends to compare.
+        repeats: times each solver plans each scenario.
+        flags: compiler flags (default ``codegen.DEFAULT_FLAGS``).
+        progress: called with one-line progress messages.
+        on_run: called as ``on_run(backend, separation, scenario, result)`` after each run of the first repeat.
+
+    Returns:
+        ``rows``: per (backend, separation) the latency median, p95 and max [ms], the ratio of the median to the
+        backend's without the separation, the median iterations, the windows and the fallbacks; ``load_average``:
+        the 1-minute load average before the first and after each repeat.
+    """
+    log = progress or (lambda _message: None)
+    configs = [(backend, separation) for backend in backends for separation in (False, True)]
+    solvers = {}
+    for backend, separation in configs:
+        spec = replace(scenarios[0].spec, separation=separation)
+        problem = Problem(scenarios[0].robot, spec)
+        options = SolverOptions(backend=backend)
+        solvers[backend, separation] = WindowSolver(
+            problem, options, codegen.compiled_nlpsol(problem, options, flags=flags, progress=log)
+        )
+    latencies: dict = {config: [] for config in configs}
+    iterations: dict = {config: [] for config in configs}
+    fallbacks = dict.fromkeys(configs, 0)
+    loads = [os.getloadavg()[0]]
+    for repeat in range(repeats):
+        for scenario in scenarios:
+            shift = repeat % len(configs)
+            for backend, separation in configs[shift:] + configs[:shift]:
+                run = replace(scenario, spec=replace(scenario.spec, separation=separation))
+                loop = RecedingHorizon(
+                    solvers[backend, separation], run.task, run.human, run.weights, run.loop, None, run.human_model
+                )
+                result = loop.run(run.name)
+                timed = result.replans[1:] or result.replans  # a one-window run keeps its window
+                latencies[backend, separation] += [r.latency for r in timed]
+                iterations[backend, separation] += [r.iterations for r in timed]
+                fallbacks[backend, separation] += sum(r.fallback != "none" for r in result.replans)
+                if repeat == 0 and on_run is not None:
+                    on_run(backend, separation, run, result)
+        loads.append(os.getloadavg()[0])
+        log(f"separation latency: repeat {repeat + 1}/{repeats} done")
+    rows = []
+    for backend, separation in configs:
+        ms = 1e3 * np.asarray(latencies[backend, separation])
+        rows.append(
+            {
+                "backend": backend,
+                "separation": separation,
+                "median_ms": float(np.median(ms)),
+                "ratio": float(np.median(ms) / (1e3 * np.median(latencies[backend, False]))),
+                "p95_ms": float(np.percentile(ms, 95)),
+                "max_ms": float(ms.max()),
+                "median_iterations": float(np.median(iterations[backend, separation])),
+                "windows": len(ms),
+                "fallbacks": fallbacks[backend, separation],
+            }
+        )
+    return {"rows": rows, "load_average": loads}
+
+
+def separation_markdown(report: dict) -> list[str]:
+    """The markdown lines of a :func:`separation_latency` report."""
+    loads = report["load_average"]
+    lines = [
+        "| backend | separation | median [ms] | ratio on/off | p95 [ms] | max [ms] | median iterations | windows | "
+        "fallbacks |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in report["rows"]:
+        lines.append(
+            f"| {row['backend']} | {'on' if row['separation'] else 'off'} | {row['median_ms']:.2f} | "
+            f"{row['ratio']:.2f} | {row['p95_ms']:.2f} | {row['max_ms']:.2f} | {row['median_iterations']:.1f} | "
+            f"{row['windows']} | {row['fallbacks']} |"
+        )
+    return [f"Load average {min(loads):.1f}-{max(loads):.1f} during these runs.", "", *lines]
+
+
 WINDOW_KINDS = ("first", "middle", "terminal")
 
 
@@ -574,6 +670,16 @@ def format_markdown(report: dict, command: str, previous: dict | None = None) ->
     for name, s in report["solvers"].items():
         medians = s["per_scenario_median_ms"]
         lines.append(f"| {name} | " + " | ".join(f"{medians[n]:.2f}" for n in scenarios) + " |")
+    if report.get("separation"):
+        lines += [
+            "",
+            "## With the chance-constrained separation",
+            "",
+            "Compiled, from the shared cache, `ProblemSpec.separation` off and on (`[planner] separation = true`), "
+            "interleaved, the first window of each run left out (studies/bench.py `separation_latency`).",
+            "",
+            *separation_markdown(report["separation"]),
+        ]
     overhead = report.get("planner_overhead")
     if overhead:
         lines += [
@@ -646,6 +752,8 @@ def solver_bench(
     log("Planner.step against the bare loop (default solver, from the cache)")
     default = codegen.make_solver(Problem(scenarios[0].robot, scenarios[0].spec), flags=flags)
     report["planner_overhead"] = planner_overhead(default, scenarios, repeats=repeats)
+    log("compiled latency with and without the chance-constrained separation")
+    report["separation"] = separation_latency(scenarios, repeats=repeats, flags=flags, progress=log)
     report["data_dir"] = str(Path(data_dir).resolve()) if data_dir is not None else None
     md, js = write_report(report, out_dir, command)
     print(md.read_text(), end="")
