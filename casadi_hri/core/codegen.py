@@ -118,8 +118,10 @@ def solver_functions(problem: Problem, backend: str) -> dict[str, ca.Function]:
     its gradient; fatrop: the full Hessian with the Lagrangian gradient). Every cost, gradient and Hessian value goes
     through :func:`bounded`, so that the solver never sees a NaN or an Inf. The Lagrangian Hessian is block diagonal
     (the dynamics are linear): each block is the SX Hessian of one knot's
-    ``lam_f * (sum(terms) + penalty) + lam_path' path + lam_sep' separation`` over (x, u, s), evaluated through
-    ``map``, so the code does not grow with N.
+    ``lam_f * (sum(terms) + penalty) + lam_path' path`` over (x, u, s), plus that of ``lam_sep * separation``, which
+    depends on (x, u) through y = x + dt u only and is taken over y (7 variables, not 14: 44k SX instructions instead
+    of 81k for the iiwa14 and 11 human points),
+    evaluated through ``map``, so the code does not grow with N.
 
     Args:
         problem: the symbolic problem.
