@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +25,11 @@ from casadi_hri.studies.bench import separation_latency, separation_markdown
 from casadi_hri.studies.scoring import evaluate_result
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def _commit() -> str:
+    out = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
+    return out.stdout.strip() or "unknown"
 
 
 def main() -> None:
@@ -52,11 +59,12 @@ def main() -> None:
         "|---|---|---|---|---|---|---|---|",
         *sorted(plans),
     ]
+    command = " ".join(["python scripts/separation_latency.py", *sys.argv[1:]])
     text = (
         "# Compiled latency with the chance-constrained separation\n\n"
-        f"Made by `python scripts/separation_latency.py`; paper scenes, {args.repeats} repeats interleaved, first "
-        f"window of each run left out, on {os.cpu_count()} cores (a machine shared by several engineers): compare "
-        "the rows of one backend with each other, not with other files.\n\n"
+        f"Made by `{command}` at commit {_commit()}; paper scenes, {args.repeats} repeats interleaved, first window "
+        f"of each run left out, on {os.cpu_count()} cores (a machine shared by several engineers): compare the rows "
+        "of one backend with each other, not with other files.\n\n"
         + "\n".join(separation_markdown(report))
         + "\n\n## The plans (PROTOCOL sphere model, evaluation frames)\n\n"
         "Min separation and Dst as in the paper table; Nom: the EE distance to the nominal path summed over the "
