@@ -278,6 +278,11 @@ def test_separation_holds_when_feasible_and_stays_soft(sep_problem: Problem, tmp
         assert np.min(_exact_margins(sep_problem, plan.X, p)) >= -1e-6
     free = WindowSolver(replace_spec(sep_problem), SolverOptions()).solve(UR5_Q0, _without_separation(p, sep_problem))
     assert np.min(_capsule_margins(sep_problem, free.X, p)) < -1e-3  # the constraint was active
+    values = sep_problem.layout.unpack(p)  # anisotropic: the bound (largest variance) is above n' Sigma n
+    values["human_covs"] = np.broadcast_to(np.diag([0.08, 0.02, 0.04]) ** 2, values["human_covs"].shape).copy()
+    anisotropic = sep_problem.layout.pack(**values)
+    plan = WindowSolver(sep_problem, options, nlpsol).solve(UR5_Q0, anisotropic)
+    assert plan.success and np.min(_exact_margins(sep_problem, plan.X, anisotropic)) >= -1e-6
     p_on = sep_parameters(sep_problem, 0.0, sigma=2.0)  # kappa sigma = 3.3 m: no plan can keep it
     on = WindowSolver(sep_problem, SolverOptions()).solve(UR5_Q0, p_on)
     assert on.success and np.min(_capsule_margins(sep_problem, on.X, p_on)) < 0.0
