@@ -189,7 +189,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         f"orientation error {result.metrics['final_orientation_error']:.4f} rad "
         f"(goal {np.round(task['goal_pos'], 3).tolist()} m)"
     )
-    from casadi_hri.metrics import CLEARANCE_DEFINITION, SEPARATION_DEFINITION
+    from casadi_hri.metrics.paper import CLEARANCE_DEFINITION, SEPARATION_DEFINITION
 
     knots = f"at the {len(result.times)} executed knots"
     print(f"min clearance  {result.metrics['min_point_distance']:.3f} m {knots} ({CLEARANCE_DEFINITION})")

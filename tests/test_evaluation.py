@@ -10,7 +10,9 @@ from casadi_hri import provenance
 from casadi_hri.cli import main
 from casadi_hri.core.solver import SolverOptions
 from casadi_hri.exceptions import ConfigError
-from casadi_hri.metrics import PAPER_CLAMP_LIMIT, PAPER_CLAMPED_JOINTS, ContinuousMetrics, Metrics, read_paper_metrics
+from casadi_hri.metrics.continuous import ContinuousMetrics
+from casadi_hri.metrics.paper import PAPER_CLAMP_LIMIT, PAPER_CLAMPED_JOINTS, Metrics
+from casadi_hri.metrics.paper_files import read_paper_metrics
 from casadi_hri.sim.scenario import load_scenario
 from casadi_hri.studies.baselines import nominal
 from casadi_hri.studies.diagnostics import diagnose, diagnostic_notes

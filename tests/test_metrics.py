@@ -9,9 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from casadi_hri import metrics
 from casadi_hri.exceptions import ConfigError, DataFileError
 from casadi_hri.human.motion import N_JOINTS, joint_index
+from casadi_hri.metrics import continuous, paper, paper_files
+from casadi_hri.safety.geometry import robot_spheres
 
 PAPER_SCENARIOS = (120, 303, 524, 669)
 PAPER_JOINT_START = np.array([-0.72404, -0.34790, 2.83039, -2.54033, 1.33296, 2.75962, 0.85058])
@@ -55,16 +56,16 @@ def iiwa(data_dir: Path):
 
 def _paper_metrics(data_dir: Path, iiwa, clamp_columns: list[int]) -> tuple[list[float], list[float]]:
     model, ee_positions, _ = iiwa
-    trajs = metrics.read_paper_joint_trajs(data_dir / "comoto-paper" / "paper-nmpc-joint-trajs.txt")
+    trajs = paper_files.read_paper_joint_trajs(data_dir / "comoto-paper" / "paper-nmpc-joint-trajs.txt")
     legs, noms = [], []
     for scenario in PAPER_SCENARIOS:
         q = trajs[scenario].copy()
-        q[:, clamp_columns] = np.clip(q[:, clamp_columns], -metrics.PAPER_CLAMP_LIMIT, metrics.PAPER_CLAMP_LIMIT)
-        start = metrics.clamp_paper_joints(PAPER_JOINT_START, IIWA_JOINTS)
+        q[:, clamp_columns] = np.clip(q[:, clamp_columns], -paper.PAPER_CLAMP_LIMIT, paper.PAPER_CLAMP_LIMIT)
+        start = paper.clamp_paper_joints(PAPER_JOINT_START, IIWA_JOINTS)
         nominal = np.linspace(start, PAPER_JOINT_TARGET, len(q))
         ee = ee_positions(q)
-        legs.append(metrics.leg(ee))
-        noms.append(metrics.nom(ee, ee_positions(nominal)))
+        legs.append(paper.leg(ee))
+        noms.append(paper.nom(ee, ee_positions(nominal)))
     return legs, noms
 
 
@@ -73,20 +74,20 @@ def _paper_metrics(data_dir: Path, iiwa, clamp_columns: list[int]) -> tuple[list
 
 def test_paper_leg_and_nom_reproduced(data_dir: Path, iiwa) -> None:
     model, _, _ = iiwa
-    columns = [model.names.tolist().index(name) - 1 for name in metrics.PAPER_CLAMPED_JOINTS]
+    columns = [model.names.tolist().index(name) - 1 for name in paper.PAPER_CLAMPED_JOINTS]
     assert columns == [1, 3, 5]  # 1-based joints 2, 4, 6
     legs, noms = _paper_metrics(data_dir, iiwa, columns)
-    assert metrics.summarize(legs) == pytest.approx(PAPER_LEG, rel=SIX_DIGITS)
-    assert metrics.summarize(noms) == pytest.approx(PAPER_NOM, rel=SIX_DIGITS)
-    stored = metrics.read_paper_metrics(data_dir / "comoto-paper" / "paper-metrics.txt")["Julia NMPC"]
-    assert metrics.summarize(legs) == pytest.approx(stored["Leg"], rel=SIX_DIGITS)
-    assert metrics.summarize(noms) == pytest.approx(stored["Nom"], rel=SIX_DIGITS)
+    assert continuous.summarize(legs) == pytest.approx(PAPER_LEG, rel=SIX_DIGITS)
+    assert continuous.summarize(noms) == pytest.approx(PAPER_NOM, rel=SIX_DIGITS)
+    stored = paper_files.read_paper_metrics(data_dir / "comoto-paper" / "paper-metrics.txt")["Julia NMPC"]
+    assert continuous.summarize(legs) == pytest.approx(stored["Leg"], rel=SIX_DIGITS)
+    assert continuous.summarize(noms) == pytest.approx(stored["Nom"], rel=SIX_DIGITS)
 
 
 @pytest.mark.parametrize("clamp_columns", [[], [2, 4, 6]], ids=["unclamped", "0-based"])
 def test_other_clamp_conventions_miss_the_paper(data_dir: Path, iiwa, clamp_columns: list[int]) -> None:
     legs, _ = _paper_metrics(data_dir, iiwa, clamp_columns)
-    assert metrics.summarize(legs)[0] != pytest.approx(PAPER_LEG[0], rel=1e-2)
+    assert continuous.summarize(legs)[0] != pytest.approx(PAPER_LEG[0], rel=1e-2)
 
 
 def test_cartesian_file_is_fk_of_the_stored_knots(data_dir: Path, iiwa) -> None:
@@ -94,24 +95,24 @@ def test_cartesian_file_is_fk_of_the_stored_knots(data_dir: Path, iiwa) -> None:
     text = (data_dir / "comoto-paper" / "paper-cartesian-trajs.txt").read_text()
     julia = text[text.index("Julia 120:") + len("Julia 120:") : text.index("Comoto 120:")]
     points = np.array(ast.literal_eval(julia.strip()))
-    q = metrics.read_paper_joint_trajs(data_dir / "comoto-paper" / "paper-nmpc-joint-trajs.txt")[120]
+    q = paper_files.read_paper_joint_trajs(data_dir / "comoto-paper" / "paper-nmpc-joint-trajs.txt")[120]
     np.testing.assert_allclose(ee_positions(q), points[1:], atol=1e-12)
-    start = metrics.clamp_paper_joints(PAPER_JOINT_START, IIWA_JOINTS)
+    start = paper.clamp_paper_joints(PAPER_JOINT_START, IIWA_JOINTS)
     np.testing.assert_allclose(ee_positions(start)[0], points[0], atol=1e-5)  # 5-digit joint_start
 
 
 def test_evaluate_paper_scene(data_dir: Path, iiwa) -> None:
     """Dst and Vis under our paper scene (PROTOCOL.md): human means at k dt, frames at 100 Hz."""
     _, ee_positions, origins = iiwa
-    q = metrics.read_paper_joint_trajs(data_dir / "comoto-paper" / "paper-nmpc-joint-trajs.txt")[120]
-    q = metrics.clamp_paper_joints(q, IIWA_JOINTS)
+    q = paper_files.read_paper_joint_trajs(data_dir / "comoto-paper" / "paper-nmpc-joint-trajs.txt")[120]
+    q = paper.clamp_paper_joints(q, IIWA_JOINTS)
     means = np.loadtxt(data_dir / "comoto-paper" / "120-means-fmt.csv", delimiter=",", skiprows=1)
     human = means.reshape(len(means), N_JOINTS, 3)
     knot_times = PAPER_DT * np.arange(len(q))
-    times, q_frames, human_frames = metrics.evaluation_frames(knot_times, q, PAPER_DT * np.arange(len(human)), human)
-    assert len(times) == 1 + round((len(q) - 1) * PAPER_DT * metrics.EVALUATION_RATE_HZ)
-    nominal = np.linspace(metrics.clamp_paper_joints(PAPER_JOINT_START, IIWA_JOINTS), PAPER_JOINT_TARGET, len(q))
-    result = metrics.evaluate(
+    times, q_frames, human_frames = paper.evaluation_frames(knot_times, q, PAPER_DT * np.arange(len(human)), human)
+    assert len(times) == 1 + round((len(q) - 1) * PAPER_DT * paper.EVALUATION_RATE_HZ)
+    nominal = np.linspace(paper.clamp_paper_joints(PAPER_JOINT_START, IIWA_JOINTS), PAPER_JOINT_TARGET, len(q))
+    result = paper.evaluate(
         knot_times,
         q,
         ee_positions(q),
@@ -126,14 +127,14 @@ def test_evaluate_paper_scene(data_dir: Path, iiwa) -> None:
     values = result.to_dict()
     assert set(values) == {"dst", "vis", "leg", "leg_goal", "nom"}
     assert 0.0 <= values["dst"] <= 1.0 and 0.0 <= values["vis"] <= 1.0 and 0.0 < values["leg_goal"] <= 1.0
-    assert values["leg"] == pytest.approx(metrics.leg(ee_positions(q)))
+    assert values["leg"] == pytest.approx(paper.leg(ee_positions(q)))
 
 
 # ---------------------------------------------------------------- spheres and separation
 
 
 def test_robot_spheres_layout() -> None:
-    centres, radii = metrics.robot_spheres(np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [2.0, 0.0, 1.0]]))
+    centres, radii = robot_spheres(np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [2.0, 0.0, 1.0]]))
     assert centres.shape == (40, 3) and radii.shape == (40,)
     np.testing.assert_allclose(centres[:20, 0], np.arange(20) * 0.1)
     np.testing.assert_allclose(centres[20:, 2], np.arange(20) * 0.05)
@@ -143,7 +144,7 @@ def test_robot_spheres_layout() -> None:
 def test_separation_of_two_spheres_at_known_distance() -> None:
     human = np.zeros((1, N_JOINTS, 3))  # every human sphere at the origin; the largest has r = 0.20 m
     robot = np.array([[[1.0, 0.0, 0.0], [2.0, 0.0, 0.0]]])  # nearest robot sphere centred at 1 m
-    np.testing.assert_allclose(metrics.separation(robot, human), [1.0 - 0.20 - 0.15])
+    np.testing.assert_allclose(paper.separation(robot, human), [1.0 - 0.20 - 0.15])
 
 
 def _naive_separation(robot: np.ndarray, human: np.ndarray) -> float:
@@ -167,16 +168,16 @@ def test_separation_matches_naive_loops() -> None:
     robot = rng.uniform(-1.0, 1.0, (2, 4, 3))
     human = rng.uniform(-1.0, 1.0, (2, N_JOINTS, 3)) + np.array([0.0, 1.0, 0.0])
     expected = [_naive_separation(r, h) for r, h in zip(robot, human, strict=True)]
-    np.testing.assert_allclose(metrics.separation(robot, human), expected, rtol=1e-12)
+    np.testing.assert_allclose(paper.separation(robot, human), expected, rtol=1e-12)
 
 
 def test_separation_rejects_bad_shapes() -> None:
     with pytest.raises(ConfigError, match="expected"):
-        metrics.separation(np.zeros((2, 3, 3)), np.zeros((3, N_JOINTS, 3)))
+        paper.separation(np.zeros((2, 3, 3)), np.zeros((3, N_JOINTS, 3)))
     with pytest.raises(ConfigError, match="m >= 2"):
-        metrics.robot_spheres(np.zeros((1, 3)))
+        robot_spheres(np.zeros((1, 3)))
     with pytest.raises(ConfigError, match="expected"):
-        metrics.separation(np.zeros((2, 3, 2)), np.zeros((2, N_JOINTS, 3)))
+        paper.separation(np.zeros((2, 3, 2)), np.zeros((2, N_JOINTS, 3)))
 
 
 # ---------------------------------------------------------------- visibility
@@ -186,29 +187,29 @@ def test_visibility_angle_known_values() -> None:
     head = np.zeros((4, 3))
     obj = np.array([1.0, 0.0, 0.0])
     ee = np.array([[2.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 3.0], [-1.0, 0.0, 0.0]])
-    np.testing.assert_allclose(metrics.visibility_angle(ee, head, obj), [0.0, math.pi / 4, math.pi / 2, math.pi])
+    np.testing.assert_allclose(paper.visibility_angle(ee, head, obj), [0.0, math.pi / 4, math.pi / 2, math.pi])
 
 
 def test_visibility_angle_on_the_axis_is_exactly_zero() -> None:
     head = np.array([[0.3, 0.7, 1.6]])
     obj = np.array([0.752, -0.19, 0.089])
     ee = head + 0.5 * (obj - head)
-    assert metrics.visibility_angle(ee, head, obj)[0] == pytest.approx(0.0, abs=1e-12)
+    assert paper.visibility_angle(ee, head, obj)[0] == pytest.approx(0.0, abs=1e-12)
 
 
 def test_visibility_angle_rejects_degenerate_geometry() -> None:
     with pytest.raises(ConfigError, match="coincides with the head"):
-        metrics.visibility_angle(np.zeros((1, 3)), np.zeros((1, 3)), np.ones(3))
+        paper.visibility_angle(np.zeros((1, 3)), np.zeros((1, 3)), np.ones(3))
 
 
 # ---------------------------------------------------------------- fractions
 
 
 def test_dst_and_vis_fractions_are_strict() -> None:
-    assert metrics.dst(np.array([0.1, 0.2, 0.25, 0.5])) == 0.5
-    assert metrics.vis(np.array([0.0, 1.4, 1.5, 1.0])) == 0.5
+    assert paper.dst(np.array([0.1, 0.2, 0.25, 0.5])) == 0.5
+    assert paper.vis(np.array([0.0, 1.4, 1.5, 1.0])) == 0.5
     with pytest.raises(ConfigError, match="non-empty"):
-        metrics.dst(np.array([]))
+        paper.dst(np.array([]))
 
 
 # ---------------------------------------------------------------- legibility and nominal
@@ -217,13 +218,13 @@ def test_dst_and_vis_fractions_are_strict() -> None:
 def test_leg_straight_path() -> None:
     n_knots, length = 5, 2.0
     path = np.linspace([0.0, 0.0, 0.0], [length, 0.0, 0.0], n_knots)
-    assert metrics.leg(path) == pytest.approx(1.0 - math.exp(length / (n_knots - 1)))
+    assert paper.leg(path) == pytest.approx(1.0 - math.exp(length / (n_knots - 1)))
 
 
 def test_leg_bent_path() -> None:
     path = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0], [3.0, 4.0, 0.0]])  # |g - s| = 5
     # i = 0: exp(5 - 0 - 4), weight 3; i = 1: exp(5 - 3 - 0), weight 2.
-    assert metrics.leg(path) == pytest.approx(1.0 - (3 * math.e + 2 * math.e**2) / 5)
+    assert paper.leg(path) == pytest.approx(1.0 - (3 * math.e + 2 * math.e**2) / 5)
 
 
 def test_leg_goal_hand_computed() -> None:
@@ -231,46 +232,46 @@ def test_leg_goal_hand_computed() -> None:
     goals = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])
     # k = 1: scores (0, -1); k = 2: scores (0, -2).
     expected = 0.5 * (1 / (1 + math.exp(-1)) + 1 / (1 + math.exp(-2)))
-    assert metrics.leg_goal(path, goals, 0) == pytest.approx(expected)
-    assert metrics.leg_goal(path, goals[:1], 0) == pytest.approx(1.0)
+    assert paper.leg_goal(path, goals, 0) == pytest.approx(expected)
+    assert paper.leg_goal(path, goals[:1], 0) == pytest.approx(1.0)
 
 
 @pytest.mark.parametrize("true_goal", [2, -1, 0.0, True])
 def test_leg_goal_rejects_bad_goal_index(true_goal) -> None:
     path = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
     with pytest.raises(ConfigError, match="true_goal"):
-        metrics.leg_goal(path, np.zeros((2, 3)), true_goal)
+        paper.leg_goal(path, np.zeros((2, 3)), true_goal)
 
 
 def test_leg_needs_two_knots() -> None:
     with pytest.raises(ConfigError, match="at least 2"):
-        metrics.leg(np.zeros((1, 3)))
+        paper.leg(np.zeros((1, 3)))
 
 
 def test_nom() -> None:
     path = np.linspace([0.0, 0.0, 0.0], [1.0, 1.0, 0.0], 5)
-    assert metrics.nom(path, path) == 0.0
-    assert metrics.nom(path, path + np.array([0.0, 0.0, 0.1])) == pytest.approx(0.5)
+    assert paper.nom(path, path) == 0.0
+    assert paper.nom(path, path + np.array([0.0, 0.0, 0.1])) == pytest.approx(0.5)
     with pytest.raises(ConfigError, match="inconsistent lengths"):
-        metrics.nom(path, path[:4])
+        paper.nom(path, path[:4])
 
 
 # ---------------------------------------------------------------- latency and summaries
 
 
 def test_latency_stats() -> None:
-    stats = metrics.latency_stats([0.001, 0.002, 0.003, 0.004, 0.010])
+    stats = paper.latency_stats([0.001, 0.002, 0.003, 0.004, 0.010])
     assert stats == pytest.approx({"median": 3.0, "p95": 8.8, "max": 10.0, "mean": 4.0})
 
 
 @pytest.mark.parametrize("latencies", [[], [0.1, -0.1], [math.nan]])
 def test_latency_stats_rejects_bad_input(latencies: list[float]) -> None:
     with pytest.raises(ConfigError, match="latenc"):
-        metrics.latency_stats(latencies)
+        paper.latency_stats(latencies)
 
 
 def test_summarize_uses_population_std() -> None:
-    assert metrics.summarize([1.0, 2.0, 3.0, 4.0]) == pytest.approx((2.5, math.sqrt(1.25)))
+    assert continuous.summarize([1.0, 2.0, 3.0, 4.0]) == pytest.approx((2.5, math.sqrt(1.25)))
 
 
 # ---------------------------------------------------------------- evaluation frames
@@ -281,7 +282,7 @@ def test_evaluation_frames_interpolate_linearly() -> None:
     q_knots = np.array([[0.0], [1.0], [3.0]])
     human = np.zeros((2, N_JOINTS, 3))
     human[1] += 1.0
-    times, q, human_frames = metrics.evaluation_frames(knot_times, q_knots, np.array([0.0, 0.5]), human)
+    times, q, human_frames = paper.evaluation_frames(knot_times, q_knots, np.array([0.0, 0.5]), human)
     assert len(times) == 51 and times[-1] == pytest.approx(0.5)
     np.testing.assert_allclose(q[[0, 10, 25, 30, 50], 0], [0.0, 0.4, 1.0, 1.4, 3.0])
     np.testing.assert_allclose(human_frames[25], np.full((N_JOINTS, 3), 0.5))
@@ -290,7 +291,7 @@ def test_evaluation_frames_interpolate_linearly() -> None:
 def test_evaluation_frames_hold_the_human_outside_its_samples() -> None:
     human = np.zeros((2, N_JOINTS, 3))
     human[1, joint_index("head")] = [0.0, 0.0, 1.0]
-    _, _, human_frames = metrics.evaluation_frames(np.array([0.0, 0.5]), np.zeros((2, 7)), np.array([0.0, 0.2]), human)
+    _, _, human_frames = paper.evaluation_frames(np.array([0.0, 0.5]), np.zeros((2, 7)), np.array([0.0, 0.2]), human)
     np.testing.assert_allclose(human_frames[-1], human[1])
 
 
@@ -300,16 +301,14 @@ def test_evaluation_frames_hold_the_human_outside_its_samples() -> None:
 )
 def test_evaluation_frames_reject_bad_input(knot_times: np.ndarray, rate_hz: float, match: str) -> None:
     with pytest.raises(ConfigError, match=match):
-        metrics.evaluation_frames(
-            knot_times, np.zeros((2, 7)), np.array([0.0, 1.0]), np.zeros((2, N_JOINTS, 3)), rate_hz
-        )
+        paper.evaluation_frames(knot_times, np.zeros((2, 7)), np.array([0.0, 1.0]), np.zeros((2, N_JOINTS, 3)), rate_hz)
 
 
 def test_evaluate_rejects_misaligned_knots() -> None:
     knots = np.zeros((3, 3))
     frames = np.zeros((4, 3))
     with pytest.raises(ConfigError, match="inconsistent lengths"):
-        metrics.evaluate(
+        paper.evaluate(
             np.arange(3.0),
             np.zeros((2, 7)),
             knots,
@@ -324,10 +323,10 @@ def test_evaluate_rejects_misaligned_knots() -> None:
 
 
 def test_clamp_paper_joints() -> None:
-    q = metrics.clamp_paper_joints(np.full((2, 7), 3.0), IIWA_JOINTS)
+    q = paper.clamp_paper_joints(np.full((2, 7), 3.0), IIWA_JOINTS)
     np.testing.assert_allclose(q[0], [3.0, 2.0594885, 3.0, 2.0594885, 3.0, 2.0594885, 3.0])
     with pytest.raises(ConfigError, match="iiwa_joint_4"):
-        metrics.clamp_paper_joints(np.zeros(3), ("iiwa_joint_1", "iiwa_joint_2", "iiwa_joint_3"))
+        paper.clamp_paper_joints(np.zeros(3), ("iiwa_joint_1", "iiwa_joint_2", "iiwa_joint_3"))
 
 
 # ---------------------------------------------------------------- readers
@@ -335,40 +334,40 @@ def test_clamp_paper_joints() -> None:
 
 def test_read_paper_files(data_dir: Path) -> None:
     folder = data_dir / "comoto-paper"
-    trajs = metrics.read_paper_joint_trajs(folder / "paper-nmpc-joint-trajs.txt")
+    trajs = paper_files.read_paper_joint_trajs(folder / "paper-nmpc-joint-trajs.txt")
     assert sorted(trajs) == list(PAPER_SCENARIOS)
     assert all(q.shape == (20, 7) for q in trajs.values())
-    table = metrics.read_paper_metrics(folder / "paper-metrics.txt")
+    table = paper_files.read_paper_metrics(folder / "paper-metrics.txt")
     assert table["Julia NMPC"]["Leg"] == (0.2571164259746831, 0.005980660753268971)
     assert table["CoMOTO"]["Dst"] == (0.526, 0.4737532981415538)
     assert set(table["CoMOTO"]) == {"Dst", "Vis", "Leg", "Nom"}
-    latencies = metrics.read_paper_latencies(folder / "paper-latencies-ms.txt")
+    latencies = paper_files.read_paper_latencies(folder / "paper-latencies-ms.txt")
     assert latencies == {120: 352.0, 303: 329.0, 524: 292.0, 669: 300.0}
     assert np.mean(list(latencies.values())) == pytest.approx(318.25)
 
 
 METRICS_OK = "Comoto Metrics\n{body}\nJulia Metrics\n{body}\n".format(
-    body="\n".join(f"{label}: 1.0 +/- 0.5" for label in metrics.PAPER_METRICS)
+    body="\n".join(f"{label}: 1.0 +/- 0.5" for label in paper_files.PAPER_METRICS)
 )
 
 
 @pytest.mark.parametrize(
     ("reader", "text", "match"),
     [
-        (metrics.read_paper_joint_trajs, "120\n", "pairs of lines"),
-        (metrics.read_paper_joint_trajs, "abc\n[[1.0, 2.0]]\n", "scenario number"),
-        (metrics.read_paper_joint_trajs, "120\n[[1.0, 2.0], [3.0]]\n", "line 2"),
-        (metrics.read_paper_joint_trajs, "120\n[[1.0, 2.0]\n", "line 2"),
-        (metrics.read_paper_joint_trajs, "120\n[[1.0]]\n120\n[[1.0]]\n", "twice"),
-        (metrics.read_paper_metrics, "Distance Metric: 1 +/- 2\n", "line 1"),
-        (metrics.read_paper_metrics, "Comoto Metrics\nSpeed Metric: 1 +/- 2\n", "line 2"),
-        (metrics.read_paper_metrics, "Comoto Metrics\nDistance Metric: x +/- 2\n", "numbers"),
-        (metrics.read_paper_metrics, METRICS_OK.replace("Julia Metrics", ""), "repeated"),
-        (metrics.read_paper_metrics, METRICS_OK.split("Julia")[0], "Julia NMPC"),
-        (metrics.read_paper_latencies, "120: 352\n303 329\n", "line 2"),
-        (metrics.read_paper_latencies, "120: -1\n", "line 1"),
-        (metrics.read_paper_latencies, "120: 1\n120: 2\n", "once per scenario"),
-        (metrics.read_paper_latencies, "\n", "no latencies"),
+        (paper_files.read_paper_joint_trajs, "120\n", "pairs of lines"),
+        (paper_files.read_paper_joint_trajs, "abc\n[[1.0, 2.0]]\n", "scenario number"),
+        (paper_files.read_paper_joint_trajs, "120\n[[1.0, 2.0], [3.0]]\n", "line 2"),
+        (paper_files.read_paper_joint_trajs, "120\n[[1.0, 2.0]\n", "line 2"),
+        (paper_files.read_paper_joint_trajs, "120\n[[1.0]]\n120\n[[1.0]]\n", "twice"),
+        (paper_files.read_paper_metrics, "Distance Metric: 1 +/- 2\n", "line 1"),
+        (paper_files.read_paper_metrics, "Comoto Metrics\nSpeed Metric: 1 +/- 2\n", "line 2"),
+        (paper_files.read_paper_metrics, "Comoto Metrics\nDistance Metric: x +/- 2\n", "numbers"),
+        (paper_files.read_paper_metrics, METRICS_OK.replace("Julia Metrics", ""), "repeated"),
+        (paper_files.read_paper_metrics, METRICS_OK.split("Julia")[0], "Julia NMPC"),
+        (paper_files.read_paper_latencies, "120: 352\n303 329\n", "line 2"),
+        (paper_files.read_paper_latencies, "120: -1\n", "line 1"),
+        (paper_files.read_paper_latencies, "120: 1\n120: 2\n", "once per scenario"),
+        (paper_files.read_paper_latencies, "\n", "no latencies"),
     ],
 )
 def test_readers_reject_malformed_files(tmp_path: Path, reader, text: str, match: str) -> None:
@@ -381,11 +380,11 @@ def test_readers_reject_malformed_files(tmp_path: Path, reader, text: str, match
 def test_readers_accept_a_well_formed_metrics_file(tmp_path: Path) -> None:
     path = tmp_path / "metrics.txt"
     path.write_text(METRICS_OK)
-    assert metrics.read_paper_metrics(path)["Julia NMPC"]["Nom"] == (1.0, 0.5)
+    assert paper_files.read_paper_metrics(path)["Julia NMPC"]["Nom"] == (1.0, 0.5)
 
 
 @pytest.mark.parametrize(
-    "reader", [metrics.read_paper_joint_trajs, metrics.read_paper_metrics, metrics.read_paper_latencies]
+    "reader", [paper_files.read_paper_joint_trajs, paper_files.read_paper_metrics, paper_files.read_paper_latencies]
 )
 def test_readers_report_missing_files(tmp_path: Path, reader) -> None:
     with pytest.raises(DataFileError, match="cannot read"):
@@ -394,7 +393,7 @@ def test_readers_report_missing_files(tmp_path: Path, reader) -> None:
 
 # --- the continuous metrics (hand-computable cases) -----------------------------------------------------------
 def test_separation_stats_by_hand():
-    stats = metrics.separation_stats(np.array([0.3, -0.1, 0.5, 0.1, 0.2]))
+    stats = continuous.separation_stats(np.array([0.3, -0.1, 0.5, 0.1, 0.2]))
     assert stats["min"] == pytest.approx(-0.1)
     assert stats["mean"] == pytest.approx(0.2)
     # sorted -0.1, 0.1, 0.2, 0.3, 0.5: the 5th percentile is 0.2 of the way from -0.1 to 0.1
@@ -403,19 +402,19 @@ def test_separation_stats_by_hand():
 
 def test_intrusion_by_hand():
     times = np.linspace(0.0, 1.0, 11)
-    assert metrics.intrusion(times, np.full(11, 0.1)) == pytest.approx(0.1)  # 0.1 m for 1 s
-    assert metrics.intrusion(times, np.full(11, 0.25)) == 0.0  # never below 0.2 m
+    assert continuous.intrusion(times, np.full(11, 0.1)) == pytest.approx(0.1)  # 0.1 m for 1 s
+    assert continuous.intrusion(times, np.full(11, 0.25)) == 0.0  # never below 0.2 m
     # depth 0.2 - d falls linearly from 0.2 m to 0 over 1 s: a triangle of area 0.1 m·s
-    assert metrics.intrusion(times, np.linspace(0.0, 0.2, 11)) == pytest.approx(0.1)
+    assert continuous.intrusion(times, np.linspace(0.0, 0.2, 11)) == pytest.approx(0.1)
     # only the first 0.5 s below 0.2 m by 0.1 m (frames 0..5 at 0.1 m, then 0.3 m): trapezoids 5 x 0.01 + 0.005
     sep = np.where(times <= 0.5 + 1e-12, 0.1, 0.3)
-    assert metrics.intrusion(times, sep) == pytest.approx(0.055)
-    assert metrics.intrusion(times, np.full(11, 0.1), threshold=0.3) == pytest.approx(0.2)
+    assert continuous.intrusion(times, sep) == pytest.approx(0.055)
+    assert continuous.intrusion(times, np.full(11, 0.1), threshold=0.3) == pytest.approx(0.2)
 
 
 def test_gaze_stats_by_hand():
     angles = np.radians([0.0, 10.0, 30.0, 45.0, 90.0])
-    stats = metrics.gaze_stats(angles)
+    stats = continuous.gaze_stats(angles)
     assert stats["mean"] == pytest.approx(np.radians(35.0))
     # sorted, p90 is 0.6 of the way from 45 to 90 degrees
     assert stats["p90"] == pytest.approx(np.radians(45.0 + 0.6 * 45.0))
@@ -426,8 +425,8 @@ def test_gaze_stats_by_hand():
 def test_gaze_stats_of_visibility_angles():
     head = np.zeros((2, 3))
     ee = np.array([[1.0, 0.0, 0.0], [1.0, 1.0, 0.0]])
-    angles = metrics.visibility_angle(ee, head, np.array([2.0, 0.0, 0.0]))  # 0 and 45 degrees
-    assert metrics.gaze_stats(angles)["within_30"] == pytest.approx(0.5)
+    angles = paper.visibility_angle(ee, head, np.array([2.0, 0.0, 0.0]))  # 0 and 45 degrees
+    assert continuous.gaze_stats(angles)["within_30"] == pytest.approx(0.5)
 
 
 def test_task_time_by_hand():
@@ -435,38 +434,38 @@ def test_task_time_by_hand():
     goal = np.zeros(3)
     x = np.array([0.5, 0.4, 0.3, 0.2, 0.1, 0.005, 0.02, 0.005, 0.0, 0.0, 0.0])  # leaves once, back at frame 7
     ee = np.column_stack([x, np.zeros(11), np.zeros(11)])
-    assert metrics.settle_time(times, ee, goal, 0.01) == pytest.approx(0.7)
-    assert metrics.settle_time(times, ee, goal, 0.03) == pytest.approx(0.5)
-    assert metrics.settle_time(times, ee, goal, 1.0) == 0.0
+    assert continuous.settle_time(times, ee, goal, 0.01) == pytest.approx(0.7)
+    assert continuous.settle_time(times, ee, goal, 0.03) == pytest.approx(0.5)
+    assert continuous.settle_time(times, ee, goal, 1.0) == 0.0
     ee_away = ee.copy()
     ee_away[-1, 0] = 0.5
-    assert metrics.settle_time(times, ee_away, goal, 0.01) == math.inf
+    assert continuous.settle_time(times, ee_away, goal, 0.01) == math.inf
 
 
 @pytest.mark.parametrize("tolerance", [0.0, -0.1, math.nan])
 def test_task_time_rejects_bad_tolerance(tolerance):
     with pytest.raises(ConfigError, match="tolerance"):
-        metrics.settle_time(np.array([0.0, 1.0]), np.zeros((2, 3)), np.zeros(3), tolerance)
+        continuous.settle_time(np.array([0.0, 1.0]), np.zeros((2, 3)), np.zeros(3), tolerance)
 
 
 def test_continuous_metrics_errors():
     with pytest.raises(ConfigError, match="inconsistent lengths"):
-        metrics.intrusion(np.array([0.0, 1.0]), np.zeros(3))
+        continuous.intrusion(np.array([0.0, 1.0]), np.zeros(3))
     with pytest.raises(ConfigError, match="strictly increasing"):
-        metrics.intrusion(np.array([0.0, 0.0]), np.zeros(2))
+        continuous.intrusion(np.array([0.0, 0.0]), np.zeros(2))
     with pytest.raises(ConfigError, match="non-empty"):
-        metrics.separation_stats(np.array([]))
+        continuous.separation_stats(np.array([]))
     with pytest.raises(ConfigError, match="finite"):
-        metrics.gaze_stats(np.array([0.1, math.nan]))
+        continuous.gaze_stats(np.array([0.1, math.nan]))
 
 
 def test_continuous_metrics_bundle():
     times = np.linspace(0.0, 1.0, 11)
     ee = np.zeros((11, 3))
-    result = metrics.continuous_metrics(times, np.full(11, 0.1), np.full(11, 0.5), ee, np.zeros(3), 0.01)
+    result = continuous.continuous_metrics(times, np.full(11, 0.1), np.full(11, 0.5), ee, np.zeros(3), 0.01)
     assert result.intrusion == pytest.approx(0.1)
     assert result.sep_min == result.sep_mean == result.sep_p5 == pytest.approx(0.1)
     assert result.gaze_mean == pytest.approx(0.5)
     assert result.gaze_within_30 == 1.0 and result.task_time == 0.0
-    far = metrics.continuous_metrics(times, np.full(11, 0.1), np.full(11, 0.5), ee + 1.0, np.zeros(3), 0.01)
+    far = continuous.continuous_metrics(times, np.full(11, 0.1), np.full(11, 0.5), ee + 1.0, np.zeros(3), 0.01)
     assert far.to_dict()["task_time"] is None

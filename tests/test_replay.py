@@ -17,7 +17,7 @@ from scipy.stats import chi2
 from casadi_hri.cli import main
 from casadi_hri.exceptions import ConfigError, DataFileError
 from casadi_hri.human.motion import JOINT_NAMES
-from casadi_hri.metrics import separation
+from casadi_hri.metrics.paper import separation
 from casadi_hri.sim.result import RunResult, load_result
 from casadi_hri.sim.scenario import load_scenario, run_scenario
 from casadi_hri.viz import builder, live, page, replay

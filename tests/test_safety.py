@@ -9,7 +9,6 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from casadi_hri import metrics
 from casadi_hri.core import codegen
 from casadi_hri.core.kinematics import forward_kinematics
 from casadi_hri.core.problem import Problem, ProblemSpec
@@ -26,6 +25,7 @@ from casadi_hri.core.solver import SolverOptions, WindowSolver
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.human.model import UOLA_SKELETON
 from casadi_hri.human.motion import human_spheres
+from casadi_hri.metrics import continuous, safety
 from casadi_hri.safety.filter import SafetyFilter
 from casadi_hri.safety.geometry import capsule_separation, closest_on_segments, sphere_separation
 from casadi_hri.safety.monitor import (
@@ -190,12 +190,12 @@ def test_task_time_hand_computed() -> None:
     times = np.array([0.0, 0.25, 0.5, 0.75, 1.0])
     pos = np.array([0.5, 0.005, 0.02, 0.005, 0.0])
     rot = np.zeros(5)
-    assert metrics.task_time(times, pos, rot, 0.01, 0.05) == pytest.approx(0.75)  # left the goal at 0.5 s
-    assert metrics.task_time(times, np.zeros(5), rot, 0.01, 0.05) == 0.0
-    assert math.isnan(metrics.task_time(times, pos[::-1], rot, 0.01, 0.05))
-    assert math.isnan(metrics.task_time(times, np.zeros(5), np.full(5, 0.1), 0.01, 0.05))
+    assert continuous.task_time(times, pos, rot, 0.01, 0.05) == pytest.approx(0.75)  # left the goal at 0.5 s
+    assert continuous.task_time(times, np.zeros(5), rot, 0.01, 0.05) == 0.0
+    assert math.isnan(continuous.task_time(times, pos[::-1], rot, 0.01, 0.05))
+    assert math.isnan(continuous.task_time(times, np.zeros(5), np.full(5, 0.1), 0.01, 0.05))
     with pytest.raises(ConfigError, match="inconsistent lengths"):
-        metrics.task_time(times, pos[:3], rot[:3], 0.01, 0.05)
+        continuous.task_time(times, pos[:3], rot[:3], 0.01, 0.05)
 
 
 def _line_robot(x: float) -> np.ndarray:
@@ -211,7 +211,7 @@ def test_monitor_metrics_hand_computed() -> None:
     person = np.tile(np.array([1.0, 0.0, 0.5]), (11, 1))
     human = np.tile(person, (5, 1, 1))
     states = ["normal", "slowed", "slowed", "stopped", "normal"]
-    out = metrics.monitor_metrics(origins, human, np.zeros_like(human), states, 0.01, monitor)
+    out = safety.monitor_metrics(origins, human, np.zeros_like(human), states, 0.01, monitor)
     # separation of the PROTOCOL spheres at the first 5 frames: 1 - x - 0.15 - 0.20 (torso spheres at the point)
     assert out["min_separation_control"] == pytest.approx(1.0 - 0.3 - 0.35)
     assert out["contact_frames"] == 0
@@ -219,7 +219,7 @@ def test_monitor_metrics_hand_computed() -> None:
     assert out["violations"] == 3
     assert (out["stops"], out["stop_time"], out["slowdowns"], out["slow_time"]) == (1, 0.01, 1, 0.02)
     touching = np.stack([_line_robot(x) for x in [0.7, 0.7]])
-    assert metrics.monitor_metrics(touching, human[:1], 0 * human[:1], ["normal"], 0.01, monitor)["contact_frames"] == 1
+    assert safety.monitor_metrics(touching, human[:1], 0 * human[:1], ["normal"], 0.01, monitor)["contact_frames"] == 1
 
 
 # --- the chance-constrained separation in the NLP -------------------------------------------------------------------

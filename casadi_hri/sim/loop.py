@@ -28,7 +28,8 @@ from casadi_hri.human.model import UOLA_SKELETON, HumanModel
 from casadi_hri.human.motion import N_JOINTS, HumanMotion
 from casadi_hri.human.prediction import Predictor
 from casadi_hri.interpolation import interp_rows
-from casadi_hri.metrics import monitor_metrics, task_time
+from casadi_hri.metrics.continuous import task_time
+from casadi_hri.metrics.safety import monitor_metrics
 from casadi_hri.planner import (
     Forecast,
     LoopSettings,

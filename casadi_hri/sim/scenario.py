@@ -44,7 +44,7 @@ from casadi_hri.human.motion import (
 from casadi_hri.human.prediction import ConstantVelocityPredictor, RecordedPredictor, make_predictor
 from casadi_hri.interpolation import interp_rows
 from casadi_hri.limits import check_at_least, check_at_most, check_run_length
-from casadi_hri.metrics import CLEARANCE_DEFINITION, SEPARATION_DEFINITION, separation
+from casadi_hri.metrics.paper import CLEARANCE_DEFINITION, SEPARATION_DEFINITION, separation
 from casadi_hri.planner import LoopSettings, Task
 from casadi_hri.safety.monitor import MonitorSettings
 from casadi_hri.sim.loop import HumanSource, RecedingHorizon
@@ -483,7 +483,7 @@ def truth_at_knots(result: RunResult) -> np.ndarray:
 
 def point_clearance(result: RunResult) -> float:
     """Minimum distance [m] between the robot's distance points and the human joints at the executed knots
-    (:data:`casadi_hri.metrics.CLEARANCE_DEFINITION`)."""
+    (:data:`casadi_hri.metrics.paper.CLEARANCE_DEFINITION`)."""
     human = truth_at_knots(result)
     points = np.asarray(result.points)
     gaps = np.linalg.norm(points[:, :, None, :] - human[:, None, :, :], axis=-1)

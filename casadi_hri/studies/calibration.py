@@ -63,7 +63,7 @@ from casadi_hri.human.motion import (
     uola_train_scenes,
 )
 from casadi_hri.interpolation import interp_rows
-from casadi_hri.metrics import clamp_paper_joints
+from casadi_hri.metrics.paper import clamp_paper_joints
 from casadi_hri.progress import bar
 from casadi_hri.provenance import command_line, machine_description, provenance, version
 from casadi_hri.sim.scenario import Scenario, load_scenario

@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from casadi_hri.exceptions import ConfigError
-from casadi_hri.metrics import SEPARATION_THRESHOLD
+from casadi_hri.metrics.paper import SEPARATION_THRESHOLD
 from casadi_hri.sim.result import finite_or_none
 from casadi_hri.studies.scoring import (
     MethodEvaluation,

@@ -3,7 +3,7 @@
 Over 400 lines because it states the evaluation's choices in full; the code is the run only (scoring, diagnostics,
 report and plots are their own modules).
 
-Every method runs in one process on one machine, and is scored by :func:`casadi_hri.metrics.evaluate` as
+Every method runs in one process on one machine, and is scored by :func:`casadi_hri.metrics.paper.evaluate` as
 ../shared/PROTOCOL.md defines it: knots give Leg, Leg-goal and Nom; the knot span refined to 100 Hz (q and the
 human interpolated linearly) gives Dst and Vis against the scene's ground truth (the stored means on the paper
 scenes, the recording on the UOLA scenes, held at its last frame once the recording ends).
@@ -11,7 +11,7 @@ scenes, the recording on the UOLA scenes, held at its last frame once the record
 Our choices, stated in the outputs as well:
 
 - **The paper's joint clamp as limits.** The original simulator clamped joints ``iiwa_joint_2/4/6`` to ±2.0594885
-  rad and Nom's nominal starts from the start clamped that way (see :mod:`casadi_hri.metrics`). Every method
+  rad and Nom's nominal starts from the start clamped that way (see :mod:`casadi_hri.metrics.paper`). Every method
   here plans within those limits from that start (:func:`with_paper_limits`), so the metric's clamp changes
   nothing and the Nominal's Nom is exactly 0.
 - **Evaluation never fits on what it scores.** The weights are named sets stored in ``models/weights``
@@ -53,11 +53,7 @@ from casadi_hri.core.solver import SolverOptions
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.human.motion import future_truth_issue, joint_index, load_uola_scene, uola_dev_scenes
 from casadi_hri.interpolation import interp_rows
-from casadi_hri.metrics import (
-    PAPER_CLAMP_LIMIT,
-    PAPER_CLAMPED_JOINTS,
-    clamp_paper_joints,
-)
+from casadi_hri.metrics.paper import PAPER_CLAMP_LIMIT, PAPER_CLAMPED_JOINTS, clamp_paper_joints
 from casadi_hri.progress import bar, manual
 from casadi_hri.provenance import command_line
 from casadi_hri.sim.scenario import PAPER_SCENES, Scenario, load_scenario, run_scenario, with_weights

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from casadi_hri.metrics import SEPARATION_THRESHOLD
+from casadi_hri.metrics.paper import SEPARATION_THRESHOLD
 from casadi_hri.provenance import machine_description, version
 from casadi_hri.studies.scoring import (
     LAT_MEDIAN,

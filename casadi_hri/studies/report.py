@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from casadi_hri.core.solver import SolverOptions
-from casadi_hri.metrics import latency_stats
+from casadi_hri.metrics.paper import latency_stats
 from casadi_hri.provenance import machine_description, provenance, version
 from casadi_hri.storage import atomic_write
 from casadi_hri.studies.diagnostics import (

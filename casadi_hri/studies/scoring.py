@@ -12,19 +12,9 @@ import numpy as np
 from casadi_hri.core.kinematics import forward_kinematics, positions
 from casadi_hri.exceptions import ConfigError, DataFileError
 from casadi_hri.human.motion import joint_index
-from casadi_hri.metrics import (
-    ContinuousMetrics,
-    Metrics,
-    continuous_metrics,
-    evaluate,
-    evaluation_frames,
-    latency_stats,
-    read_paper_latencies,
-    read_paper_metrics,
-    separation,
-    summarize,
-    visibility_angle,
-)
+from casadi_hri.metrics.continuous import ContinuousMetrics, continuous_metrics, summarize
+from casadi_hri.metrics.paper import Metrics, evaluate, evaluation_frames, latency_stats, separation, visibility_angle
+from casadi_hri.metrics.paper_files import read_paper_latencies, read_paper_metrics
 from casadi_hri.sim.result import RunResult
 from casadi_hri.sim.scenario import Scenario
 from casadi_hri.studies.baselines import nominal_line

@@ -11,8 +11,8 @@ The procedure (automatic, on uola/train only, so that uola/dev and the paper sce
   learned model saw the scene it forecasts.
 - **Search space**: each weight log-uniform over [w_paper / 100, w_paper × 100] (:data:`WEIGHT_RANGES`).
 - **Objectives** (:data:`OBJECTIVES`), means over the scenes of the continuous metrics
-  (:class:`casadi_hri.metrics.ContinuousMetrics` and Leg-goal, Nom): intrusion ↓, gaze angle mean ↓, Leg-goal ↑,
-  Nom ↓, task time ↓ (a scene whose EE never settles counts the run's whole span).
+  (:class:`casadi_hri.metrics.continuous.ContinuousMetrics` and Leg-goal, Nom): intrusion ↓, gaze angle mean ↓,
+  Leg-goal ↑, Nom ↓, task time ↓ (a scene whose EE never settles counts the run's whole span).
 - **Sampler**: ``optuna.samplers.NSGAIISampler`` (population :data:`POPULATION`, seeded). The paper and calibrated
   weight sets are enqueued as the first two trials: they are measured on the same scenes, as references.
 - **Engine**: Optuna's ask/tell on this process; each trial is an independent task on
@@ -46,7 +46,7 @@ import numpy as np
 from casadi_hri.core.costs import TERM_NAMES
 from casadi_hri.core.solver import SolverOptions
 from casadi_hri.exceptions import ConfigError
-from casadi_hri.metrics import ContinuousMetrics
+from casadi_hri.metrics.continuous import ContinuousMetrics
 from casadi_hri.provenance import machine_description
 from casadi_hri.sim.scenario import Scenario, load_scenario, run_scenario, with_weights
 from casadi_hri.storage import atomic_write

@@ -38,7 +38,7 @@ MAX_KNOTS = 20_000  # most executed knots (one trail dot each), human-truth samp
 MAX_RESULT_BYTES = 256 * 2**20  # [bytes] largest result file the replay reads
 SEPARATION_DEFINITION = "separation: PROTOCOL sphere model, gap between robot and person spheres, < 0 = overlap"
 CLEARANCE_DEFINITION = "clearance: robot distance points to person joints, centre to centre"  # short forms of the
-# definitions in casadi_hri.metrics, for the page
+# definitions in casadi_hri.metrics.paper, for the page
 COLORS = {
     "robot": 0xE08A2E,
     "alert": 0xFF0000,

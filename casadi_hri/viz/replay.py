@@ -37,7 +37,7 @@ from casadi_hri.core.robot import Robot, load_robot
 from casadi_hri.exceptions import ConfigError, DataFileError
 from casadi_hri.human.motion import JOINT_NAMES, human_spheres
 from casadi_hri.interpolation import interp_rows
-from casadi_hri.metrics import ROBOT_SPHERES_PER_SEGMENT, robot_spheres
+from casadi_hri.safety.geometry import ROBOT_SPHERES_PER_SEGMENT, robot_spheres
 from casadi_hri.sim.result import RunResult
 from casadi_hri.viz.builder import (
     ALERT_RADIUS,

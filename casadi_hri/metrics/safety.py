@@ -1,0 +1,72 @@
+"""The speed-and-separation metrics of a control-rate trace (PROTOCOL.md, "Monitor")."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from casadi_hri.human.motion import human_spheres
+from casadi_hri.metrics.checks import as_points, same_length
+from casadi_hri.metrics.paper import separation
+from casadi_hri.safety.monitor import SLOWED, STOPPED, Monitor
+
+
+def _runs(flags: np.ndarray) -> int:
+    """Number of maximal runs of True."""
+    flags = np.asarray(flags, dtype=bool)
+    return int(np.count_nonzero(flags[1:] & ~flags[:-1]) + (1 if flags.size and flags[0] else 0))
+
+
+def monitor_metrics(
+    origins: np.ndarray,
+    human: np.ndarray,
+    human_velocity: np.ndarray,
+    states: Sequence[str],
+    dt_control: float,
+    monitor: Monitor,
+) -> dict[str, float]:
+    """The speed-and-separation metrics of a control-rate trace (PROTOCOL.md, "Monitor").
+
+    Step i runs from frame i to frame i + 1 with the robot's chord velocity ``(origins[i+1] - origins[i]) / dt``;
+    the person is the measured one at frame i with its velocity. The violations are recomputed here from the
+    positions (they do not trust the monitor's own decisions).
+
+    Args:
+        origins: Robot link origins at the n + 1 frames [m], shape (n + 1, m, 3).
+        human: Measured 11-joint skeletons at the first n frames [m], shape (n, 11, 3).
+        human_velocity: Their velocities [m/s], shape (n, 11, 3).
+        states: The monitor state of each step ("normal", "slowed", "stopped"), n entries.
+        dt_control: Control period [s].
+        monitor: The monitor whose S_p and permitted speeds define a violation.
+
+    Returns:
+        ``min_separation_control`` (PROTOCOL spheres, at the control frames) [m], ``contact_frames`` (separation
+        < 0), ``violations`` (steps inside
+        S_p faster than permitted), ``stops`` and ``stop_time`` [s], ``slowdowns`` and ``slow_time`` [s].
+    """
+    origins = as_points(origins, "origins", leading=2)
+    human = as_points(human, "human", leading=2)
+    human_velocity = as_points(human_velocity, "human_velocity", leading=2)
+    n = len(states)
+    same_length(human=human, human_velocity=human_velocity, steps=np.empty(n), frames=origins[:-1])
+    centres, radii = human_spheres(human)
+    centre_velocity, _ = human_spheres(human_velocity)
+    violations = sum(
+        monitor.assess(
+            origins[i], (origins[i + 1] - origins[i]) / dt_control, centres[i], radii, centre_velocity[i]
+        ).violated
+        for i in range(n)
+    )
+    sep = separation(origins[:-1], human) if n else np.array([math.inf])
+    state = np.asarray(states)
+    return {
+        "min_separation_control": float(np.min(sep)),
+        "contact_frames": int(np.count_nonzero(sep < 0.0)),
+        "violations": int(violations),
+        "stops": _runs(state == STOPPED),
+        "stop_time": float(np.count_nonzero(state == STOPPED) * dt_control),
+        "slowdowns": _runs(state == SLOWED),
+        "slow_time": float(np.count_nonzero(state == SLOWED) * dt_control),
+    }
