@@ -417,7 +417,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     """``bench [solver|predict]``: the solver benchmark (bench.py) or the prediction benchmark."""
     if args.what == "predict":
         return _bench_predict(args)
-    from casadi_hri.studies.bench import solver_bench
+    from casadi_hri.studies.bench_report import solver_bench
 
     return solver_bench(args.data_dir, args.out_dir, args.repeats, args.flags, args.windows, args.quick)
 

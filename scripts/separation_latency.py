@@ -21,8 +21,9 @@ from pathlib import Path
 import numpy as np
 
 from casadi_hri.sim.scenario import PAPER_SCENES, load_scenario
-from casadi_hri.studies.bench import separation_latency, separation_markdown
+from casadi_hri.studies.bench_report import separation_markdown
 from casadi_hri.studies.scoring import evaluate_result
+from casadi_hri.studies.separation_bench import separation_latency
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -15,7 +15,7 @@ from casadi_hri.core.problem import Problem
 from casadi_hri.core.solver import SolverOptions, WindowSolver
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.sim.scenario import load_scenario
-from casadi_hri.studies import bench
+from casadi_hri.studies import bench, separation_bench
 
 
 def test_bench_cli_writes_the_side_by_side_report(tmp_path: Path, capsys):
@@ -53,7 +53,7 @@ def test_bench_cli_writes_the_side_by_side_report(tmp_path: Path, capsys):
     assert md.startswith("# Solver benchmark") and report["command"] in md and "cold compile" in md
     assert "NLP functions median" in md and "## By window kind" in md and "## Cost gap to converged Ipopt" in md
     rows = report["separation"]["rows"]  # compiled latency with the chance constraints, side by side
-    expected = [(b, s) for b in bench.SEPARATION_BACKENDS for s in (False, True)]
+    expected = [(b, s) for b in separation_bench.SEPARATION_BACKENDS for s in (False, True)]
     assert [(r["backend"], r["separation"]) for r in rows] == expected
     assert all(r["median_ms"] > 0 and r["windows"] == 1 and r["fallbacks"] == 0 for r in rows)
     assert [r["ratio"] for r in rows if not r["separation"]] == [1.0, 1.0]

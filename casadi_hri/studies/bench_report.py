@@ -1,0 +1,267 @@
+"""The benchmark's page (``bench.md``, ``bench.json``, the previous numbers beside the new ones) and the
+``casadi-hri bench`` command: run, print, write."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from casadi_hri.core import codegen
+from casadi_hri.core.problem import Problem
+from casadi_hri.provenance import command_line, provenance
+from casadi_hri.studies.bench import (
+    DEFAULT_SOLVER,
+    QUICK_SOLVERS,
+    REFERENCE,
+    SCHEMA,
+    TIGHT_TOL,
+    WINDOW_KINDS,
+    bench_scenarios,
+    run_bench,
+)
+from casadi_hri.studies.planner_overhead import planner_overhead
+from casadi_hri.studies.separation_bench import separation_latency
+
+
+def separation_markdown(report: dict) -> list[str]:
+    """The markdown lines of a :func:`separation_latency` report."""
+    loads = report["load_average"]
+    lines = [
+        "| backend | separation | median [ms] | ratio on/off | p95 [ms] | max [ms] | median iterations | windows | "
+        "fallbacks |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in report["rows"]:
+        lines.append(
+            f"| {row['backend']} | {'on' if row['separation'] else 'off'} | {row['median_ms']:.2f} | "
+            f"{row['ratio']:.2f} | {row['p95_ms']:.2f} | {row['max_ms']:.2f} | {row['median_iterations']:.1f} | "
+            f"{row['windows']} | {row['fallbacks']} |"
+        )
+    return [f"Load average {min(loads):.1f}-{max(loads):.1f} during these runs.", "", *lines]
+
+
+def _fmt(value: float | None, scale: float = 1.0, digits: int = 2) -> str:
+    return "–" if value is None else f"{scale * value:.{digits}f}"
+
+
+def format_markdown(report: dict, command: str, previous: dict | None = None) -> str:
+    """The report as a markdown page, with the command and the machine in its header; ``previous`` (an earlier
+    report) adds its latencies beside the new ones."""
+    cfg, machine = report["config"], report["machine"]
+    reference = cfg.get("reference", REFERENCE)
+    lines = [
+        "# Solver benchmark",
+        "",
+        f"Made by `{command}`.",
+        "",
+        f"- Machine: {machine['description']}; {machine['cores']} cores; the solvers run on {machine['threads_used']} "
+        f"thread (the process holds {machine['process_threads']}: BLAS/OpenMP pools; "
+        f"{', '.join(f'{k}={v}' for k, v in machine['thread_env'].items())}); load average at the end "
+        f"{', '.join(f'{v:.2f}' for v in machine['load_average_at_end'])} "
+        "(the machine is shared with other engineers' jobs: compare the solvers within this run, not across runs). "
+        f"CasADi {machine['casadi']}.",
+        f"- Set-up: {', '.join(cfg['scenarios'])}; {cfg['robot']}, {cfg['knots']} knots, dt {cfg['dt']} s, "
+        f"{cfg['human_joints']} human joints, receding horizon with warm starts; {cfg['repeats']} repeats, "
+        f"{cfg['replans_per_solver']} replans per solver, solvers interleaved. Compiler flags "
+        f"`{' '.join(cfg['flags'])}`. Default solver: {DEFAULT_SOLVER}.",
+        "- Latency: PROTOCOL.md Lat (prediction available to plan returned, packing, warm start and the limit filter "
+        "included), split into Python (latency minus the solver call), the NLP functions (f, g, their derivatives "
+        "and the Hessian, from the solver's own timers) and the solver's own work (linear algebra, line search, "
+        "bookkeeping). Task: the sum of the latencies of one run of a scenario.",
+        "",
+        "| solver | median [ms] | p95 | p99 | max | vs compiled Ipopt (median) | Python median [ms] | NLP functions "
+        "median | solver's own median | task total median [ms] | iterations (mean / max) | fallbacks | "
+        "limit or table violations |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, s in report["solvers"].items():
+        lat = s["latency_ms"]
+        lines.append(
+            f"| {name} | {lat['median']:.2f} | {lat['p95']:.2f} | {lat['p99']:.2f} | {lat['max']:.2f} | "
+            f"{s['vs_compiled_ipopt_median']:.2f}x | {s['python_ms']['median']:.3f} | "
+            f"{s['function_ms']['median']:.2f} | {s['solver_own_ms']['median']:.2f} | "
+            f"{s['task_total_ms']['median']:.1f} ({s['windows_per_task']:.0f} windows) | "
+            f"{s['iterations_mean']:.1f} / {s['iterations_max']} | {s['fallbacks']} | {s['violations']} |"
+        )
+    lines += [
+        "",
+        f"Speed-up over {reference} (median): "
+        + ", ".join(f"{name} {s['speedup_median']:.1f}x" for name, s in report["solvers"].items())
+        + ".",
+        "",
+        "## By window kind",
+        "",
+        "first: the cold first window of a run; terminal: the last window, x_N fixed to the target; middle: the rest.",
+        "",
+        "| solver | kind | median [ms] | p99 | max | iterations (mean) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, s in report["solvers"].items():
+        for kind, lat in s["by_kind_ms"].items():
+            lines.append(
+                f"| {name} | {kind} | {lat['median']:.2f} | {lat['p99']:.2f} | {lat['max']:.2f} | "
+                f"{s['iterations_by_kind'][kind]:.1f} |"
+            )
+    lines += [
+        "",
+        "## Cost gap to converged Ipopt, on the same inputs",
+        "",
+        f"Each window a solver planned (first repeat) is solved again by compiled Ipopt at tol {TIGHT_TOL:g}; gap = "
+        "(cost - reference) / |reference|. Mean: of the mean costs. Negative: a lower cost than Ipopt's.",
+        "",
+        "| solver | mean gap [%] | worst window [%] | "
+        + " | ".join(f"{kind} mean / max [%]" for kind in WINDOW_KINDS)
+        + " |",
+        "|---|---|---|" + "---|" * len(WINDOW_KINDS),
+    ]
+    for name, s in report["solvers"].items():
+        gap = s["cost_gap"]
+        by_kind = [gap["by_kind"].get(kind) for kind in WINDOW_KINDS]
+        cells = [("–" if k is None else f"{k['mean_pct']:+.3f} / {k['max_pct']:+.3f}") for k in by_kind]
+        lines.append(f"| {name} | {gap['mean_pct']:+.3f} | {gap['max_pct']:+.3f} | " + " | ".join(cells) + " |")
+    if previous is not None:
+        lines += [
+            "",
+            "## Against the previous results/bench.md",
+            "",
+            f"Previous: `{previous.get('command', '?')}` (load average at its end "
+            f"{', '.join(f'{v:.2f}' for v in previous['machine']['load_average_at_end'])}). Different runs on a shared "
+            "machine: the ratios within each run are the comparable numbers.",
+            "",
+            "| solver | median [ms] previous / now | p95 previous / now | max previous / now | "
+            "iterations (mean) previous / now |",
+            "|---|---|---|---|---|",
+        ]
+        for name, s in report["solvers"].items():
+            old = previous["solvers"].get(name)
+            if old is None:
+                continue
+            o, n = old["latency_ms"], s["latency_ms"]
+            lines.append(
+                f"| {name} | {o['median']:.2f} / {n['median']:.2f} | {o['p95']:.2f} / {n['p95']:.2f} | "
+                f"{o['max']:.2f} / {n['max']:.2f} | {old['iterations_mean']:.1f} / {s['iterations_mean']:.1f} |"
+            )
+    lines += [
+        "",
+        "## One-time costs",
+        "",
+        f"Symbolic problem build: {report['build_time']:.2f} s.",
+        "",
+        "| solver | solver set-up [s] | generate C [s] | cold compile [s] | cached load [s] | C lines | .so [MB] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, s in report["solvers"].items():
+        one = s["one_time"]
+        size = None if one["so_size"] is None else one["so_size"] / 1e6
+        lines.append(
+            f"| {name} | {_fmt(one['setup'], digits=3)} | {_fmt(one['generate'], digits=1)} | "
+            f"{_fmt(one['cold_compile'], digits=1)} | {_fmt(one['cached_load'], digits=3)} | "
+            f"{one['c_lines'] or '–'} | {_fmt(size)} |"
+        )
+    scenarios = cfg["scenarios"]
+    lines += [
+        "",
+        "## Latency median per scenario [ms]",
+        "",
+        "| solver | " + " | ".join(scenarios) + " |",
+        "|---|" + "---|" * len(scenarios),
+    ]
+    for name, s in report["solvers"].items():
+        medians = s["per_scenario_median_ms"]
+        lines.append(f"| {name} | " + " | ".join(f"{medians[n]:.2f}" for n in scenarios) + " |")
+    if report.get("separation"):
+        lines += [
+            "",
+            "## With the chance-constrained separation",
+            "",
+            "Compiled, from the shared cache, `ProblemSpec.separation` off and on (`[planner] separation = true`), "
+            "interleaved, the first window of each run left out (studies/separation_bench.py).",
+            "",
+            *separation_markdown(report["separation"]),
+        ]
+    overhead = report.get("planner_overhead")
+    if overhead:
+        lines += [
+            "",
+            "## Planner.step over the bare loop",
+            "",
+            f"The {overhead['windows']} windows above, replayed in lockstep on the default compiled solver by the loop "
+            "body as it was before the planner API (pack, solve, limit filter in NumPy, shift), by `Planner.step` "
+            "(forecast checks, the limit and table rules in one generated call, bookkeeping) and by the bare loop "
+            "with the step's generated filter (studies/planner_overhead.py), rotating which goes first; all emit the "
+            f"same plans (max difference {overhead['max_plan_difference']:.1e} rad).",
+            "",
+            "| bare loop median [ms] | Planner.step median [ms] | difference of the medians [ms] | "
+            "median of the per-window differences [ms] | bare loop with the generated filter [ms] | "
+            "step minus it, median per window [ms] |",
+            "|---|---|---|---|---|---|",
+            f"| {1e3 * overhead['bare_median']:.3f} | {1e3 * overhead['step_median']:.3f} | "
+            f"{1e3 * overhead['overhead_median']:.3f} | {1e3 * overhead['overhead_of_medians_per_window']:.3f} | "
+            f"{1e3 * overhead.get('bare_generated_filter_median', np.nan):.3f} | "
+            f"{1e3 * overhead.get('bookkeeping_of_medians_per_window', np.nan):.3f} |",
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def write_report(report: dict, out_dir: Path, command: str) -> tuple[Path, Path]:
+    """Write ``bench.md`` and ``bench.json`` into ``out_dir``; returns their paths."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    md, js = out_dir / "bench.md", out_dir / "bench.json"
+    previous = None
+    try:
+        old = json.loads(js.read_text())
+        if old.get("schema") in (SCHEMA, "casadi_hri.bench/1"):
+            previous = old
+    except (OSError, ValueError):
+        pass  # no previous report (or not one of ours): nothing to put beside the new numbers
+    md.write_text(format_markdown(report, command, previous))
+    record = provenance(report.get("data_dir"))
+    js.write_text(json.dumps({"command": command, "provenance": record, **report}, indent=1) + "\n")
+    return md, js
+
+
+def solver_bench(
+    data_dir: Path | None,
+    out_dir: Path,
+    repeats: int,
+    flags: str | None,
+    windows: int | None = None,
+    quick: bool = False,
+) -> int:
+    """``casadi-hri bench [solver]``: run the benchmark, print the table, write the files.
+
+    Args:
+        data_dir: The shared data folder (None: the scenarios that need none).
+        out_dir: Where ``bench.md`` and ``bench.json`` go.
+        repeats: Timed repeats of each scenario.
+        flags: The C compiler flags of the compiled solvers (None: the default flags).
+        windows: Replans per scenario (None: the scenario's own).
+        quick: Compiled Ipopt and fatrop from the shared cache, one repeat; prints, writes nothing.
+
+    Returns:
+        The exit status, 0.
+    """
+    command = command_line()
+    scenarios = bench_scenarios(data_dir)
+    if windows is not None:
+        scenarios = [replace(s, loop=replace(s.loop, windows=windows)) for s in scenarios]
+    log = lambda message: print(message, flush=True)  # noqa: E731
+    if quick:
+        report = run_bench(scenarios, repeats=1, flags=flags, solvers=QUICK_SOLVERS, progress=log, fresh_cache=False)
+        print(format_markdown(report, command), end="")
+        return 0
+    report = run_bench(scenarios, repeats=repeats, flags=flags, progress=log)
+    log("Planner.step against the bare loop (default solver, from the cache)")
+    default = codegen.make_solver(Problem(scenarios[0].robot, scenarios[0].spec), flags=flags)
+    report["planner_overhead"] = planner_overhead(default, scenarios, repeats=repeats)
+    log("compiled latency with and without the chance-constrained separation")
+    report["separation"] = separation_latency(scenarios, repeats=repeats, flags=flags, progress=log)
+    report["data_dir"] = str(Path(data_dir).resolve()) if data_dir is not None else None
+    md, js = write_report(report, out_dir, command)
+    print(md.read_text(), end="")
+    print(f"wrote {md} and {js}")
+    return 0
