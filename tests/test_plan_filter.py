@@ -10,7 +10,7 @@ import pytest
 from casadi_hri.core.plan_filter import RATE_TOLERANCE, plan_filter_function
 from casadi_hri.core.problem import Problem, ProblemSpec
 from casadi_hri.core.robot import load_robot
-from casadi_hri.planner import _positive_definite
+from casadi_hri.planner.forecast import positive_definite
 from casadi_hri.safety.limits import enforce_limits
 
 SPEC = ProblemSpec(horizon=4, human_joints=("right_wrist", "head", "left_wrist"), n_goals=2, z_floor=0.05)
@@ -109,7 +109,7 @@ def test_the_window_function_matches_numpy(problem: Problem):
         np.testing.assert_allclose(np.asarray(out["human_precisions"]).ravel(), precisions.ravel(), rtol=1e-11)
         sigma = np.sqrt(np.trace(covs[:, head], axis1=-2, axis2=-1) / 3)
         np.testing.assert_allclose(np.asarray(out["head_sigma"]).ravel(), sigma, rtol=1e-15)
-        assert float(out["pd"]) > 0 and _positive_definite(covs)
+        assert float(out["pd"]) > 0 and positive_definite(covs)
 
 
 @pytest.mark.parametrize(
@@ -121,13 +121,13 @@ def test_the_window_function_matches_numpy(problem: Problem):
         lambda c: 1e-320 * np.eye(3),  # its minors underflow
     ],
 )
-def test_the_window_function_flags_a_covariance_that_is_not_positive_definite(problem: Problem, damage):
+def test_the_window_function_flags_a_covariance_that_is_notpositive_definite(problem: Problem, damage):
     K, J = SPEC.knots, len(SPEC.human_joints)
     means, covs = _forecast(K, J, 5)
     covs[3, 1] = damage(covs[3, 1])
     function = problem.window_function
     pd = float(function(np.zeros(problem.robot.nq), np.zeros((problem.robot.nq, K)), means.ravel(), covs.ravel())[-1])
-    assert not _positive_definite(covs)
+    assert not positive_definite(covs)
     assert not pd > 0
 
 

@@ -21,7 +21,7 @@ from casadi_hri import (
 from casadi_hri.core.problem import Problem
 from casadi_hri.core.solver import WindowSolver
 from casadi_hri.exceptions import LimitError
-from casadi_hri.planner import LoopSettings
+from casadi_hri.planner.task import LoopSettings
 from casadi_hri.safety.limits import invariant_violations
 
 START = np.array([0.3412, 0.3242, 0.4986, -1.7535, -0.1711, 2.0346, 1.6803])
@@ -190,13 +190,13 @@ def test_the_uola_preset_is_the_protocol_sphere_model():
 
 
 def test_the_positive_definite_check_agrees_with_eigenvalues():
-    from casadi_hri.planner import _positive_definite
+    from casadi_hri.planner.forecast import positive_definite
 
     rng = np.random.default_rng(0)
     for _ in range(200):
         A = rng.normal(size=(3, 3))
         S = A @ A.T + rng.uniform(-1.0, 1.0) * np.eye(3)
-        assert _positive_definite(S[None]) == bool(np.all(np.linalg.eigvalsh(S) > 0))
+        assert positive_definite(S[None]) == bool(np.all(np.linalg.eigvalsh(S) > 0))
 
 
 def test_every_public_name_resolves_and_none_is_missing():

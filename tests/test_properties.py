@@ -34,7 +34,7 @@ from casadi_hri.human.motion import (
     write_uola_prediction,
     write_uola_recording,
 )
-from casadi_hri.planner import LoopSettings, Task
+from casadi_hri.planner.task import LoopSettings, Task
 from casadi_hri.safety.limits import enforce_limits, invariant_violations
 from casadi_hri.sim.loop import HumanSource, RecedingHorizon
 from casadi_hri.sim.result import ReplanRecord, RunResult, load_result

@@ -19,7 +19,7 @@ from casadi_hri.core.problem import Problem, ProblemSpec
 from casadi_hri.core.robot import load_robot
 from casadi_hri.core.solver import SolverOptions, WindowSolver
 from casadi_hri.human.motion import HumanMotion, complete_skeleton
-from casadi_hri.planner import LoopSettings, Task
+from casadi_hri.planner.task import LoopSettings, Task
 from casadi_hri.safety.limits import invariant_violations
 from casadi_hri.sim.loop import HumanSource, RecedingHorizon
 

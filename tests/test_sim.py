@@ -9,7 +9,7 @@ import pytest
 
 from casadi_hri.core.robot import load_robot
 from casadi_hri.exceptions import ConfigError, LimitError
-from casadi_hri.planner import decelerate
+from casadi_hri.planner.step import decelerate
 from casadi_hri.safety.limits import enforce_limits
 from casadi_hri.sim.result import load_result
 from casadi_hri.sim.scenario import known_scenarios, load_scenario, point_clearance, run_scenario
@@ -161,7 +161,7 @@ def test_uola_scene_runs_online_with_each_predictor(data_dir, tmp_path, kind):
 def test_nominal_warm_start_runs_within_limits():
     from dataclasses import replace
 
-    from casadi_hri.planner import LoopSettings
+    from casadi_hri.planner.task import LoopSettings
 
     with pytest.raises(ConfigError, match=r"warm_start must be one of \['shifted', 'nominal'\]"):
         LoopSettings(warm_start="previous")

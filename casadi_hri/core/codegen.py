@@ -40,15 +40,14 @@ import numpy as np
 from casadi_hri import storage
 from casadi_hri.core.problem import HEAD_JOINT, Problem, ProblemSpec
 from casadi_hri.core.robot import load_robot
+from casadi_hri.core.rti_solver import RTISolver, sqp_options
 from casadi_hri.core.solver import (
     HELPERS,
     HESSIAN_COUNTER,
     OUTPUT_BOUND,
-    RTISolver,
     SolverOptions,
     WindowSolver,
     problem_nlpsol_options,
-    sqp_options,
 )
 from casadi_hri.exceptions import CasadiHriError, CodegenError, ConfigError
 from casadi_hri.human.model import UOLA_SKELETON

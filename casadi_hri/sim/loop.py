@@ -1,10 +1,10 @@
-"""The simulated receding-horizon loop on top of :meth:`casadi_hri.planner.Planner.step`.
+"""The simulated receding-horizon loop on top of :meth:`casadi_hri.planner.planner.Planner.step`.
 
 It adds only what a simulation adds: the ground truth, the predictor called on the observed history, execution of
 the emitted plans at the control rate through the planner's safety filter (the speed-and-separation monitor against
 the measured person, the ground truth interpolated; ``RunResult.monitor`` holds that trace, and the executed knots
 are its positions at the knot times) and the :class:`~casadi_hri.sim.result.RunResult`. Planning, the fallback
-chain and the safety filter are the planner's (see :mod:`casadi_hri.planner` for the degraded-mode policy).
+chain and the safety filter are the planner's (see :mod:`casadi_hri.planner.planner` for the degraded-mode policy).
 
 Two rules of the loop itself: a plan whose last knot is the joint target (the paper protocol's last window, or the
 planner's terminal phase when running until the goal) is executed to its end, and the run stops once the arm holds
@@ -30,13 +30,10 @@ from casadi_hri.human.prediction import Predictor
 from casadi_hri.interpolation import interp_rows
 from casadi_hri.metrics.continuous import task_time
 from casadi_hri.metrics.safety import monitor_metrics
-from casadi_hri.planner import (
-    Forecast,
-    LoopSettings,
-    Planner,
-    Step,
-    Task,
-)
+from casadi_hri.planner.forecast import Forecast
+from casadi_hri.planner.planner import Planner
+from casadi_hri.planner.step import Step
+from casadi_hri.planner.task import LoopSettings, Task
 from casadi_hri.safety.filter import Execution, SafetyFilter
 from casadi_hri.safety.monitor import STOPPED
 from casadi_hri.sim.result import ReplanRecord, RunResult, finite_or_none

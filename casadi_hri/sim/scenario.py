@@ -45,7 +45,7 @@ from casadi_hri.human.prediction import ConstantVelocityPredictor, RecordedPredi
 from casadi_hri.interpolation import interp_rows
 from casadi_hri.limits import check_at_least, check_at_most, check_run_length
 from casadi_hri.metrics.paper import CLEARANCE_DEFINITION, SEPARATION_DEFINITION, separation
-from casadi_hri.planner import LoopSettings, Task
+from casadi_hri.planner.task import LoopSettings, Task
 from casadi_hri.safety.monitor import MonitorSettings
 from casadi_hri.sim.loop import HumanSource, RecedingHorizon
 from casadi_hri.sim.result import ReplanRecord, RunResult

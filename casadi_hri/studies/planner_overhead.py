@@ -17,7 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from casadi_hri.core.solver import WindowSolver
-from casadi_hri.planner import Forecast, Planner
+from casadi_hri.planner.forecast import Forecast
+from casadi_hri.planner.planner import Planner
 from casadi_hri.safety.limits import enforce_limits
 from casadi_hri.sim.loop import RecedingHorizon
 from casadi_hri.sim.scenario import Scenario

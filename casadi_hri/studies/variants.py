@@ -6,7 +6,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 
 from casadi_hri.exceptions import ConfigError
-from casadi_hri.planner import LoopSettings
+from casadi_hri.planner.task import LoopSettings
 from casadi_hri.studies.weight_sets import CALIBRATED, PAPER, WeightSet, load_weight_set
 
 NMPC, FULL_HORIZON, NOMINAL = "NMPC", "Full-horizon", "Nominal"
@@ -30,7 +30,8 @@ class Variant:
     Attributes:
         label: Name in the columns, e.g. "calibrated" gives "NMPC (calibrated)".
         weights: Weight overrides by term name ({}: the scenario's weights).
-        loop: Overrides of :class:`casadi_hri.planner.LoopSettings` fields for the NMPC, e.g. {"warm_start": "nominal"}.
+        loop: Overrides of :class:`~casadi_hri.planner.task.LoopSettings` fields for the NMPC, e.g.
+            {"warm_start": "nominal"}.
         full_horizon: Label of the variant whose Full-horizon the NMPC is compared with; None: this variant runs
             its own Full-horizon. A variant that only changes the loop names another one: the Full-horizon is one
             NLP, which the loop settings do not change.

@@ -27,11 +27,9 @@ Interrupts (Ctrl-C) are never turned into a status.
 
 from __future__ import annotations
 
-import math
 import time
-from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field
-from functools import cached_property, partial
+from collections.abc import Mapping
+from functools import partial
 
 import numpy as np
 
@@ -39,261 +37,18 @@ from casadi_hri.core.bound_function import BoundFunction
 from casadi_hri.core.codegen import make_solver
 from casadi_hri.core.problem import Problem, ProblemSpec
 from casadi_hri.core.robot import Robot
-from casadi_hri.core.separation import SeparationSettings
-from casadi_hri.core.solver import PlanResult, SolverOptions, WindowSolver, helper_functions
+from casadi_hri.core.solver import SolverOptions, WindowSolver, helper_functions
 from casadi_hri.exceptions import CasadiHriError, ConfigError, ParameterError
 from casadi_hri.human.model import HumanModel
+from casadi_hri.planner.forecast import Forecast, positive_definite
+from casadi_hri.planner.step import Step, decelerate
+from casadi_hri.planner.task import LoopSettings, Task
 from casadi_hri.safety.filter import SafetyFilter
-from casadi_hri.safety.monitor import MonitorSettings
 
-NOMINAL_MODES = ("task", "window")
 NOT_FINITE = "prediction_failed: prediction contains NaN or Inf"
 NOT_POSITIVE_DEFINITE = "prediction_failed: prediction has a covariance that is not positive definite"
 RETREAT_TERMS = ("distance", "smoothness")  # the cost terms of a retreat plan (Planner.step(retreat=True))
 TERMINAL_REACH = 0.5  # the terminal phase starts when the joint line to the target needs <= this share of the limits
-WARM_STARTS = ("shifted", "nominal")
-
-
-@dataclass(frozen=True, eq=False)
-class Task:
-    """What the robot must do.
-
-    Attributes:
-        start: start joint positions (nq,) [rad], within the limits.
-        target: joint target (nq,) [rad]; the goal pose is its EE pose.
-        legible_goal: the true goal of the legibility term (3,) [m].
-        other_goals: the other goal candidates (G-1, 3) [m].
-        object: the object the person looks at (3,) [m].
-        task_knots: the task's duration in knots; the nominal path reaches the target at this knot.
-    """
-
-    start: np.ndarray
-    target: np.ndarray
-    legible_goal: np.ndarray
-    other_goals: np.ndarray
-    object: np.ndarray
-    task_knots: int
-
-    def __post_init__(self) -> None:
-        for name in ("start", "target", "legible_goal", "object"):
-            object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=float))
-        object.__setattr__(self, "other_goals", np.asarray(self.other_goals, dtype=float).reshape(-1, 3))
-        if not isinstance(self.task_knots, int | np.integer) or isinstance(self.task_knots, bool):
-            raise ConfigError(f"task_knots must be an integer >= 2, got {self.task_knots!r}")
-        if self.task_knots < 2:
-            raise ConfigError(f"task_knots must be an integer >= 2, got {self.task_knots!r}")
-        for name in ("legible_goal", "object"):
-            if getattr(self, name).shape != (3,):
-                raise ConfigError(f"task.{name} must be a 3-vector [m], got shape {getattr(self, name).shape}")
-        for name in ("start", "target", "legible_goal", "other_goals", "object"):
-            if not np.all(np.isfinite(getattr(self, name))):
-                raise ConfigError(f"task.{name} must be finite, got {getattr(self, name).tolist()}")
-
-    @classmethod
-    def between(
-        cls,
-        robot: Robot,
-        start: np.ndarray,
-        target: np.ndarray,
-        task_knots: int = 20,
-        other_goals: np.ndarray = np.zeros((0, 3)),  # noqa: B008 (read only)
-        object: np.ndarray | None = None,  # noqa: A002 (the field's name)
-    ) -> Task:
-        """A task from joint-space start and target [rad]: the true goal is the target's EE position, and the person
-        looks at it unless ``object`` [m] says otherwise."""
-        goal = robot.frame_pose(np.asarray(target, dtype=float), robot.ee_frame)[0]
-        return cls(start, target, goal, other_goals, goal if object is None else object, task_knots)
-
-    @property
-    def n_goals(self) -> int:
-        """Size of the goal set, the true goal included."""
-        return 1 + len(self.other_goals)
-
-    def nominal_at(self, knots: np.ndarray) -> np.ndarray:
-        """The task's straight joint line from start to target over ``task_knots``, at the given knot indices, held
-        at the target after its last knot: (len(knots), nq) [rad]."""
-        frac = np.minimum(np.asarray(knots, dtype=float) / max(self.task_knots - 1, 1), 1.0)
-        return self.start[None, :] + frac[:, None] * (self.target - self.start)[None, :]
-
-    def to_dict(self) -> dict:
-        return {k: np.asarray(v).tolist() if isinstance(v, np.ndarray) else v for k, v in asdict(self).items()}
-
-
-@dataclass(frozen=True)
-class LoopSettings:
-    """Settings of the planner and of the simulated receding-horizon loop.
-
-    Attributes:
-        replan_every: knots R executed per window (1..N); the planner expects a step every R knots.
-        windows: simulation: run exactly this many windows, executing the last plan to its end (the paper's
-            protocol), or None.
-        time_limit: simulation: stop after this much task time [s].
-        goal_tolerance: position tolerance [m] of the goal check.
-        rot_tolerance: orientation tolerance [rad] of the goal check.
-        rest_tolerance: max |u| [rad/s] that counts as at rest.
-        stop_knots: knots over which the decelerate fallback brings the arm to rest.
-        target_in_last_window: with ``windows``, the last window fixes its final knot to the joint target (the
-            paper's code does this: its final window is a CoMOTO problem with a goal constraint).
-        nominal: "task" (track the task's joint line by absolute knot) or "window" (re-anchor it at each window).
-        warm_start: initial guess of each window: "shifted" (the previous plan shifted by the executed knots) or
-            "nominal" (the window's nominal joint path; each window starts afresh near the task's line instead of
-            from the previous local optimum; more iterations).
-        terminal_phase: without ``windows`` (run until the goal), fix each window's last knot to the joint target
-            once the task's nominal reaches it within the window and the joint line from the measured state reaches
-            it at <= :data:`TERMINAL_REACH` of the velocity limits (the paper protocol's terminal window, receding):
-            the soft goal and nominal terms alone leave the EE ~3 cm and 0.4 rad off the goal pose.
-        monitor: whether the speed-and-separation monitor acts (``--no-monitor`` sets False; it still observes).
-        safety: the monitor's parameters (the scenario's ``[monitor]`` table).
-        separation: the numbers of the NLP's chance-constrained separation (used when ``ProblemSpec.separation``).
-    """
-
-    replan_every: int = 2
-    windows: int | None = None
-    time_limit: float = 15.0
-    goal_tolerance: float = 0.01
-    rot_tolerance: float = 0.05
-    rest_tolerance: float = 1e-3
-    stop_knots: int = 2
-    target_in_last_window: bool = False
-    nominal: str = "task"
-    warm_start: str = "shifted"
-    terminal_phase: bool = True
-    monitor: bool = True
-    safety: MonitorSettings = field(default_factory=MonitorSettings)
-    separation: SeparationSettings = field(default_factory=SeparationSettings)
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.replan_every, int) or self.replan_every < 1:
-            raise ConfigError(f"replan_every must be an integer >= 1, got {self.replan_every!r}")
-        if self.windows is not None and (not isinstance(self.windows, int) or self.windows < 1):
-            raise ConfigError(f"windows must be an integer >= 1 or absent, got {self.windows!r}")
-        for name in ("goal_tolerance", "rot_tolerance", "rest_tolerance"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
-        if not self.time_limit > 0:
-            raise ConfigError(f"time_limit must be > 0 s, got {self.time_limit!r}")
-        if self.warm_start not in WARM_STARTS:
-            raise ConfigError(f"warm_start must be one of {list(WARM_STARTS)}, got {self.warm_start!r}")
-        if self.nominal not in NOMINAL_MODES:
-            raise ConfigError(f"nominal must be one of {list(NOMINAL_MODES)}, got {self.nominal!r}")
-        if not isinstance(self.stop_knots, int) or self.stop_knots < 1:
-            raise ConfigError(f"stop_knots must be an integer >= 1, got {self.stop_knots!r}")
-
-    def check_horizon(self, horizon: int) -> None:
-        """Raise ConfigError unless a window of ``horizon`` intervals holds the ``replan_every`` knots it executes."""
-        if self.replan_every > horizon:
-            raise ConfigError(f"replan_every ({self.replan_every}) must be <= the horizon ({horizon})")
-
-
-@dataclass(frozen=True, eq=False)
-class Forecast:
-    """A probabilistic forecast of the person's points.
-
-    Attributes:
-        times: absolute times of the rows (K,) [s], increasing.
-        means: point means (K, J, 3) [m], J = the human model's points, in its order.
-        covs: point covariances (K, J, 3, 3) [m^2], symmetric positive definite.
-    """
-
-    times: np.ndarray
-    means: np.ndarray
-    covs: np.ndarray
-
-    def __post_init__(self) -> None:
-        for name in ("times", "means", "covs"):
-            object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=float))
-        K = len(self.times) if self.times.ndim == 1 else -1
-        J = self.means.shape[1] if self.means.ndim == 3 else -1
-        if K < 1 or self.means.shape != (K, J, 3) or self.covs.shape != (K, J, 3, 3):
-            raise ConfigError(
-                f"forecast shapes times {self.times.shape}, means {self.means.shape}, covs {self.covs.shape}; "
-                "expected (K,), (K, J, 3), (K, J, 3, 3)"
-            )
-
-    def is_at(self, times: np.ndarray) -> bool:
-        """Whether the forecast's rows are at ``times`` [s] (to 1 ns): then :meth:`at` returns them as they are."""
-        return times.shape == self.times.shape and bool(np.max(np.abs(times - self.times)) <= 1e-9)
-
-    def at(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Means and covariances linearly interpolated at ``times`` [s], held beyond the forecast's ends."""
-        if self.is_at(times):
-            return self.means, self.covs
-        if np.any(np.diff(self.times) <= 0):
-            raise ConfigError(f"forecast times must increase, got {self.times.tolist()}")
-        hi = np.clip(np.searchsorted(self.times, times, side="right"), 1, max(len(self.times) - 1, 1))
-        lo = hi - 1
-        span = np.where(len(self.times) > 1, self.times[hi] - self.times[lo], 1.0)
-        w = np.clip((times - self.times[lo]) / span, 0.0, 1.0) if len(self.times) > 1 else np.zeros(len(times))
-        means = (1 - w)[:, None, None] * self.means[lo] + w[:, None, None] * self.means[hi]
-        covs = (1 - w)[:, None, None, None] * self.covs[lo] + w[:, None, None, None] * self.covs[hi]
-        return means, covs
-
-
-@dataclass(frozen=True, eq=False)
-class Step:
-    """The outcome of one :meth:`Planner.step`.
-
-    Attributes:
-        time: the step's time t [s] (the plan's first knot).
-        times: the plan's knot times (N+1,) [s].
-        X: the emitted plan's positions (N+1, nq) [rad], X[0] the measured state (clamped into the limits).
-        U: the emitted plan's velocities (N, nq) [rad/s]; it satisfies the limits (the safety filter ran).
-        command: the velocity to send now, U[0] [rad/s].
-        status: the solver's status, or why no solve ran ("prediction_failed: ...", "solve_failed: ...").
-        fallback: "none" (the solved plan), "shifted_plan" or "decelerate".
-        iterations: solver iterations (-1 when no solve ran).
-        timings: wall times [s]: "pack", "solve", "filter" and "total" (from forecast to emitted plan).
-        cost: the weighted cost of each term [-] of a solved plan (empty for a fallback); computed on first access,
-            so that a control loop that never reads it does not pay for it.
-        human_means: the forecast used at the knots, the spec's points (N+1, J, 3) [m], or None.
-        human_covs: its covariances (N+1, J, 3, 3) [m^2], or None.
-        plan: the solver's raw result, or None.
-        terminal: whether the plan's last knot was fixed to the joint target (``x_terminal`` or the terminal phase).
-        breakdown: what computes ``cost`` (the solver's per-term breakdown of this plan), or None.
-    """
-
-    time: float
-    times: np.ndarray
-    X: np.ndarray
-    U: np.ndarray
-    command: np.ndarray
-    status: str
-    fallback: str
-    iterations: int
-    timings: dict[str, float]
-    human_means: np.ndarray | None = None
-    human_covs: np.ndarray | None = None
-    plan: PlanResult | None = field(default=None, repr=False)
-    terminal: bool = False
-    breakdown: Callable[[], dict[str, float]] | None = field(default=None, repr=False)
-
-    @cached_property
-    def cost(self) -> dict[str, float]:
-        return self.breakdown() if self.breakdown is not None else {}
-
-    @property
-    def success(self) -> bool:
-        """Whether the emitted plan is this step's solved plan (no fallback)."""
-        return self.fallback == "none"
-
-
-def decelerate(v: np.ndarray, n: int, stop_knots: int) -> np.ndarray:
-    """n controls that ramp velocity v linearly to zero over stop_knots knots, then hold zero: (n, nq)."""
-    scale = np.clip(1.0 - np.arange(1, n + 1) / stop_knots, 0.0, 1.0)
-    return scale[:, None] * v[None, :]
-
-
-def _positive_definite(covs: np.ndarray) -> bool:
-    """Whether every symmetric part of the 3x3 matrices covs (..., 3, 3) is positive definite (Sylvester's
-    criterion on the leading minors; a few microseconds where a batched eigvalsh takes tens)."""
-    a, d, f = covs[..., 0, 0], covs[..., 1, 1], covs[..., 2, 2]
-    b = 0.5 * (covs[..., 0, 1] + covs[..., 1, 0])
-    c = 0.5 * (covs[..., 0, 2] + covs[..., 2, 0])
-    e = 0.5 * (covs[..., 1, 2] + covs[..., 2, 1])
-    minor2 = a * d - b * b
-    det = a * (d * f - e * e) - b * (b * f - e * c) + c * (b * e - d * c)
-    return bool(np.all(a > 0) and np.all(minor2 > 0) and np.all(det > 0))
 
 
 def _interrupted(error: BaseException) -> bool:
@@ -507,7 +262,7 @@ class Planner:
             ConfigError: the forecast holds another number of points than the human model (structural).
         """
         means, covs, status = self._forecast_at(forecast, times)
-        if not status and not _positive_definite(covs):
+        if not status and not positive_definite(covs):
             status = NOT_POSITIVE_DEFINITE
         return means, covs, status
 
@@ -582,7 +337,7 @@ class Planner:
         # The finite and positive-definite tests of the spec's points come with the parameters (other points: NumPy).
         if not status:
             status = self._write_window(q, knot, means, covs)
-            if not (status or self._all_rows or _positive_definite(covs)):
+            if not (status or self._all_rows or positive_definite(covs)):
                 status = NOT_POSITIVE_DEFINITE
         if status:
             means = covs = None
