@@ -1,5 +1,8 @@
 """Compiled window solvers: generate C for the NLP functions, compile them with a C compiler, cache and load them.
 
+Over 400 lines because generating, compiling, caching and loading are one pipeline whose cache key, locking and
+integrity checks must agree (DESIGN.md, "cache"); each stage is a short function below.
+
 The NLP functions given to the solver (objective, gradient, constraint Jacobian, exact Lagrangian Hessian) are
 built from per-knot SX derivatives of :attr:`Problem.stage`, mapped over the horizon. The generated C therefore
 holds one stage's derivatives, whatever N is, and the Hessian is as cheap as the expanded (SX) one.

@@ -1,5 +1,8 @@
 """The multiple-shooting NLP of one planning window.
 
+Over 400 lines because the spec, the parameter and decision layouts and the stage functions built from them are
+one contract (DESIGN.md, "parameter layout") that the solvers, the generated code and the planner all read.
+
 State x[k] are joint positions [rad], controls u[k] joint velocities [rad/s], x[k+1] = x[k] + dt u[k], k = 0..N-1.
 The decision vector is ordered by stage, x0, u0, x1, u1, ..., xN (the order structure-exploiting solvers need).
 

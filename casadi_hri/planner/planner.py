@@ -1,5 +1,8 @@
 """The planner as a library: ``Planner.step(q_measured, t, forecast) -> Step``, called by a robot's own loop.
 
+Over 400 lines because :class:`Planner` is one state machine (pending plan, warm start, fallback chain, filter)
+whose checks at construction and at the first step belong beside the state they protect.
+
 A :class:`Planner` owns everything between a measured joint state plus a human forecast and the command sent to
 the robot: parameter packing, the warm start, the pending plan, the fallback chain and the safety filter. The
 simulated loop (:mod:`casadi_hri.sim.loop`) calls the same ``step``.

@@ -13,7 +13,7 @@ the task total; the iterations; the cost gap to converged Ipopt on the same inpu
 table violations of the emitted plans; the ratios against interpreted and compiled Ipopt. One-time costs: building
 the symbolic problem, setting up the interpreted solver, the cold compile (into a fresh temporary cache) and the
 cached load (a cache hit plus loading the library). The page and the command are in :mod:`.bench_report`, the
-separation comparison in :mod:`.separation_bench`. About 450 lines: the measurement is one procedure (set-up,
+separation comparison in :mod:`.separation_bench`. Over 400 lines because the measurement is one procedure (set-up,
 interleaved runs, recorded windows and their cost gaps, summary) whose parts share the solver table.
 """
 

@@ -1,4 +1,8 @@
-"""The written outputs of an evaluation: markdown tables, notes and the JSON payloads."""
+"""The written outputs of an evaluation: markdown tables, notes and the JSON payloads.
+
+Over 400 lines because the paper and the uola-dev pages share their tables, notes and JSON writers; each writer is a
+short function.
+"""
 
 from __future__ import annotations
 
