@@ -189,19 +189,23 @@ def test_serve_prints_a_local_url_and_stops_on_ctrl_c(default_result: RunResult,
 
 # --- the exported page in a real headless Chromium -------------------------------------------------------------
 @pytest.fixture(scope="module")
-def chromium_page(default_result: RunResult, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    if page.find_chromium() is None:
-        pytest.skip("no chromium installed (.ci/run installs Debian's chromium)")
+def default_page(default_result: RunResult, tmp_path_factory: pytest.TempPathFactory) -> tuple[str, Path]:
+    """The default run's page, paused at 2 s with the error hook, the scene-tree dump and the projection, opened
+    once in headless Chromium (~7 s a start, the page is ~17 MB): its DOM and an 800x600 screenshot."""
+    _needs_chromium()
     folder = tmp_path_factory.mktemp("chromium")
-    html = page.scene_html(replay.build_scene(default_result), TREE_DUMP).replace("<head>", "<head>" + ERROR_HOOK, 1)
+    extra = page.seek_script(2.0) + TREE_DUMP + PROJECTION
+    html = page.scene_html(replay.build_scene(default_result), extra).replace("<head>", "<head>" + ERROR_HOOK, 1)
     (folder / "default.html").write_text(html)
-    return folder / "default.html"
+    png = folder / "shot.png"
+    dom = page.screenshot(folder / "default.html", png, size=(800, 600), budget_ms=1000, dump_dom=True)
+    return dom, png
 
 
-def test_browser_shows_robot_and_human_without_errors(chromium_page: Path) -> None:
-    run = page.chromium(["--dump-dom", "--virtual-time-budget=500", chromium_page.as_uri()])
-    match = re.search(rf'<pre id="{TREE_ID}">(.*?)</pre>', run.stdout, re.S)
-    assert match, f"no scene tree in the page (exit {run.returncode}): {run.stderr[-500:]}"
+def test_browser_shows_robot_and_human_without_errors(default_page: tuple[str, Path]) -> None:
+    dom = default_page[0]
+    match = re.search(rf'<pre id="{TREE_ID}">(.*?)</pre>', dom, re.S)
+    assert match, f"no scene tree in the page: {dom[-500:]}"
     report = json.loads(match.group(1).replace("&lt;", "<").replace("&gt;", ">").replace("&amp;", "&"))
     assert report["errors"] == []
     tree = set(report["tree"])
@@ -210,10 +214,8 @@ def test_browser_shows_robot_and_human_without_errors(chromium_page: Path) -> No
     assert report["duration"] > 0
 
 
-def test_browser_screenshot_is_not_blank(chromium_page: Path, tmp_path: Path) -> None:
-    png = tmp_path / "shot.png"
-    page.screenshot(chromium_page, png, size=(800, 600), budget_ms=1000)
-    image = imread(png)[..., :3]
+def test_browser_screenshot_is_not_blank(default_page: tuple[str, Path]) -> None:
+    image = imread(default_page[1])[..., :3]
     # The background is a vertical gradient: a pixel is foreground when it differs from its row's median colour.
     background = np.median(image, axis=1, keepdims=True)
     foreground = np.any(np.abs(image - background) > COLOUR_TOLERANCE, axis=-1)
@@ -286,10 +288,8 @@ def test_hostile_result_runs_no_script_in_chromium(default_result: RunResult, tm
     assert "robot (its meshes)" in dom  # the page still works
 
 
-def test_page_has_title_clock_legend_and_frames_the_scene(default_result: RunResult, tmp_path: Path) -> None:
-    _needs_chromium()
-    scene = replay.build_scene(default_result)
-    dom = _dump_dom(page.scene_html(scene, page.seek_script(2.0) + PROJECTION), tmp_path, 1000)
+def test_page_has_title_clock_legend_and_frames_the_scene(default_page: tuple[str, Path]) -> None:
+    dom = default_page[0]
     for text in (
         "default: NMPC, fatrop, N=5, dt=0.25 s, cv forecast",
         "t = 2.00 s of 10.00 s",

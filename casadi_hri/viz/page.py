@@ -220,7 +220,9 @@ def seek_script(time_s: float) -> str:
     )
 
 
-def screenshot(html: Path, png: Path, size: tuple[int, int] = (1280, 800), budget_ms: int = 3000) -> None:
+def screenshot(
+    html: Path, png: Path, size: tuple[int, int] = (1280, 800), budget_ms: int = 3000, dump_dom: bool = False
+) -> str:
     """Screenshot an HTML page with headless Chromium.
 
     Args:
@@ -228,6 +230,10 @@ def screenshot(html: Path, png: Path, size: tuple[int, int] = (1280, 800), budge
         png: where to write the PNG.
         size: window size [px].
         budget_ms: virtual time given to the page before the screenshot [ms].
+        dump_dom: also print the page's DOM at the end of the budget (one Chromium start for both).
+
+    Returns:
+        The DOM (empty unless ``dump_dom``).
 
     Raises:
         ConfigError: no Chromium, or it wrote no screenshot.
@@ -239,8 +245,10 @@ def screenshot(html: Path, png: Path, size: tuple[int, int] = (1280, 800), budge
             f"--screenshot={png.resolve()}",
             f"--window-size={size[0]},{size[1]}",
             f"--virtual-time-budget={budget_ms}",
+            *(["--dump-dom"] if dump_dom else []),
             Path(html).resolve().as_uri(),
         ]
     )
     if not png.is_file():
         raise ConfigError(f"Chromium wrote no screenshot {png} (exit {run.returncode}): {run.stderr[-500:]}")
+    return run.stdout if dump_dom else ""
