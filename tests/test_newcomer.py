@@ -4,6 +4,7 @@ the README writes it, files that say what made them, output folders created when
 from __future__ import annotations
 
 import json
+import re
 import time
 import warnings
 from pathlib import Path
@@ -110,3 +111,11 @@ def test_provenance_names_the_command_data_folder_machine_and_version(tmp_path: 
     header = provenance.markdown_header(tmp_path)
     assert header.startswith("<!--") and "command: casadi-hri bench predict" in header
     json.dumps(record)
+
+
+def test_ci_runs_the_readme_test_command() -> None:
+    root = Path(__file__).resolve().parents[1]
+    readme = (root / "README.md").read_text()
+    command = re.search(r"&& (python -m pytest [^#\n]*?)\s*(#|$)", readme, re.M).group(1)
+    ci_lines = [line.strip() for line in (root / ".ci" / "run").read_text().splitlines()]
+    assert command in ci_lines, command
