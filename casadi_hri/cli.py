@@ -2,8 +2,7 @@
 
 User mistakes (a :class:`CasadiHriError`) print one line on stderr and exit with status 2, never a traceback.
 Warnings (the library's ``casadi_hri`` logger, and a degraded run) print one line each, ``casadi-hri: warning: ...``.
-A ``run`` whose goal was not reached warns; one in which more than :data:`MAX_FALLBACK_SHARE` of the windows fell
-back (their solve or prediction failed) warns and exits with status 1, after writing its result.
+This module holds the parser, the dispatch and ``eval``; the other subcommands live in :mod:`casadi_hri.commands`.
 """
 
 from __future__ import annotations
@@ -17,13 +16,13 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-import numpy as np
-
-from casadi_hri.exceptions import CasadiHriError, ConfigError
-from casadi_hri.progress import activity, write
+from casadi_hri.commands import stderr_line as _log
+from casadi_hri.commands.results import cmd_export, cmd_replay
+from casadi_hri.commands.run import cmd_codegen, cmd_run
+from casadi_hri.commands.studies import cmd_bench, cmd_calibrate, cmd_train_predictor, cmd_tune
+from casadi_hri.exceptions import CasadiHriError
 from casadi_hri.version import __version__
 
-MAX_FALLBACK_SHARE = 0.5  # a run whose windows fell back more often than this exits with status 1
 log = logging.getLogger("casadi_hri")
 
 # codegen.DEFAULT_FLAGS, written out so that --help does not import CasADi (a test keeps the two equal).
@@ -113,172 +112,7 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(2)
 
 
-# --- subcommands ------------------------------------------------------------------------------------------------
-def _solver_options(args: argparse.Namespace):
-    """The SolverOptions of ``--solver`` (``rti``: fatrop for the converged windows, ``--rti-steps`` SQP steps)."""
-    from casadi_hri.core.solver import SolverOptions
-
-    if args.solver == "rti":
-        return SolverOptions(backend="fatrop", rti_steps=args.rti_steps)
-    return SolverOptions(backend=args.solver)
-
-
-def _window_solver(args: argparse.Namespace, scenario):
-    """The window solver of ``run``: compiled (cached) unless ``--no-codegen``."""
-    from casadi_hri.core.codegen import make_solver
-    from casadi_hri.core.problem import Problem
-
-    problem = Problem(scenario.robot, scenario.spec)
-    if args.no_codegen:
-        return make_solver(problem, _solver_options(args), codegen=False)
-    with activity("compiling the solver (first use of this structure; cached afterwards)"):
-        return make_solver(problem, _solver_options(args), flags=args.flags, compiler=args.compiler, progress=write)
-
-
-def _cmd_run(args: argparse.Namespace) -> int:
-    from casadi_hri.sim.scenario import load_scenario, run_scenario
-    from casadi_hri.storage import check_target
-
-    if args.out is not None:
-        check_target(args.out)  # before the run, not after it
-
-    scenario = load_scenario(
-        args.scenario,
-        args.data_dir,
-        robot=args.robot,
-        predictor=args.predictor,
-        weights=args.weights,
-        clamp_start=args.clamp_start or None,
-        monitor=not args.no_monitor,
-    )
-    print(f"scenario {scenario.name}: {scenario.description}")
-    print(
-        f"robot {scenario.robot.name} ({scenario.robot.nq} joints), N={scenario.spec.horizon}, "
-        f"dt={scenario.spec.dt} s, replan every {scenario.loop.replan_every} knots"
-    )
-    solver = _window_solver(args, scenario)
-    kind = "interpreted (SX)" if args.no_codegen else "compiled"
-    rti = f" RTI, {solver.options.rti_steps} SQP steps per window" if solver.options.rti_steps else ""
-    print(f"solver: {kind} {solver.options.backend}{rti}")
-    viewer = None
-    if args.viz:
-        from casadi_hri.viz.live import LiveViewer
-
-        viewer = LiveViewer(scenario.robot, scenario.task.to_dict(), scenario.spec.human_joints, host=args.host)
-    print(f"{'window':>6} {'t [s]':>7} {'latency [ms]':>13} {'iter':>5}  status / fallback")
-
-    def report(record, q) -> None:
-        fallback = "" if record.fallback == "none" else f" -> {record.fallback}"
-        print(
-            f"{record.knot // scenario.loop.replan_every:>6} {record.time:>7.2f} {1e3 * record.latency:>13.2f} "
-            f"{record.iterations:>5}  {record.status}{fallback}",
-            flush=True,
-        )
-        if viewer is not None:
-            viewer.update(record, q)
-
-    result = run_scenario(scenario, on_window=report, solver=solver)
-    lat = 1e3 * result.latencies
-    task = result.task
-    if len(lat):
-        print(f"latency [ms]: median {np.median(lat):.2f}, max {np.max(lat):.2f} over {len(lat)} replans")
-    else:
-        print("no replan: the start already satisfies the goal")
-    print(
-        f"final EE position error {1e3 * result.metrics['final_position_error']:.2f} mm, "
-        f"orientation error {result.metrics['final_orientation_error']:.4f} rad "
-        f"(goal {np.round(task['goal_pos'], 3).tolist()} m)"
-    )
-    from casadi_hri.metrics import CLEARANCE_DEFINITION, SEPARATION_DEFINITION
-
-    knots = f"at the {len(result.times)} executed knots"
-    print(f"min clearance  {result.metrics['min_point_distance']:.3f} m {knots} ({CLEARANCE_DEFINITION})")
-    print(f"min separation {result.metrics['min_separation']:+.3f} m {knots} ({SEPARATION_DEFINITION})")
-    if args.out:
-        result.save(args.out)
-        print(f"wrote {args.out}")
-    status = _report_degradation(result, scenario.loop)
-    if viewer is not None:
-        from casadi_hri.viz.live import keep_serving, send
-        from casadi_hri.viz.replay import build_scene
-
-        viewer.vis.delete()
-        send(viewer.vis, build_scene(result, args.data_dir).commands)
-        try:
-            keep_serving(viewer.vis)
-        except KeyboardInterrupt:
-            print("stopped")
-    return status
-
-
-def _report_degradation(result, loop) -> int:
-    """Warn when the run did not reach its goal or fell back in too many windows; the exit status (0 or 1)."""
-    fell_back = sum(record.fallback != "none" for record in result.replans)
-    share = fell_back / len(result.replans) if result.replans else 0.0
-    position, rotation = result.metrics["final_position_error"], result.metrics["final_orientation_error"]
-    if not (position <= loop.goal_tolerance and rotation <= loop.rot_tolerance):
-        log.warning(
-            f"the goal was not reached: EE {1e3 * position:.1f} mm from the goal (tolerance "
-            f"{1e3 * loop.goal_tolerance:.1f} mm), orientation error {rotation:.3f} rad "
-            f"(tolerance {loop.rot_tolerance} rad)"
-        )
-    if share > MAX_FALLBACK_SHARE:
-        log.warning(
-            f"{fell_back} of {len(result.replans)} windows ({100 * share:.0f}%) fell back (solve or prediction "
-            f"failed; the limit is {100 * MAX_FALLBACK_SHARE:.0f}%): exit status 1"
-        )
-        return 1
-    return 0
-
-
-def _cmd_codegen(args: argparse.Namespace) -> int:
-    """Build (or find in the cache) a compiled solver and print its key, path, size, C lines and compile time."""
-    import time
-
-    from casadi_hri.core.codegen import build_artifact, load_nlpsol, synthetic_problem
-    from casadi_hri.core.problem import Problem
-    from casadi_hri.core.solver import SolverOptions
-    from casadi_hri.sim.scenario import load_scenario
-
-    shape = {"--horizon": (args.horizon, 5), "--dt": (args.dt, 0.25), "--human-joints": (args.human_joints, 11)}
-    if args.robot:
-        horizon, dt, joints = (default if value is None else value for value, default in shape.values())
-        problem = synthetic_problem(args.robot, horizon, dt, joints, args.data_dir)
-    else:
-        given = [name for name, (value, _) in shape.items() if value is not None]
-        if given:
-            raise ConfigError(f"{', '.join(given)}: only with --robot; a scenario fixes its own N, dt and human joints")
-        scenario = load_scenario(args.scenario or "default", args.data_dir, clamp_start=True)
-        problem = Problem(scenario.robot, scenario.spec)
-    spec = problem.spec
-    print(
-        f"structure: {problem.robot.name} ({problem.robot.nq} joints), N={spec.horizon}, dt={spec.dt} s, "
-        f"{len(spec.human_joints)} human joints, solver {args.solver}"
-    )
-    options = SolverOptions(backend=args.solver)
-    with activity("compiling the solver"):
-        artifact, built = build_artifact(
-            problem, options, flags=args.flags, compiler=args.compiler, progress=write, force=args.force
-        )
-    start = time.perf_counter()
-    load_nlpsol(problem, options, artifact)
-    load_time = time.perf_counter() - start
-    print(f"key:          {artifact.key}")
-    print(f"path:         {artifact.path}")
-    print(f"size:         {artifact.size / 1e6:.2f} MB")
-    print(f"C lines:      {artifact.c_lines}")
-    print(f"compiler:     {artifact.compiler} {' '.join(artifact.flags)} ({artifact.compiler_version})")
-    origin = "built now" if built else "from the cache (built earlier)"
-    print(f"compile time: {artifact.compile_time:.1f} s, generate {artifact.generate_time:.1f} s, {origin}")
-    print(f"load time:    {1e3 * load_time:.1f} ms")
-    return 0
-
-
-def _log(message: str) -> None:
-    sys.stderr.write(message + "\n")
-    sys.stderr.flush()
-
-
+# --- eval (the other subcommands: casadi_hri.commands) -----------------------------------------------------------
 def _cmd_eval(args: argparse.Namespace) -> int:
     """``eval``: read the stored weight sets (never fit) and run the paper table or a scene set."""
     from casadi_hri.core.solver import SolverOptions
@@ -306,115 +140,6 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_calibrate(args: argparse.Namespace) -> int:
-    """Calibrate the weights on uola/train; write the table of scales and weights and the weight set ``calibrated``."""
-    from casadi_hri.studies.calibration import calibrate, markdown, write_calibration
-
-    calibration = calibrate(args.data_dir, log=print)
-    weight_set = write_calibration(calibration, args.out, data_dir=args.data_dir)
-    print(markdown(calibration))
-    print(f"wrote {args.out}, {args.out.with_suffix('.json')} and the weight set {weight_set}")
-    return 0
-
-
-def _cmd_tune(args: argparse.Namespace) -> int:
-    """``tune``: the NSGA-II weight sweep on uola/train scenes (studies.tuning); stores the weight set ``tuned``."""
-    from casadi_hri.studies.tuning import SweepSettings, tune, tuning_scenes
-
-    command = (
-        f"casadi-hri tune --data-dir {args.data_dir} --trials {args.trials} --scenes {args.scenes} "
-        f"--workers {args.workers} --engine {args.engine} --population {args.population} --seed {args.seed} "
-        f"--out-dir {args.out_dir}" + (f" --address {args.address}" if args.address else "")
-    )
-    settings = SweepSettings(
-        trials=args.trials,
-        scenes=tuning_scenes(args.data_dir, args.scenes),
-        workers=args.workers,
-        engine=args.engine,
-        address=args.address,
-        seed=args.seed,
-        population=args.population,
-    )
-    result = tune(settings, args.data_dir, args.out_dir, command, log=_log)
-    rate = 60.0 * result.trials_run / result.wall_time if result.wall_time else 0.0
-    print(
-        f"{result.trials_run} trials in {result.wall_time:.0f} s ({rate:.1f} trials/min); front {len(result.front)}; "
-        f"tuned = trial {result.chosen['number']}: "
-        + ", ".join(f"{term} {value:.4g}" for term, value in result.tuned.weights.items())
-    )
-    return 0
-
-
-def _cmd_replay(args: argparse.Namespace) -> int:
-    from casadi_hri.sim.result import load_result
-    from casadi_hri.viz.live import serve
-    from casadi_hri.viz.page import check_output_file, check_result_file, write_html
-    from casadi_hri.viz.replay import build_scene
-
-    if args.html is not None:
-        check_output_file(args.html)
-    scene = build_scene(load_result(check_result_file(args.result)), args.data_dir, args.speed)
-    for note in scene.notes:
-        print(f"note: {note}")
-    if args.html:
-        size = write_html(scene, args.html)
-        print(f"wrote {args.html} ({size / 1e6:.1f} MB, {scene.frames} frames, {scene.duration:.2f} s)")
-    if args.serve or not args.html:
-        try:
-            serve(scene, host=args.host)
-        except KeyboardInterrupt:
-            print("stopped")
-    return 0
-
-
-def _cmd_export(args: argparse.Namespace) -> int:
-    """Write a result's trajectories and replans as CSV files with headers."""
-    from casadi_hri.export import export_csv
-    from casadi_hri.sim.result import load_result
-    from casadi_hri.viz.page import check_result_file
-
-    for path in export_csv(load_result(check_result_file(args.result)), args.csv):
-        print(f"wrote {path}")
-    return 0
-
-
-def _cmd_train_predictor(args: argparse.Namespace) -> int:
-    """Train (or load from the cache) a learned predictor and print its model file, size and training time."""
-    import time
-
-    from casadi_hri.human.prediction import cached_predictor, predictor_cache_path
-
-    path = predictor_cache_path(args.kind, args.data_dir, args.seed)
-    cached = path.is_file()
-    start = time.perf_counter()
-    cached_predictor(args.kind, args.data_dir, args.seed)
-    elapsed = time.perf_counter() - start
-    origin = "loaded from the cache" if cached else "trained"
-    print(f"{args.kind} predictor {origin} in {elapsed:.1f} s: {path} ({path.stat().st_size / 1e3:.1f} kB)")
-    return 0
-
-
-def _bench_predict(args: argparse.Namespace) -> int:
-    """``bench predict``: the prediction benchmark on uola/dev, written to ``--out``."""
-    from casadi_hri.studies.prediction_bench import format_markdown, run_prediction_bench
-
-    if args.data_dir is None:
-        raise ConfigError("bench predict needs --data-dir (the shared data folder); got none")
-    horizons = (0.25, 0.5, 1.0, 1.25)
-    result = run_prediction_bench(args.data_dir, args.out or Path("results/prediction.md"), horizons, args.seed)
-    print(format_markdown(result, horizons), end="")
-    return 0
-
-
-def _cmd_bench(args: argparse.Namespace) -> int:
-    """``bench [solver|predict]``: the solver benchmark (bench.py) or the prediction benchmark."""
-    if args.what == "predict":
-        return _bench_predict(args)
-    from casadi_hri.studies.bench import solver_bench
-
-    return solver_bench(args.data_dir, args.out_dir, args.repeats, args.flags, args.windows, args.quick)
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``casadi-hri``."""
     parser = _Parser(prog="casadi-hri", description="Anticipatory human-aware motion planning (CasADi NMPC).")
@@ -433,7 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-monitor", action="store_true", help="switch the speed-and-separation monitor off (recorded in the result)"
     )
     run.add_argument("--out", type=Path, help="write the result JSON here")
-    run.set_defaults(func=_cmd_run)
+    run.set_defaults(func=cmd_run)
     # [codegen subcommand + run --no-codegen/--solver: codegen.py]
     run.add_argument("--no-codegen", action="store_true", help="use the interpreted solver (SX, expanded)")
     run.add_argument("--solver", choices=SOLVER_CHOICES, default=DEFAULT_SOLVER, help=SOLVER_HELP)
@@ -454,20 +179,20 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--compiler", default="gcc", help="C compiler command (default: gcc)")
     gen.add_argument("--force", action="store_true", help="rebuild even when the cache holds a valid artifact")
     gen.add_argument("--data-dir", type=_existing_dir, help="the shared data folder (paper-N, uola-N, iiwa14)")
-    gen.set_defaults(func=_cmd_codegen)
+    gen.set_defaults(func=cmd_codegen)
     # [bench subcommand: bench.py]
     # [train-predictor subcommand and bench predict: prediction.py]
     train = sub.add_parser("train-predictor", help="train a learned human predictor on uola/train (cached)")
     train.add_argument("--data-dir", type=_existing_dir, required=True, help="the shared data folder")
     train.add_argument("--kind", choices=("gmr", "cv", "zero"), default="gmr", help="predictor (default: gmr)")
     train.add_argument("--seed", type=_non_negative_int, default=0, help="training seed (default: 0)")
-    train.set_defaults(func=_cmd_train_predictor)
+    train.set_defaults(func=cmd_train_predictor)
     bench = sub.add_parser("bench", help="benchmarks: solver latency (default) or human prediction (predict)")
     bench.add_argument("what", nargs="?", choices=("solver", "predict"), default="solver", help="what to benchmark")
     bench.add_argument("--data-dir", type=_existing_dir, help="the shared data folder (needed by predict)")
     bench.add_argument("--seed", type=_non_negative_int, default=0, help="predict: training seed")
     bench.add_argument("--out", type=Path, help="predict: markdown output (default: results/prediction.md)")
-    bench.set_defaults(func=_cmd_bench)
+    bench.set_defaults(func=cmd_bench)
     # bench solver options (bench.py)
     bench.add_argument("--out-dir", type=Path, default=Path("results"), help="solver: output folder (default: results)")
     bench.add_argument("--repeats", type=_positive_int, default=3, help="solver: runs of each scenario (default: 3)")
@@ -486,11 +211,11 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("--host", default="127.0.0.1", help=HOST_HELP)
     replay.add_argument("--speed", type=_positive_float, default=1.0, help="playback speed (default: 1, real time)")
     replay.add_argument("--data-dir", type=_existing_dir, help="the shared data folder (for the iiwa14)")
-    replay.set_defaults(func=_cmd_replay)
+    replay.set_defaults(func=cmd_replay)
     export = sub.add_parser("export", help="write a result JSON's trajectories and replans as CSV files")
     export.add_argument("result", type=Path, help="the result JSON (casadi-hri run --out)")
     export.add_argument("--csv", type=Path, required=True, help="output folder (created when missing)")
-    export.set_defaults(func=_cmd_export)
+    export.set_defaults(func=cmd_export)
     # [eval subcommand: evaluation.py]
     evaluate = sub.add_parser("eval", help="NMPC vs full-horizon vs nominal: the paper table or the UOLA dev scenes")
     which = evaluate.add_mutually_exclusive_group(required=True)
@@ -521,7 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     calibrate.add_argument("--data-dir", type=_existing_dir, required=True, help="the shared data folder")
     calibrate.add_argument("--out", type=Path, default=CALIBRATE_OUT, help="markdown output (and .json beside it)")
-    calibrate.set_defaults(func=_cmd_calibrate)
+    calibrate.set_defaults(func=cmd_calibrate)
     # [tune subcommand: tuning.py]
     tune = sub.add_parser("tune", help="multi-objective weight sweep (NSGA-II on Ray) -> models/weights/tuned.toml")
     tune.add_argument("--data-dir", type=_existing_dir, required=True, help="the shared data folder")
@@ -533,7 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--population", type=_positive_int, default=20, help="NSGA-II population (default: 20)")
     tune.add_argument("--seed", type=_non_negative_int, default=0, help="sampler seed (default: 0)")
     tune.add_argument("--out-dir", type=Path, default=Path("results"), help="output folder (default: results)")
-    tune.set_defaults(func=_cmd_tune)
+    tune.set_defaults(func=cmd_tune)
     return parser
 
 

@@ -1,0 +1,38 @@
+"""``casadi-hri replay`` and ``casadi-hri export``: a result JSON in the browser or as CSV files."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from casadi_hri.sim.result import load_result
+    from casadi_hri.viz.live import serve
+    from casadi_hri.viz.page import check_output_file, check_result_file, write_html
+    from casadi_hri.viz.replay import build_scene
+
+    if args.html is not None:
+        check_output_file(args.html)
+    scene = build_scene(load_result(check_result_file(args.result)), args.data_dir, args.speed)
+    for note in scene.notes:
+        print(f"note: {note}")
+    if args.html:
+        size = write_html(scene, args.html)
+        print(f"wrote {args.html} ({size / 1e6:.1f} MB, {scene.frames} frames, {scene.duration:.2f} s)")
+    if args.serve or not args.html:
+        try:
+            serve(scene, host=args.host)
+        except KeyboardInterrupt:
+            print("stopped")
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    """Write a result's trajectories and replans as CSV files with headers."""
+    from casadi_hri.export import export_csv
+    from casadi_hri.sim.result import load_result
+    from casadi_hri.viz.page import check_result_file
+
+    for path in export_csv(load_result(check_result_file(args.result)), args.csv):
+        print(f"wrote {path}")
+    return 0
