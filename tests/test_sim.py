@@ -183,3 +183,31 @@ def test_family_source_needs_a_member_name(data_dir, tmp_path):
         path = scenario_dir / "u.toml"
         path.write_text(text)
         load_scenario(str(path), data_dir)
+
+
+def test_absent_planner_keys_take_the_dataclass_defaults(tmp_path):
+    """The [planner] table names fields of ProblemSpec and LoopSettings; a key left out takes the dataclass's own
+    default (one source of truth), except z_floor: absent means no floor."""
+    from dataclasses import fields
+
+    from casadi_hri.core.problem import ProblemSpec
+    from casadi_hri.planner import LoopSettings
+    from casadi_hri.sim import scenario as module
+
+    assert set(module._SPEC_KEYS) | set(module._LOOP_KEYS) | {"z_floor"} == set(module._SCHEMA["planner"])
+    assert set(module._SPEC_KEYS) <= {f.name for f in fields(ProblemSpec)}
+    assert set(module._LOOP_KEYS) <= {f.name for f in fields(LoopSettings)}
+    text = (module.SCENARIOS_DIR / "default.toml").read_text()
+    planner = text.index("[planner]")
+    bare = tmp_path / "bare.toml"
+    bare.write_text(text[:planner] + "[planner]\n\n" + text[text.index("[weights]") :])
+    scenario = load_scenario(str(bare))
+    assert scenario.spec.z_floor is None
+    for name in module._SPEC_KEYS:
+        assert getattr(scenario.spec, name) == getattr(ProblemSpec(), name), name
+    for name in module._LOOP_KEYS:
+        assert getattr(scenario.loop, name) == getattr(LoopSettings(), name), name
+    given = load_scenario("default")
+    assert (given.spec.dt, given.loop.time_limit, given.spec.z_floor) == (0.25, 10.0, 0.0)
+    assert isinstance(given.loop.time_limit, float)
+    assert load_scenario("default", monitor=False).loop.monitor is False

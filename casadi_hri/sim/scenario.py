@@ -105,6 +105,18 @@ _SCHEMA: dict[str, dict[str, str]] = {
     "monitor": dict.fromkeys((f.name for f in fields(MonitorSettings)), "number"),
 }
 _TASK_TABLES = "task"  # [task] may also hold one sub-table per robot name
+# Which [planner] keys set which dataclass's field; an absent key takes that dataclass's default.
+_SPEC_KEYS = ("horizon", "dt", "separation")
+_LOOP_KEYS = (
+    "replan_every",
+    "windows",
+    "time_limit",
+    "goal_tolerance",
+    "target_in_last_window",
+    "nominal",
+    "warm_start",
+    "monitor",
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -208,6 +220,12 @@ def read_scenario_file(path: Path) -> dict[str, dict[str, Any]]:
         if required not in data:
             raise ConfigError(f"{path}: missing table [{required}]")
     return data
+
+
+def _planner_values(planner: Mapping[str, Any], keys: tuple[str, ...]) -> dict[str, Any]:
+    """The given ``[planner]`` values of ``keys`` (numbers as floats), as keyword arguments."""
+    kinds = _SCHEMA["planner"]
+    return {k: float(planner[k]) if kinds[k] == "number" else planner[k] for k in keys if k in planner}
 
 
 def _require(table: Mapping[str, Any], keys: tuple[str, ...], where: str) -> None:
@@ -352,21 +370,13 @@ def load_scenario(
 
     try:
         spec = ProblemSpec(
-            horizon=planner.get("horizon", 5),
-            dt=float(planner.get("dt", 0.25)),
             n_goals=1 + len(other_goals),
-            z_floor=planner.get("z_floor"),
-            separation=planner.get("separation", False),
+            z_floor=planner.get("z_floor"),  # absent: no floor (TOML has no null), not ProblemSpec's 0.0
+            **_planner_values(planner, _SPEC_KEYS),
         )
         loop = LoopSettings(
-            replan_every=planner.get("replan_every", 2),
-            windows=planner.get("windows"),
-            time_limit=float(planner.get("time_limit", 15.0)),
-            goal_tolerance=float(planner.get("goal_tolerance", 0.01)),
-            target_in_last_window=planner.get("target_in_last_window", False),
-            nominal=planner.get("nominal", "task"),
-            warm_start=planner.get("warm_start", "shifted"),
-            monitor=monitor and planner.get("monitor", True),
+            **_planner_values(planner, _LOOP_KEYS),
+            **({} if monitor else {"monitor": False}),
             safety=MonitorSettings.from_table(data.get("monitor", {}), where),
         )
         loop.check_horizon(spec.horizon)  # checked here, before any solver is built, like the weights
