@@ -43,9 +43,8 @@ def _csv(header: Sequence[str], rows: Iterable[Sequence[object]]) -> str:
 
 def tables(result: RunResult) -> dict[str, str]:
     """The CSV texts by file name (``human.csv`` only when the result has a ground-truth person)."""
-    times = np.asarray(result.times, dtype=float)
+    times, q, u, ee = result.times, result.q, result.u, result.ee
     joints = list(result.joint_names)
-    q, u, ee = (np.asarray(a, dtype=float) for a in (result.q, result.u, result.ee))
     out = {
         "q.csv": _csv(["t [s]", *(f"{j} [rad]" for j in joints)], ([t, *row] for t, row in zip(times, q, strict=True))),
         "u.csv": _csv(
@@ -54,8 +53,7 @@ def tables(result: RunResult) -> dict[str, str]:
         "ee.csv": _csv(["t [s]", "x [m]", "y [m]", "z [m]"], ([t, *row] for t, row in zip(times, ee, strict=True))),
     }
     if result.human_truth:
-        human_t = np.asarray(result.human_truth["times"], dtype=float)
-        human = np.asarray(result.human_truth["joints"], dtype=float)
+        human_t, human = result.human_truth["times"], result.human_truth["joints"]
         names = _truth_names(result, human.shape[1])
         header = ["t [s]", *(f"{n}_{axis} [m]" for n in names for axis in "xyz")]
         out["human.csv"] = _csv(header, ([t, *row.ravel()] for t, row in zip(human_t, human, strict=True)))

@@ -33,10 +33,10 @@ def main() -> int:
 
     result = run_scenario(load_scenario(args.scenario, args.data_dir if args.scenario != "default" else None))
     scene = replay.build_scene(result, args.data_dir)
-    times = np.asarray(result.times)
-    points = np.asarray(result.points)
-    truth_t = np.asarray(result.human_truth["times"])
-    human = interp_rows(times, truth_t, np.asarray(result.human_truth["joints"]))
+    times = result.times
+    points = result.points
+    truth_t = result.human_truth["times"]
+    human = interp_rows(times, truth_t, result.human_truth["joints"])
     sep, _ = replay.closest_segments(points, human)
     closest = int(np.argmin(sep))
     with tempfile.TemporaryDirectory() as folder:

@@ -50,7 +50,7 @@ class Soak:
         self.process = psutil.Process()
 
     def on_window(self, record: ReplanRecord, executed_q: np.ndarray) -> None:
-        plan = np.asarray(record.plan_q)
+        plan = record.plan_q
         for problem in invariant_violations(plan, np.diff(plan, axis=0) / self.limits[-1], *self.limits):
             self.violations.append(f"replan {len(self.records)}: plan {problem}")
         self.records.append((record.latency, record.solver_time, record.status, record.fallback))

@@ -49,20 +49,20 @@ def test_full_horizon_scenario_rejects_a_one_knot_task(short_scenario):
 
 def test_nominal_result_is_the_line_with_pinocchio_ee(short_scenario):
     result = nominal(short_scenario)
-    q = np.asarray(result.q)
+    q = result.q
     task = short_scenario.task
     np.testing.assert_allclose(q, nominal_line(task.start, task.target, SHORT_TASK_KNOTS))
     middle = SHORT_TASK_KNOTS // 2
     ee, _ = short_scenario.robot.frame_pose(q[middle], short_scenario.robot.ee_frame)
     np.testing.assert_allclose(result.ee[middle], ee, atol=1e-10)
     assert result.replans == []
-    assert np.asarray(result.points).shape == (SHORT_TASK_KNOTS, len(short_scenario.robot.point_frames), 3)
+    assert result.points.shape == (SHORT_TASK_KNOTS, len(short_scenario.robot.point_frames), 3)
 
 
 def test_full_horizon_reaches_the_target_within_the_limits(short_scenario):
     result = full_horizon(short_scenario)
     robot, task = short_scenario.robot, short_scenario.task
-    q, u = np.asarray(result.q), np.asarray(result.u)
+    q, u = result.q, result.u
     assert q.shape == (SHORT_TASK_KNOTS, robot.nq)
     np.testing.assert_allclose(q[0], task.start)
     np.testing.assert_allclose(q[-1], task.target, atol=1e-8)

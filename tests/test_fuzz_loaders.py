@@ -118,7 +118,7 @@ def test_result_loader(tmp_path, changes):
     path.write_text(_deep(text, json.dumps(DEEP)))
     result = _must_load_or_refuse(lambda: load_result(path))
     if result is not None:
-        assert np.all(np.isfinite(np.asarray(result.q, dtype=float)))
+        assert np.all(np.isfinite(result.q))
         assert np.all(np.diff(result.times) > 0)
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -219,7 +220,7 @@ def test_load_result_mutated_field(tmp_path, key, value, drop):
         result = load_result(path)
     except CasadiHriError:
         return
-    assert np.all(np.isfinite(np.asarray(result.q, dtype=float)))
+    assert np.all(np.isfinite(result.q))
 
 
 @settings(max_examples=READER_EXAMPLES, **COMMON)
@@ -336,7 +337,21 @@ def test_loop_stays_within_limits(window_solver, start, target, weights, seed, s
     limits = (robot.lower, robot.upper, robot.velocity_limit, dt)
     assert invariant_violations(result.q, result.u, *limits) == []
     for record in result.replans:
-        plan = np.asarray(record.plan_q)
+        plan = record.plan_q
         assert invariant_violations(plan, np.diff(plan, axis=0) / dt, *limits) == []
     assert len(result.replans) == WINDOWS
-    assert np.all(np.isfinite(np.asarray(result.ee))) and np.all(np.isfinite(np.asarray(result.points)))
+    assert np.all(np.isfinite(result.ee)) and np.all(np.isfinite(result.points))
+
+
+def test_run_result_holds_read_only_arrays_and_writes_plain_json():
+    truth = {"times": [0.0, 0.25], "joints": [[[0.0] * 3] * 11] * 2}
+    result = replace(_small_result(), human_truth=truth)
+    for name in ("times", "q", "u", "ee", "points"):
+        array = getattr(result, name)
+        assert isinstance(array, np.ndarray) and array.dtype == float and not array.flags.writeable, name
+    assert isinstance(result.human_truth["joints"], np.ndarray) and not result.replans[0].plan_q.flags.writeable
+    with pytest.raises(ValueError, match="read-only"):
+        result.q[0, 0] = 1.0
+    data = result.to_dict()
+    assert type(data["q"]) is list and type(data["q"][0][0]) is float and data["replans"][0]["human_means"] == []
+    assert json.loads(json.dumps(data)) == data

@@ -88,8 +88,8 @@ def test_ellipsoid_rejects_a_covariance_that_is_not_positive_definite() -> None:
 
 
 def test_closest_segments_agree_with_the_metric(default_result: RunResult) -> None:
-    points = np.asarray(default_result.points)[:5]
-    human = np.asarray(default_result.human_truth["joints"])[:5]
+    points = default_result.points[:5]
+    human = default_result.human_truth["joints"][:5]
     sep, segment = replay.closest_segments(points, human)
     np.testing.assert_allclose(sep, separation(points, human), atol=1e-12)
     assert np.all((segment >= 0) & (segment < points.shape[1] - 1))
@@ -126,7 +126,7 @@ def test_default_replay_exports_fast_with_every_part(default_result: RunResult, 
 def test_ellipsoids_are_drawn_from_stored_covariances(default_result: RunResult) -> None:
     cov = np.diag([0.01, 0.02, 0.03])
     records = [
-        replace(r, human_covs=np.broadcast_to(cov, (*np.shape(r.human_means)[:2], 3, 3)).tolist())
+        replace(r, human_covs=np.broadcast_to(cov, (*r.human_means.shape[:2], 3, 3)))
         for r in default_result.replans[:3]
     ]
     scene = replay.build_scene(replace(default_result, replans=records))
@@ -138,7 +138,7 @@ def test_ellipsoids_are_drawn_from_stored_covariances(default_result: RunResult)
 def test_bad_speed_and_bad_shapes_are_rejected(default_result: RunResult) -> None:
     with pytest.raises(ConfigError, match="speed"):
         replay.build_scene(default_result, speed=0.0)
-    bad = replace(default_result, ee=np.zeros((3, 2)).tolist())
+    bad = replace(default_result, ee=np.zeros((3, 2)))
     with pytest.raises(DataFileError, match="'ee' has shape"):
         replay.build_scene(bad)
 
@@ -367,13 +367,13 @@ def test_replay_refuses_special_files_folders_and_huge_files(default_run: Path, 
 def test_replay_bounds_times_and_task_knots(default_result: RunResult) -> None:
     nq = len(default_result.joint_names)
     long = builder.MAX_KNOTS + 1
-    many = replace(default_result, times=list(np.linspace(0, 1, long)), q=np.zeros((long, nq)).tolist())
+    many = replace(default_result, times=np.linspace(0, 1, long), q=np.zeros((long, nq)))
     with pytest.raises(DataFileError, match="at most 20000"):
         replay.build_scene(many)
-    far = replace(default_result, times=[0.0, 1e9], q=np.zeros((2, nq)).tolist(), ee=np.zeros((2, 3)).tolist())
+    far = replace(default_result, times=[0.0, 1e9], q=np.zeros((2, nq)), ee=np.zeros((2, 3)))
     with pytest.raises(DataFileError, match="MAX_DURATION"):
         replay.build_scene(far)
-    backwards = replace(default_result, times=list(default_result.times[::-1]))
+    backwards = replace(default_result, times=default_result.times[::-1])
     with pytest.raises(DataFileError, match="non-decreasing"):
         replay.build_scene(backwards)
     for knots in (10**12, 0, "28", 2.5):

@@ -120,7 +120,7 @@ def run(scenario: Scenario, problem: Problem, solver, human: HumanSource | None 
     assert invariant_violations(result.q, result.u, *limits) == []
     np.testing.assert_array_equal(result.q[0], scenario.task.start)
     for record in result.replans:
-        plan = np.asarray(record.plan_q)
+        plan = record.plan_q
         assert invariant_violations(plan, np.diff(plan, axis=0) / dt, *limits) == []
         np.testing.assert_allclose(plan[0], result.q[record.knot], atol=1e-12)  # no jump at a replan
     return result
@@ -161,7 +161,7 @@ def test_iteration_limit_midway_shifts_then_decelerates(scenario, problem, nlpso
     ]
     plan0 = np.asarray(result.replans[0].plan_q)
     np.testing.assert_allclose(result.q[: len(plan0)], plan0, atol=1e-12)  # the shifted plan, knot by knot
-    u, N, stop = np.asarray(result.u), scenario.spec.horizon, scenario.loop.stop_knots
+    u, N, stop = result.u, scenario.spec.horizon, scenario.loop.stop_knots
     np.testing.assert_allclose(u[:N], np.diff(plan0, axis=0) / scenario.spec.dt, atol=1e-9)  # the whole plan
     np.testing.assert_allclose(u[N : N + stop - 1], (1 - np.arange(1, stop)[:, None] / stop) * u[N - 1], atol=1e-12)
     assert np.all(u[N + stop - 1 :] == 0.0)  # at rest stop_knots after the plan ran out, and it stays there
@@ -305,7 +305,7 @@ def test_palm_through_the_robot(scenario, problem, nlpsol, tmp_path):
     assert invariant_violations(result.q, result.u, *limits) == []
     assert len(statuses(result, tmp_path)) == WINDOWS
     assert all(np.all(np.isfinite(list(r.cost.values()))) for r in result.replans)
-    assert np.max(np.abs(np.asarray(result.u))) > 0
+    assert np.max(np.abs(result.u)) > 0
 
 
 def test_deterministic(scenario, problem):

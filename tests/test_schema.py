@@ -78,7 +78,7 @@ def test_export_writes_csv_tables_with_headers(default_result, tmp_path, capsys)
     assert sorted(p.name for p in out.iterdir()) == sorted(FILES)
     q = list(csv.reader((out / "q.csv").open()))
     assert q[0] == ["t [s]", *(f"{j} [rad]" for j in result.joint_names)]
-    np.testing.assert_allclose(np.array(q[1:], dtype=float)[:, 1:], np.asarray(result.q), rtol=0, atol=0)
+    np.testing.assert_allclose(np.array(q[1:], dtype=float)[:, 1:], result.q, rtol=0, atol=0)
     u = list(csv.reader((out / "u.csv").open()))
     assert len(u) - 1 == len(result.u) and u[0][1].endswith("[rad/s]")
     human = list(csv.reader((out / "human.csv").open()))

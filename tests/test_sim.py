@@ -93,7 +93,7 @@ def test_start_outside_limits_is_refused_unless_clamped(tmp_path):
 # --- the default run end to end -----------------------------------------------------------------------------------
 def test_default_run_reaches_goal_within_limits(default_run):
     robot = load_robot("panda")
-    q, u = np.asarray(default_run.q), np.asarray(default_run.u)
+    q, u = default_run.q, default_run.u
     assert np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9)
     assert np.all(np.abs(u) <= robot.velocity_limit + 1e-9)
     np.testing.assert_allclose(q[1:], q[:-1] + 0.25 * u, atol=1e-9)
@@ -123,7 +123,7 @@ def test_result_json_round_trip(default_run, tmp_path):
     assert {"latency", "status", "fallback", "cost", "human_means", "predictor"} <= set(record)
     assert set(record["cost"]) == set(PAPER_WEIGHTS)
     loaded = load_result(path)
-    np.testing.assert_array_equal(np.asarray(loaded.q), np.asarray(default_run.q))
+    np.testing.assert_array_equal(loaded.q, default_run.q)
 
 
 def test_paper_120_runs_eight_windows_and_reaches_target(data_dir):
@@ -132,7 +132,7 @@ def test_paper_120_runs_eight_windows_and_reaches_target(data_dir):
     assert len(result.q) == 20
     assert result.metrics["final_position_error"] <= 0.02
     robot = load_robot("iiwa14", data_dir)
-    q = np.asarray(result.q)
+    q = result.q
     assert np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9)
 
 
@@ -154,7 +154,7 @@ def test_uola_scene_runs_online_with_each_predictor(data_dir, tmp_path, kind):
     assert {r.predictor for r in result.replans} == {kind}
     assert result.times[0] == pytest.approx(scenario.human.start_time)
     robot = scenario.robot
-    q = np.asarray(result.q)
+    q = result.q
     assert np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9)
 
 
@@ -169,7 +169,7 @@ def test_nominal_warm_start_runs_within_limits():
     scenario = replace(scenario, loop=replace(scenario.loop, warm_start="nominal", windows=4))
     result = run_scenario(scenario)
     robot = scenario.robot
-    q, u = np.asarray(result.q), np.asarray(result.u)
+    q, u = result.q, result.u
     assert len(result.replans) == 4 and all(r.fallback == "none" for r in result.replans)
     assert np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9)
     assert np.all(np.abs(u) <= robot.velocity_limit + 1e-9)

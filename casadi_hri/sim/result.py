@@ -1,4 +1,8 @@
-"""The result of a planning run, and its JSON file format (schema versioned, plain floats)."""
+"""The result of a planning run, and its JSON file format (schema versioned, plain floats).
+
+Inside, the trajectories are read-only float arrays; :meth:`RunResult.to_dict` and :func:`load_result` convert them
+at the JSON boundary (lists of plain floats, non-finite numbers as null).
+"""
 
 from __future__ import annotations
 
@@ -18,7 +22,17 @@ from casadi_hri.storage import atomic_write, read_limited
 SCHEMA = "casadi_hri.result/1"
 
 
-@dataclass(frozen=True)
+def _frozen(value: Any, empty_shape: tuple[int, ...] = (0,)) -> np.ndarray:
+    """A read-only float copy of ``value`` (nested sequences or an array; JSON null becomes NaN); an empty value gets
+    ``empty_shape``."""
+    array = np.array(value, dtype=float)
+    if array.size == 0:
+        array = array.reshape(empty_shape)
+    array.flags.writeable = False
+    return array
+
+
+@dataclass(frozen=True, eq=False)
 class ReplanRecord:
     """One replan of the receding-horizon loop.
 
@@ -33,9 +47,12 @@ class ReplanRecord:
         fallback: "none", "shifted_plan" or "decelerate".
         predictor: name of the predictor that made this window's human input.
         cost: weighted cost of each term [-] (empty when no solve ran).
-        human_means: predicted means used, (N+1, J, 3) [m] as nested lists.
+        human_means: predicted means used, (N+1, J, 3) [m] (size 0 when the prediction failed).
         plan_q: the window's emitted plan, (N+1, nq) [rad].
-        human_covs: predicted covariances used, (N+1, J, 3, 3) [m^2] as nested lists (empty when none).
+        human_covs: predicted covariances used, (N+1, J, 3, 3) [m^2] (size 0 when none).
+
+    The three arrays are stored as read-only float arrays, whatever sequence is passed; two records are equal when
+    their JSON is.
     """
 
     time: float
@@ -48,12 +65,21 @@ class ReplanRecord:
     fallback: str
     predictor: str
     cost: dict[str, float]
-    human_means: list
-    plan_q: list
-    human_covs: list = field(default_factory=list)
+    human_means: np.ndarray
+    plan_q: np.ndarray
+    human_covs: np.ndarray = field(default_factory=lambda: _frozen([]))
+
+    def __post_init__(self) -> None:
+        for name in ("human_means", "plan_q", "human_covs"):
+            object.__setattr__(self, name, _frozen(getattr(self, name)))
+
+    def __eq__(self, other: object) -> bool:
+        return type(other) is type(self) and _plain(asdict(self)) == _plain(asdict(other))
+
+    __hash__ = None  # type: ignore[assignment]  # mutable dicts inside (cost)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RunResult:
     """A whole run: the executed knots, the replans and the settings.
 
@@ -71,23 +97,27 @@ class RunResult:
         settings: the settings used (plain JSON values).
         task: start, target, goal set, object (plain JSON values).
         human_truth: ground-truth human motion {"times": (T,), "joints": (T, 11, 3)} when known.
-        metrics: filled in by evaluation.
+        metrics: the run's metrics (plain JSON values), complete when the result is made.
         robot_config: how to load the robot again: a known robot name or the absolute path of its TOML file.
         data_dir: the data folder the robot's URDF was read from (absolute), or None.
         monitor: the control-rate trace of the safety filter, one entry per instant: times [s], q [rad], sdot,
             state ("normal"/"slowed"/"stopped"), separation and protective_distance (S, S_p of the binding pair)
             [m]; the last instant repeats the last step's values; None for results that predate it.
+
+    ``times``, ``q``, ``u``, ``ee``, ``points`` and the arrays of ``human_truth`` are stored as read-only float
+    arrays (``u`` of a one-knot run has shape (0, nq)); ``settings``, ``task``, ``metrics`` and ``monitor`` hold plain
+    JSON values. Two results are equal when their JSON is.
     """
 
     scenario: str
     robot: str
     joint_names: list[str]
     human_joints: list[str]
-    times: list[float]
-    q: list
-    u: list
-    ee: list
-    points: list
+    times: np.ndarray
+    q: np.ndarray
+    u: np.ndarray
+    ee: np.ndarray
+    points: np.ndarray
     replans: list[ReplanRecord]
     settings: dict[str, Any]
     task: dict[str, Any]
@@ -96,6 +126,19 @@ class RunResult:
     robot_config: str | None = None
     data_dir: str | None = None
     monitor: dict[str, Any] | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("times", "q", "ee", "points"):
+            object.__setattr__(self, name, _frozen(getattr(self, name)))
+        object.__setattr__(self, "u", _frozen(self.u, (0, len(self.joint_names))))
+        if self.human_truth is not None:
+            arrays = {k: _frozen(v) for k, v in self.human_truth.items() if k in ("times", "joints")}
+            object.__setattr__(self, "human_truth", {**self.human_truth, **arrays})
+
+    def __eq__(self, other: object) -> bool:
+        return type(other) is type(self) and self.to_dict() == other.to_dict()
+
+    __hash__ = None  # type: ignore[assignment]  # mutable dicts inside (settings, task, metrics)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict with the schema version."""
@@ -221,11 +264,13 @@ def _check(data: dict) -> RunResult:
     knots = len(times)
     if knots == 0 or nq == 0:
         raise _Malformed("'times' and 'joint_names' must not be empty")
-    _numbers(data["q"], "q", (knots, nq))
-    if knots > 1 or data["u"]:
-        _numbers(data["u"], "u", (knots - 1, nq))
-    _numbers(data["ee"], "ee", (knots, 3))
-    _numbers(data["points"], "points", (knots, None, 3))
+    arrays = {
+        "times": times,
+        "q": _numbers(data["q"], "q", (knots, nq)),
+        "u": _numbers(data["u"], "u", (knots - 1, nq)) if knots > 1 or data["u"] else data["u"],
+        "ee": _numbers(data["ee"], "ee", (knots, 3)),
+        "points": _numbers(data["points"], "points", (knots, None, 3)),
+    }
     if not isinstance(data["replans"], list):
         raise _Malformed("'replans' must be a list of records")
     check_at_most(len(data["replans"]), "MAX_WINDOWS", "the number of replans", _Malformed)
@@ -253,7 +298,7 @@ def _check(data: dict) -> RunResult:
         _numbers(truth.get("joints"), "human_truth.joints", (len(truth_times), N_JOINTS, 3))
     _check_mapping(data.get("metrics", {}), "metrics")
     fields = {k: data[k] for k in RunResult.__dataclass_fields__ if k in data}
-    return RunResult(**{**fields, "replans": replans})
+    return RunResult(**{**fields, **arrays, "replans": replans})
 
 
 def load_result(path: Path) -> RunResult:

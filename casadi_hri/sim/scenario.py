@@ -470,31 +470,29 @@ def run_scenario(
     )
     robot = scenario.robot
     data_dir = None if robot.data_dir is None else str(robot.data_dir)
-    result = replace(loop.run(scenario.name), robot_config=robot.config, data_dir=data_dir)
-    pos_err, rot_err = loop.goal_errors(np.asarray(result.q[-1]))
-    result.metrics["final_position_error"] = pos_err
-    result.metrics["final_orientation_error"] = rot_err
-    result.metrics["min_point_distance"] = point_clearance(result)
-    result.metrics["min_separation"] = float(separation(np.asarray(result.points), truth_at_knots(result)).min())
-    result.metrics["distance_definitions"] = {
-        "min_point_distance": CLEARANCE_DEFINITION,
-        "min_separation": SEPARATION_DEFINITION,
+    run = loop.run(scenario.name)
+    pos_err, rot_err = loop.goal_errors(run.q[-1])
+    metrics = {
+        **run.metrics,
+        "final_position_error": pos_err,
+        "final_orientation_error": rot_err,
+        "min_point_distance": point_clearance(run),
+        "min_separation": float(separation(run.points, truth_at_knots(run)).min()),
+        "distance_definitions": {"min_point_distance": CLEARANCE_DEFINITION, "min_separation": SEPARATION_DEFINITION},
+        **loop.safety_metrics(run),
     }
-    result.metrics.update(loop.safety_metrics(result))
-    return result
+    return replace(run, metrics=metrics, robot_config=robot.config, data_dir=data_dir)
 
 
 def truth_at_knots(result: RunResult) -> np.ndarray:
     """The result's ground-truth human (for the paper scenes, the stored means) at the knot times (K, J, 3) [m],
     interpolated linearly."""
-    times = np.asarray(result.times)
-    return interp_rows(times, np.asarray(result.human_truth["times"]), np.asarray(result.human_truth["joints"]))
+    return interp_rows(result.times, result.human_truth["times"], result.human_truth["joints"])
 
 
 def point_clearance(result: RunResult) -> float:
     """Minimum distance [m] between the robot's distance points and the human joints at the executed knots
     (:data:`casadi_hri.metrics.CLEARANCE_DEFINITION`)."""
     human = truth_at_knots(result)
-    points = np.asarray(result.points)
-    gaps = np.linalg.norm(points[:, :, None, :] - human[:, None, :, :], axis=-1)
+    gaps = np.linalg.norm(result.points[:, :, None, :] - human[:, None, :, :], axis=-1)
     return float(gaps.min())

@@ -152,16 +152,15 @@ def evaluate_result(method: str, result: RunResult, scenario: Scenario) -> Metho
         raise DataFileError(f"result of {method} on {result.scenario!r} has no human_truth; expected the truth")
     robot, task = scenario.robot, scenario.task
     fk = forward_kinematics(robot)
-    knot_times, q = np.asarray(result.times), np.asarray(result.q)
-    truth_times = np.asarray(result.human_truth["times"])
-    truth_joints = np.asarray(result.human_truth["joints"])
+    knot_times, q = result.times, result.q
+    truth_times, truth_joints = result.human_truth["times"], result.human_truth["joints"]
     frame_times, frame_q, frame_human = evaluation_frames(knot_times, q, truth_times, truth_joints)
     origins, ee_frames = positions(fk, frame_q)
     q_nominal = nominal_line(task.start, task.target, len(q))
     _, ee_nominal = positions(fk, q_nominal)
-    ee_knots = np.asarray(result.ee)
+    ee_knots = result.ee
     weight = float(result.settings.get("weights", scenario.weights).get(SMOOTHNESS, 0.0))
-    u = np.asarray(result.u).reshape(-1, robot.nq)
+    u = result.u
     frame_separation = separation(origins, frame_human)
     gaze = visibility_angle(ee_frames, frame_human[:, joint_index("head")], task.object)
     goal = np.asarray(fk(task.target)[1]).ravel()

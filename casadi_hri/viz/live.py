@@ -135,6 +135,6 @@ class LiveViewer:
         origins = _frame_poses(self.robot, np.asarray(executed_q)[-1:], self.robot.point_frames)[0]
         for i, p in enumerate(np.vstack([np.zeros(3), origins])):
             self.vis[f"robot/joints/{i}"].set_transform(pin.SE3(np.eye(3), p).homogeneous)
-        if record.human_means:
-            for name, p in zip(self.names, np.asarray(record.human_means)[0], strict=True):
+        if np.size(record.human_means):
+            for name, p in zip(self.names, record.human_means[0], strict=True):
                 self.vis[f"human/prediction/joints/{node_name(name)}"].set_transform(pin.SE3(np.eye(3), p).homogeneous)

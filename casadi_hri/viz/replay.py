@@ -431,10 +431,12 @@ def _prediction(b: _SceneBuilder, result: RunResult, frame_times: np.ndarray, no
     dt = float(result.settings.get("problem", {}).get("dt", 0.0)) if isinstance(result.settings, dict) else 0.0
     windows = []
     for i, rec in enumerate(result.replans):
-        if not rec.human_means:
+        if not np.size(rec.human_means):
             continue
         means = _array(rec.human_means, (None, len(names), 3), f"replans[{i}].human_means")
-        covs = getattr(rec, COVS_KEY, None) or None  # results without covariances store []
+        covs = getattr(rec, COVS_KEY, None)
+        if covs is not None and not np.size(covs):  # results without covariances store an empty array
+            covs = None
         if covs is not None:
             covs = _array(covs, (len(means), len(names), 3, 3), f"replans[{i}].{COVS_KEY}")
         windows.append((float(rec.time), means, covs))
