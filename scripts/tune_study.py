@@ -29,16 +29,13 @@ from casadi_hri.sim.scenario import PAPER_SCENES
 from casadi_hri.storage import atomic_write
 from casadi_hri.studies.engine import Engine
 from casadi_hri.studies.evaluation import uola_dev_selection
-from casadi_hri.studies.tuning import (
-    SweepSettings,
+from casadi_hri.studies.tuning import SweepSettings, steady_rate, tune, tuning_scenes
+from casadi_hri.studies.tuning_objectives import (
     beats,
     compare_weight_sets,
     comparison_markdown,
     run_trial,
-    steady_rate,
     summarize_sets,
-    tune,
-    tuning_scenes,
     verdict,
 )
 from casadi_hri.studies.weight_sets import load_weight_set

@@ -10,18 +10,15 @@ import pytest
 
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.studies.engine import Engine
-from casadi_hri.studies.tuning import (
+from casadi_hri.studies.tuning import STUDY_FILE, SweepSettings, tune, tuning_scenes
+from casadi_hri.studies.tuning_objectives import (
     OBJECTIVES,
-    STUDY_FILE,
     WEIGHT_RANGES,
-    SweepSettings,
     beats,
     choose,
     qualifies,
     relative_change,
     run_trial,
-    tune,
-    tuning_scenes,
 )
 from casadi_hri.studies.weight_sets import load_weight_set
 

@@ -1,6 +1,7 @@
 """``casadi-hri tune``: a multi-objective search of the six cost weights, Optuna's NSGA-II driven by Ray tasks.
 
-The procedure (automatic, on uola/train only, so that uola/dev and the paper scenes stay out of sample):
+The procedure (automatic, on uola/train only, so that uola/dev and the paper scenes stay out of sample; the trial,
+the objectives, the weight ranges and the pick rule are in :mod:`casadi_hri.studies.tuning_objectives`):
 
 - **Scenes**: ``scenes`` uola/train recordings used as scenes (``uola-train-N``, placed like the ``uola-N`` scenes),
   taken evenly spaced from the usable ones (:func:`casadi_hri.studies.calibration.calibration_scenes`: 189 of 380).
@@ -32,7 +33,6 @@ actors, a failing task comes back as a value, and Optuna's journal storage gives
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import json
 import math
@@ -46,160 +46,35 @@ import numpy as np
 from casadi_hri.core.costs import TERM_NAMES
 from casadi_hri.core.solver import SolverOptions
 from casadi_hri.exceptions import ConfigError
-from casadi_hri.metrics import ContinuousMetrics
 from casadi_hri.provenance import machine_description
-from casadi_hri.sim.scenario import Scenario, load_scenario, run_scenario, with_weights
 from casadi_hri.storage import atomic_write
 from casadi_hri.studies.calibration import calibration_scenes
 from casadi_hri.studies.engine import Engine
-from casadi_hri.studies.evaluation import SolverCache, with_paper_limits
-from casadi_hri.studies.scoring import evaluate_result
-from casadi_hri.studies.variants import NMPC
+from casadi_hri.studies.tuning_objectives import (
+    OBJECTIVES,
+    WEIGHT_RANGES,
+    choose,
+    objective_label,
+    run_trial,
+)
 from casadi_hri.studies.weight_sets import (
     CALIBRATED,
     PAPER,
     TUNED,
     WEIGHTS_DIR,
     WeightSet,
-    check_weights,
     load_weight_set,
     write_weight_set,
 )
 
 PREDICTOR = "cv"
 SCHEMA = "casadi_hri.tune/1"
-PAPER_WEIGHTS: dict[str, float] = {
-    "distance": 1.5,
-    "visibility": 1.5,
-    "legibility": 2.0,
-    "nominal": 20.0,
-    "smoothness": 0.1,
-    "goal": 1.5,
-}
-RANGE_FACTOR = 100.0  # [-] each weight spans [w_paper / 100, w_paper * 100]
-WEIGHT_RANGES: dict[str, tuple[float, float]] = {
-    term: (weight / RANGE_FACTOR, weight * RANGE_FACTOR) for term, weight in PAPER_WEIGHTS.items()
-}
-OBJECTIVES: dict[str, str] = {  # name -> "minimize" | "maximize"
-    "intrusion": "minimize",
-    "gaze_mean": "minimize",
-    "leg_goal": "maximize",
-    "nom": "minimize",
-    "task_time": "minimize",
-}
-UNITS: dict[str, str] = {"intrusion": "m·s", "gaze_mean": "rad", "leg_goal": "-", "nom": "m", "task_time": "s"}
 REFERENCES: tuple[str, ...] = (PAPER, CALIBRATED)
 POPULATION = 20
-MIN_BETTER = 3
-MAX_WORSE = 0.10  # [-] relative
 MAX_TRIALS = 100_000
 MAX_SCENES = 189
 STUDY_FILE = "tune_study.journal"
 INTERRUPTED = "interrupted: the sweep stopped while this trial ran (resumed run)"
-
-
-# --- one trial (runs in a worker) ----------------------------------------------------------------------------------
-@functools.lru_cache(maxsize=4)
-def _scenes(names: tuple[str, ...], data_dir: str, predictor: str) -> tuple[Scenario, ...]:
-    """The scenes of a worker, loaded once per process (with the paper's limits, as the evaluation plans)."""
-    return tuple(with_paper_limits(load_scenario(name, Path(data_dir), predictor=predictor)) for name in names)
-
-
-@functools.lru_cache(maxsize=4)
-def _solvers(options: SolverOptions) -> SolverCache:
-    """The compiled solvers of a worker, loaded once per process from the codegen cache."""
-    return SolverCache(options, compiled=True)
-
-
-def scene_objectives(scenario: Scenario, options: SolverOptions, solvers: SolverCache) -> dict[str, float]:
-    """Run the NMPC on one (weighted) scene and return its :data:`OBJECTIVES` plus the failed-solve count."""
-    result = run_scenario(scenario, options, solvers.get(scenario))
-    evaluation = evaluate_result(NMPC, result, scenario)
-    continuous: ContinuousMetrics = evaluation.continuous
-    span = float(evaluation.frame_times[-1] - evaluation.frame_times[0])
-    return {
-        "intrusion": continuous.intrusion,
-        "gaze_mean": continuous.gaze_mean,
-        "leg_goal": evaluation.metrics.leg_goal,
-        "nom": evaluation.metrics.nom,
-        "task_time": continuous.task_time if math.isfinite(continuous.task_time) else span,
-        "unsolved": float(sum(status != "Solve_Succeeded" for status in evaluation.statuses)),
-    }
-
-
-def run_trial(
-    weights: Mapping[str, float], scenes: tuple[str, ...], data_dir: str, predictor: str, options: SolverOptions
-) -> dict:
-    """One trial: the NMPC with ``weights`` on every scene; the objectives are means over the scenes.
-
-    Returns:
-        ``{"values": {objective: mean}, "per_scene": {scene: {objective: value}}, "seconds": wall time [s]}``.
-
-    Raises:
-        ConfigError: If the weights are not the six terms, finite and >= 0.
-    """
-    start = time.perf_counter()
-    check_weights(weights, "trial weights")
-    solvers = _solvers(options)
-    per_scene = {
-        scenario.name: scene_objectives(with_weights(scenario, weights), options, solvers)
-        for scenario in _scenes(scenes, data_dir, predictor)
-    }
-    values = {name: float(np.mean([scene[name] for scene in per_scene.values()])) for name in OBJECTIVES}
-    return {"values": values, "per_scene": per_scene, "seconds": time.perf_counter() - start}
-
-
-# --- the pick ------------------------------------------------------------------------------------------------------
-def relative_change(name: str, value: float, reference: float) -> float:
-    """How much better ``value`` is than ``reference`` on objective ``name``, relative to |reference| [-]
-    (> 0 better, < 0 worse; ±inf when the reference is 0 and the value is not)."""
-    gain = reference - value if OBJECTIVES[name] == "minimize" else value - reference
-    if gain == 0.0:
-        return 0.0
-    return gain / abs(reference) if reference != 0.0 else math.copysign(math.inf, gain)
-
-
-def beats(values: Mapping[str, float], reference: Mapping[str, float]) -> tuple[int, float]:
-    """(objectives better than the reference, worst relative change over the others [-], 0 when none is worse)."""
-    changes = [relative_change(name, values[name], reference[name]) for name in OBJECTIVES]
-    better = sum(change > 0.0 for change in changes)
-    return better, min([change for change in changes if change <= 0.0], default=0.0)
-
-
-def qualifies(values: Mapping[str, float], references: Mapping[str, Mapping[str, float]]) -> bool:
-    """Better than every reference on >= :data:`MIN_BETTER` objectives and <= :data:`MAX_WORSE` worse on any other."""
-    return all(
-        better >= MIN_BETTER and worst >= -MAX_WORSE
-        for better, worst in (beats(values, reference) for reference in references.values())
-    )
-
-
-def choose(front: Sequence[Mapping[str, float]], references: Mapping[str, Mapping[str, float]]) -> tuple[int, str]:
-    """The index of the picked front point (the rule of the module docstring) and a sentence saying which case.
-
-    Raises:
-        ConfigError: If the front is empty.
-    """
-    if not front:
-        raise ConfigError("empty Pareto front: no trial completed; expected at least one")
-    values = np.array([[point[name] for name in OBJECTIVES] for point in front])
-    values[:, [OBJECTIVES[name] == "maximize" for name in OBJECTIVES]] *= -1.0  # all "lower is better" now
-    low, high = values.min(axis=0), values.max(axis=0)
-    normalised = (values - low) / np.where(high > low, high - low, 1.0)
-    distance = np.linalg.norm(normalised, axis=1)
-    eligible = [index for index, point in enumerate(front) if qualifies(point, references)]
-    if eligible:
-        pick = min(eligible, key=lambda index: distance[index])
-        return pick, (
-            f"{len(eligible)} of {len(front)} front points beat {' and '.join(references)} on >= {MIN_BETTER} "
-            f"objectives and are <= {100 * MAX_WORSE:.0f}% worse on the others (on the tuning scenes); of those, the "
-            "nearest to the ideal point (objectives min-max normalised over the front)"
-        )
-    return int(np.argmin(distance)), (
-        f"no front point beats {' and '.join(references)} on >= {MIN_BETTER} objectives while <= "
-        f"{100 * MAX_WORSE:.0f}% worse on the others (on the tuning scenes); the front point nearest to the ideal "
-        "point (objectives min-max normalised over the front)"
-    )
 
 
 # --- the sweep -----------------------------------------------------------------------------------------------------
@@ -374,11 +249,6 @@ def _trial_record(trial) -> dict:
     }
 
 
-def _label(name: str) -> str:
-    arrow = "↓" if OBJECTIVES[name] == "minimize" else "↑"
-    return f"{name} [{UNITS[name]}] {arrow}"
-
-
 def plot_front(records: Sequence[dict], front: Sequence[int], chosen: int, path: Path, command: str) -> None:
     """Pairwise trade-offs of the objectives: every completed trial, the Pareto front, the references and the pick."""
     import matplotlib
@@ -401,7 +271,7 @@ def plot_front(records: Sequence[dict], front: Sequence[int], chosen: int, path:
                 ax.scatter(r["values"][a], r["values"][b], marker="s", s=60, label=r["reference"], edgecolor="k")
             if r["number"] == chosen:
                 ax.scatter(r["values"][a], r["values"][b], marker="*", s=220, c="gold", edgecolor="k", label=TUNED)
-        ax.set(xlabel=_label(a), ylabel=_label(b))
+        ax.set(xlabel=objective_label(a), ylabel=objective_label(b))
     handles, labels = axes[0, 0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="upper right", fontsize=8)
     fig.suptitle(f"Weight sweep on uola/train scenes: pairwise trade-offs ({command})", fontsize=9)
@@ -509,7 +379,7 @@ def tune(
 
 def _markdown(payload: dict, completed: list, failed: list, references: Mapping, chosen: dict) -> str:
     rate = 60.0 * payload["trials_this_run"] / payload["wall_time_s_this_run"] if payload["wall_time_s_this_run"] else 0
-    header = "| weights | " + " | ".join(_label(name) for name in OBJECTIVES) + " |"
+    header = "| weights | " + " | ".join(objective_label(name) for name in OBJECTIVES) + " |"
     rows = [header, "|---|" + "---|" * len(OBJECTIVES)]
     shown = {
         **{name: values for name, values in references.items()},
@@ -542,78 +412,3 @@ def _markdown(payload: dict, completed: list, failed: list, references: Mapping,
         "",
     ]
     return "\n".join(lines)
-
-
-# --- the check of the picked set on held-out scenes ----------------------------------------------------------------
-def compare_weight_sets(
-    weight_sets: Mapping[str, Mapping[str, float]],
-    scenes: Sequence[str],
-    data_dir: Path,
-    predictor: str,
-    options: SolverOptions | None = None,
-) -> dict[str, dict[str, dict[str, float]]]:
-    """The :data:`OBJECTIVES` of the NMPC with each weight set on each scene (the trial code, in this process).
-
-    Returns:
-        ``{set name: {scene: {objective: value}}}``.
-    """
-    options = options or SolverOptions()
-    return {
-        name: run_trial(weights, tuple(scenes), str(data_dir), predictor, options)["per_scene"]
-        for name, weights in weight_sets.items()
-    }
-
-
-def summarize_sets(per_set: Mapping[str, Mapping[str, Mapping[str, float]]]) -> dict[str, dict[str, tuple]]:
-    """Mean and population std over the scenes of each objective: ``{set: {objective: (mean, std)}}``."""
-    return {
-        name: {
-            objective: (
-                float(np.mean([scene[objective] for scene in scenes.values()])),
-                float(np.std([scene[objective] for scene in scenes.values()])),
-            )
-            for objective in OBJECTIVES
-        }
-        for name, scenes in per_set.items()
-    }
-
-
-def verdict(summary: Mapping[str, Mapping[str, tuple]], candidate: str, reference: str) -> dict:
-    """The must-show test of ``candidate`` against ``reference`` on the scene means: better on >= :data:`MIN_BETTER`
-    objectives and at most :data:`MAX_WORSE` worse (relative) on any other.
-
-    Returns:
-        ``{"changes": {objective: relative change (> 0 better)}, "better": n, "worst": worst change, "passes": bool}``.
-    """
-    means = {name: {o: summary[name][o][0] for o in OBJECTIVES} for name in (candidate, reference)}
-    better, worst = beats(means[candidate], means[reference])
-    changes = {o: relative_change(o, means[candidate][o], means[reference][o]) for o in OBJECTIVES}
-    return {
-        "changes": changes,
-        "better": better,
-        "worst": worst,
-        "passes": better >= MIN_BETTER and worst >= -MAX_WORSE,
-    }
-
-
-def comparison_markdown(title: str, summary: Mapping[str, Mapping[str, tuple]], verdicts: Mapping[str, dict]) -> str:
-    """A table of the objectives (mean (population std) over the scenes) per weight set, then each verdict."""
-    names = list(summary)
-    lines = [
-        f"## {title}",
-        "",
-        "| objective | " + " | ".join(names) + " | " + " | ".join(f"change vs {ref}" for ref in verdicts) + " |",
-        "|---|" + "---|" * (len(names) + len(verdicts)),
-    ]
-    for objective in OBJECTIVES:
-        cells = [f"{summary[n][objective][0]:.4g} ({summary[n][objective][1]:.3g})" for n in names]
-        cells += [f"{100 * v['changes'][objective]:+.1f}%" for v in verdicts.values()]
-        lines.append(f"| {_label(objective)} | " + " | ".join(cells) + " |")
-    lines.append("")
-    for reference, result in verdicts.items():
-        outcome = "passes" if result["passes"] else "fails"
-        lines.append(
-            f"- tuned vs {reference}: better on {result['better']} of {len(OBJECTIVES)} objectives, worst change on "
-            f"the others {100 * result['worst']:+.1f}% (limit -{100 * MAX_WORSE:.0f}%): {outcome}."
-        )
-    return "\n".join([*lines, ""])
