@@ -19,7 +19,8 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from casadi_hri.core.robot import ROBOTS_DIR, load_robot
+from casadi_hri.core.robot import load_robot
+from casadi_hri.core.robot_files import ROBOTS_DIR
 from casadi_hri.exceptions import CasadiHriError
 from casadi_hri.sim.result import load_result
 from casadi_hri.sim.scenario import SCENARIOS_DIR, load_scenario

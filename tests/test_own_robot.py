@@ -16,7 +16,8 @@ from setuptools import find_packages
 
 from casadi_hri.cli import main
 from casadi_hri.core.ik import POSITION_TOLERANCE
-from casadi_hri.core.robot import ROBOTS_DIR, known_robots, load_robot
+from casadi_hri.core.robot import load_robot
+from casadi_hri.core.robot_files import ROBOTS_DIR, known_robots
 from casadi_hri.exceptions import ConfigError, DataFileError
 from casadi_hri.sim.result import load_result
 from casadi_hri.sim.scenario import SCENARIOS_DIR, load_scenario, run_scenario

@@ -6,7 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from casadi_hri.core.robot import Robot, known_robots, load_robot
+from casadi_hri.core.robot import Robot, load_robot
+from casadi_hri.core.robot_files import known_robots
 from casadi_hri.exceptions import ConfigError, DataFileError, FrameNotFound, LimitError, RobotNotFound
 
 PANDA_TOML = """[robot]

@@ -27,7 +27,8 @@ import pinocchio as pin
 from casadi_hri.core.costs import TERM_NAMES
 from casadi_hri.core.ik import PoseGoal, solve_ik
 from casadi_hri.core.problem import Problem, ProblemSpec
-from casadi_hri.core.robot import MODELS_DIR, Robot, load_robot
+from casadi_hri.core.robot import Robot, load_robot
+from casadi_hri.core.robot_files import MODELS_DIR
 from casadi_hri.core.solver import SolverOptions, WindowSolver
 from casadi_hri.exceptions import ConfigError, DataFileError, LimitError, UnreachableGoal
 from casadi_hri.human.model import UOLA_SKELETON, HumanModel

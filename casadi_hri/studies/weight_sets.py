@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from casadi_hri.core.costs import TERM_NAMES
-from casadi_hri.core.robot import MODELS_DIR
+from casadi_hri.core.robot_files import MODELS_DIR
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.storage import atomic_write, read_toml
 
