@@ -18,7 +18,6 @@ from casadi_hri.human.motion import (
     human_spheres,
     joint_index,
     load_uola_scene,
-    minimum_jerk_reach,
     read_fmt_prediction,
     read_uola_prediction,
     read_uola_recording,
@@ -28,6 +27,7 @@ from casadi_hri.human.motion import (
     write_uola_prediction,
     write_uola_recording,
 )
+from casadi_hri.human.synthetic import minimum_jerk_reach
 
 PAPER_SCENARIOS = (120, 303, 524, 669)
 N_DEV_SCENES = 34

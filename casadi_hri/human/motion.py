@@ -1,4 +1,4 @@
-"""Human skeletons, the sphere body model, data readers/writers and a synthetic reach.
+"""Human skeletons, the sphere body model, and the data files (paper -fmt predictions, UOLA recordings and scenes).
 
 The skeleton has 11 joints in the order of ``../shared/data/README.md``. Only the right arm is measured or
 predicted; the other seven joints are rigid offsets from the right shoulder and carry its covariance.
@@ -8,16 +8,14 @@ from __future__ import annotations
 
 import os
 import re
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from casadi_hri.exceptions import ConfigError, CovarianceError, DataFileError
+from casadi_hri.exceptions import ConfigError, DataFileError
+from casadi_hri.human.csv_tables import check_covariances, read_table, write_table
 from casadi_hri.human.model import UOLA_SKELETON
-from casadi_hri.limits import check_at_most
-from casadi_hri.storage import read_limited
 
 JOINT_NAMES: tuple[str, ...] = UOLA_SKELETON.points
 ARM_JOINT_NAMES: tuple[str, ...] = ("right_shoulder", "right_elbow", "right_wrist", "right_palm")
@@ -118,8 +116,6 @@ DEFAULT_STATION: tuple[float, float, float] = (
 )  # [m] first-frame right shoulder (PROTOCOL.md)
 DEFAULT_OBSERVED_ROWS = 100
 UOLA_SPLITS: tuple[str, ...] = ("dev", "train")
-SYMMETRY_TOLERANCE = 1e-8  # relative
-FLOAT_FORMAT = "%.17g"
 _DIMENSIONS = 3
 _COV_SIZE = _DIMENSIONS * _DIMENSIONS
 _FMT_HEADER = ",".join(f"{name}{axis}" for name in JOINT_NAMES for axis in "xyz")
@@ -198,85 +194,6 @@ class UolaScene:
     prediction_issue: str
 
 
-def _joint_of_column(column: int, joint_names: Sequence[str], values_per_joint: int) -> str:
-    return joint_names[column // values_per_joint]
-
-
-def _number(text: str) -> float:
-    """A CSV cell as a float: what ``float`` reads, but ASCII only and without ``_`` (``float`` takes "1_000" and
-    Arabic-Indic digits)."""
-    if not text.isascii() or "_" in text:
-        raise ValueError(f"could not convert string to float: {text!r}")
-    return float(text)
-
-
-def _read_table(
-    path: Path, n_columns: int, joint_names: Sequence[str], values_per_joint: int, header: bool = False
-) -> np.ndarray:
-    """Read a comma-separated numeric table, checking the column count and finiteness of every row.
-
-    Returns:
-        Array of shape (rows, n_columns).
-
-    Raises:
-        DataFileError: Missing or empty file, wrong column count, unparsable or non-finite value; the message
-            names the file, the 1-based line and the joint.
-    """
-    path = Path(path)
-    try:
-        lines = read_limited(path, "MAX_CSV_BYTES", "CSV file").decode().splitlines()
-    except UnicodeDecodeError:
-        raise DataFileError(f"{path}: not a text CSV file (bytes that are not UTF-8)") from None
-    first = 1 if header else 0
-    check_at_most(len(lines) - first, "MAX_RECORDING_ROWS", f"{path}: rows", DataFileError)
-    rows = []
-    for line_number, line in enumerate(lines[first:], start=first + 1):
-        if not line.strip():
-            continue
-        fields = line.rstrip(",").split(",")
-        if len(fields) != n_columns:
-            raise DataFileError(f"{path}: row {line_number} has {len(fields)} columns; expected {n_columns}")
-        try:
-            values = np.array([_number(field) for field in fields])
-        except ValueError as error:
-            raise DataFileError(f"{path}: row {line_number}: {error}; expected numbers") from error
-        bad = np.flatnonzero(~np.isfinite(values))
-        if bad.size:
-            joint = _joint_of_column(int(bad[0]), joint_names, values_per_joint)
-            raise DataFileError(
-                f"{path}: row {line_number}, joint {joint}: non-finite value {fields[bad[0]].strip()!r} in "
-                f"column {bad[0] + 1}; expected a finite number"
-            )
-        rows.append(values)
-    if not rows:
-        raise DataFileError(f"{path}: empty file; expected rows of {n_columns} numbers")
-    return np.array(rows)
-
-
-def _check_covariances(covs: np.ndarray, path: Path, first_line: int, joint_names: Sequence[str]) -> None:
-    """Check that covs (K, J, 3, 3) are symmetric (relative tolerance) and positive definite (Cholesky)."""
-    for row, row_covs in enumerate(covs):
-        for name, cov in zip(joint_names, row_covs, strict=True):
-            asymmetry = np.max(np.abs(cov - cov.T))
-            if asymmetry > SYMMETRY_TOLERANCE * max(np.max(np.abs(cov)), np.finfo(float).tiny):
-                raise CovarianceError(
-                    f"{path}: row {row + first_line}, joint {name}: covariance not symmetric "
-                    f"(max |C - C^T| = {asymmetry:.3g}); expected symmetric to {SYMMETRY_TOLERANCE:g} "
-                    "relative"
-                )
-            try:
-                np.linalg.cholesky(cov)
-            except np.linalg.LinAlgError as error:
-                raise CovarianceError(
-                    f"{path}: row {row + first_line}, joint {name}: covariance not positive definite "
-                    f"(Cholesky failed, eigenvalues {np.linalg.eigvalsh(cov)}); expected SPD"
-                ) from error
-
-
-def _write_table(path: Path, table: np.ndarray, header: str | None = None) -> None:
-    np.savetxt(Path(path), table, delimiter=",", fmt=FLOAT_FORMAT, header=header or "", comments="")
-
-
 def read_fmt_prediction(means_csv: Path, vars_csv: Path, dt: float = FMT_KNOT_PERIOD) -> StoredPrediction:
     """Read a paper ``-fmt`` pair (``{N}-means-fmt.csv``, ``{N}-vars-fmt.csv``).
 
@@ -292,12 +209,12 @@ def read_fmt_prediction(means_csv: Path, vars_csv: Path, dt: float = FMT_KNOT_PE
         DataFileError: Malformed file, or the two files have different row counts.
         CovarianceError: A covariance that is not symmetric positive definite.
     """
-    means = _read_table(means_csv, N_JOINTS * _DIMENSIONS, JOINT_NAMES, _DIMENSIONS, header=True)
-    covs = _read_table(vars_csv, N_JOINTS * _COV_SIZE, JOINT_NAMES, _COV_SIZE)
+    means = read_table(means_csv, N_JOINTS * _DIMENSIONS, JOINT_NAMES, _DIMENSIONS, header=True)
+    covs = read_table(vars_csv, N_JOINTS * _COV_SIZE, JOINT_NAMES, _COV_SIZE)
     if len(means) != len(covs):
         raise DataFileError(f"{vars_csv}: {len(covs)} rows; expected {len(means)}, as in {means_csv}")
     covs = covs.reshape(-1, N_JOINTS, _DIMENSIONS, _DIMENSIONS)
-    _check_covariances(covs, Path(vars_csv), 1, JOINT_NAMES)
+    check_covariances(covs, Path(vars_csv), 1, JOINT_NAMES)
     times = np.arange(len(means)) * dt
     return StoredPrediction(times=times, means=means.reshape(-1, N_JOINTS, _DIMENSIONS), covs=covs)
 
@@ -305,8 +222,8 @@ def read_fmt_prediction(means_csv: Path, vars_csv: Path, dt: float = FMT_KNOT_PE
 def write_fmt_prediction(prediction: StoredPrediction, means_csv: Path, vars_csv: Path) -> None:
     """Write a prediction as a paper ``-fmt`` pair (times are not stored; rows are knots)."""
     rows = len(prediction.times)
-    _write_table(means_csv, prediction.means.reshape(rows, -1), header=_FMT_HEADER)
-    _write_table(vars_csv, prediction.covs.reshape(rows, -1))
+    write_table(means_csv, prediction.means.reshape(rows, -1), header=_FMT_HEADER)
+    write_table(vars_csv, prediction.covs.reshape(rows, -1))
 
 
 MOCAP_JUMP = 0.5  # [m] in one row: larger steps of an arm joint are motion-capture errors (marker swaps)
@@ -352,13 +269,13 @@ def read_uola_recording(path: Path) -> np.ndarray:
     Raises:
         DataFileError: Missing, empty or malformed file.
     """
-    table = _read_table(path, N_ARM_JOINTS * _DIMENSIONS, ARM_JOINT_NAMES, _DIMENSIONS)
+    table = read_table(path, N_ARM_JOINTS * _DIMENSIONS, ARM_JOINT_NAMES, _DIMENSIONS)
     return table.reshape(-1, N_ARM_JOINTS, _DIMENSIONS)
 
 
 def write_uola_recording(path: Path, arm: np.ndarray) -> None:
     """Write arm joint positions [m], shape (T, 4, 3), as a UOLA recording."""
-    _write_table(path, np.asarray(arm, dtype=float).reshape(len(arm), -1))
+    write_table(path, np.asarray(arm, dtype=float).reshape(len(arm), -1))
 
 
 def read_uola_prediction(pred_csv: Path, predvar_csv: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -375,15 +292,15 @@ def read_uola_prediction(pred_csv: Path, predvar_csv: Path) -> tuple[np.ndarray,
         DataFileError: Malformed file, or the two files have different row counts.
         CovarianceError: A diagonal block that is not symmetric positive definite.
     """
-    means = _read_table(pred_csv, N_ARM_JOINTS * _DIMENSIONS, ARM_JOINT_NAMES, _DIMENSIONS)
+    means = read_table(pred_csv, N_ARM_JOINTS * _DIMENSIONS, ARM_JOINT_NAMES, _DIMENSIONS)
     size = N_ARM_JOINTS * _DIMENSIONS
-    full = _read_table(predvar_csv, size * size, [f"coordinate {i + 1}" for i in range(size)], size)
+    full = read_table(predvar_csv, size * size, [f"coordinate {i + 1}" for i in range(size)], size)
     if len(means) != len(full):
         raise DataFileError(f"{predvar_csv}: {len(full)} rows; expected {len(means)}, as in {pred_csv}")
     full = full.reshape(-1, N_ARM_JOINTS, _DIMENSIONS, N_ARM_JOINTS, _DIMENSIONS)
     joint = np.arange(N_ARM_JOINTS)
     blocks = full[:, joint, :, joint, :].transpose(1, 0, 2, 3)
-    _check_covariances(blocks, Path(predvar_csv), 1, ARM_JOINT_NAMES)
+    check_covariances(blocks, Path(predvar_csv), 1, ARM_JOINT_NAMES)
     return means.reshape(-1, N_ARM_JOINTS, _DIMENSIONS), blocks
 
 
@@ -398,8 +315,8 @@ def write_uola_prediction(pred_csv: Path, predvar_csv: Path, means: np.ndarray, 
     for joint in range(N_ARM_JOINTS):
         block = slice(joint * _DIMENSIONS, (joint + 1) * _DIMENSIONS)
         full[:, block, block] = covs[:, joint]
-    _write_table(pred_csv, np.asarray(means, dtype=float).reshape(rows, -1))
-    _write_table(predvar_csv, full.reshape(rows, -1))
+    write_table(pred_csv, np.asarray(means, dtype=float).reshape(rows, -1))
+    write_table(predvar_csv, full.reshape(rows, -1))
 
 
 def _recordings(data_dir: Path, split: str) -> tuple[tuple[int, Path], ...]:
@@ -496,66 +413,3 @@ def load_uola_scene(
         covs=complete_covariances(covs),
     )
     return UolaScene(scene, motion, observed_until, prediction, "")
-
-
-# ----------------------------------------------------------------------------------------------------
-# Synthetic reach
-# ----------------------------------------------------------------------------------------------------
-
-PALM_TO_WRIST = 0.1  # [m] wrist behind the palm along the reach
-UPPER_ARM_LENGTH = 0.3  # [m]
-FOREARM_LENGTH = 0.3  # [m]
-
-
-def minimum_jerk_reach(
-    start_palm: np.ndarray,
-    end_palm: np.ndarray,
-    shoulder: np.ndarray,
-    t0: float,
-    duration: float,
-    times: np.ndarray,
-) -> HumanMotion:
-    """A synthetic right-arm reach: the palm follows a minimum-jerk path, the body stays still.
-
-    The wrist is 0.1 m behind the palm along the reach direction. The elbow keeps 0.3 m to the shoulder and to
-    the wrist, on the side of the shoulder-wrist line that points most downwards (a hanging elbow); when the
-    wrist is out of reach it lies on that line. The rest of the skeleton is rigid (:func:`complete_skeleton`).
-
-    Args:
-        start_palm: Palm position before the reach [m], shape (3,).
-        end_palm: Palm position after the reach [m], shape (3,).
-        shoulder: Right shoulder position [m], shape (3,), fixed.
-        t0: Start time of the reach [s].
-        duration: Duration of the reach [s], > 0.
-        times: Sample times [s], shape (T,).
-
-    Returns:
-        The motion.
-
-    Raises:
-        ConfigError: Non-positive duration, or start and end palm positions that coincide.
-    """
-    start, end, shoulder = (np.asarray(v, dtype=float).reshape(_DIMENSIONS) for v in (start_palm, end_palm, shoulder))
-    times = np.asarray(times, dtype=float)
-    if not duration > 0:
-        raise ConfigError(f"reach duration {duration}; expected > 0 [s]")
-    reach = end - start
-    if np.linalg.norm(reach) < 1e-9:
-        raise ConfigError(f"start_palm {start} equals end_palm {end}; expected a reach of non-zero length")
-    s = np.clip((times - t0) / duration, 0.0, 1.0)[:, None]
-    palm = start + reach * (10 * s**3 - 15 * s**4 + 6 * s**5)
-    wrist = palm - PALM_TO_WRIST * reach / np.linalg.norm(reach)
-    along = wrist - shoulder
-    distance = np.linalg.norm(along, axis=1, keepdims=True)
-    axis = along / np.maximum(distance, 1e-12)
-    down = np.array([0.0, 0.0, -1.0])
-    normal = down - (axis @ down)[:, None] * axis
-    normal_norm = np.linalg.norm(normal, axis=1, keepdims=True)
-    normal = np.where(normal_norm > 1e-9, normal / np.maximum(normal_norm, 1e-12), np.array([1.0, 0.0, 0.0]))
-    reachable = np.minimum(distance, UPPER_ARM_LENGTH + FOREARM_LENGTH)
-    # Elbow on the circle of the two spheres |e - shoulder| = L1, |e - wrist| = L2 (law of cosines).
-    along_elbow = (reachable**2 + UPPER_ARM_LENGTH**2 - FOREARM_LENGTH**2) / (2 * np.maximum(reachable, 1e-12))
-    height = np.sqrt(np.maximum(UPPER_ARM_LENGTH**2 - along_elbow**2, 0.0))
-    elbow = shoulder + along_elbow * axis + height * normal
-    arm = np.stack([np.broadcast_to(shoulder, palm.shape), elbow, wrist, palm], axis=1)
-    return HumanMotion(times=times, joints=complete_skeleton(arm))

@@ -38,11 +38,11 @@ from casadi_hri.human.motion import (
     HumanMotion,
     StoredPrediction,
     load_uola_scene,
-    minimum_jerk_reach,
     read_fmt_prediction,
     uola_dev_scenes,
 )
 from casadi_hri.human.prediction import ConstantVelocityPredictor, RecordedPredictor, make_predictor
+from casadi_hri.human.synthetic import minimum_jerk_reach
 from casadi_hri.interpolation import interp_rows
 from casadi_hri.limits import check_at_least, check_at_most, check_run_length
 from casadi_hri.metrics import CLEARANCE_DEFINITION, SEPARATION_DEFINITION, separation
