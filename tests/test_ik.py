@@ -13,7 +13,8 @@ import pytest
 from casadi_hri.core.ik import POSITION_TOLERANCE, ROTATION_TOLERANCE, PoseGoal, solve_ik
 from casadi_hri.core.robot import Robot, load_robot
 from casadi_hri.exceptions import ConfigError, UnreachableGoal
-from casadi_hri.sim.scenario import SCENARIOS_DIR, read_scenario_file
+from casadi_hri.sim.scenario import SCENARIOS_DIR
+from casadi_hri.sim.scenario_file import read_scenario_file
 
 # Planar 2R arm in the x-y plane: links of 0.6 m and 0.4 m, joint limits [-2, 2] and [-limit, limit] rad.
 PLANAR_URDF = """<?xml version="1.0"?>

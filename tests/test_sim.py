@@ -192,20 +192,21 @@ def test_absent_planner_keys_take_the_dataclass_defaults(tmp_path):
 
     from casadi_hri.core.problem import ProblemSpec
     from casadi_hri.planner import LoopSettings
-    from casadi_hri.sim import scenario as module
+    from casadi_hri.sim.scenario import SCENARIOS_DIR
+    from casadi_hri.sim.scenario_file import LOOP_KEYS, SCHEMA, SPEC_KEYS
 
-    assert set(module._SPEC_KEYS) | set(module._LOOP_KEYS) | {"z_floor"} == set(module._SCHEMA["planner"])
-    assert set(module._SPEC_KEYS) <= {f.name for f in fields(ProblemSpec)}
-    assert set(module._LOOP_KEYS) <= {f.name for f in fields(LoopSettings)}
-    text = (module.SCENARIOS_DIR / "default.toml").read_text()
+    assert set(SPEC_KEYS) | set(LOOP_KEYS) | {"z_floor"} == set(SCHEMA["planner"])
+    assert set(SPEC_KEYS) <= {f.name for f in fields(ProblemSpec)}
+    assert set(LOOP_KEYS) <= {f.name for f in fields(LoopSettings)}
+    text = (SCENARIOS_DIR / "default.toml").read_text()
     planner = text.index("[planner]")
     bare = tmp_path / "bare.toml"
     bare.write_text(text[:planner] + "[planner]\n\n" + text[text.index("[weights]") :])
     scenario = load_scenario(str(bare))
     assert scenario.spec.z_floor is None
-    for name in module._SPEC_KEYS:
+    for name in SPEC_KEYS:
         assert getattr(scenario.spec, name) == getattr(ProblemSpec(), name), name
-    for name in module._LOOP_KEYS:
+    for name in LOOP_KEYS:
         assert getattr(scenario.loop, name) == getattr(LoopSettings(), name), name
     given = load_scenario("default")
     assert (given.spec.dt, given.loop.time_limit, given.spec.z_floor) == (0.25, 10.0, 0.0)

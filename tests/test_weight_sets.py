@@ -6,7 +6,8 @@ import pytest
 
 from casadi_hri.core.costs import TERM_NAMES
 from casadi_hri.exceptions import ConfigError
-from casadi_hri.sim.scenario import SCENARIOS_DIR, read_scenario_file
+from casadi_hri.sim.scenario import SCENARIOS_DIR
+from casadi_hri.sim.scenario_file import read_scenario_file
 from casadi_hri.studies.weight_sets import WeightSet, known_weight_sets, load_weight_set, write_weight_set
 
 

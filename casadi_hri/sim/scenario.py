@@ -13,10 +13,9 @@ A family file (``paper.toml``, ``uola.toml``) describes every member; the member
 
 from __future__ import annotations
 
-import math
 import re
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +23,6 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from casadi_hri.core.costs import TERM_NAMES
 from casadi_hri.core.ik import PoseGoal, solve_ik
 from casadi_hri.core.problem import Problem, ProblemSpec
 from casadi_hri.core.robot import Robot, load_robot
@@ -50,7 +48,7 @@ from casadi_hri.planner import LoopSettings, Task
 from casadi_hri.safety.monitor import MonitorSettings
 from casadi_hri.sim.loop import HumanSource, RecedingHorizon
 from casadi_hri.sim.result import ReplanRecord, RunResult
-from casadi_hri.storage import read_toml
+from casadi_hri.sim.scenario_file import LOOP_KEYS, SPEC_KEYS, planner_values, read_scenario_file, require, vector
 
 SCENARIOS_DIR = MODELS_DIR / "scenarios"
 PAPER_SCENES = (120, 303, 524, 669)
@@ -58,66 +56,6 @@ FAMILIES = ("paper", "uola")
 # Constant-velocity noise used when no data folder is given (the built-in scenario): the maximum-likelihood fit
 # on uola/train (`casadi-hri train-predictor --kind cv`), rounded.
 BUILTIN_CV = {"accel_psd": 0.187, "measurement_var": 3.19e-7, "initial_speed_var": 0.0504, "history_rows": 50}
-
-# Allowed keys of each table -> expected kind ("number", "int", "bool", "string", "vector", "vectors", "table").
-_SCHEMA: dict[str, dict[str, str]] = {
-    "scenario": {"description": "string", "robot": "string", "clamp_start": "bool"},
-    "task": {
-        "start": "vector",
-        "target": "vector",
-        "legible_goal": "vector",
-        "other_goals": "vectors",
-        "object": "vector",
-        "task_knots": "int",
-        "start_position": "vector",
-        "start_rpy": "vector",
-        "goal_position": "vector",
-        "goal_rpy": "vector",
-        "tool_direction": "vector",
-    },
-    "human": {
-        "source": "string",
-        "predictor": "string",
-        "shoulder": "vector",
-        "rest_palm": "vector",
-        "reach_palm": "vector",
-        "reach_start": "number",
-        "reach_duration": "number",
-        "hold": "number",
-        "duration": "number",
-        "station": "vector",
-        "observed_rows": "int",
-    },
-    "planner": {
-        "horizon": "int",
-        "dt": "number",
-        "replan_every": "int",
-        "windows": "int",
-        "time_limit": "number",
-        "z_floor": "number",
-        "separation": "bool",
-        "monitor": "bool",
-        "goal_tolerance": "number",
-        "target_in_last_window": "bool",
-        "nominal": "string",
-        "warm_start": "string",
-    },
-    "weights": dict.fromkeys(TERM_NAMES, "number"),
-    "monitor": dict.fromkeys((f.name for f in fields(MonitorSettings)), "number"),
-}
-_TASK_TABLES = "task"  # [task] may also hold one sub-table per robot name
-# Which [planner] keys set which dataclass's field; an absent key takes that dataclass's default.
-_SPEC_KEYS = ("horizon", "dt", "separation")
-_LOOP_KEYS = (
-    "replan_every",
-    "windows",
-    "time_limit",
-    "goal_tolerance",
-    "target_in_last_window",
-    "nominal",
-    "warm_start",
-    "monitor",
-)
 
 
 @dataclass(frozen=True, eq=False)
@@ -180,68 +118,6 @@ def _resolve(name: str, data_dir: Path | None) -> tuple[Path, str | None, int | 
     return SCENARIOS_DIR / f"{name}.toml", None, None, "dev"
 
 
-def _check_kind(value: Any, kind: str, where: str) -> None:
-    def number(v: Any) -> bool:
-        return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-
-    ok = {
-        "number": number(value),
-        "int": isinstance(value, int) and not isinstance(value, bool),
-        "bool": isinstance(value, bool),
-        "string": isinstance(value, str),
-        "vector": isinstance(value, list) and all(number(v) for v in value),
-        "vectors": isinstance(value, list)
-        and all(isinstance(v, list) and len(v) == 3 and all(number(x) for x in v) for v in value),
-    }[kind]
-    if not ok:
-        raise ConfigError(f"{where} must be a {kind} (finite values), got {value!r}")
-
-
-def read_scenario_file(path: Path) -> dict[str, dict[str, Any]]:
-    """Parse and validate a scenario TOML: known tables and keys, value kinds."""
-    data = read_toml(path, "scenario file")
-    for table, values in data.items():
-        if table not in _SCHEMA and table != "scenes":
-            raise ConfigError(f"{path}: unknown table [{table}]; allowed: {sorted(_SCHEMA)}")
-        if not isinstance(values, dict):
-            raise ConfigError(f"{path}: [{table}] must be a table")
-        for key, value in values.items():
-            if table == _TASK_TABLES and isinstance(value, dict):  # a per-robot task table
-                for sub, v in value.items():
-                    if sub not in _SCHEMA["task"]:
-                        raise ConfigError(
-                            f"{path}: unknown key {sub!r} in [task.{key}]; allowed: {sorted(_SCHEMA['task'])}"
-                        )
-                    _check_kind(v, _SCHEMA["task"][sub], f"{path}: task.{key}.{sub}")
-                continue
-            if key not in _SCHEMA[table]:
-                raise ConfigError(f"{path}: unknown key {key!r} in [{table}]; allowed: {sorted(_SCHEMA[table])}")
-            _check_kind(value, _SCHEMA[table][key], f"{path}: {table}.{key}")
-    for required in ("scenario", "task", "human", "planner"):
-        if required not in data:
-            raise ConfigError(f"{path}: missing table [{required}]")
-    return data
-
-
-def _planner_values(planner: Mapping[str, Any], keys: tuple[str, ...]) -> dict[str, Any]:
-    """The given ``[planner]`` values of ``keys`` (numbers as floats), as keyword arguments."""
-    kinds = _SCHEMA["planner"]
-    return {k: float(planner[k]) if kinds[k] == "number" else planner[k] for k in keys if k in planner}
-
-
-def _require(table: Mapping[str, Any], keys: tuple[str, ...], where: str) -> None:
-    missing = [k for k in keys if k not in table]
-    if missing:
-        raise ConfigError(f"{where} is missing key(s) {missing}")
-
-
-def _vector(values: Any, size: int, where: str) -> np.ndarray:
-    array = np.asarray(values, dtype=float)
-    if array.shape != (size,):
-        raise ConfigError(f"{where} must have {size} values, got {len(values)}")
-    return array
-
-
 def _human_source(
     human: Mapping[str, Any],
     number: int | None,
@@ -267,7 +143,7 @@ def _human_source(
             )
         return HumanSource(truth=truth, predictor=RecordedPredictor(stored), start_time=0.0)
     if source == "uola":
-        station = tuple(_vector(human.get("station", DEFAULT_STATION), 3, f"{where}: human.station"))
+        station = tuple(vector(human.get("station", DEFAULT_STATION), 3, f"{where}: human.station"))
         rows = human.get("observed_rows", DEFAULT_OBSERVED_ROWS)
         scene = load_uola_scene(data_dir, number, station=station, observed_rows=rows, split=split)
         if kind == "recorded":
@@ -283,9 +159,9 @@ def _human_source(
 def _synthetic(human: Mapping[str, Any], kind: str, data_dir: Path | None, where: str) -> HumanSource:
     """A person who reaches in, holds, and withdraws along minimum-jerk paths (sampled at 100 Hz)."""
     keys = ("shoulder", "rest_palm", "reach_palm", "reach_start", "reach_duration", "hold", "duration")
-    _require(human, keys, f"{where}: [human] (source 'synthetic')")
-    shoulder = _vector(human["shoulder"], 3, f"{where}: human.shoulder")
-    rest, reach = (_vector(human[k], 3, f"{where}: human.{k}") for k in ("rest_palm", "reach_palm"))
+    require(human, keys, f"{where}: [human] (source 'synthetic')")
+    shoulder = vector(human["shoulder"], 3, f"{where}: human.shoulder")
+    rest, reach = (vector(human[k], 3, f"{where}: human.{k}") for k in ("rest_palm", "reach_palm"))
     t_in, move, hold, duration = (float(human[k]) for k in ("reach_start", "reach_duration", "hold", "duration"))
     for key in ("reach_start", "hold"):
         if human[key] < 0:
@@ -361,9 +237,9 @@ def load_scenario(
     except LimitError as e:
         raise UnreachableGoal(f"unreachable goal: {e}") from None
     goal_pos = rob.frame_pose(target, rob.ee_frame)[0]
-    legible_goal = _vector(task_cfg.get("legible_goal", goal_pos), 3, f"{where}: task.legible_goal")
+    legible_goal = vector(task_cfg.get("legible_goal", goal_pos), 3, f"{where}: task.legible_goal")
     other_goals = np.asarray(task_cfg.get("other_goals", []), dtype=float).reshape(-1, 3)
-    obj = _vector(task_cfg.get("object", legible_goal), 3, f"{where}: task.object")
+    obj = vector(task_cfg.get("object", legible_goal), 3, f"{where}: task.object")
     task_knots = task_cfg.get("task_knots", 20)
     check_at_least(task_knots, "MIN_TASK_KNOTS", f"{where}: task.task_knots")
     check_at_most(task_knots, "MAX_TASK_KNOTS", f"{where}: task.task_knots")
@@ -373,10 +249,10 @@ def load_scenario(
         spec = ProblemSpec(
             n_goals=1 + len(other_goals),
             z_floor=planner.get("z_floor"),  # absent: no floor (TOML has no null), not ProblemSpec's 0.0
-            **_planner_values(planner, _SPEC_KEYS),
+            **planner_values(planner, SPEC_KEYS),
         )
         loop = LoopSettings(
-            **_planner_values(planner, _LOOP_KEYS),
+            **planner_values(planner, LOOP_KEYS),
             **({} if monitor else {"monitor": False}),
             safety=MonitorSettings.from_table(data.get("monitor", {}), where),
         )
@@ -406,12 +282,12 @@ def _scenario_relative(robot: str, scenario_path: Path) -> str:
 
 def _pose(task: Mapping[str, Any], which: str, where: str) -> PoseGoal:
     """The EE pose ``<which>_position`` with ``<which>_rpy`` (full rotation) or ``tool_direction`` (tool axis)."""
-    position = _vector(task[f"{which}_position"], 3, f"{where}: task.{which}_position")
+    position = vector(task[f"{which}_position"], 3, f"{where}: task.{which}_position")
     if f"{which}_rpy" in task:
-        rpy = _vector(task[f"{which}_rpy"], 3, f"{where}: task.{which}_rpy")
+        rpy = vector(task[f"{which}_rpy"], 3, f"{where}: task.{which}_rpy")
         return PoseGoal(position, rotation=pin.rpy.rpyToMatrix(*rpy))
     if "tool_direction" in task:
-        return PoseGoal(position, tool_direction=_vector(task["tool_direction"], 3, f"{where}: task.tool_direction"))
+        return PoseGoal(position, tool_direction=vector(task["tool_direction"], 3, f"{where}: task.tool_direction"))
     return PoseGoal(position)
 
 
@@ -435,11 +311,11 @@ def _joint_task(
         if f"{which}_rpy" in task and f"{which}_position" not in task:
             raise ConfigError(f"{where}: task.{which}_rpy needs {which}_position")
     if "start" in task:
-        start = _vector(task["start"], robot.nq, f"{where}: task.start")
+        start = vector(task["start"], robot.nq, f"{where}: task.start")
     else:
         start = solve_ik(robot, _pose(task, "start", where), what="start")
     if "target" in task:
-        return start, _vector(task["target"], robot.nq, f"{where}: task.target")
+        return start, vector(task["target"], robot.nq, f"{where}: task.target")
     return start, solve_ik(robot, _pose(task, "goal", where), seed=robot.clamp(start), what="goal")
 
 
