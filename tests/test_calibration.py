@@ -22,13 +22,12 @@ from casadi_hri.studies.calibration import (
     _geometry,
     calibrate,
     calibration_scenes,
-    markdown,
     our_terms,
     paper_terms,
     scenario_samples,
     term_scale,
-    write_calibration,
 )
+from casadi_hri.studies.calibration_report import markdown, write_calibration
 from casadi_hri.studies.evaluation import with_paper_limits
 from casadi_hri.studies.weight_sets import load_weight_set
 

@@ -12,7 +12,8 @@ from casadi_hri.exceptions import ConfigError
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     """Calibrate the weights on uola/train; write the table of scales and weights and the weight set ``calibrated``."""
-    from casadi_hri.studies.calibration import calibrate, markdown, write_calibration
+    from casadi_hri.studies.calibration import calibrate
+    from casadi_hri.studies.calibration_report import markdown, write_calibration
 
     calibration = calibrate(args.data_dir, log=print)
     weight_set = write_calibration(calibration, args.out, data_dir=args.data_dir)
