@@ -39,6 +39,7 @@ from casadi_hri.studies.tuning_objectives import (
     verdict,
 )
 from casadi_hri.studies.weight_sets import load_weight_set
+from casadi_hri.tables import pipe_table
 
 REPO = Path(__file__).resolve().parents[1]
 SETS = ("paper", "calibrated", "tuned")
@@ -211,18 +212,16 @@ def front_check(data_dir: Path, out_dir: Path, command: str, workers: int, max_w
 def _candidate_rows(summary: dict, verdicts: dict, references: list[str]) -> list[str]:
     """A table of each checked point's scene means and its verdicts (better count, worst change) per reference."""
     objectives = list(next(iter(summary.values())))
-    head = (
-        "| point | " + " | ".join(objectives) + " | " + " | ".join(f"vs {r}: better, worst" for r in references) + " |"
-    )
-    rows = ["", head, "|---|" + "---|" * (len(objectives) + len(references))]
+    rows = []
     for name in [*references, *verdicts]:
         cells = [f"{summary[name][o][0]:.4g} ({summary[name][o][1]:.2g})" for o in objectives]
         if name in verdicts:
             cells += [f"{v['better']}, {100 * v['worst']:+.0f}%" for v in verdicts[name].values()]
         else:
             cells += ["–"] * len(references)
-        rows.append(f"| {name} | " + " | ".join(cells) + " |")
-    return [*rows, ""]
+        rows.append([name, *cells])
+    header = ["point", *objectives, *(f"vs {r}: better, worst" for r in references)]
+    return ["", *pipe_table(header, rows), ""]
 
 
 def main() -> None:

@@ -16,6 +16,7 @@ LAYERS = {
     "casadi_hri.version": 0,
     "casadi_hri.progress": 0,
     "casadi_hri.interpolation": 0,
+    "casadi_hri.tables": 0,
     "casadi_hri.human": 1,
     "casadi_hri.core": 2,
     "casadi_hri.safety": 3,

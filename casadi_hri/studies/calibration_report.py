@@ -10,8 +10,19 @@ from casadi_hri.core.costs import TERM_NAMES
 from casadi_hri.provenance import command_line, machine_description, provenance, version
 from casadi_hri.studies.calibration import Calibration
 from casadi_hri.studies.weight_sets import CALIBRATED, WEIGHTS_DIR, WeightSet, write_weight_set
+from casadi_hri.tables import pipe_table
 
 SCHEMA = "casadi_hri.calibration/1"
+HEADER = (
+    "term",
+    "authors' code",
+    "ours",
+    "mean abs(c_paper)",
+    "mean abs(c_ours)",
+    "s_t",
+    "paper weight",
+    "calibrated weight",
+)
 FORMULAS: dict[str, tuple[str, str]] = {  # term -> (the authors' code, ours); no "|" (markdown cells)
     "distance": ("Σ_h Σ_r 1/(abs(d)ᵀ Σ_h⁻¹ abs(d))", "Σ_h Σ_r 1/(dᵀ Σ_h⁻¹ d + ε), ε = 0.01"),
     "visibility": ("θ = acos(a·b / (‖a‖‖b‖ + 0.001)) [rad]", "(1 − cos θ)/σ_head [1/m]"),
@@ -35,17 +46,22 @@ def markdown(calibration: Calibration, command: str | None = None) -> str:
         "s_t = mean abs(c_paper,t) / mean abs(c_ours,t) over the same knot samples; "
         "calibrated weight = paper weight × s_t.",
         "",
-        "| term | authors' code | ours | mean abs(c_paper) | mean abs(c_ours) | s_t | paper weight "
-        "| calibrated weight |",
-        "|---|---|---|---|---|---|---|---|",
+        *pipe_table(
+            HEADER,
+            (
+                [
+                    term,
+                    *FORMULAS[term],
+                    f"{calibration.paper_means[term]:.4g}",
+                    f"{calibration.ours_means[term]:.4g}",
+                    f"{calibration.scales[term]:.4g}",
+                    f"{calibration.paper_weights[term]:g}",
+                    f"{calibration.weights[term]:.4g}",
+                ]
+                for term in TERM_NAMES
+            ),
+        ),
     ]
-    for term in TERM_NAMES:
-        paper, ours = FORMULAS[term]
-        lines.append(
-            f"| {term} | {paper} | {ours} | {calibration.paper_means[term]:.4g} | {calibration.ours_means[term]:.4g} "
-            f"| {calibration.scales[term]:.4g} | {calibration.paper_weights[term]:g} "
-            f"| {calibration.weights[term]:.4g} |"
-        )
     samples = ", ".join(f"{term} {count}" for term, count in calibration.samples.items())
     lines += [
         "",

@@ -54,10 +54,23 @@ from casadi_hri.human.prediction.recorded import RecordedPredictor
 from casadi_hri.progress import bar
 from casadi_hri.provenance import command_line, machine_description, version
 from casadi_hri.storage import atomic_write
+from casadi_hri.tables import pipe_table
 
 LATENCY_KNOTS = 6
 LATENCY_KNOT_PERIOD = 0.25  # [s]
 JUMP_GUARD = 0.2  # [s] history before an origin that must be free of jumps
+ACCURACY_HEADER = (
+    "predictor",
+    "h [s]",
+    "n",
+    "scenes",
+    "ADE [m]",
+    "FDE [m]",
+    "coverage",
+    "coverage 95% interval",
+    "NLL",
+)
+LATENCY_HEADER = ("predictor", "median [ms]", "p95 [ms]", "max [ms]")
 BENCH_PREDICTORS: tuple[str, ...] = ("recorded", "zero", "cv", "gmr")
 ORIGIN_MODES: tuple[str, ...] = ("observation_end", "sliding", "sliding_all")
 
@@ -233,29 +246,25 @@ def format_markdown(result: dict, horizons: tuple[float, ...]) -> str:
         "sliding_all": f"Sliding origins over the whole recording (every 0.1 s from {JUMP_GUARD} s on)",
     }
     for mode in ORIGIN_MODES:
-        lines += [
-            f"### {titles[mode]}",
-            "",
-            "| predictor | h [s] | n | scenes | ADE [m] | FDE [m] | coverage | coverage 95% interval | NLL |",
-            "|---|---|---|---|---|---|---|---|---|",
+        rows = [
+            [
+                kind,
+                key,
+                summary["n_origins"][key],
+                summary["n_scenes"][key],
+                f"{summary['ade'][key]:.4f}",
+                f"{summary['fde'][key]:.4f}",
+                f"{summary['coverage'][key]:.3f}",
+                f"{summary['coverage_ci'][key][0]:.2f}–{summary['coverage_ci'][key][1]:.2f}",
+                f"{summary['nll'][key]:.2f}",
+            ]
+            for kind, summary in result[mode].items()
+            for key in map(_horizon_key, horizons)
         ]
-        for kind, summary in result[mode].items():
-            for horizon in horizons:
-                key = _horizon_key(horizon)
-                lines.append(
-                    f"| {kind} | {key} | {summary['n_origins'][key]} | {summary['n_scenes'][key]} | "
-                    f"{summary['ade'][key]:.4f} | "
-                    f"{summary['fde'][key]:.4f} | {summary['coverage'][key]:.3f} | "
-                    f"{summary['coverage_ci'][key][0]:.2f}–{summary['coverage_ci'][key][1]:.2f} | "
-                    f"{summary['nll'][key]:.2f} |"
-                )
-        lines.append("")
-    lines += [
-        "### Latency per predict call (6 query times)",
-        "",
-        "| predictor | median [ms] | p95 [ms] | max [ms] |",
+        lines += [f"### {titles[mode]}", "", *pipe_table(ACCURACY_HEADER, rows), ""]
+    latency = [
+        [kind, f"{stats['median']:.3f}", f"{stats['p95']:.3f}", f"{stats['max']:.3f}"]
+        for kind, stats in result["latency_ms"].items()
     ]
-    lines.append("|---|---|---|---|")
-    for kind, stats in result["latency_ms"].items():
-        lines.append(f"| {kind} | {stats['median']:.3f} | {stats['p95']:.3f} | {stats['max']:.3f} |")
+    lines += ["### Latency per predict call (6 query times)", "", *pipe_table(LATENCY_HEADER, latency)]
     return "\n".join(lines) + "\n"

@@ -66,6 +66,7 @@ from casadi_hri.studies.weight_sets import (
     load_weight_set,
     write_weight_set,
 )
+from casadi_hri.tables import pipe_table
 
 PREDICTOR = "cv"
 SCHEMA = "casadi_hri.tune/1"
@@ -379,14 +380,14 @@ def tune(
 
 def _markdown(payload: dict, completed: list, failed: list, references: Mapping, chosen: dict) -> str:
     rate = 60.0 * payload["trials_this_run"] / payload["wall_time_s_this_run"] if payload["wall_time_s_this_run"] else 0
-    header = "| weights | " + " | ".join(objective_label(name) for name in OBJECTIVES) + " |"
-    rows = [header, "|---|" + "---|" * len(OBJECTIVES)]
     shown = {
         **{name: values for name, values in references.items()},
         f"{TUNED} (trial {chosen['number']})": chosen["values"],
     }
-    for name, values in shown.items():
-        rows.append(f"| {name} | " + " | ".join(f"{values[o]:.4g}" for o in OBJECTIVES) + " |")
+    rows = pipe_table(
+        ["weights", *(objective_label(name) for name in OBJECTIVES)],
+        ([name, *(f"{values[o]:.4g}" for o in OBJECTIVES)] for name, values in shown.items()),
+    )
     errors = sorted({r["error"] for r in failed})
     lines = [
         f"<!-- Made by: {payload['command']}; data folder: {payload['data_dir']} -->",

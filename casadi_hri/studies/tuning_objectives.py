@@ -25,6 +25,7 @@ from casadi_hri.studies.evaluation import SolverCache, with_paper_limits
 from casadi_hri.studies.scoring import evaluate_result
 from casadi_hri.studies.variants import NMPC
 from casadi_hri.studies.weight_sets import check_weights
+from casadi_hri.tables import pipe_table
 
 PAPER_WEIGHTS: dict[str, float] = {
     "distance": 1.5,
@@ -214,17 +215,16 @@ def verdict(summary: Mapping[str, Mapping[str, tuple]], candidate: str, referenc
 def comparison_markdown(title: str, summary: Mapping[str, Mapping[str, tuple]], verdicts: Mapping[str, dict]) -> str:
     """A table of the objectives (mean (population std) over the scenes) per weight set, then each verdict."""
     names = list(summary)
-    lines = [
-        f"## {title}",
-        "",
-        "| objective | " + " | ".join(names) + " | " + " | ".join(f"change vs {ref}" for ref in verdicts) + " |",
-        "|---|" + "---|" * (len(names) + len(verdicts)),
-    ]
-    for objective in OBJECTIVES:
-        cells = [f"{summary[n][objective][0]:.4g} ({summary[n][objective][1]:.3g})" for n in names]
-        cells += [f"{100 * v['changes'][objective]:+.1f}%" for v in verdicts.values()]
-        lines.append(f"| {objective_label(objective)} | " + " | ".join(cells) + " |")
-    lines.append("")
+    rows = (
+        [
+            objective_label(objective),
+            *(f"{summary[n][objective][0]:.4g} ({summary[n][objective][1]:.3g})" for n in names),
+            *(f"{100 * v['changes'][objective]:+.1f}%" for v in verdicts.values()),
+        ]
+        for objective in OBJECTIVES
+    )
+    header = ["objective", *names, *(f"change vs {ref}" for ref in verdicts)]
+    lines = [f"## {title}", "", *pipe_table(header, rows), ""]
     for reference, result in verdicts.items():
         outcome = "passes" if result["passes"] else "fails"
         lines.append(
