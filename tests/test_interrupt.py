@@ -13,13 +13,16 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_sigint_stops_a_run_and_writes_no_partial_result(tmp_path):
     out = tmp_path / "run.json"
-    # Each replan is slowed by 0.2 s so that the signal lands in the middle of the run, whatever the machine.
+    # From the third replan on, each one waits 60 s first, so that the signal lands in the middle of the run however
+    # late this process reads the "1" line on a loaded machine (the test never waits for those 60 s).
     slowed = (
         "import sys, time\n"
         "from casadi_hri import planner\n"
         "step = planner.Planner.step\n"
+        "calls = []\n"
         "def slow(self, *args, **kwargs):\n"
-        "    time.sleep(0.2)\n"
+        "    calls.append(1)\n"
+        "    time.sleep(60.0 if len(calls) > 2 else 0.0)\n"
         "    return step(self, *args, **kwargs)\n"
         "planner.Planner.step = slow\n"
         "from casadi_hri.cli import main\n"
