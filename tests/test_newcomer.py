@@ -119,3 +119,15 @@ def test_ci_runs_the_readme_test_command() -> None:
     command = re.search(r"&& (python -m pytest [^#\n]*?)\s*(#|$)", readme, re.M).group(1)
     ci_lines = [line.strip() for line in (root / ".ci" / "run").read_text().splitlines()]
     assert command in ci_lines, command
+
+
+def test_readme_layout_names_every_module() -> None:
+    root = Path(__file__).resolve().parents[1]
+    readme = (root / "README.md").read_text()
+    layout = readme[readme.index("## Layout") : readme.index("## Results")]
+    files = (root / "casadi_hri").rglob("*.py")
+    modules = {p.name for p in files if p.name != "__init__.py" and p.parent.name != "costs"}  # costs/: one a term
+    missing = sorted(name for name in modules if f"`{name}`" not in layout)
+    assert not missing, missing
+    packages = {p.parent.name for p in (root / "casadi_hri").rglob("__init__.py")} - {"casadi_hri", "costs"}
+    assert all(f"`{name}/`" in layout for name in packages), packages
