@@ -42,15 +42,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from casadi_hri.core.costs import (
-    TERM_NAMES,
-    distance_cost,
-    goal_cost,
-    legibility_cost,
-    nominal_cost,
-    smoothness_cost,
-    visibility_cost,
-)
+from casadi_hri.core import costs
+from casadi_hri.core.costs import TERM_NAMES
 from casadi_hri.core.kinematics import forward_kinematics
 from casadi_hri.core.problem import HEAD_JOINT
 from casadi_hri.exceptions import ConfigError
@@ -301,17 +294,19 @@ def our_terms(scenario: Scenario, samples: Samples, geometry: _Geometry) -> dict
     other_goals = columns(np.broadcast_to(geometry.goals[1:], (count, n_goals - 1, 3)))
     return {
         "distance": run(
-            distance_cost(n_points, len(rows), spec.distance_eps),
+            costs.distance_cost(n_points, len(rows), spec.distance_eps),
             columns(geometry.points),
             columns(means),
             columns(precisions.reshape(count, len(rows), 9)),
         ),
-        "visibility": run(visibility_cost(), ee, geometry.head.T, repeat(geometry.object), head_sigma[None, :]),
-        "legibility": run(legibility_cost(n_goals), ee, samples.start_ee.T, repeat(geometry.goals[0]), other_goals),
-        "nominal": run(nominal_cost(), ee, samples.nominal_ee.T),
-        "smoothness": run(smoothness_cost(samples.u.shape[1]), samples.u.T),
+        "visibility": run(costs.visibility_cost(), ee, geometry.head.T, repeat(geometry.object), head_sigma[None, :]),
+        "legibility": run(
+            costs.legibility_cost(n_goals), ee, samples.start_ee.T, repeat(geometry.goals[0]), other_goals
+        ),
+        "nominal": run(costs.nominal_cost(), ee, samples.nominal_ee.T),
+        "smoothness": run(costs.smoothness_cost(samples.u.shape[1]), samples.u.T),
         "goal": run(
-            goal_cost(spec.goal_delta),
+            costs.goal_cost(spec.goal_delta),
             ee,
             stacked_rot(geometry.rot),
             repeat(geometry.goal_pos),
