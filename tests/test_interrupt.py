@@ -14,9 +14,12 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_sigint_stops_a_run_and_writes_no_partial_result(tmp_path):
     out = tmp_path / "run.json"
     # From the third replan on, each one waits 60 s first, so that the signal lands in the middle of the run however
-    # late this process reads the "1" line on a loaded machine (the test never waits for those 60 s).
+    # late this process reads the "1" line on a loaded machine (the test never waits for those 60 s). A test run
+    # started in the background (nohup, `&` in a script) passes SIGINT on as ignored, and Python then installs no
+    # handler: the child takes Python's own, as a terminal's casadi-hri has.
     slowed = (
-        "import sys, time\n"
+        "import signal, sys, time\n"
+        "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
         "from casadi_hri import planner\n"
         "step = planner.Planner.step\n"
         "calls = []\n"
