@@ -13,9 +13,10 @@ Degraded mode (the safety invariant of DESIGN.md):
 2. When that plan runs out, the arm decelerates: its velocity falls linearly to zero over ``stop_knots`` knots,
    then holds at rest (fallback ``decelerate``).
 3. Every plan, solved or fallback, passes the safety filter (:class:`~casadi_hri.safety.filter.SafetyFilter`,
-   ``Planner.filter``): ``safety.limits.enforce_limits`` clips each velocity to the velocity limits and to what keeps
-   the next knot inside the position limits, then integrates from the measured state, and a plan that would take a
-   distance point below the table plane is held before it. Between steps, the robot's control loop runs the
+   ``Planner.filter``): the rules of ``safety.limits.enforce_limits`` clip each velocity to the velocity limits and
+   to what keeps the next knot inside the position limits, then integrate from the measured state, and a plan that
+   would take a distance point below the table plane is held before it (one generated call, compiled with the
+   solver's library: :mod:`casadi_hri.core.plan_filter`). Between steps, the robot's control loop runs the
    speed-and-separation monitor on the emitted plan at the control rate (``Planner.filter.execute``; the simulated
    loop does), from the measured person.
 
@@ -32,7 +33,6 @@ from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from functools import cached_property, partial
 
-import casadi as ca
 import numpy as np
 
 from casadi_hri.core.bound_function import BoundFunction
@@ -40,13 +40,17 @@ from casadi_hri.core.codegen import make_solver
 from casadi_hri.core.problem import Problem, ProblemSpec
 from casadi_hri.core.robot import Robot
 from casadi_hri.core.separation import SeparationSettings
-from casadi_hri.core.solver import PlanResult, SolverOptions, WindowSolver
+from casadi_hri.core.solver import PlanResult, SolverOptions, WindowSolver, helper_functions
 from casadi_hri.exceptions import CasadiHriError, ConfigError, ParameterError
 from casadi_hri.human.model import HumanModel
 from casadi_hri.safety.filter import SafetyFilter
 from casadi_hri.safety.monitor import MonitorSettings
 
 NOMINAL_MODES = ("task", "window")
+NOT_FINITE = "prediction_failed: prediction contains NaN or Inf"
+NOT_POSITIVE_DEFINITE = "prediction_failed: prediction has a covariance that is not positive definite"
+RETREAT_TERMS = ("distance", "smoothness")  # the cost terms of a retreat plan (Planner.step(retreat=True))
+TERMINAL_REACH = 0.5  # the terminal phase starts when the joint line to the target needs <= this share of the limits
 WARM_STARTS = ("shifted", "nominal")
 
 
@@ -134,6 +138,10 @@ class LoopSettings:
         warm_start: initial guess of each window: "shifted" (the previous plan shifted by the executed knots) or
             "nominal" (the window's nominal joint path; each window starts afresh near the task's line instead of
             from the previous local optimum; more iterations).
+        terminal_phase: without ``windows`` (run until the goal), fix each window's last knot to the joint target
+            once the task's nominal reaches it within the window and the joint line from the measured state reaches
+            it at <= :data:`TERMINAL_REACH` of the velocity limits (the paper protocol's terminal window, receding):
+            the soft goal and nominal terms alone leave the EE ~3 cm and 0.4 rad off the goal pose.
         monitor: whether the speed-and-separation monitor acts (``--no-monitor`` sets False; it still observes).
         safety: the monitor's parameters (the scenario's ``[monitor]`` table).
         separation: the numbers of the NLP's chance-constrained separation (used when ``ProblemSpec.separation``).
@@ -149,6 +157,7 @@ class LoopSettings:
     target_in_last_window: bool = False
     nominal: str = "task"
     warm_start: str = "shifted"
+    terminal_phase: bool = True
     monitor: bool = True
     safety: MonitorSettings = field(default_factory=MonitorSettings)
     separation: SeparationSettings = field(default_factory=SeparationSettings)
@@ -202,9 +211,13 @@ class Forecast:
                 "expected (K,), (K, J, 3), (K, J, 3, 3)"
             )
 
+    def is_at(self, times: np.ndarray) -> bool:
+        """Whether the forecast's rows are at ``times`` [s] (to 1 ns): then :meth:`at` returns them as they are."""
+        return times.shape == self.times.shape and bool(np.max(np.abs(times - self.times)) <= 1e-9)
+
     def at(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Means and covariances linearly interpolated at ``times`` [s], held beyond the forecast's ends."""
-        if times.shape == self.times.shape and np.max(np.abs(times - self.times)) <= 1e-9:
+        if self.is_at(times):
             return self.means, self.covs
         if np.any(np.diff(self.times) <= 0):
             raise ConfigError(f"forecast times must increase, got {self.times.tolist()}")
@@ -236,6 +249,7 @@ class Step:
         human_means: the forecast used at the knots, the spec's points (N+1, J, 3) [m], or None.
         human_covs: its covariances (N+1, J, 3, 3) [m^2], or None.
         plan: the solver's raw result, or None.
+        terminal: whether the plan's last knot was fixed to the joint target (``x_terminal`` or the terminal phase).
         breakdown: what computes ``cost`` (the solver's per-term breakdown of this plan), or None.
     """
 
@@ -251,6 +265,7 @@ class Step:
     human_means: np.ndarray | None = None
     human_covs: np.ndarray | None = None
     plan: PlanResult | None = field(default=None, repr=False)
+    terminal: bool = False
     breakdown: Callable[[], dict[str, float]] | None = field(default=None, repr=False)
 
     @cached_property
@@ -341,15 +356,22 @@ class Planner:
         self.solver = solver
         self.problem: Problem = solver.problem
         self._rows = human.rows(spec.human_joints)
-        self._head = human.index(spec.head) if spec.head is not None and spec.head in human.points else None
-        q_sym = ca.SX.sym("q", robot.nq)
-        # EE positions of the window's start and its N+1 nominal knots, in one call.
-        self._ee_many = BoundFunction(
-            ca.Function("ee", [q_sym], [self.problem.fk(q_sym)[1]], ["q"], ["ee"]).map(spec.knots + 1)
-        )
+        self._all_rows = self._rows == list(range(human.size))  # the forecast's rows are the spec's points
+        layout = self.problem.layout
+        self._p = np.zeros(layout.size)  # the parameter vector: constants written by set_weights and set_task
+        # The window's parameters, written into their slices of _p by one call.
+        window = {name: self._p[layout.slice(name)] for name in self.problem.window_entries}
+        # A solver without helpers (a stand-in of one's own) gets the problem's interpreted ones.
+        helpers = getattr(solver, "helpers", None) or helper_functions(self.problem)
+        self._window = BoundFunction(helpers["window_parameters"], outputs=window)
         self._knot_offsets = spec.dt * np.arange(spec.knots)
         s = self.settings
-        self.filter = SafetyFilter(robot, self.problem.fk, spec.dt, spec.z_floor, s.safety, s.monitor)
+        self.filter = SafetyFilter(
+            robot, self.problem.fk, spec.dt, spec.z_floor, s.safety, s.monitor, helpers["plan_filter"]
+        )
+        if spec.separation:
+            self._p[layout.slice("human_radii")] = np.asarray(human.radii)[self._rows]
+            self._p[layout.slice("separation")] = s.separation.vector()
         self.set_weights(weights)
         self.set_task(task)
 
@@ -358,6 +380,11 @@ class Planner:
         """Replace the cost weights (by term name); takes effect at the next step, no recompilation."""
         self._weights = self.spec.weights_vector(weights)
         self.weights = dict(weights)
+        self._p[self.problem.layout.slice("weights")] = self._weights
+        retreat = {name: weights.get(name, 0.0) for name in RETREAT_TERMS if name in self.spec.terms}
+        if "distance" in retreat:
+            retreat["distance"] = max(retreat["distance"], 1.0)
+        self._retreat_weights = self.spec.weights_vector(retreat)
 
     def set_task(self, task: Task) -> None:
         """Replace the task and start it afresh (see :meth:`reset`); no recompilation.
@@ -370,6 +397,16 @@ class Planner:
         _, goal_pos, goal_rot = self.problem.fk(task.target)
         self.goal_pos = np.asarray(goal_pos).ravel()
         self.goal_rot = np.asarray(goal_rot)
+        layout = self.problem.layout
+        constants = {
+            "goal_pos": self.goal_pos,
+            "goal_rot": self.goal_rot,
+            "legible_goal": task.legible_goal,
+            "other_goals": task.other_goals,
+            "object": task.object,
+        }
+        for name, value in constants.items():
+            self._p[layout.slice(name)] = np.asarray(value, dtype=float).ravel()
         self.reset()
 
     def _check_task(self, task: Task) -> None:
@@ -397,6 +434,7 @@ class Planner:
         self._t_prev: float | None = None
         self._t_start: float | None = None
         self._horizon = N
+        self._X_held, self._U_held = np.zeros((2 * N + 1, nq)), np.zeros((2 * N, nq))
 
     # --- one step ---------------------------------------------------------------------------------------------
     def nominal(self, q: np.ndarray, knot: int) -> np.ndarray:
@@ -415,40 +453,52 @@ class Planner:
 
     def pack(self, q: np.ndarray, knot: int, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
         """The parameter vector of the window starting at ``knot`` from q, for a forecast at its knots
-        (N+1, J, 3[, 3]) of the human model's points."""
-        rows = self._rows
-        self._ee_many.inputs["q"][:] = np.vstack([q, self.nominal(q, knot)]).ravel()  # column-major (nq, N+2)
-        self._ee_many()
-        ee = self._ee_many.outputs["ee"].reshape(-1, 3)
-        precisions = np.linalg.inv(covs[:, rows])
-        if self._head is not None:
-            head = covs[:, self._head]
-            head_sigma = np.sqrt(np.trace(head, axis1=-2, axis2=-1) / 3.0)
+        (N+1, J, 3[, 3]) of the human model's points (a new array).
+
+        Raises:
+            ParameterError: a parameter is NaN or Inf (e.g. the precisions of a near-singular covariance overflow).
+        """
+        self._write_window(q, knot, means, covs)
+        self._check_finite()
+        return self._p.copy()
+
+    def _write_window(self, q: np.ndarray, knot: int, means: np.ndarray, covs: np.ndarray) -> str:
+        """Write the window's parameters into ``_p`` (one call of the solver's ``window_parameters``); "" or why the
+        data of the spec's points are unusable (NaN or Inf; a covariance that is not positive definite)."""
+        window = self._window
+        inputs = window.inputs
+        inputs["q"][:] = q
+        inputs["nominal"][:] = self.nominal(q, knot).ravel()  # C order (N+1, nq) = column-major (nq, N+1)
+        if self._all_rows:
+            inputs["means"][:], inputs["covs"][:] = means.reshape(-1), covs.reshape(-1)
         else:
-            head_sigma = np.ones(self.spec.knots)
-        chance = (
-            {
-                "human_covs": covs[:, rows],
-                "human_radii": np.asarray(self.human.radii)[rows],
-                "separation": self.settings.separation.vector(),
-            }
-            if self.spec.separation
-            else {}
-        )
-        return self.problem.layout.pack(
-            **chance,
-            weights=self._weights,
-            goal_pos=self.goal_pos,
-            goal_rot=self.goal_rot,
-            legible_goal=self.task.legible_goal,
-            other_goals=self.task.other_goals,
-            object=self.task.object,
-            start_ee=ee[0],
-            nominal_ee=ee[1:],
-            human_means=means[:, rows],
-            human_precisions=0.5 * (precisions + np.swapaxes(precisions, -1, -2)),
-            head_sigma=head_sigma,
-        )
+            inputs["means"][:], inputs["covs"][:] = means[:, self._rows].reshape(-1), covs[:, self._rows].reshape(-1)
+        window()
+        if window.outputs["nonfinite"][0]:
+            return NOT_FINITE
+        return "" if window.outputs["pd"][0] > 0 else NOT_POSITIVE_DEFINITE
+
+    def _check_finite(self) -> None:
+        if not np.isfinite(self._p).all():
+            layout = self.problem.layout
+            bad = next(name for name in layout.names if not np.isfinite(self._p[layout.slice(name)]).all())
+            raise ParameterError(f"parameter {bad!r} contains NaN or Inf")
+
+    def _check_points(self, forecast: Forecast) -> None:
+        J = forecast.means.shape[1]
+        if J != self.human.size:
+            raise ConfigError(
+                f"the forecast has {J} points per row but the human model {self.human.name!r} has "
+                f"{self.human.size} ({list(self.human.points)})"
+            )
+
+    def _forecast_at(self, forecast: Forecast, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
+        """The forecast at ``times``, and "" or why its data are not finite (ConfigError: another human model)."""
+        self._check_points(forecast)
+        if not (np.isfinite(forecast.means).all() and np.isfinite(forecast.covs).all()):
+            return forecast.means, forecast.covs, NOT_FINITE
+        means, covs = forecast.at(times)
+        return means, covs, ""
 
     def check_forecast(self, forecast: Forecast, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
         """The forecast at the window's knot times, and "" or why its data are unusable.
@@ -456,18 +506,10 @@ class Planner:
         Raises:
             ConfigError: the forecast holds another number of points than the human model (structural).
         """
-        J = forecast.means.shape[1]
-        if J != self.human.size:
-            raise ConfigError(
-                f"the forecast has {J} points per row but the human model {self.human.name!r} has "
-                f"{self.human.size} ({list(self.human.points)})"
-            )
-        if not (np.all(np.isfinite(forecast.means)) and np.all(np.isfinite(forecast.covs))):
-            return forecast.means, forecast.covs, "prediction_failed: prediction contains NaN or Inf"
-        means, covs = forecast.at(times)
-        if not _positive_definite(covs):
-            return means, covs, "prediction_failed: prediction has a covariance that is not positive definite"
-        return means, covs, ""
+        means, covs, status = self._forecast_at(forecast, times)
+        if not status and not _positive_definite(covs):
+            status = NOT_POSITIVE_DEFINITE
+        return means, covs, status
 
     def step(
         self,
@@ -478,6 +520,7 @@ class Planner:
         executed: int | None = None,
         x_terminal: np.ndarray | None = None,
         missing_reason: str = "no forecast",
+        retreat: bool = False,
     ) -> Step:
         """Plan the next window from the measured state at time t and return the plan to execute.
 
@@ -489,6 +532,10 @@ class Planner:
                 dt, rounded.
             x_terminal: fix the plan's last knot to these joint positions [rad] (a terminal constraint).
             missing_reason: why ``forecast`` is None, for the status.
+            retreat: plan a retreat: pass True while the speed-and-separation monitor holds the arm in a protective
+                stop. The window then weighs only :data:`RETREAT_TERMS` (the distance weight at least 1), starts
+                from holding still and has no terminal knot, so that the plan moves the arm away from the
+                predicted person, the motion the monitor allows; the next step plans toward the goal again.
 
         Returns:
             The :class:`Step`; its plan satisfies the joint limits whatever the solver or the forecast did.
@@ -517,28 +564,43 @@ class Planner:
         pending, planned = self._U[executed:], max(self._planned - executed, 0)
         knot = int(round((t - self._t_start) / dt))
         times = t + self._knot_offsets
+        if retreat:
+            x_terminal = None
+        elif x_terminal is None and self._terminal_phase(q, knot):
+            x_terminal = self.task.target
 
         means = covs = plan = p = None
         status = f"prediction_failed: {missing_reason}"
         t_pack = t_solve = 0.0
         if forecast is not None:
-            means, covs, status = self.check_forecast(forecast, times)
+            if self._all_rows and forecast.is_at(times):  # the window function sees all of it: it checks it
+                self._check_points(forecast)
+                means, covs, status = forecast.means, forecast.covs, ""
+            else:
+                means, covs, status = self._forecast_at(forecast, times)
+        start = time.perf_counter()
+        # The finite and positive-definite tests of the spec's points come with the parameters (other points: NumPy).
+        if not status:
+            status = self._write_window(q, knot, means, covs)
+            if not (status or self._all_rows or _positive_definite(covs)):
+                status = NOT_POSITIVE_DEFINITE
         if status:
             means = covs = None
         else:
-            start = time.perf_counter()
             try:
-                p = self.pack(q, knot, means, covs)
+                self._check_finite()
+                p = self._p
+                if retreat:  # the same window, weighed by the retreat terms only
+                    p = p.copy()
+                    p[self.problem.layout.slice("weights")] = self._retreat_weights
             except ParameterError as e:  # finite data whose precisions overflow (a near-singular covariance)
                 p, status = None, f"solve_failed: ParameterError: {e}"
-            if s.warm_start == "nominal":
+            if retreat:
+                guess, self._duals = None, None  # from holding still at q
+            elif s.warm_start == "nominal":
                 guess, self._duals = self._nominal_guess(q, knot), None
             elif len(self._X):  # the previous plan, shifted by the knots executed since, holding its last state
-                X_prev, U_prev = self._X, self._U
-                guess = (
-                    np.vstack([X_prev[executed:], np.repeat(X_prev[-1:], executed, 0)]),
-                    np.vstack([U_prev[executed:], np.zeros((executed, nq))]),
-                )
+                guess = self._X_held[executed : executed + N + 1], self._U_held[executed : executed + N]
             else:
                 guess = None  # the solver's default: hold still at q
             t_pack = time.perf_counter() - start
@@ -565,6 +627,8 @@ class Planner:
             X, U = self.filter.limits(q, U)
             self._duals = None
         self._X, self._U, self._t_prev = X, U, t
+        # The plan followed by N copies of its last state and N zero controls: every shifted guess is a slice.
+        self._X_held[: N + 1], self._X_held[N + 1 :], self._U_held[:N] = X, X[-1], U
         t_filter = time.perf_counter() - start
         total = time.perf_counter() - t0
         rows = self._rows
@@ -578,11 +642,21 @@ class Planner:
             fallback=fallback,
             iterations=plan.iterations if plan is not None else -1,
             timings={"pack": t_pack, "solve": t_solve, "filter": t_filter, "total": total},
-            breakdown=partial(self.solver.cost_breakdown, plan, p) if fallback == "none" else None,
-            human_means=means[:, rows] if means is not None else None,
-            human_covs=covs[:, rows] if covs is not None else None,
+            breakdown=partial(self.solver.cost_breakdown, plan, p.copy()) if fallback == "none" else None,
+            human_means=means if means is None or self._all_rows else means[:, rows],
+            human_covs=covs if covs is None or self._all_rows else covs[:, rows],
             plan=plan,
+            terminal=x_terminal is not None and fallback == "none",
         )
+
+    def _terminal_phase(self, q: np.ndarray, knot: int) -> bool:
+        """Whether the window starting at ``knot`` from q fixes its last knot to the target (see
+        ``LoopSettings.terminal_phase``)."""
+        s, N = self.settings, self.spec.horizon
+        if not s.terminal_phase or s.windows is not None or knot + N < self.task.task_knots - 1:
+            return False
+        need = np.abs(self.task.target - q) / (self.robot.velocity_limit * N * self.spec.dt)
+        return float(np.max(need)) <= TERMINAL_REACH
 
     def _nominal_guess(self, q: np.ndarray, knot: int) -> tuple[np.ndarray, np.ndarray]:
         """The window's nominal joint path, started at q, as an initial guess (X, U)."""

@@ -41,6 +41,8 @@ from casadi_hri import storage
 from casadi_hri.core.problem import HEAD_JOINT, Problem, ProblemSpec
 from casadi_hri.core.robot import load_robot
 from casadi_hri.core.solver import (
+    HELPERS,
+    HESSIAN_COUNTER,
     OUTPUT_BOUND,
     RTISolver,
     SolverOptions,
@@ -53,7 +55,8 @@ from casadi_hri.human.model import UOLA_SKELETON
 
 DEFAULT_FLAGS = ("-O3", "-march=native")  # chosen by scripts/codegen_flags.py (results/codegen_flags.md)
 # Bump when the generated functions change in a way the structure key cannot see.
-CODEGEN_VERSION = 3  # 2: the library exports its key (casadi_hri_key); 3: outputs clipped to +-OUTPUT_BOUND
+# 2: the library exports its key (casadi_hri_key); 3: outputs clipped to +-OUTPUT_BOUND
+CODEGEN_VERSION = 7  # 5: the helpers (Problem.window_function, .filter_function) and the Hessian counter; 7: mapped
 PROGRESS_PERIOD = 5.0  # seconds between "still compiling" messages
 KEY_SYMBOL = "casadi_hri_key"
 STALE_BUILD_AGE = 86400.0  # [s] a .build-* folder of an older version (no key in its name) this old is removed
@@ -113,13 +116,15 @@ def solver_functions(problem: Problem, backend: str) -> dict[str, ca.Function]:
     """The functions a compiled solver of ``backend`` loads by name, built stage-wise.
 
     ``nlp`` (the oracle), ``nlp_f``, ``nlp_g``, ``nlp_grad_f``, ``nlp_jac_g``, ``nlp_hess_l`` (and for fatrop
-    ``nlp_grad``), with the inputs
+    ``nlp_grad``), plus the window solver's :data:`~casadi_hri.core.solver.HELPERS`, with the inputs
     and outputs the backend's CasADi interface expects (Ipopt: the upper triangle of the Hessian, and the cost with
     its gradient; fatrop: the full Hessian with the Lagrangian gradient). Every cost, gradient and Hessian value goes
     through :func:`bounded`, so that the solver never sees a NaN or an Inf. The Lagrangian Hessian is block diagonal
     (the dynamics are linear): each block is the SX Hessian of one knot's
-    ``lam_f * (sum(terms) + penalty) + lam_path' path + lam_sep' separation`` over (x, u, s), evaluated through
-    ``map``, so the code does not grow with N.
+    ``lam_f * (sum(terms) + penalty) + lam_path' path`` over (x, u, s), plus that of ``lam_sep * separation``, which
+    depends on (x, u) through y = x + dt u only and is taken over y (7 variables, not 14: 44k SX instructions instead
+    of 81k for the iiwa14 and 11 human points),
+    evaluated through ``map``, so the code does not grow with N.
 
     Args:
         problem: the symbolic problem.
@@ -137,12 +142,15 @@ def solver_functions(problem: Problem, backend: str) -> dict[str, ca.Function]:
     grad_stage = ca.Function("stage_grad", stage_args, [bounded(cost), bounded(ca.gradient(cost, z))])
     path_stage = ca.Function("stage_path", [x], [path])
     sep_stage = ca.Function("stage_sep", stage_args, [separation, ca.jacobian(separation, z)])
-    lagrangian = (
-        lam_f * cost + (ca.dot(lam_path, path) if n_path else 0) + (ca.dot(lam_sep, separation) if n_sep else 0)
-    )
-    hess_stage = ca.Function(
-        "stage_hess", [*stage_args, lam_f, lam_path, lam_sep], [bounded(ca.hessian(lagrangian, z)[0])]
-    )
+    lagrangian = lam_f * cost + (ca.dot(lam_path, path) if n_path else 0)
+    hess = ca.hessian(lagrangian, z)[0]
+    if n_sep:  # the separation row is h(x + dt u) + linear in s: its Hessian is T' H_y T, H_y taken over y alone
+        y = ca.SX.sym("y", nq)
+        row = problem.separation_row(y, *problem.separation_inputs(p_knot, p_global))
+        hess_y = ca.substitute(ca.hessian(lam_sep[0] * row, y)[0], y, x + s.dt * u)
+        T = ca.horzcat(ca.SX.eye(nq), s.dt * ca.SX.eye(nq), ca.SX(nq, ns))
+        hess = hess + ca.mtimes([T.T, hess_y, T])
+    hess_stage = ca.Function("stage_hess", [*stage_args, lam_f, lam_path, lam_sep], [bounded(hess)])
 
     nlp = problem.solver_nlp(backend)
     w, p = nlp["x"], nlp["p"]
@@ -206,6 +214,7 @@ def solver_functions(problem: Problem, backend: str) -> dict[str, ca.Function]:
                 ["f", "g", "grad_gamma_x", "grad_gamma_p"],
             ),
         ]
+    functions += [getattr(problem, attribute) for attribute in HELPERS.values()]
     return {function.name(): function for function in functions}
 
 
@@ -216,10 +225,23 @@ def generate_c(problem: Problem, options: SolverOptions, folder: Path, name: str
     for function in solver_functions(problem, options.backend).values():
         generator.add(function)
     c_file = Path(generator.generate(f"{folder}{os.sep}"))
+    # Count the Lagrangian Hessian's evaluations (one per solver iteration): WindowSolver reads the iterations of a
+    # converged solve there instead of in casadi's statistics dict (~40 us a solve).
+    code = c_file.read_text()
+    if code.count(_HESSIAN_ENTRY) != 1:
+        raise CodegenError(f"casadi {ca.__version__} generated nlp_hess_l in an unexpected form; cannot count it")
+    counter = f"CASADI_SYMBOL_EXPORT unsigned long long {HESSIAN_COUNTER} = 0;\n"
+    c_file.write_text(code.replace(_HESSIAN_ENTRY, f"{counter}{_HESSIAN_ENTRY}\n  ++{HESSIAN_COUNTER};"))
     with open(c_file, "a") as f:
         f.write("\n/* The cache key this library was built for (casadi_hri.core.codegen._key_marker). */\n")
         f.write(f'const char* {KEY_SYMBOL}(void) {{ return "{_key_marker(key).decode()}" + {len(KEY_SYMBOL) + 1}; }}\n')
     return c_file
+
+
+_HESSIAN_ENTRY = (
+    "CASADI_SYMBOL_EXPORT int nlp_hess_l(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, "
+    "int mem){"
+)
 
 
 def _key_marker(key: str) -> bytes:
@@ -510,15 +532,19 @@ def compiled_nlpsol(
     Raises:
         CodegenError: no compiler, the compiler failed, or the rebuilt artifact does not load.
     """
-    kw = {"flags": flags, "compiler": compiler, "cache_dir": cache_dir, "progress": progress}
+    return compiled_library(problem, options, flags=flags, compiler=compiler, cache_dir=cache_dir, progress=progress)[0]
+
+
+def compiled_library(problem: Problem, options: SolverOptions, **kw) -> tuple[ca.Function, Artifact]:
+    """:func:`compiled_nlpsol` and the artifact it was loaded from (its helpers: ``WindowSolver(library=...)``)."""
     artifact, built = build_artifact(problem, options, **kw)
     try:
-        return load_nlpsol(problem, options, artifact)
+        return load_nlpsol(problem, options, artifact), artifact
     except CodegenError:
         if built:
             raise
     artifact, _ = build_artifact(problem, options, **kw, force=True)
-    return load_nlpsol(problem, options, artifact)
+    return load_nlpsol(problem, options, artifact), artifact
 
 
 def human_joint_subset(count: int) -> tuple[str, ...]:
@@ -574,9 +600,12 @@ def make_solver(problem: Problem, options: SolverOptions | None = None, codegen:
     :func:`compiled_nlpsol`) or interpreted."""
     options = options or SolverOptions()
     if not options.rti_steps:
-        return WindowSolver(problem, options, compiled_nlpsol(problem, options, **kw) if codegen else None)
+        if not codegen:
+            return WindowSolver(problem, options)
+        nlpsol, artifact = compiled_library(problem, options, **kw)
+        return WindowSolver(problem, options, nlpsol, artifact.path)
     if not codegen:
         return RTISolver(problem, options, WindowSolver(problem, options), rti_nlpsol(problem, options))
     artifact, _ = build_artifact(problem, options, **kw)
-    converged = WindowSolver(problem, options, load_nlpsol(problem, options, artifact))
-    return RTISolver(problem, options, converged, rti_nlpsol(problem, options, artifact))
+    converged = WindowSolver(problem, options, load_nlpsol(problem, options, artifact), artifact.path)
+    return RTISolver(problem, options, converged, rti_nlpsol(problem, options, artifact), artifact.path)

@@ -31,18 +31,17 @@ from casadi_hri.core.costs import (
     visibility_cost,
 )
 from casadi_hri.core.kinematics import forward_kinematics
+from casadi_hri.core.plan_filter import plan_filter_function
 from casadi_hri.core.robot import Robot
-from casadi_hri.core.separation import separation_constraints
+from casadi_hri.core.separation import SEPARATION_VERSION, SLACK_UNIT, separation_constraints
 from casadi_hri.exceptions import ConfigError, ParameterError
 from casadi_hri.human.model import UOLA_SKELETON
 from casadi_hri.limits import check_at_least, check_at_most
 
 HEAD_JOINT = "head"
-
-
-def _separation_entries(knots: int, J: int) -> tuple:
-    """The parameter entries of the chance-constrained separation."""
-    return (("human_covs", (knots, J, 3, 3)), ("human_radii", (J,)), ("separation", (3,)))
+# The parameter entries that change from window to window, computed from the raw window data by
+# :attr:`Problem.window_function` (with the separation, also ``human_covs``).
+WINDOW_ENTRIES = ("start_ee", "nominal_ee", "human_means", "human_precisions", "head_sigma")
 
 
 @dataclass(frozen=True)
@@ -60,11 +59,12 @@ class ProblemSpec:
         distance_eps: regulariser of the distance term [-].
         goal_delta: pseudo-Huber width of the goal term [m].
         separation: add the chance-constrained separation (:mod:`casadi_hri.core.separation`) of every body capsule
-            from every predicted human point at the knots that have a control, 0..N-1 (knot 0 is the measured state;
-            the last knot, 1.25 s ahead in the paper's window and replanned before it is reached, has no slack
-            variable in fatrop's stage structure), soft with one L1-penalised slack per stage. Its numbers
-            (d_min, kappa, penalty) are the ``separation`` parameter, the covariances ``human_covs``, the human
-            model's point radii ``human_radii``.
+            from every predicted human point at knots 1..N, soft with one L1-penalised slack per stage: stage k holds
+            the row of knot k+1, written through x_k + dt u_k (the dynamics are linear), so that each row involves
+            one stage's variables only, as fatrop's stage structure needs, and knot N is covered although its stage
+            has no slack. Knot 0 is the measured state, which no decision changes. Its numbers (d_min, kappa,
+            penalty) are the ``separation`` parameter, the covariances ``human_covs``, the human model's point radii
+            ``human_radii``.
     """
 
     horizon: int = 5
@@ -204,7 +204,8 @@ class ParameterLayout:
 class DecisionLayout:
     """Stage-wise layout of the decision vector: x0, u0, s0, x1, u1, s1, ..., x_{N-1}, u_{N-1}, s_{N-1}, xN.
 
-    s_k are the ``n_slack`` slack variables of stage k (none without the separation constraints).
+    s_k are the ``n_slack`` slack variables of stage k (none without the separation constraints): the separation
+    violation at knot k+1 they cover is ``SLACK_UNIT * s_k`` [m] (:mod:`casadi_hri.core.separation`).
     """
 
     nq: int
@@ -252,7 +253,8 @@ class Problem:
         breakdown: Function ``(w, p) -> terms`` giving the weighted cost of each term in ``spec.terms`` [-].
         fk: the robot's symbolic forward kinematics.
         stage: the per-knot SX Function ``(x, u, s, p_knot, p_global) -> (terms, path, separation, penalty)`` mapped
-            over the horizon (``separation`` of stage k is the chance constraint of knot k, with stage k's slack).
+            over the horizon (``separation`` of stage k is the chance constraint of knot k+1 at x + dt u, with stage
+            k's slack; ``p_knot`` of stage k carries the human of knot k+1 for it).
         n_path: number of path constraints per knot (the z of each distance point, or 0).
         n_sep: number of separation constraints per stage (0 without ``spec.separation``).
     """
@@ -316,20 +318,12 @@ class Problem:
         p_knot = ca.vertcat(nominal, ca.vec(means), ca.vec(precisions), head_sigma)
         p_global = ca.vertcat(weights, goal_pos, ca.vec(goal_rot), legible_goal, ca.vec(other_goals), obj, start_ee)
         separation, penalty = ca.SX(0, 1), ca.SX(0)
-        if s.separation:
-            covs = ca.SX.sym("human_covs", 9, J)
+        if s.separation:  # knot k+1's human (next_means, covs) and its robot at x + dt u
+            next_means, covs = ca.SX.sym("next_human_means", 3, J), ca.SX.sym("next_human_covs", 9, J)
             params, radii = ca.SX.sym("separation", 3), ca.SX.sym("human_radii", J)
-            separation = slack + separation_constraints(
-                points,
-                self.robot.body_radius,
-                self._axis_lengths(),
-                means,
-                covs,
-                radii,
-                params,
-            )
-            penalty = params[2] * ca.sum1(slack)
-            p_knot = ca.vertcat(p_knot, ca.vec(covs))
+            row = self.separation_row(x + s.dt * u, ca.vertcat(ca.vec(next_means), ca.vec(covs)), radii, params)
+            separation, penalty = row + SLACK_UNIT * slack, SLACK_UNIT * params[2] * ca.sum1(slack)
+            p_knot = ca.vertcat(p_knot, ca.vec(next_means), ca.vec(covs))
             p_global = ca.vertcat(p_global, radii, params)
         return ca.Function(
             "stage",
@@ -339,12 +333,98 @@ class Problem:
             ["terms", "path", "separation", "penalty"],
         )
 
+    @cached_property
+    def separation_row(self) -> ca.Function:
+        """SX Function ``(q, human, radii, params) -> h``: the separation value of one knot at joint positions q
+        [rad], without the slack (:func:`separation_constraints`; ``human`` is the knot's means then covariances)."""
+        nq, J = self.robot.nq, len(self.spec.human_joints)
+        q, human = ca.SX.sym("q", nq), ca.SX.sym("human", 12 * J)
+        radii, params = ca.SX.sym("human_radii", J), ca.SX.sym("separation", 3)
+        means, covs = ca.reshape(human[: 3 * J], 3, J), ca.reshape(human[3 * J :], 9, J)
+        points, lengths = self.fk(q)[0], self._axis_lengths()
+        h = separation_constraints(points, self.robot.body_radius, lengths, means, covs, radii, params)
+        names = ["q", "human", "human_radii", "separation"]
+        return ca.Function("separation_row", [q, human, radii, params], [h], names, ["h"])
+
+    def separation_inputs(self, p_knot: ca.SX, p_global: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+        """The ``human``, ``human_radii`` and ``separation`` arguments of :attr:`separation_row` within a stage's
+        ``p_knot`` and ``p_global`` (they end them)."""
+        J = len(self.spec.human_joints)
+        return p_knot[-12 * J :], p_global[-(J + 3) : -3], p_global[-3:]
+
     def _axis_lengths(self) -> list[float]:
         """Lengths [m] of the capsule axes between consecutive distance points (rigid: taken at the mid-range q)."""
         r = self.robot
         q = np.where(np.isfinite(r.lower) & np.isfinite(r.upper), 0.5 * (r.lower + r.upper), 0.0)
         points = np.asarray(self.fk(q)[0])
         return [float(v) for v in np.linalg.norm(np.diff(points, axis=1), axis=0)]
+
+    @property
+    def window_entries(self) -> tuple[str, ...]:
+        """The names of the parameter entries that :attr:`window_function` computes."""
+        return WINDOW_ENTRIES + (("human_covs",) if self.spec.separation else ())
+
+    @cached_property
+    def window_function(self) -> ca.Function:
+        """Function ``(q, nominal, means, covs) -> (start_ee, nominal_ee, human_means, human_precisions,
+        head_sigma[, human_covs], pd, nonfinite)``: the per-window parameters from the raw window data.
+
+        Inputs, flattened in C order: the window's start q (nq,) [rad], its nominal joint path (N+1, nq) [rad], the
+        forecast at the knots of the spec's points (N+1, J, 3) [m] and their covariances (N+1, J, 3, 3) [m^2].
+        Outputs: the :attr:`window_entries` in C order (the EE of q and of the nominal knots, the means, the
+        symmetrised inverse covariances, the head's sigma sqrt(trace/3) [m] or 1 without a head among the points,
+        and the covariances themselves for the separation), and ``pd``, the smallest leading minor of the
+        covariances' symmetric parts (> 0: all positive definite, Sylvester's criterion; meaningful when
+        ``nonfinite``, the number of NaN or Inf entries of the means and covariances, is 0). Compiled into the solver's
+        library (:mod:`casadi_hri.core.codegen`), so that packing a window costs one C call.
+        """
+        s, nq, K = self.spec, self.robot.nq, self.spec.knots
+        J = len(s.human_joints)
+        # One knot's EE and one covariance's precision and minors as SX Functions mapped over the window, so that
+        # the generated code stays small (it runs between solver calls, with cold caches).
+        x = ca.SX.sym("q", nq)
+        ee = ca.Function("window_ee", [x], [self.fk(x)[1]]).map(K + 1, "serial")
+        cov = ca.SX.sym("cov", 9)
+        a, b, c, d, e, f, g, h, i = (cov[n] for n in range(9))  # row-major C = [[a, b, c], [d, e, f], [g, h, i]]
+        cof = [e * i - f * h, c * h - b * i, b * f - c * e, f * g - d * i, a * i - c * g, c * d - a * f]
+        cof += [d * h - e * g, b * g - a * h, a * e - b * d]
+        det = a * cof[0] + b * cof[3] + c * cof[6]
+        inverse = [v / det for v in cof]  # row-major
+        precision = [0.5 * (inverse[3 * r + col] + inverse[3 * col + r]) for r in range(3) for col in range(3)]
+        bs, cs, es = 0.5 * (b + d), 0.5 * (c + g), 0.5 * (f + h)  # the symmetric part's off-diagonals
+        minors = [a, a * e - bs * bs, a * (e * i - es * es) - bs * (bs * i - es * cs) + cs * (bs * es - e * cs)]
+        inverse_fn = ca.Function("window_precision", [cov], [ca.vertcat(*precision), ca.vertcat(*minors)])
+
+        q, nominal = ca.MX.sym("q", nq), ca.MX.sym("nominal", nq, K)
+        means, covs = ca.MX.sym("means", 3 * J * K), ca.MX.sym("covs", 9 * J * K)
+        ees = ee(ca.horzcat(q, nominal))
+        precisions, all_minors = inverse_fn.map(J * K, "serial")(ca.reshape(covs, 9, J * K))
+        if s.head is not None and s.head in s.human_joints:
+            head = s.human_joints.index(s.head)
+            diagonal = [9 * (k * J + head) + 4 * n for k in range(K) for n in range(3)]
+            head_sigma = ca.sqrt(ca.sum1(ca.reshape(covs[diagonal], 3, K)).T / 3.0)
+        else:
+            head_sigma = ca.MX.ones(K)
+        outputs = [ees[:, 0], ca.vec(ees[:, 1:]), means, ca.vec(precisions), head_sigma]
+        names = list(WINDOW_ENTRIES)
+        if s.separation:
+            outputs.append(covs)
+            names.append("human_covs")
+        data = ca.vertcat(means, covs)
+        nonfinite = data.numel() - ca.sum1(ca.fabs(data) < ca.inf)  # |NaN| < inf is false, as |Inf| < inf
+        return ca.Function(
+            "window_parameters",
+            [q, nominal, means, covs],
+            [ca.densify(v) for v in (*outputs, ca.mmin(all_minors), nonfinite)],
+            ["q", "nominal", "means", "covs"],
+            [*names, "pd", "nonfinite"],
+        )
+
+    @cached_property
+    def filter_function(self) -> ca.Function:
+        """The limit and table rules of the safety filter for this robot and spec (:mod:`.plan_filter`)."""
+        s = self.spec
+        return plan_filter_function(self.fk, self.robot.nq, s.horizon, s.dt, s.z_floor)
 
     def stage_inputs(self, w: ca.MX, p: ca.MX) -> tuple[ca.MX, ca.MX, ca.MX, ca.MX, ca.MX]:
         """The arguments of ``stage.map(knots)`` for decision vector w and parameters p (symbolic).
@@ -375,8 +455,11 @@ class Problem:
             L.symbolic(p, "human_precisions", 9 * J),
             L.symbolic(p, "head_sigma", 1),
         )
-        if s.separation:
-            p_knots = ca.vertcat(p_knots, L.symbolic(p, "human_covs", 9 * J))
+        if s.separation:  # stage k's separation row is knot k+1's (knot N's entries repeat: its row is dropped)
+            covs = L.symbolic(p, "human_covs", 9 * J)
+            p_knots = ca.vertcat(
+                p_knots, ca.horzcat(means[:, 1:], means[:, -1:]), ca.horzcat(covs[:, 1:], covs[:, -1:])
+            )
             p_global = ca.vertcat(p_global, L.symbolic(p, "human_radii", J), L.symbolic(p, "separation", 3))
         # Knot N has no control: its smoothness term sees u = 0.
         U_ext, S_ext = ca.horzcat(U, ca.MX.zeros(nq, 1)), ca.horzcat(S, ca.MX.zeros(self.n_slack, 1))
@@ -393,7 +476,7 @@ class Problem:
         term_totals = ca.sum2(terms)
         dynamics = X[:, 1:] - X[:, :-1] - s.dt * U
         # Constraints in stage order: for k = 0..N-1 the dynamics gap of stage k, the path bounds of knot k+1, then
-        # the separation constraints of knot k (constant at the fixed knot 0; knot N, which has no slack, has none).
+        # the separation constraint of stage k (knot k+1's, through x_k + dt u_k; stage N's is not a constraint).
         g = ca.vec(ca.vertcat(dynamics, path[:, 1:], separation[:, : s.horizon]))
         self.n_path, self.n_sep = path.shape[0], separation.shape[0]
         self.nlp = {"x": w, "p": p, "f": ca.sum1(term_totals) + ca.sum2(penalty), "g": g}
@@ -407,7 +490,7 @@ class Problem:
 
         Ipopt takes the problem's order. fatrop needs ``[gap0, con0, gap1, con1, ...]`` where con_k only involves
         stage k: the gap of stage k, then the path bounds of knot k (knot 0 has none) and the separation
-        constraints of stage k (knot N has none), and knot N's path bounds last.
+        constraint of stage k (knot k+1's), and knot N's path bounds last.
         """
         nq, N, n_path = self.robot.nq, self.spec.horizon, self.n_path
         width = nq + n_path + self.n_sep
@@ -445,8 +528,11 @@ class Problem:
         return self.decision.join(lower, -vel, slack), self.decision.join(upper, vel, slack + np.inf)
 
     def structure_key(self, extra: str = "") -> str:
-        """SHA-256 of everything that shapes the generated code (robot, frames, spec, CasADi version, ``extra``)."""
+        """SHA-256 of everything that shapes the generated code (robot, frames, spec, CasADi version, ``extra``, and
+        with the separation constraints their formulation's version)."""
         h = hashlib.sha256()
+        if self.spec.separation:  # a problem without them keeps its key (and its cached library)
+            h.update(f"separation {SEPARATION_VERSION}".encode())
         h.update(self.robot.urdf_bytes)
         h.update(repr((self.robot.ee_frame, self.robot.point_frames, self.robot.joint_names)).encode())
         h.update(repr(self.spec).encode())

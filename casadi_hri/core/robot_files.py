@@ -39,6 +39,7 @@ _ROBOT_KEYS = {
     "locked_joints": "list of strings",
     "velocity_limit": "list of numbers",
     "body_radius": "number",
+    "contact_area": "number",
     "position_limits": "table",
     "tool_axis": "list of numbers",
     "mesh_dirs": "list of strings",
