@@ -16,6 +16,7 @@ LAYERS = {
     "casadi_hri.version": 0,
     "casadi_hri.progress": 0,
     "casadi_hri.interpolation": 0,
+    "casadi_hri.tables": 0,
     "casadi_hri.human": 1,
     "casadi_hri.core": 2,
     "casadi_hri.safety": 3,
@@ -25,6 +26,7 @@ LAYERS = {
     "casadi_hri.studies": 6,
     "casadi_hri.viz": 7,
     "casadi_hri.export": 7,
+    "casadi_hri.commands": 7.5,  # the subcommands; cli parses and dispatches to them
     "casadi_hri.cli": 8,
     "casadi_hri": 9,  # the package's __init__: the public API
 }

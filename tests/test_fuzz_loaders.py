@@ -19,7 +19,8 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from casadi_hri.core.robot import ROBOTS_DIR, load_robot
+from casadi_hri.core.robot import load_robot
+from casadi_hri.core.robot_files import ROBOTS_DIR
 from casadi_hri.exceptions import CasadiHriError
 from casadi_hri.sim.result import load_result
 from casadi_hri.sim.scenario import SCENARIOS_DIR, load_scenario
@@ -118,7 +119,7 @@ def test_result_loader(tmp_path, changes):
     path.write_text(_deep(text, json.dumps(DEEP)))
     result = _must_load_or_refuse(lambda: load_result(path))
     if result is not None:
-        assert np.all(np.isfinite(np.asarray(result.q, dtype=float)))
+        assert np.all(np.isfinite(result.q))
         assert np.all(np.diff(result.times) > 0)
 
 

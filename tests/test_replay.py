@@ -88,8 +88,8 @@ def test_ellipsoid_rejects_a_covariance_that_is_not_positive_definite() -> None:
 
 
 def test_closest_segments_agree_with_the_metric(default_result: RunResult) -> None:
-    points = np.asarray(default_result.points)[:5]
-    human = np.asarray(default_result.human_truth["joints"])[:5]
+    points = default_result.points[:5]
+    human = default_result.human_truth["joints"][:5]
     sep, segment = replay.closest_segments(points, human)
     np.testing.assert_allclose(sep, separation(points, human), atol=1e-12)
     assert np.all((segment >= 0) & (segment < points.shape[1] - 1))
@@ -126,7 +126,7 @@ def test_default_replay_exports_fast_with_every_part(default_result: RunResult, 
 def test_ellipsoids_are_drawn_from_stored_covariances(default_result: RunResult) -> None:
     cov = np.diag([0.01, 0.02, 0.03])
     records = [
-        replace(r, human_covs=np.broadcast_to(cov, (*np.shape(r.human_means)[:2], 3, 3)).tolist())
+        replace(r, human_covs=np.broadcast_to(cov, (*r.human_means.shape[:2], 3, 3)))
         for r in default_result.replans[:3]
     ]
     scene = replay.build_scene(replace(default_result, replans=records))
@@ -138,7 +138,7 @@ def test_ellipsoids_are_drawn_from_stored_covariances(default_result: RunResult)
 def test_bad_speed_and_bad_shapes_are_rejected(default_result: RunResult) -> None:
     with pytest.raises(ConfigError, match="speed"):
         replay.build_scene(default_result, speed=0.0)
-    bad = replace(default_result, ee=np.zeros((3, 2)).tolist())
+    bad = replace(default_result, ee=np.zeros((3, 2)))
     with pytest.raises(DataFileError, match="'ee' has shape"):
         replay.build_scene(bad)
 
@@ -189,19 +189,23 @@ def test_serve_prints_a_local_url_and_stops_on_ctrl_c(default_result: RunResult,
 
 # --- the exported page in a real headless Chromium -------------------------------------------------------------
 @pytest.fixture(scope="module")
-def chromium_page(default_result: RunResult, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    if page.find_chromium() is None:
-        pytest.skip("no chromium installed (.ci/run installs Debian's chromium)")
+def default_page(default_result: RunResult, tmp_path_factory: pytest.TempPathFactory) -> tuple[str, Path]:
+    """The default run's page, paused at 2 s with the error hook, the scene-tree dump and the projection, opened
+    once in headless Chromium (~7 s a start, the page is ~17 MB): its DOM and an 800x600 screenshot."""
+    _needs_chromium()
     folder = tmp_path_factory.mktemp("chromium")
-    html = page.scene_html(replay.build_scene(default_result), TREE_DUMP).replace("<head>", "<head>" + ERROR_HOOK, 1)
+    extra = page.seek_script(2.0) + TREE_DUMP + PROJECTION
+    html = page.scene_html(replay.build_scene(default_result), extra).replace("<head>", "<head>" + ERROR_HOOK, 1)
     (folder / "default.html").write_text(html)
-    return folder / "default.html"
+    png = folder / "shot.png"
+    dom = page.screenshot(folder / "default.html", png, size=(800, 600), budget_ms=1000, dump_dom=True)
+    return dom, png
 
 
-def test_browser_shows_robot_and_human_without_errors(chromium_page: Path) -> None:
-    run = page.chromium(["--dump-dom", "--virtual-time-budget=500", chromium_page.as_uri()])
-    match = re.search(rf'<pre id="{TREE_ID}">(.*?)</pre>', run.stdout, re.S)
-    assert match, f"no scene tree in the page (exit {run.returncode}): {run.stderr[-500:]}"
+def test_browser_shows_robot_and_human_without_errors(default_page: tuple[str, Path]) -> None:
+    dom = default_page[0]
+    match = re.search(rf'<pre id="{TREE_ID}">(.*?)</pre>', dom, re.S)
+    assert match, f"no scene tree in the page: {dom[-500:]}"
     report = json.loads(match.group(1).replace("&lt;", "<").replace("&gt;", ">").replace("&amp;", "&"))
     assert report["errors"] == []
     tree = set(report["tree"])
@@ -210,10 +214,8 @@ def test_browser_shows_robot_and_human_without_errors(chromium_page: Path) -> No
     assert report["duration"] > 0
 
 
-def test_browser_screenshot_is_not_blank(chromium_page: Path, tmp_path: Path) -> None:
-    png = tmp_path / "shot.png"
-    page.screenshot(chromium_page, png, size=(800, 600), budget_ms=1000)
-    image = imread(png)[..., :3]
+def test_browser_screenshot_is_not_blank(default_page: tuple[str, Path]) -> None:
+    image = imread(default_page[1])[..., :3]
     # The background is a vertical gradient: a pixel is foreground when it differs from its row's median colour.
     background = np.median(image, axis=1, keepdims=True)
     foreground = np.any(np.abs(image - background) > COLOUR_TOLERANCE, axis=-1)
@@ -286,10 +288,8 @@ def test_hostile_result_runs_no_script_in_chromium(default_result: RunResult, tm
     assert "robot (its meshes)" in dom  # the page still works
 
 
-def test_page_has_title_clock_legend_and_frames_the_scene(default_result: RunResult, tmp_path: Path) -> None:
-    _needs_chromium()
-    scene = replay.build_scene(default_result)
-    dom = _dump_dom(page.scene_html(scene, page.seek_script(2.0) + PROJECTION), tmp_path, 1000)
+def test_page_has_title_clock_legend_and_frames_the_scene(default_page: tuple[str, Path]) -> None:
+    dom = default_page[0]
     for text in (
         "default: NMPC, fatrop, N=5, dt=0.25 s, cv forecast",
         "t = 2.00 s of 10.00 s",
@@ -367,13 +367,13 @@ def test_replay_refuses_special_files_folders_and_huge_files(default_run: Path, 
 def test_replay_bounds_times_and_task_knots(default_result: RunResult) -> None:
     nq = len(default_result.joint_names)
     long = builder.MAX_KNOTS + 1
-    many = replace(default_result, times=list(np.linspace(0, 1, long)), q=np.zeros((long, nq)).tolist())
+    many = replace(default_result, times=np.linspace(0, 1, long), q=np.zeros((long, nq)))
     with pytest.raises(DataFileError, match="at most 20000"):
         replay.build_scene(many)
-    far = replace(default_result, times=[0.0, 1e9], q=np.zeros((2, nq)).tolist(), ee=np.zeros((2, 3)).tolist())
+    far = replace(default_result, times=[0.0, 1e9], q=np.zeros((2, nq)), ee=np.zeros((2, 3)))
     with pytest.raises(DataFileError, match="MAX_DURATION"):
         replay.build_scene(far)
-    backwards = replace(default_result, times=list(default_result.times[::-1]))
+    backwards = replace(default_result, times=default_result.times[::-1])
     with pytest.raises(DataFileError, match="non-decreasing"):
         replay.build_scene(backwards)
     for knots in (10**12, 0, "28", 2.5):
