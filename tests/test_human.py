@@ -251,3 +251,17 @@ def test_recorded_rows_and_jumps():
     arm[3:, 0, 0] = 0.9  # a 0.8 m jump at row 3, then padding
     assert recorded_rows(arm) == 4
     np.testing.assert_array_equal(jump_rows(arm), [3])
+
+
+def test_a_covariance_whose_symmetric_part_is_not_positive_definite_is_refused():
+    """Symmetric within the tolerance and positive definite by a Cholesky of its lower triangle alone, but its
+    symmetric part (what the planner uses) has a negative eigenvalue: the case hypothesis found by mutating a file."""
+    from casadi_hri.human.csv_tables import SYMMETRY_TOLERANCE, check_covariances
+
+    delta = SYMMETRY_TOLERANCE / 4
+    cov = np.diag([1.0, delta**2 / 2, 1.0])
+    cov[0, 1] = 2 * delta  # upper triangle only: the lower triangle says diag(1, delta^2 / 2, 1)
+    np.linalg.cholesky(cov)  # numpy reads the lower triangle: it passes
+    assert np.linalg.eigvalsh(0.5 * (cov + cov.T))[0] < 0
+    with pytest.raises(CovarianceError, match=r"v.csv: row 1, joint a: covariance not positive definite"):
+        check_covariances(cov[None, None], Path("v.csv"), 1, ["a"])

@@ -72,23 +72,21 @@ def read_table(
 
 
 def check_covariances(covs: np.ndarray, path: Path, first_line: int, joint_names: Sequence[str]) -> None:
-    """Check that covs (K, J, 3, 3) are symmetric (relative tolerance) and positive definite (Cholesky)."""
-    for row, row_covs in enumerate(covs):
-        for name, cov in zip(joint_names, row_covs, strict=True):
-            asymmetry = np.max(np.abs(cov - cov.T))
-            if asymmetry > SYMMETRY_TOLERANCE * max(np.max(np.abs(cov)), np.finfo(float).tiny):
-                raise CovarianceError(
-                    f"{path}: row {row + first_line}, joint {name}: covariance not symmetric "
-                    f"(max |C - C^T| = {asymmetry:.3g}); expected symmetric to {SYMMETRY_TOLERANCE:g} "
-                    "relative"
-                )
-            try:
-                np.linalg.cholesky(cov)
-            except np.linalg.LinAlgError as error:
-                raise CovarianceError(
-                    f"{path}: row {row + first_line}, joint {name}: covariance not positive definite "
-                    f"(Cholesky failed, eigenvalues {np.linalg.eigvalsh(cov)}); expected SPD"
-                ) from error
+    """Check that covs (K, J, 3, 3) are symmetric (relative tolerance) and that their symmetric parts, which the
+    planner uses, are positive definite (smallest eigenvalue > 0: a Cholesky of the lower triangle alone accepted
+    near-singular matrices whose symmetric part is not)."""
+    asymmetry = np.max(np.abs(covs - np.swapaxes(covs, -1, -2)), axis=(-2, -1))
+    scale = np.maximum(np.max(np.abs(covs), axis=(-2, -1)), np.finfo(float).tiny)
+    eigenvalues = np.linalg.eigvalsh(0.5 * (covs + np.swapaxes(covs, -1, -2)))
+    bad = (asymmetry > SYMMETRY_TOLERANCE * scale) | ~(eigenvalues[..., 0] > 0)
+    for row, joint in np.argwhere(bad):
+        where = f"{path}: row {row + first_line}, joint {joint_names[joint]}: covariance"
+        if asymmetry[row, joint] > SYMMETRY_TOLERANCE * scale[row, joint]:
+            raise CovarianceError(
+                f"{where} not symmetric (max |C - C^T| = {asymmetry[row, joint]:.3g}); expected symmetric to "
+                f"{SYMMETRY_TOLERANCE:g} relative"
+            )
+        raise CovarianceError(f"{where} not positive definite (eigenvalues {eigenvalues[row, joint]}); expected SPD")
 
 
 def write_table(path: Path, table: np.ndarray, header: str | None = None) -> None:
