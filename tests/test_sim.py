@@ -9,7 +9,7 @@ import pytest
 
 from casadi_hri.core.robot import load_robot
 from casadi_hri.exceptions import ConfigError, LimitError
-from casadi_hri.planner import decelerate
+from casadi_hri.planner.step import decelerate
 from casadi_hri.safety.limits import enforce_limits
 from casadi_hri.sim.result import load_result
 from casadi_hri.sim.scenario import known_scenarios, load_scenario, point_clearance, run_scenario
@@ -93,7 +93,7 @@ def test_start_outside_limits_is_refused_unless_clamped(tmp_path):
 # --- the default run end to end -----------------------------------------------------------------------------------
 def test_default_run_reaches_goal_within_limits(default_run):
     robot = load_robot("panda")
-    q, u = np.asarray(default_run.q), np.asarray(default_run.u)
+    q, u = default_run.q, default_run.u
     assert np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9)
     assert np.all(np.abs(u) <= robot.velocity_limit + 1e-9)
     np.testing.assert_allclose(q[1:], q[:-1] + 0.25 * u, atol=1e-9)
@@ -123,7 +123,7 @@ def test_result_json_round_trip(default_run, tmp_path):
     assert {"latency", "status", "fallback", "cost", "human_means", "predictor"} <= set(record)
     assert set(record["cost"]) == set(PAPER_WEIGHTS)
     loaded = load_result(path)
-    np.testing.assert_array_equal(np.asarray(loaded.q), np.asarray(default_run.q))
+    np.testing.assert_array_equal(loaded.q, default_run.q)
 
 
 def test_paper_120_runs_eight_windows_and_reaches_target(data_dir):
@@ -132,7 +132,7 @@ def test_paper_120_runs_eight_windows_and_reaches_target(data_dir):
     assert len(result.q) == 20
     assert result.metrics["final_position_error"] <= 0.02
     robot = load_robot("iiwa14", data_dir)
-    q = np.asarray(result.q)
+    q = result.q
     assert np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9)
 
 
@@ -154,14 +154,14 @@ def test_uola_scene_runs_online_with_each_predictor(data_dir, tmp_path, kind):
     assert {r.predictor for r in result.replans} == {kind}
     assert result.times[0] == pytest.approx(scenario.human.start_time)
     robot = scenario.robot
-    q = np.asarray(result.q)
+    q = result.q
     assert np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9)
 
 
 def test_nominal_warm_start_runs_within_limits():
     from dataclasses import replace
 
-    from casadi_hri.planner import LoopSettings
+    from casadi_hri.planner.task import LoopSettings
 
     with pytest.raises(ConfigError, match=r"warm_start must be one of \['shifted', 'nominal'\]"):
         LoopSettings(warm_start="previous")
@@ -169,7 +169,7 @@ def test_nominal_warm_start_runs_within_limits():
     scenario = replace(scenario, loop=replace(scenario.loop, warm_start="nominal", windows=4))
     result = run_scenario(scenario)
     robot = scenario.robot
-    q, u = np.asarray(result.q), np.asarray(result.u)
+    q, u = result.q, result.u
     assert len(result.replans) == 4 and all(r.fallback == "none" for r in result.replans)
     assert np.all(q >= robot.lower - 1e-9) and np.all(q <= robot.upper + 1e-9)
     assert np.all(np.abs(u) <= robot.velocity_limit + 1e-9)
@@ -183,3 +183,32 @@ def test_family_source_needs_a_member_name(data_dir, tmp_path):
         path = scenario_dir / "u.toml"
         path.write_text(text)
         load_scenario(str(path), data_dir)
+
+
+def test_absent_planner_keys_take_the_dataclass_defaults(tmp_path):
+    """The [planner] table names fields of ProblemSpec and LoopSettings; a key left out takes the dataclass's own
+    default (one source of truth), except z_floor: absent means no floor."""
+    from dataclasses import fields
+
+    from casadi_hri.core.problem import ProblemSpec
+    from casadi_hri.planner.task import LoopSettings
+    from casadi_hri.sim.scenario import SCENARIOS_DIR
+    from casadi_hri.sim.scenario_file import LOOP_KEYS, SCHEMA, SPEC_KEYS
+
+    assert set(SPEC_KEYS) | set(LOOP_KEYS) | {"z_floor"} == set(SCHEMA["planner"])
+    assert set(SPEC_KEYS) <= {f.name for f in fields(ProblemSpec)}
+    assert set(LOOP_KEYS) <= {f.name for f in fields(LoopSettings)}
+    text = (SCENARIOS_DIR / "default.toml").read_text()
+    planner = text.index("[planner]")
+    bare = tmp_path / "bare.toml"
+    bare.write_text(text[:planner] + "[planner]\n\n" + text[text.index("[weights]") :])
+    scenario = load_scenario(str(bare))
+    assert scenario.spec.z_floor is None
+    for name in SPEC_KEYS:
+        assert getattr(scenario.spec, name) == getattr(ProblemSpec(), name), name
+    for name in LOOP_KEYS:
+        assert getattr(scenario.loop, name) == getattr(LoopSettings(), name), name
+    given = load_scenario("default")
+    assert (given.spec.dt, given.loop.time_limit, given.spec.z_floor) == (0.25, 10.0, 0.0)
+    assert isinstance(given.loop.time_limit, float)
+    assert load_scenario("default", monitor=False).loop.monitor is False

@@ -1,4 +1,8 @@
-"""The written outputs of an evaluation: markdown tables, notes and the JSON payloads."""
+"""The written outputs of an evaluation: markdown tables, notes and the JSON payloads.
+
+Over 400 lines because the paper and the uola-dev pages share their tables, notes and JSON writers; each writer is a
+short function.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from casadi_hri.core.solver import SolverOptions
-from casadi_hri.metrics import latency_stats
+from casadi_hri.metrics.paper import latency_stats
 from casadi_hri.provenance import machine_description, provenance, version
 from casadi_hri.storage import atomic_write
 from casadi_hri.studies.diagnostics import (
