@@ -120,16 +120,14 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
     weight_sets = load_weight_sets(args.weights_set)
     options = SolverOptions(backend=args.solver)
+    common = {
+        "compiled": not args.interpreted,
+        "log": _log,
+        "weight_sets": weight_sets,
+        "monitored": not args.no_monitored,
+    }
     if args.paper:
-        paper_table(
-            args.data_dir,
-            args.out_dir,
-            options,
-            compiled=not args.interpreted,
-            log=_log,
-            weight_sets=weight_sets,
-            monitored=not args.no_monitored,
-        )
+        paper_table(args.data_dir, args.out_dir, options, **common)
     else:
         uola_dev(
             args.data_dir,
@@ -137,12 +135,9 @@ def _cmd_eval(args: argparse.Namespace) -> int:
             args.predictor,
             args.jobs,
             options,
-            compiled=not args.interpreted,
-            log=_log,
-            weight_sets=weight_sets,
             engine=args.engine,
             address=args.address,
-            monitored=not args.no_monitored,
+            **common,
         )
     return 0
 

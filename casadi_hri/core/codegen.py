@@ -518,23 +518,16 @@ def load_nlpsol(problem: Problem, options: SolverOptions, artifact: Artifact) ->
         raise CodegenError(f"cannot load compiled solver {artifact.path}: {str(e).splitlines()[-1]}") from None
 
 
-def compiled_nlpsol(
-    problem: Problem,
-    options: SolverOptions,
-    *,
-    flags: Sequence[str] | None = None,
-    compiler: str = "gcc",
-    cache_dir: Path | None = None,
-    progress: Callable[[str], None] | None = None,
-) -> ca.Function:
+def compiled_nlpsol(problem: Problem, options: SolverOptions, **kw) -> ca.Function:
     """A compiled solver for ``problem``: from the cache, or generated, compiled and cached on first use.
 
-    An artifact that fails to load is rebuilt once. See :func:`build_artifact` for the arguments.
+    An artifact that fails to load is rebuilt once. ``kw``: the keyword arguments of :func:`build_artifact` (flags,
+    compiler, cache_dir, progress).
 
     Raises:
         CodegenError: no compiler, the compiler failed, or the rebuilt artifact does not load.
     """
-    return compiled_library(problem, options, flags=flags, compiler=compiler, cache_dir=cache_dir, progress=progress)[0]
+    return compiled_library(problem, options, **kw)[0]
 
 
 def compiled_library(problem: Problem, options: SolverOptions, **kw) -> tuple[ca.Function, Artifact]:

@@ -65,14 +65,7 @@ class RTISolver(WindowSolver):
         """The statistics of the last window's solve (the SQP's or the converged solver's)."""
         return self.converged.stats if self._delegated else super().stats
 
-    def solve(
-        self,
-        x0: np.ndarray,
-        p: np.ndarray,
-        guess: tuple[np.ndarray, np.ndarray] | None = None,
-        duals: tuple[np.ndarray, np.ndarray] | None = None,
-        x_terminal: np.ndarray | None = None,
-    ) -> PlanResult:
+    def solve(self, x0: np.ndarray, p: np.ndarray, guess=None, duals=None, x_terminal=None) -> PlanResult:
         """As :meth:`WindowSolver.solve`: converged without a guess or with ``x_terminal``, else the SQP steps."""
         if guess is None or x_terminal is not None:
             plan = self.converged.solve(x0, p, guess, duals, x_terminal)
