@@ -28,6 +28,7 @@ from casadi_hri.safety.filter import SafetyFilter
 from casadi_hri.sim.loop import trace_metrics
 from casadi_hri.sim.scenario import Scenario, run_scenario
 from casadi_hri.studies.baselines import full_horizon, full_horizon_scenario, nominal_line
+from casadi_hri.tables import pipe_table
 
 NMPC_MONITOR, NOMINAL_MONITOR, FULL_MONITOR, NMPC_FREE = (
     "NMPC + monitor",
@@ -139,11 +140,8 @@ def markdown(table: dict[str, dict[str, float]], n_scenes: int) -> str:
         "contact_frames": "frames in contact (total; separation < 0)",
         "min_separation_control": "minimum separation [m] (negative: overlap)",
     }
-    lines = ["| | " + " | ".join(COLUMNS) + " |", "|---" * (len(COLUMNS) + 1) + "|"]
-    for row in ROWS:
-        cells = [_cell(row, table[c][row]) for c in COLUMNS]
-        lines.append(f"| {labels[row]} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    rows = [[labels[row], *(_cell(row, table[c][row]) for c in COLUMNS)] for row in ROWS]
+    return "\n".join(pipe_table(["", *COLUMNS], rows))
 
 
 COUNT_ROWS = ("success", "stops", "slowdowns", "violations", "contact_frames")

@@ -44,6 +44,7 @@ from casadi_hri.studies.variants import (
     weighted,
 )
 from casadi_hri.studies.weight_sets import WeightSet
+from casadi_hri.tables import pipe_table
 
 PAPER_LATENCY_MS = 318.25  # [ms] the mean of paper-latencies-ms.txt, the paper's "318 ms"
 SCHEMA = "casadi_hri.eval/1"
@@ -59,13 +60,12 @@ def format_cell(row: str, cell: Cell) -> str:
 
 def markdown_table(table: Table, columns: Sequence[str]) -> str:
     """A markdown table with one row per :data:`ROWS` entry present in ``table`` and the given columns."""
-    lines = ["| metric | " + " | ".join(columns) + " |", "|---|" + "---|" * len(columns)]
-    for row in ROWS:
-        if row in table:
-            arrow = "↓" if row in LOWER_IS_BETTER else "↑"
-            cells = [format_cell(row, table[row].get(column)) for column in columns]
-            lines.append(f"| {row} {arrow} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    rows = [
+        [f"{row} {'↓' if row in LOWER_IS_BETTER else '↑'}", *(format_cell(row, table[row].get(c)) for c in columns)]
+        for row in ROWS
+        if row in table
+    ]
+    return "\n".join(pipe_table(["metric", *columns], rows))
 
 
 def comparison_notes(table: Table, nmpc: str = NMPC, full: str = FULL_HORIZON) -> list[str]:
