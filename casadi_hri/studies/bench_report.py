@@ -24,22 +24,25 @@ from casadi_hri.studies.bench import (
 )
 from casadi_hri.studies.planner_overhead import planner_overhead
 from casadi_hri.studies.separation_bench import separation_latency
+from casadi_hri.tables import pipe_table
 
 
 def separation_markdown(report: dict) -> list[str]:
     """The markdown lines of a :func:`separation_latency` report."""
     loads = report["load_average"]
-    lines = [
-        "| backend | separation | median [ms] | ratio on/off | p95 [ms] | max [ms] | median iterations | windows | "
-        "fallbacks |",
-        "|---|---|---|---|---|---|---|---|---|",
+    header = ["backend", "separation", "median [ms]", "ratio on/off", "p95 [ms]", "max [ms]", "median iterations"]
+    rows = [
+        [
+            row["backend"],
+            "on" if row["separation"] else "off",
+            *(f"{row[k]:.2f}" for k in ("median_ms", "ratio", "p95_ms", "max_ms")),
+            f"{row['median_iterations']:.1f}",
+            row["windows"],
+            row["fallbacks"],
+        ]
+        for row in report["rows"]
     ]
-    for row in report["rows"]:
-        lines.append(
-            f"| {row['backend']} | {'on' if row['separation'] else 'off'} | {row['median_ms']:.2f} | "
-            f"{row['ratio']:.2f} | {row['p95_ms']:.2f} | {row['max_ms']:.2f} | {row['median_iterations']:.1f} | "
-            f"{row['windows']} | {row['fallbacks']} |"
-        )
+    lines = pipe_table([*header, "windows", "fallbacks"], rows)
     return [f"Load average {min(loads):.1f}-{max(loads):.1f} during these runs.", "", *lines]
 
 
@@ -72,20 +75,27 @@ def format_markdown(report: dict, command: str, previous: dict | None = None) ->
         "and the Hessian, from the solver's own timers) and the solver's own work (linear algebra, line search, "
         "bookkeeping). Task: the sum of the latencies of one run of a scenario.",
         "",
-        "| solver | median [ms] | p95 | p99 | max | vs compiled Ipopt (median) | Python median [ms] | NLP functions "
-        "median | solver's own median | task total median [ms] | iterations (mean / max) | fallbacks | "
-        "limit or table violations |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for name, s in report["solvers"].items():
-        lat = s["latency_ms"]
-        lines.append(
-            f"| {name} | {lat['median']:.2f} | {lat['p95']:.2f} | {lat['p99']:.2f} | {lat['max']:.2f} | "
-            f"{s['vs_compiled_ipopt_median']:.2f}x | {s['python_ms']['median']:.3f} | "
-            f"{s['function_ms']['median']:.2f} | {s['solver_own_ms']['median']:.2f} | "
-            f"{s['task_total_ms']['median']:.1f} ({s['windows_per_task']:.0f} windows) | "
-            f"{s['iterations_mean']:.1f} / {s['iterations_max']} | {s['fallbacks']} | {s['violations']} |"
-        )
+    header = ["solver", "median [ms]", "p95", "p99", "max", "vs compiled Ipopt (median)", "Python median [ms]"]
+    header += ["NLP functions median", "solver's own median", "task total median [ms]", "iterations (mean / max)"]
+    lines += pipe_table(
+        [*header, "fallbacks", "limit or table violations"],
+        [
+            [
+                name,
+                *(f"{s['latency_ms'][k]:.2f}" for k in ("median", "p95", "p99", "max")),
+                f"{s['vs_compiled_ipopt_median']:.2f}x",
+                f"{s['python_ms']['median']:.3f}",
+                f"{s['function_ms']['median']:.2f}",
+                f"{s['solver_own_ms']['median']:.2f}",
+                f"{s['task_total_ms']['median']:.1f} ({s['windows_per_task']:.0f} windows)",
+                f"{s['iterations_mean']:.1f} / {s['iterations_max']}",
+                s["fallbacks"],
+                s["violations"],
+            ]
+            for name, s in report["solvers"].items()
+        ],
+    )
     lines += [
         "",
         f"Speed-up over {reference} (median): "
@@ -96,15 +106,15 @@ def format_markdown(report: dict, command: str, previous: dict | None = None) ->
         "",
         "first: the cold first window of a run; terminal: the last window, x_N fixed to the target; middle: the rest.",
         "",
-        "| solver | kind | median [ms] | p99 | max | iterations (mean) |",
-        "|---|---|---|---|---|---|",
     ]
-    for name, s in report["solvers"].items():
-        for kind, lat in s["by_kind_ms"].items():
-            lines.append(
-                f"| {name} | {kind} | {lat['median']:.2f} | {lat['p99']:.2f} | {lat['max']:.2f} | "
-                f"{s['iterations_by_kind'][kind]:.1f} |"
-            )
+    lines += pipe_table(
+        ["solver", "kind", "median [ms]", "p99", "max", "iterations (mean)"],
+        [
+            [name, kind, *(f"{lat[k]:.2f}" for k in ("median", "p99", "max")), f"{s['iterations_by_kind'][kind]:.1f}"]
+            for name, s in report["solvers"].items()
+            for kind, lat in s["by_kind_ms"].items()
+        ],
+    )
     lines += [
         "",
         "## Cost gap to converged Ipopt, on the same inputs",
@@ -112,16 +122,15 @@ def format_markdown(report: dict, command: str, previous: dict | None = None) ->
         f"Each window a solver planned (first repeat) is solved again by compiled Ipopt at tol {TIGHT_TOL:g}; gap = "
         "(cost - reference) / |reference|. Mean: of the mean costs. Negative: a lower cost than Ipopt's.",
         "",
-        "| solver | mean gap [%] | worst window [%] | "
-        + " | ".join(f"{kind} mean / max [%]" for kind in WINDOW_KINDS)
-        + " |",
-        "|---|---|---|" + "---|" * len(WINDOW_KINDS),
     ]
+    rows = []
     for name, s in report["solvers"].items():
         gap = s["cost_gap"]
         by_kind = [gap["by_kind"].get(kind) for kind in WINDOW_KINDS]
         cells = [("–" if k is None else f"{k['mean_pct']:+.3f} / {k['max_pct']:+.3f}") for k in by_kind]
-        lines.append(f"| {name} | {gap['mean_pct']:+.3f} | {gap['max_pct']:+.3f} | " + " | ".join(cells) + " |")
+        rows.append([name, f"{gap['mean_pct']:+.3f}", f"{gap['max_pct']:+.3f}", *cells])
+    kinds = [f"{kind} mean / max [%]" for kind in WINDOW_KINDS]
+    lines += pipe_table(["solver", "mean gap [%]", "worst window [%]", *kinds], rows)
     if previous is not None:
         lines += [
             "",
@@ -131,47 +140,47 @@ def format_markdown(report: dict, command: str, previous: dict | None = None) ->
             f"{', '.join(f'{v:.2f}' for v in previous['machine']['load_average_at_end'])}). Different runs on a shared "
             "machine: the ratios within each run are the comparable numbers.",
             "",
-            "| solver | median [ms] previous / now | p95 previous / now | max previous / now | "
-            "iterations (mean) previous / now |",
-            "|---|---|---|---|---|",
         ]
+        rows = []
         for name, s in report["solvers"].items():
             old = previous["solvers"].get(name)
             if old is None:
                 continue
             o, n = old["latency_ms"], s["latency_ms"]
-            lines.append(
-                f"| {name} | {o['median']:.2f} / {n['median']:.2f} | {o['p95']:.2f} / {n['p95']:.2f} | "
-                f"{o['max']:.2f} / {n['max']:.2f} | {old['iterations_mean']:.1f} / {s['iterations_mean']:.1f} |"
+            rows.append(
+                [name, *(f"{o[k]:.2f} / {n[k]:.2f}" for k in ("median", "p95", "max"))]
+                + [f"{old['iterations_mean']:.1f} / {s['iterations_mean']:.1f}"]
             )
+        header = ["solver", "median [ms] previous / now", "p95 previous / now", "max previous / now"]
+        lines += pipe_table([*header, "iterations (mean) previous / now"], rows)
     lines += [
         "",
         "## One-time costs",
         "",
         f"Symbolic problem build: {report['build_time']:.2f} s.",
         "",
-        "| solver | solver set-up [s] | generate C [s] | cold compile [s] | cached load [s] | C lines | .so [MB] |",
-        "|---|---|---|---|---|---|---|",
     ]
+    rows = []
     for name, s in report["solvers"].items():
         one = s["one_time"]
         size = None if one["so_size"] is None else one["so_size"] / 1e6
-        lines.append(
-            f"| {name} | {_fmt(one['setup'], digits=3)} | {_fmt(one['generate'], digits=1)} | "
-            f"{_fmt(one['cold_compile'], digits=1)} | {_fmt(one['cached_load'], digits=3)} | "
-            f"{one['c_lines'] or '–'} | {_fmt(size)} |"
+        rows.append(
+            [name, _fmt(one["setup"], digits=3), _fmt(one["generate"], digits=1), _fmt(one["cold_compile"], digits=1)]
+            + [_fmt(one["cached_load"], digits=3), one["c_lines"] or "–", _fmt(size)]
         )
+    header = ["solver", "solver set-up [s]", "generate C [s]", "cold compile [s]", "cached load [s]", "C lines"]
+    lines += pipe_table([*header, ".so [MB]"], rows)
     scenarios = cfg["scenarios"]
     lines += [
         "",
         "## Latency median per scenario [ms]",
         "",
-        "| solver | " + " | ".join(scenarios) + " |",
-        "|---|" + "---|" * len(scenarios),
     ]
-    for name, s in report["solvers"].items():
-        medians = s["per_scenario_median_ms"]
-        lines.append(f"| {name} | " + " | ".join(f"{medians[n]:.2f}" for n in scenarios) + " |")
+    solvers = report["solvers"]
+    lines += pipe_table(
+        ["solver", *scenarios],
+        [[name, *(f"{v['per_scenario_median_ms'][n]:.2f}" for n in scenarios)] for name, v in solvers.items()],
+    )
     if report.get("separation"):
         lines += [
             "",
@@ -194,15 +203,15 @@ def format_markdown(report: dict, command: str, previous: dict | None = None) ->
             "with the step's generated filter (studies/planner_overhead.py), rotating which goes first; all emit the "
             f"same plans (max difference {overhead['max_plan_difference']:.1e} rad).",
             "",
-            "| bare loop median [ms] | Planner.step median [ms] | difference of the medians [ms] | "
-            "median of the per-window differences [ms] | bare loop with the generated filter [ms] | "
-            "step minus it, median per window [ms] |",
-            "|---|---|---|---|---|---|",
-            f"| {1e3 * overhead['bare_median']:.3f} | {1e3 * overhead['step_median']:.3f} | "
-            f"{1e3 * overhead['overhead_median']:.3f} | {1e3 * overhead['overhead_of_medians_per_window']:.3f} | "
-            f"{1e3 * overhead.get('bare_generated_filter_median', np.nan):.3f} | "
-            f"{1e3 * overhead.get('bookkeeping_of_medians_per_window', np.nan):.3f} |",
         ]
+        keys = ("bare_median", "step_median", "overhead_median", "overhead_of_medians_per_window")
+        keys += ("bare_generated_filter_median", "bookkeeping_of_medians_per_window")
+        header = ["bare loop median [ms]", "Planner.step median [ms]", "difference of the medians [ms]"]
+        header += ["median of the per-window differences [ms]", "bare loop with the generated filter [ms]"]
+        lines += pipe_table(
+            [*header, "step minus it, median per window [ms]"],
+            [[f"{1e3 * overhead.get(k, np.nan):.3f}" for k in keys]],
+        )
     return "\n".join(lines) + "\n"
 
 
