@@ -91,3 +91,17 @@ def test_no_import_cycles():
     for module in graph:
         if module not in state:
             visit(module, [])
+
+
+MAX_LINES = 400  # the issue's "about 400 lines"; a longer module says why in its docstring
+
+
+def test_a_module_over_400_lines_says_why():
+    """Every module longer than MAX_LINES states "Over 400 lines because ..." in its docstring."""
+    unexplained = []
+    for path in PACKAGE.rglob("*.py"):
+        text = path.read_text()
+        lines = len(text.splitlines())
+        if lines > MAX_LINES and "Over 400 lines because" not in (ast.get_docstring(ast.parse(text)) or ""):
+            unexplained.append(f"{path.relative_to(PACKAGE)}: {lines} lines")
+    assert not unexplained, unexplained

@@ -2,6 +2,7 @@
 
 The skeleton has 11 joints in the order of ``../shared/data/README.md``. Only the right arm is measured or
 predicted; the other seven joints are rigid offsets from the right shoulder and carry its covariance.
+Over 400 lines because the three file formats share the skeleton completion and the UOLA rules that read them.
 """
 
 from __future__ import annotations

@@ -1,7 +1,8 @@
 """``casadi-hri tune``: a multi-objective search of the six cost weights, Optuna's NSGA-II driven by Ray tasks.
 
 The procedure (automatic, on uola/train only, so that uola/dev and the paper scenes stay out of sample; the trial,
-the objectives, the weight ranges and the pick rule are in :mod:`casadi_hri.studies.tuning_objectives`):
+the objectives, the weight ranges and the pick rule are in :mod:`casadi_hri.studies.tuning_objectives`).
+Over 400 lines because the sweep, its resumable study journal and its outputs are one procedure:
 
 - **Scenes**: ``scenes`` uola/train recordings used as scenes (``uola-train-N``, placed like the ``uola-N`` scenes),
   taken evenly spaced from the usable ones (:func:`casadi_hri.studies.calibration.calibration_scenes`: 189 of 380).

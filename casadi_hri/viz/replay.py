@@ -4,7 +4,7 @@ The scene is built once as a list of Meshcat commands (plain dicts, as ``meshcat
 list is either embedded in one self-contained HTML file (:func:`casadi_hri.viz.page.scene_html`, the Meshcat viewer's
 JavaScript inlined, no network access) or sent to a Meshcat server on 127.0.0.1 (:func:`casadi_hri.viz.live.serve`).
 This module builds the scene of a result (:func:`build_scene`); :mod:`casadi_hri.viz.builder` holds the command
-recorder and the geometry. It is over 400 lines because the scene's parts (robot, human, forecast, task, overlay)
+recorder and the geometry. Over 400 lines because the scene's parts (robot, human, forecast, task, overlay)
 share one builder and one frame clock.
 
 Scene tree (under ``/meshcat``):
