@@ -20,7 +20,7 @@ def test_sigint_stops_a_run_and_writes_no_partial_result(tmp_path):
     slowed = (
         "import signal, sys, time\n"
         "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
-        "from casadi_hri import planner\n"
+        "from casadi_hri.planner import planner\n"
         "step = planner.Planner.step\n"
         "calls = []\n"
         "def slow(self, *args, **kwargs):\n"
