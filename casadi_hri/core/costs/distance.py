@@ -9,6 +9,7 @@ import math
 
 import casadi as ca
 
+from casadi_hri.core.costs.term import term_function
 from casadi_hri.exceptions import ConfigError
 
 SPACE_DIM = 3
@@ -49,4 +50,4 @@ def distance_cost(n_points: int, n_human: int, eps: float = 1e-2) -> ca.Function
         mahalanobis_sq = ca.sum1(offsets * ca.mtimes(precision, offsets))
         cost += ca.sum2(1.0 / (mahalanobis_sq + eps))
 
-    return ca.Function("distance", [points, means, precisions], [cost], ["points", "means", "precisions"], ["cost"])
+    return term_function("distance", cost, points=points, means=means, precisions=precisions)

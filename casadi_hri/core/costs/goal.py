@@ -14,6 +14,7 @@ import math
 
 import casadi as ca
 
+from casadi_hri.core.costs.term import term_function
 from casadi_hri.exceptions import ConfigError
 
 SPACE_DIM = 3
@@ -46,10 +47,6 @@ def goal_cost(delta: float = 0.05) -> ca.Function:
     trace = ca.sum1(ca.sum2(goal_rot * ee_rot))  # tr(R_goalᵀ R_ee) as an elementwise sum
     orientation_cost = 1.0 - (1.0 + trace) / 4.0
 
-    return ca.Function(
-        "goal",
-        [ee_pos, ee_rot, goal_pos, goal_rot],
-        [position_cost + orientation_cost],
-        ["ee_pos", "ee_rot", "goal_pos", "goal_rot"],
-        ["cost"],
+    return term_function(
+        "goal", position_cost + orientation_cost, ee_pos=ee_pos, ee_rot=ee_rot, goal_pos=goal_pos, goal_rot=goal_rot
     )

@@ -9,6 +9,7 @@ exponentials and cannot divide zero by zero. With a single goal the sum is empty
 
 import casadi as ca
 
+from casadi_hri.core.costs.term import term_function
 from casadi_hri.exceptions import ConfigError
 
 SPACE_DIM = 3
@@ -49,10 +50,4 @@ def legibility_cost(n_goals: int) -> ca.Function:
     odds = ca.sum2(ca.exp(other_scores - ca.repmat(true_score, 1, n_goals - 1)))
     cost = 1.0 - 1.0 / (1.0 + odds)
 
-    return ca.Function(
-        "legibility",
-        [ee_pos, start, true_goal, other_goals],
-        [cost],
-        ["ee_pos", "start", "true_goal", "other_goals"],
-        ["cost"],
-    )
+    return term_function("legibility", cost, ee_pos=ee_pos, start=start, true_goal=true_goal, other_goals=other_goals)

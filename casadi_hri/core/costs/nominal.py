@@ -7,6 +7,8 @@ there).
 
 import casadi as ca
 
+from casadi_hri.core.costs.term import term_function
+
 SPACE_DIM = 3
 """Dimension of the Cartesian space [-]."""
 
@@ -21,4 +23,4 @@ def nominal_cost() -> ca.Function:
     ee_pos = ca.SX.sym("ee_pos", SPACE_DIM)
     ee_nominal = ca.SX.sym("ee_nominal", SPACE_DIM)
     cost = ca.sumsqr(ee_pos - ee_nominal)
-    return ca.Function("nominal", [ee_pos, ee_nominal], [cost], ["ee_pos", "ee_nominal"], ["cost"])
+    return term_function("nominal", cost, ee_pos=ee_pos, ee_nominal=ee_nominal)

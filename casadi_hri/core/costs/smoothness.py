@@ -2,6 +2,7 @@
 
 import casadi as ca
 
+from casadi_hri.core.costs.term import term_function
 from casadi_hri.exceptions import ConfigError
 
 
@@ -21,4 +22,4 @@ def smoothness_cost(nq: int) -> ca.Function:
     if not isinstance(nq, int) or isinstance(nq, bool) or nq < 1:
         raise ConfigError(f"smoothness_cost: nq must be a positive integer, got {nq!r}")
     u = ca.SX.sym("u", nq)
-    return ca.Function("smoothness", [u], [ca.sumsqr(u)], ["u"], ["cost"])
+    return term_function("smoothness", ca.sumsqr(u), u=u)

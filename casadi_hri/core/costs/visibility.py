@@ -12,6 +12,7 @@ import math
 
 import casadi as ca
 
+from casadi_hri.core.costs.term import term_function
 from casadi_hri.exceptions import ConfigError
 
 SPACE_DIM = 3
@@ -44,10 +45,4 @@ def visibility_cost(tiny: float = 1e-10) -> ca.Function:
     cos_theta = ca.dot(to_object, to_ee) / ca.sqrt(ca.sumsqr(to_object) * ca.sumsqr(to_ee) + tiny)
     cost = (1.0 - cos_theta) / head_sigma
 
-    return ca.Function(
-        "visibility",
-        [ee_pos, head, target, head_sigma],
-        [cost],
-        ["ee_pos", "head", "object", "head_sigma"],
-        ["cost"],
-    )
+    return term_function("visibility", cost, ee_pos=ee_pos, head=head, object=target, head_sigma=head_sigma)
