@@ -36,7 +36,7 @@ class Forecast:
 
     def is_at(self, times: np.ndarray) -> bool:
         """Whether the forecast's rows are at ``times`` [s] (to 1 ns): then :meth:`at` returns them as they are."""
-        return times.shape == self.times.shape and bool(np.max(np.abs(times - self.times)) <= 1e-9)
+        return times.shape == self.times.shape and bool(np.abs(times - self.times).max() <= 1e-9)
 
     def at(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Means and covariances linearly interpolated at ``times`` [s], held beyond the forecast's ends."""

@@ -51,6 +51,7 @@ from casadi_hri.safety.filter import SafetyFilter
 NOT_FINITE = "prediction_failed: prediction contains NaN or Inf"
 NOT_POSITIVE_DEFINITE = "prediction_failed: prediction has a covariance that is not positive definite"
 RETREAT_TERMS = ("distance", "smoothness")  # the cost terms of a retreat plan (Planner.step(retreat=True))
+NOMINAL_TABLE_KNOTS = 10_000  # a task of at most this many knots (plus N) keeps its nominal line as a table
 TERMINAL_REACH = 0.5  # the terminal phase starts when the joint line to the target needs <= this share of the limits
 
 
@@ -112,6 +113,9 @@ class Planner:
         else:
             solver = make_solver(Problem(robot, spec), options, codegen=codegen)
         self.solver = solver
+        # A WindowSolver refuses a NaN or Inf parameter itself (PARAMETER_RANGES, before its C call): the planner then
+        # looks for one only after a solve that did not succeed, to name it; for other solvers, before each solve.
+        self._solver_checks = isinstance(solver, WindowSolver)
         self.problem: Problem = solver.problem
         self._rows = human.rows(spec.human_joints)
         self._all_rows = self._rows == list(range(human.size))  # the forecast's rows are the spec's points
@@ -165,6 +169,13 @@ class Planner:
         }
         for name, value in constants.items():
             self._p[layout.slice(name)] = np.asarray(value, dtype=float).ravel()
+        # The task's nominal line at knots 0 .. task_knots - 1 + N, flat in C order: a window's nominal is a slice.
+        rows = task.task_knots + self.spec.horizon
+        self._nominal_table = (
+            task.nominal_at(np.arange(rows)).ravel()
+            if self.settings.nominal == "task" and rows <= NOMINAL_TABLE_KNOTS
+            else None
+        )
         self.reset()
 
     def _check_task(self, task: Task) -> None:
@@ -226,7 +237,12 @@ class Planner:
         window = self._window
         inputs = window.inputs
         inputs["q"][:] = q
-        inputs["nominal"][:] = self.nominal(q, knot).ravel()  # C order (N+1, nq) = column-major (nq, N+1)
+        table = self._nominal_table
+        if table is not None and knot >= 0:  # rows knot..knot+N of the task's line (held rows repeat at its end)
+            start = min(knot, self.task.task_knots - 1) * len(q)
+            inputs["nominal"][:] = table[start : start + len(inputs["nominal"])]
+        else:
+            inputs["nominal"][:] = self.nominal(q, knot).ravel()  # C order (N+1, nq) = column-major (nq, N+1)
         if self._all_rows:
             inputs["means"][:], inputs["covs"][:] = means.reshape(-1), covs.reshape(-1)
         else:
@@ -307,7 +323,7 @@ class Planner:
         q = np.asarray(q_measured, dtype=float)
         if q.shape != (nq,):
             raise ConfigError(f"q_measured has shape {q.shape}; robot {robot.name!r} has {nq} joints")
-        if not np.all(np.isfinite(q)):
+        if not np.isfinite(q).all():
             raise CasadiHriError(f"q_measured is not finite: {q.tolist()}")
         t = float(t)
         if self._t_prev is None:
@@ -346,7 +362,8 @@ class Planner:
             means = covs = None
         else:
             try:
-                self._check_finite()
+                if not self._solver_checks:
+                    self._check_finite()
                 p = self._p
                 if retreat:  # the same window, weighed by the retreat terms only
                     p = p.copy()
@@ -366,6 +383,10 @@ class Planner:
                 if p is not None:
                     plan = self.solver.solve(q, p, guess, self._duals, x_terminal)
                     status = plan.status
+                    if not plan.success and self._solver_checks:  # refused or failed: name a NaN or Inf parameter
+                        self._check_finite()
+            except ParameterError as e:  # finite data whose precisions overflow (a near-singular covariance)
+                plan, status = None, f"solve_failed: ParameterError: {e}"
             except (RuntimeError, SystemError) as e:  # what casadi raises when a solver call fails
                 if _interrupted(e):
                     raise KeyboardInterrupt from e
