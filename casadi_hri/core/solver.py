@@ -281,7 +281,8 @@ class WindowSolver:
 
     def _invalid_input(self, w0: np.ndarray, p: np.ndarray, x_terminal: np.ndarray | None) -> str:
         """Why a solve must not start ("" when it may): a NaN or Inf, or a parameter out of :data:`PARAMETER_RANGES`."""
-        if not (np.isfinite(w0).all() and (x_terminal is None or np.isfinite(x_terminal).all())):
+        # A sum is NaN or Inf when an entry is (or, conservatively, when finite entries beyond ~1e306 overflow it).
+        if not (math.isfinite(w0.sum()) and (x_terminal is None or math.isfinite(x_terminal.sum()))):
             return "invalid_input: non-finite state or initial guess"
         inside = (p >= self._p_lower) & (p <= self._p_upper)  # False for NaN
         if inside.all():
@@ -354,7 +355,7 @@ class WindowSolver:
         lam_g = out["lam_g"][self._from_backend]
         cost = float(out["f"][0])
         # A clipped objective (OUTPUT_BOUND) means the solver saw a NaN or an overflow: never a success.
-        finite = bool(np.isfinite(x).all()) and abs(cost) < OUTPUT_BOUND
+        finite = abs(cost) < OUTPUT_BOUND and math.isfinite(x.sum())  # (a sum: see _invalid_input)
         if converged and finite and self._hessians is not None:
             self._pending = terminal
             success, iterations, status = True, self._hessians.value - hessians, "Solve_Succeeded"

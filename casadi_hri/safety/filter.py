@@ -96,6 +96,7 @@ class SafetyFilter:
         self._points = BoundFunction(ca.Function("points", [q], [fk(q)[0]], ["q"], ["points"]))
         self._radii = UOLA_SKELETON.sphere_radii()
         self._filters: dict[int, BoundFunction] = {}  # the limit and table rules, by plan length
+        self._filter_views: dict[int, tuple[np.ndarray, ...]] = {}  # its x0, U inputs and X, U_safe outputs, 2-D
         if plan_filter is not None:
             self._bind_filter(plan_filter)
 
@@ -104,7 +105,13 @@ class SafetyFilter:
         call = BoundFunction(function)
         r = self.robot
         call.inputs["lower"][:], call.inputs["upper"][:], call.inputs["vmax"][:] = r.lower, r.upper, r.velocity_limit
-        self._filters[function.size2_in(1)] = call
+        N, nq = function.size2_in(1), self.robot.nq
+        self._filters[N] = call
+        # (N, nq) in C order = (nq, N) column-major: 2-D views of the flat buffers, made once.
+        inputs, outputs = call.inputs, call.outputs
+        shapes = ((nq,), (N, nq), (N + 1, nq), (N, nq))
+        arrays = (inputs["x0"], inputs["U"], outputs["X"], outputs["U_safe"])
+        self._filter_views[N] = tuple(a.reshape(shape) for a, shape in zip(arrays, shapes, strict=True))
         return call
 
     def origins(self, q: np.ndarray) -> np.ndarray:
@@ -129,10 +136,11 @@ class SafetyFilter:
         call = self._filters.get(N)
         if call is None:
             call = self._bind_filter(plan_filter_function(self.fk, nq, N, self.dt, self.z_floor))
-        call.inputs["x0"][:] = x0
-        call.inputs["U"][:] = U.reshape(-1)  # C order (N, nq) = column-major (nq, N)
+        x0_in, U_in, X_out, U_out = self._filter_views[N]
+        x0_in[:] = x0
+        U_in[:] = U
         call()
-        return call.outputs["X"].reshape(N + 1, nq).copy(), call.outputs["U_safe"].reshape(N, nq).copy()
+        return X_out.copy(), U_out.copy()
 
     def execute(self, X: np.ndarray, t0: float, n_steps: int, observe: Callable[[float], np.ndarray]) -> Execution:
         """Execute plan knots X (N+1, nq) from X[0] for n_steps control steps, from time t0 [s].
