@@ -279,14 +279,21 @@ class WindowSolver:
         N = self.problem.spec.horizon
         return np.tile(x0, (N + 1, 1)), np.zeros((N, len(x0)))
 
-    def _invalid_input(self, w0: np.ndarray, p: np.ndarray, x_terminal: np.ndarray | None) -> str:
-        """Why a solve must not start ("" when it may): a NaN or Inf, or a parameter out of :data:`PARAMETER_RANGES`."""
+    def _invalid_input(self, w0: np.ndarray, p: np.ndarray, x_terminal: np.ndarray | None, p_in: np.ndarray) -> str:
+        """Why a solve must not start ("" when it may): a NaN or Inf, or a parameter out of :data:`PARAMETER_RANGES`.
+
+        Writes p into the solver's input ``p_in`` clipped into the ranges: p is inside them exactly when it comes out
+        unchanged (a NaN stays NaN, which equals nothing).
+        """
         # A sum is NaN or Inf when an entry is (or, conservatively, when finite entries beyond ~1e306 overflow it).
         if not (math.isfinite(w0.sum()) and (x_terminal is None or math.isfinite(x_terminal.sum()))):
             return "invalid_input: non-finite state or initial guess"
-        inside = (p >= self._p_lower) & (p <= self._p_upper)  # False for NaN
-        if inside.all():
+        if p is p_in:  # the solver's own input given back (last_inputs["p"]): compare against a copy
+            p = p.copy()
+        np.minimum(np.maximum(p, self._p_lower, out=p_in), self._p_upper, out=p_in)
+        if (p_in == p).all():
             return ""
+        inside = (p >= self._p_lower) & (p <= self._p_upper)  # False for NaN
         layout = self.problem.layout
         name = next(n for n in layout.names if not np.all(inside[layout.slice(n)]))
         low, high = PARAMETER_RANGES.get(name, DEFAULT_RANGE)
@@ -324,14 +331,13 @@ class WindowSolver:
         lbx[:nq] = ubx[:nq] = x0  # x0 leads the stage-wise vector ...
         if terminal:
             lbx[-nq:] = ubx[-nq:] = x_terminal  # ... and xN closes it
-        invalid = self._invalid_input(w0, p, x_terminal)
+        invalid = self._invalid_input(w0, p, x_terminal, args["p"])  # (and writes p)
         if invalid:
             self._last, self._pending = ({}, {}), None
             w = np.clip(np.nan_to_num(w0), lbx, ubx)
             X, U = w[self._x_index], w[self._u_index]
             return PlanResult(invalid, False, X, U, math.nan, 0, 0.0, np.zeros(len(w)), np.zeros(len(self._order)))
         np.minimum(np.maximum(w0, lbx, out=w0), ubx, out=w0)  # np.clip without its Python overhead
-        args["p"][:] = p
         if duals is not None and self.options.warm_start_duals:
             args["lam_x0"][:], args["lam_g0"][:] = duals[0], np.asarray(duals[1])[self._order]
             self._dual_guess[terminal] = True

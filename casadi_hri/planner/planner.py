@@ -30,6 +30,7 @@ Interrupts (Ctrl-C) are never turned into a status.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping
 from functools import partial
@@ -126,6 +127,9 @@ class Planner:
         # A solver without helpers (a stand-in of one's own) gets the problem's interpreted ones.
         helpers = getattr(solver, "helpers", None) or helper_functions(self.problem)
         self._window = BoundFunction(helpers["window_parameters"], outputs=window)
+        K, J = spec.knots, len(spec.human_joints)  # the forecast's inputs as views of their shape, made once
+        self._means_in = self._window.inputs["means"].reshape(K, J, 3)
+        self._covs_in = self._window.inputs["covs"].reshape(K, J, 3, 3)
         self._knot_offsets = spec.dt * np.arange(spec.knots)
         s = self.settings
         self.filter = SafetyFilter(
@@ -244,9 +248,9 @@ class Planner:
         else:
             inputs["nominal"][:] = self.nominal(q, knot).ravel()  # C order (N+1, nq) = column-major (nq, N+1)
         if self._all_rows:
-            inputs["means"][:], inputs["covs"][:] = means.reshape(-1), covs.reshape(-1)
+            self._means_in[:], self._covs_in[:] = means, covs
         else:
-            inputs["means"][:], inputs["covs"][:] = means[:, self._rows].reshape(-1), covs[:, self._rows].reshape(-1)
+            self._means_in[:], self._covs_in[:] = means[:, self._rows], covs[:, self._rows]
         window()
         if window.outputs["nonfinite"][0]:
             return NOT_FINITE
@@ -323,7 +327,7 @@ class Planner:
         q = np.asarray(q_measured, dtype=float)
         if q.shape != (nq,):
             raise ConfigError(f"q_measured has shape {q.shape}; robot {robot.name!r} has {nq} joints")
-        if not np.isfinite(q).all():
+        if not math.isfinite(q.sum()):  # NaN or Inf (or entries beyond ~1e306, far outside any limits)
             raise CasadiHriError(f"q_measured is not finite: {q.tolist()}")
         t = float(t)
         if self._t_prev is None:
