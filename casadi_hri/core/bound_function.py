@@ -18,7 +18,8 @@ class BoundFunction:
     """A Function whose inputs and outputs are NumPy arrays bound to it once.
 
     Write the inputs into ``inputs[name]``, call, read ``outputs[name]``: flat arrays of the nonzeros, column-major
-    for matrices, overwritten by the next call.
+    for matrices, overwritten by the next call. ``evaluate()`` is the same call without ``__call__``'s Python frame
+    (for the planner's per-window calls, which run with cold caches).
 
     Args:
         function: the Function (dense inputs and outputs).
@@ -28,7 +29,7 @@ class BoundFunction:
 
     def __init__(self, function: ca.Function, outputs: Mapping[str, np.ndarray] | None = None) -> None:
         self.function = function
-        self._buffer, self._evaluate = function.buffer()
+        self._buffer, self.evaluate = function.buffer()
         given = dict(outputs or {})
         self.inputs = {name: np.zeros(function.nnz_in(i)) for i, name in enumerate(function.name_in())}
         self.outputs = {
@@ -47,7 +48,7 @@ class BoundFunction:
 
     def __call__(self) -> None:
         """Evaluate the function on ``inputs`` into ``outputs``."""
-        self._evaluate()
+        self.evaluate()
 
     def stats(self) -> dict:
         """The function's statistics; the call counters and timers add up over the calls of this object."""

@@ -351,7 +351,7 @@ class WindowSolver:
         hessians = self._hessians.value if self._hessians is not None else 0
         start = time.perf_counter()
         try:
-            call()
+            call.evaluate()
             converged = True
         except RuntimeError as e:
             if NLPSOL_FAILED not in str(e) or "KeyboardInterrupt" in str(e):

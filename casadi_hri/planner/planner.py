@@ -251,7 +251,7 @@ class Planner:
             self._means_in[:], self._covs_in[:] = means, covs
         else:
             self._means_in[:], self._covs_in[:] = means[:, self._rows], covs[:, self._rows]
-        window()
+        window.evaluate()
         if window.outputs["nonfinite"][0]:
             return NOT_FINITE
         return "" if window.outputs["pd"][0] > 0 else NOT_POSITIVE_DEFINITE

@@ -139,7 +139,7 @@ class SafetyFilter:
         x0_in, U_in, X_out, U_out = self._filter_views[N]
         x0_in[:] = x0
         U_in[:] = U
-        call()
+        call.evaluate()
         return X_out.copy(), U_out.copy()
 
     def execute(self, X: np.ndarray, t0: float, n_steps: int, observe: Callable[[float], np.ndarray]) -> Execution:
