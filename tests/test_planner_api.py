@@ -21,6 +21,7 @@ from casadi_hri import (
 from casadi_hri.core.problem import Problem
 from casadi_hri.core.solver import WindowSolver
 from casadi_hri.exceptions import LimitError
+from casadi_hri.planner import planner as planner_module
 from casadi_hri.planner.task import LoopSettings
 from casadi_hri.safety.limits import invariant_violations
 
@@ -123,6 +124,47 @@ def test_unusable_forecasts_degrade_with_a_status(robot, solver):
     assert missing.fallback == "decelerate"
     for s in (step, missing):
         assert not invariant_violations(s.X, s.U, robot.lower, robot.upper, robot.velocity_limit, SPEC.dt)
+
+
+class _StandIn:
+    """A solver of one's own (not a WindowSolver): it passes every call on to a real one."""
+
+    def __init__(self, solver) -> None:
+        self.problem, self.options, self._solver = solver.problem, solver.options, solver
+
+    def solve(self, *args, **kwargs):
+        return self._solver.solve(*args, **kwargs)
+
+    def cost_breakdown(self, plan, p):
+        return self._solver.cost_breakdown(plan, p)
+
+
+def test_overflowing_precisions_are_named_with_a_window_solver_and_with_a_stand_in(robot, solver):
+    """A positive-definite covariance whose inverse overflows (diag(1, 1, 1e-309)): the WindowSolver refuses the
+    parameters itself and the planner then names them; a stand-in solver never sees them. Both fall back."""
+    for used in (solver, _StandIn(solver)):
+        planner = _planner(robot, used)
+        first = planner.step(START, 0.0, _forecast(0.0))
+        assert first.success
+        bad = _forecast(0.5)
+        bad.covs[3, 2] = np.diag([1.0, 1.0, 1e-309])
+        step = planner.step(first.X[2], 0.5, bad)
+        assert step.status == "solve_failed: ParameterError: parameter 'human_precisions' contains NaN or Inf"
+        assert step.fallback == "shifted_plan" and step.plan is None
+
+
+def test_the_nominal_table_packs_as_the_task_line(robot, solver, monkeypatch):
+    """The task's nominal line kept as a table gives the parameters the line computed per window gives, bit for
+    bit, at knots before, at and beyond the task's last knot."""
+    task = Task.between(robot, START, TARGET, task_knots=9)
+    tabled = _planner(robot, solver, task=task)
+    monkeypatch.setattr(planner_module, "NOMINAL_TABLE_KNOTS", 0)
+    computed = _planner(robot, solver, task=task)
+    assert tabled._nominal_table is not None and computed._nominal_table is None
+    forecast = _forecast(0.0)
+    for knot in (0, 1, 5, 7, 8, 9, 15, 40):
+        p = tabled.pack(START, knot, forecast.means, forecast.covs)
+        assert np.array_equal(p, computed.pack(START, knot, forecast.means, forecast.covs)), knot
 
 
 class _Interrupted:
