@@ -399,7 +399,7 @@ class Planner:
 
         start = time.perf_counter()
         if plan is not None and plan.success:
-            X, U = self.filter.limits(q, plan.U)
+            U = plan.U
             fallback, self._planned = "none", N
             self._duals = (plan.lam_x, plan.lam_g)
         else:
@@ -407,11 +407,13 @@ class Planner:
             U = np.vstack([pending, decelerate(last_v, N, s.stop_knots)])[:N]
             fallback = "shifted_plan" if planned >= s.replan_every else "decelerate"
             self._planned = planned
-            X, U = self.filter.limits(q, U)
             self._duals = None
-        self._X, self._U, self._t_prev = X, U, t
-        # The plan followed by N copies of its last state and N zero controls: every shifted guess is a slice.
-        self._X_held[: N + 1], self._X_held[N + 1 :], self._U_held[:N] = X, X[-1], U
+        # The filtered plan followed by N copies of its last state and N zero controls, so that every shifted guess is
+        # a slice: new arrays each step, whose heads the filter writes and the Step keeps.
+        X_held, U_held = np.empty((2 * N + 1, nq)), np.zeros((2 * N, nq))
+        X, U = self.filter.limits(q, U, out=(X_held[: N + 1], U_held[:N]))
+        X_held[N + 1 :] = X[N]
+        self._X, self._U, self._t_prev, self._X_held, self._U_held = X, U, t, X_held, U_held
         t_filter = time.perf_counter() - start
         total = time.perf_counter() - t0
         rows = self._rows

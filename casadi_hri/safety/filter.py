@@ -126,11 +126,18 @@ class SafetyFilter:
             return True
         return bool(np.min(new[:, 2]) >= min(self.z_floor, np.min(old[:, 2])) - RATE_TOLERANCE)
 
-    def limits(self, x0: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def limits(
+        self, x0: np.ndarray, U: np.ndarray, out: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The plan from x0 with controls U (N, nq), clipped to the joint limits and held before the table.
 
+        Args:
+            x0: the measured state (nq,) [rad].
+            U: the controls (N, nq) [rad/s].
+            out: arrays (N+1, nq) and (N, nq) to write X and U into (default: new arrays).
+
         Returns:
-            X (N+1, nq), U (N, nq) with x[k+1] = x[k] + dt u[k].
+            X (N+1, nq), U (N, nq) with x[k+1] = x[k] + dt u[k] (``out`` when given).
         """
         nq, N = self.robot.nq, len(U)
         call = self._filters.get(N)
@@ -140,7 +147,10 @@ class SafetyFilter:
         x0_in[:] = x0
         U_in[:] = U
         call.evaluate()
-        return X_out.copy(), U_out.copy()
+        if out is None:
+            return X_out.copy(), U_out.copy()
+        out[0][...], out[1][...] = X_out, U_out
+        return out
 
     def execute(self, X: np.ndarray, t0: float, n_steps: int, observe: Callable[[float], np.ndarray]) -> Execution:
         """Execute plan knots X (N+1, nq) from X[0] for n_steps control steps, from time t0 [s].
