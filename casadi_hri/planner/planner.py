@@ -30,6 +30,7 @@ Interrupts (Ctrl-C) are never turned into a status.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping
 from functools import partial
@@ -51,6 +52,7 @@ from casadi_hri.safety.filter import SafetyFilter
 NOT_FINITE = "prediction_failed: prediction contains NaN or Inf"
 NOT_POSITIVE_DEFINITE = "prediction_failed: prediction has a covariance that is not positive definite"
 RETREAT_TERMS = ("distance", "smoothness")  # the cost terms of a retreat plan (Planner.step(retreat=True))
+NOMINAL_TABLE_KNOTS = 10_000  # a task of at most this many knots (plus N) keeps its nominal line as a table
 TERMINAL_REACH = 0.5  # the terminal phase starts when the joint line to the target needs <= this share of the limits
 
 
@@ -112,6 +114,9 @@ class Planner:
         else:
             solver = make_solver(Problem(robot, spec), options, codegen=codegen)
         self.solver = solver
+        # A WindowSolver refuses a NaN or Inf parameter itself (PARAMETER_RANGES, before its C call): the planner then
+        # looks for one only after a solve that did not succeed, to name it; for other solvers, before each solve.
+        self._solver_checks = isinstance(solver, WindowSolver)
         self.problem: Problem = solver.problem
         self._rows = human.rows(spec.human_joints)
         self._all_rows = self._rows == list(range(human.size))  # the forecast's rows are the spec's points
@@ -122,6 +127,9 @@ class Planner:
         # A solver without helpers (a stand-in of one's own) gets the problem's interpreted ones.
         helpers = getattr(solver, "helpers", None) or helper_functions(self.problem)
         self._window = BoundFunction(helpers["window_parameters"], outputs=window)
+        K, J = spec.knots, len(spec.human_joints)  # the forecast's inputs as views of their shape, made once
+        self._means_in = self._window.inputs["means"].reshape(K, J, 3)
+        self._covs_in = self._window.inputs["covs"].reshape(K, J, 3, 3)
         self._knot_offsets = spec.dt * np.arange(spec.knots)
         s = self.settings
         self.filter = SafetyFilter(
@@ -165,6 +173,13 @@ class Planner:
         }
         for name, value in constants.items():
             self._p[layout.slice(name)] = np.asarray(value, dtype=float).ravel()
+        # The task's nominal line at knots 0 .. task_knots - 1 + N, flat in C order: a window's nominal is a slice.
+        rows = task.task_knots + self.spec.horizon
+        self._nominal_table = (
+            task.nominal_at(np.arange(rows)).ravel()
+            if self.settings.nominal == "task" and rows <= NOMINAL_TABLE_KNOTS
+            else None
+        )
         self.reset()
 
     def _check_task(self, task: Task) -> None:
@@ -226,12 +241,17 @@ class Planner:
         window = self._window
         inputs = window.inputs
         inputs["q"][:] = q
-        inputs["nominal"][:] = self.nominal(q, knot).ravel()  # C order (N+1, nq) = column-major (nq, N+1)
-        if self._all_rows:
-            inputs["means"][:], inputs["covs"][:] = means.reshape(-1), covs.reshape(-1)
+        table = self._nominal_table
+        if table is not None and knot >= 0:  # rows knot..knot+N of the task's line (held rows repeat at its end)
+            start = min(knot, self.task.task_knots - 1) * len(q)
+            inputs["nominal"][:] = table[start : start + len(inputs["nominal"])]
         else:
-            inputs["means"][:], inputs["covs"][:] = means[:, self._rows].reshape(-1), covs[:, self._rows].reshape(-1)
-        window()
+            inputs["nominal"][:] = self.nominal(q, knot).ravel()  # C order (N+1, nq) = column-major (nq, N+1)
+        if self._all_rows:
+            self._means_in[:], self._covs_in[:] = means, covs
+        else:
+            self._means_in[:], self._covs_in[:] = means[:, self._rows], covs[:, self._rows]
+        window.evaluate()
         if window.outputs["nonfinite"][0]:
             return NOT_FINITE
         return "" if window.outputs["pd"][0] > 0 else NOT_POSITIVE_DEFINITE
@@ -307,7 +327,7 @@ class Planner:
         q = np.asarray(q_measured, dtype=float)
         if q.shape != (nq,):
             raise ConfigError(f"q_measured has shape {q.shape}; robot {robot.name!r} has {nq} joints")
-        if not np.all(np.isfinite(q)):
+        if not math.isfinite(q.sum()):  # NaN or Inf (or entries beyond ~1e306, far outside any limits)
             raise CasadiHriError(f"q_measured is not finite: {q.tolist()}")
         t = float(t)
         if self._t_prev is None:
@@ -346,7 +366,8 @@ class Planner:
             means = covs = None
         else:
             try:
-                self._check_finite()
+                if not self._solver_checks:
+                    self._check_finite()
                 p = self._p
                 if retreat:  # the same window, weighed by the retreat terms only
                     p = p.copy()
@@ -366,6 +387,10 @@ class Planner:
                 if p is not None:
                     plan = self.solver.solve(q, p, guess, self._duals, x_terminal)
                     status = plan.status
+                    if not plan.success and self._solver_checks:  # refused or failed: name a NaN or Inf parameter
+                        self._check_finite()
+            except ParameterError as e:  # finite data whose precisions overflow (a near-singular covariance)
+                plan, status = None, f"solve_failed: ParameterError: {e}"
             except (RuntimeError, SystemError) as e:  # what casadi raises when a solver call fails
                 if _interrupted(e):
                     raise KeyboardInterrupt from e
@@ -374,7 +399,7 @@ class Planner:
 
         start = time.perf_counter()
         if plan is not None and plan.success:
-            X, U = self.filter.limits(q, plan.U)
+            U = plan.U
             fallback, self._planned = "none", N
             self._duals = (plan.lam_x, plan.lam_g)
         else:
@@ -382,11 +407,13 @@ class Planner:
             U = np.vstack([pending, decelerate(last_v, N, s.stop_knots)])[:N]
             fallback = "shifted_plan" if planned >= s.replan_every else "decelerate"
             self._planned = planned
-            X, U = self.filter.limits(q, U)
             self._duals = None
-        self._X, self._U, self._t_prev = X, U, t
-        # The plan followed by N copies of its last state and N zero controls: every shifted guess is a slice.
-        self._X_held[: N + 1], self._X_held[N + 1 :], self._U_held[:N] = X, X[-1], U
+        # The filtered plan followed by N copies of its last state and N zero controls, so that every shifted guess is
+        # a slice: new arrays each step, whose heads the filter writes and the Step keeps.
+        X_held, U_held = np.empty((2 * N + 1, nq)), np.zeros((2 * N, nq))
+        X, U = self.filter.limits(q, U, out=(X_held[: N + 1], U_held[:N]))
+        X_held[N + 1 :] = X[N]
+        self._X, self._U, self._t_prev, self._X_held, self._U_held = X, U, t, X_held, U_held
         t_filter = time.perf_counter() - start
         total = time.perf_counter() - t0
         rows = self._rows

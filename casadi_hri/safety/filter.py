@@ -96,6 +96,7 @@ class SafetyFilter:
         self._points = BoundFunction(ca.Function("points", [q], [fk(q)[0]], ["q"], ["points"]))
         self._radii = UOLA_SKELETON.sphere_radii()
         self._filters: dict[int, BoundFunction] = {}  # the limit and table rules, by plan length
+        self._filter_views: dict[int, tuple[np.ndarray, ...]] = {}  # its x0, U inputs and X, U_safe outputs, 2-D
         if plan_filter is not None:
             self._bind_filter(plan_filter)
 
@@ -104,7 +105,13 @@ class SafetyFilter:
         call = BoundFunction(function)
         r = self.robot
         call.inputs["lower"][:], call.inputs["upper"][:], call.inputs["vmax"][:] = r.lower, r.upper, r.velocity_limit
-        self._filters[function.size2_in(1)] = call
+        N, nq = function.size2_in(1), self.robot.nq
+        self._filters[N] = call
+        # (N, nq) in C order = (nq, N) column-major: 2-D views of the flat buffers, made once.
+        inputs, outputs = call.inputs, call.outputs
+        shapes = ((nq,), (N, nq), (N + 1, nq), (N, nq))
+        arrays = (inputs["x0"], inputs["U"], outputs["X"], outputs["U_safe"])
+        self._filter_views[N] = tuple(a.reshape(shape) for a, shape in zip(arrays, shapes, strict=True))
         return call
 
     def origins(self, q: np.ndarray) -> np.ndarray:
@@ -119,20 +126,31 @@ class SafetyFilter:
             return True
         return bool(np.min(new[:, 2]) >= min(self.z_floor, np.min(old[:, 2])) - RATE_TOLERANCE)
 
-    def limits(self, x0: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def limits(
+        self, x0: np.ndarray, U: np.ndarray, out: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The plan from x0 with controls U (N, nq), clipped to the joint limits and held before the table.
 
+        Args:
+            x0: the measured state (nq,) [rad].
+            U: the controls (N, nq) [rad/s].
+            out: arrays (N+1, nq) and (N, nq) to write X and U into (default: new arrays).
+
         Returns:
-            X (N+1, nq), U (N, nq) with x[k+1] = x[k] + dt u[k].
+            X (N+1, nq), U (N, nq) with x[k+1] = x[k] + dt u[k] (``out`` when given).
         """
         nq, N = self.robot.nq, len(U)
         call = self._filters.get(N)
         if call is None:
             call = self._bind_filter(plan_filter_function(self.fk, nq, N, self.dt, self.z_floor))
-        call.inputs["x0"][:] = x0
-        call.inputs["U"][:] = U.reshape(-1)  # C order (N, nq) = column-major (nq, N)
-        call()
-        return call.outputs["X"].reshape(N + 1, nq).copy(), call.outputs["U_safe"].reshape(N, nq).copy()
+        x0_in, U_in, X_out, U_out = self._filter_views[N]
+        x0_in[:] = x0
+        U_in[:] = U
+        call.evaluate()
+        if out is None:
+            return X_out.copy(), U_out.copy()
+        out[0][...], out[1][...] = X_out, U_out
+        return out
 
     def execute(self, X: np.ndarray, t0: float, n_steps: int, observe: Callable[[float], np.ndarray]) -> Execution:
         """Execute plan knots X (N+1, nq) from X[0] for n_steps control steps, from time t0 [s].
