@@ -198,16 +198,16 @@ class Planner:
 
     def reset(self) -> None:
         """Forget the pending plan and the warm start: the next step starts the task (its knot 0)."""
-        nq, N = self.robot.nq, self.spec.horizon
+        nq = self.robot.nq
         self._X = np.zeros((0, nq))
         self._U = np.zeros((0, nq))
+        # The last plan held at its end (step writes them; read only once a plan exists).
+        self._X_held, self._U_held = self._X, self._U
         self._planned = 0  # how many knots of _U come from a solved plan (the rest is a deceleration ramp)
         self._duals: tuple[np.ndarray, np.ndarray] | None = None
         self._last_command = np.zeros(nq)
         self._t_prev: float | None = None
         self._t_start: float | None = None
-        self._horizon = N
-        self._X_held, self._U_held = np.zeros((2 * N + 1, nq)), np.zeros((2 * N, nq))
 
     # --- one step ---------------------------------------------------------------------------------------------
     def nominal(self, q: np.ndarray, knot: int) -> np.ndarray:
