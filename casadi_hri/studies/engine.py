@@ -159,8 +159,3 @@ def _runtime_env(address: str | None) -> dict:
         paths = [str(package.parent), *filter(None, [os.environ.get("PYTHONPATH")])]
         return {"env_vars": {"PYTHONPATH": os.pathsep.join(paths)}}
     return {"py_modules": [str(package)]}
-
-
-def default_workers() -> int:
-    """Workers by default: the machine's logical cores (2 here), at least 1."""
-    return max(1, os.cpu_count() or 1)
