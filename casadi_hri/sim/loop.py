@@ -187,9 +187,9 @@ class RecedingHorizon:
             fallback=step.fallback,
             predictor=predictor,
             cost=step.cost,
-            human_means=(step.human_means if step.human_means is not None else np.zeros((0,))).tolist(),
-            human_covs=(step.human_covs if step.human_covs is not None else np.zeros((0,))).tolist(),
-            plan_q=step.X.tolist(),
+            human_means=step.human_means if step.human_means is not None else np.zeros((0,)),
+            human_covs=step.human_covs if step.human_covs is not None else np.zeros((0,)),
+            plan_q=step.X,  # the record holds read-only copies of its arrays
         )
 
     def safety_metrics(self, result: RunResult) -> dict[str, float | bool | None]:
@@ -219,11 +219,11 @@ class RecedingHorizon:
             robot=robot.name,
             joint_names=list(robot.joint_names),
             human_joints=list(spec.human_joints),
-            times=(self.human.start_time + spec.dt * np.arange(len(Q))).tolist(),
-            q=Q.tolist(),
-            u=U.tolist(),
-            ee=ee.tolist(),
-            points=points.tolist(),
+            times=self.human.start_time + spec.dt * np.arange(len(Q)),
+            q=Q,
+            u=U,
+            ee=ee,
+            points=points,
             replans=records,
             settings={
                 "problem": asdict(spec),
@@ -237,7 +237,7 @@ class RecedingHorizon:
                 "goal_pos": self.goal_pos.tolist(),
                 "goal_rot": self.goal_rot.tolist(),
             },
-            human_truth={"times": truth.times.tolist(), "joints": truth.joints.tolist()},
+            human_truth={"times": truth.times, "joints": truth.joints},
         )
 
 
