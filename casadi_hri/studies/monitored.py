@@ -102,7 +102,7 @@ def monitored_scene(
     out[NOMINAL_MONITOR] = execute_plan(scenario, nominal_line(task.start, task.target, task.task_knots))
     free = replace(scenario, loop=replace(scenario.loop, monitor=False))
     full = full_horizon(free, options, full_nlpsol(full_horizon_scenario(free)))
-    out[FULL_MONITOR] = execute_plan(scenario, np.asarray(full.replans[0].plan_q))
+    out[FULL_MONITOR] = execute_plan(scenario, full.replans[0].plan_q)
     return {column: {k: out[column].get(k) for k in ROWS} for column in COLUMNS}
 
 
