@@ -399,6 +399,21 @@ def test_separation_formulation_version_enters_the_cache_key(sep_problem: Proble
     assert sep_problem.structure_key() != keys[0] and plain.structure_key() == keys[1]
 
 
+def test_fatrop_starts_the_separation_problem_at_its_bounds(sep_problem: Problem) -> None:
+    """The separation problem's fatrop options (interpreted and compiled) carry SEPARATION_FATROP_OPTIONS; a problem
+    without the constraints keeps fatrop's defaults, and Ipopt gets none of them."""
+    from casadi_hri.core.codegen import compiled_options
+    from casadi_hri.core.separation import SEPARATION_FATROP_OPTIONS
+    from casadi_hri.core.solver import SolverOptions, problem_nlpsol_options
+
+    fatrop, ipopt = SolverOptions(backend="fatrop"), SolverOptions(backend="ipopt")
+    for opts in (problem_nlpsol_options(sep_problem, fatrop, True), compiled_options(sep_problem, fatrop)):
+        assert SEPARATION_FATROP_OPTIONS.items() <= opts["fatrop"].items()
+    plain = problem_nlpsol_options(replace_spec(sep_problem), fatrop, True)["fatrop"]
+    assert not SEPARATION_FATROP_OPTIONS.keys() & plain.keys()
+    assert not SEPARATION_FATROP_OPTIONS.keys() & problem_nlpsol_options(sep_problem, ipopt, True)["ipopt"].keys()
+
+
 def replace_spec(problem: Problem) -> Problem:
     return Problem(problem.robot, dataclasses.replace(problem.spec, separation=False))
 

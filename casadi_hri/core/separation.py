@@ -42,6 +42,12 @@ SOFT_MIN_BETA = 100.0
 # 0.1 m took the fewest fatrop iterations on the paper windows (1 m: 19 median, 0.1 m: 11; 0.01 m and 0.001 m: 10,
 # but a window failed) and kept the infeasible test windows converging.
 SLACK_UNIT = 0.1
+# fatrop's push of the initial point into its bounds (default 1e-2, absolute and relative) for a problem with these
+# constraints: their slacks start at the bound 0 and the warm start sits at the active rows, which the default push
+# moves away. On the paper windows (compiled, interleaved, 3 repeats): median iterations 9 -> 8, latency median
+# 3.38 -> 2.89 ms, mean plan cost -5.6 % (no window more than 0.01 % above Ipopt at tol 1e-8). Ipopt's iterations do
+# not change with it. A problem without the constraints keeps the defaults (and with them the committed plans).
+SEPARATION_FATROP_OPTIONS = {"bound_push": 1e-8, "bound_frac": 1e-8}
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ import numpy as np
 
 from casadi_hri.core.bound_function import BoundFunction
 from casadi_hri.core.problem import ParameterLayout, Problem
+from casadi_hri.core.separation import SEPARATION_FATROP_OPTIONS
 from casadi_hri.exceptions import ConfigError
 
 BACKENDS = ("ipopt", "fatrop")
@@ -138,11 +139,12 @@ class SolverOptions:
 
 
 def problem_nlpsol_options(problem: Problem, options: SolverOptions, expand: bool) -> dict:
-    """``options.nlpsol_options`` plus what depends on the problem (fatrop's ``equality`` flags, in its order)."""
+    """``options.nlpsol_options``, fatrop's ``equality`` flags (in its order) and SEPARATION_FATROP_OPTIONS if due."""
     opts = options.nlpsol_options(expand)
     if options.backend == "fatrop":
         order = problem.constraint_order("fatrop")
         opts["equality"] = [bool(e) for e in (problem.lbg == problem.ubg)[order]]
+        opts["fatrop"].update(SEPARATION_FATROP_OPTIONS if problem.spec.separation else {})
     return opts
 
 
