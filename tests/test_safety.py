@@ -13,15 +13,19 @@ from casadi_hri.core import codegen
 from casadi_hri.core.kinematics import forward_kinematics
 from casadi_hri.core.problem import Problem, ProblemSpec
 from casadi_hri.core.robot import load_robot
+from casadi_hri.core.screening import SCREEN_SOLVES, SphereScreen
 from casadi_hri.core.separation import (
+    SIGMA_EPS,
     SLACK_UNIT,
     SOFT_MIN_BETA,
     SeparationSettings,
     pair_margins,
+    required_distances,
+    screen_values,
     sigma_bound,
     soft_min,
 )
-from casadi_hri.core.solver import SolverOptions, WindowSolver
+from casadi_hri.core.solver import SEPARATION_UNVERIFIED, SolverOptions, WindowSolver
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.human.model import UOLA_SKELETON
 from casadi_hri.human.motion import human_spheres
@@ -258,7 +262,16 @@ def sep_parameters(problem: Problem, offset: float, sigma: float = 0.05) -> np.n
         human_covs=cov,
         human_radii=np.array(RADII),
         separation=SeparationSettings().vector(),
+        separation_spheres=np.zeros(problem.layout.shape("separation_spheres")),  # the solver writes them
     )
+
+
+def screened(problem: Problem, p: np.ndarray, X: np.ndarray, U: np.ndarray, S: np.ndarray | None = None) -> np.ndarray:
+    """p with the spheres the window solver's screening selects at the plan (X, U)."""
+    w = problem.decision.join(X, U, np.zeros((len(U), 1)) if S is None else S)
+    p = p.copy()
+    SphereScreen(problem, problem.screen_function).select(w, p)
+    return p
 
 
 def _capsule_margins(problem: Problem, X: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -288,6 +301,7 @@ def test_separation_stage_derivatives_match_ad(sep_problem: Problem, backend: st
     X = UR5_Q0 + 0.1 * RNG.normal(size=(SEP_SPEC.knots, 6))
     wv = sep_problem.decision.join(X, RNG.normal(size=(3, 6)), np.abs(RNG.normal(size=(3, 1))))
     pv, lf, lg = sep_parameters(sep_problem, 0.1), 0.7, RNG.normal(size=nlp["g"].numel())
+    pv = screened(sep_problem, pv, X, RNG.normal(size=(3, 6)))
     grad, jac, hess = (np.asarray(ca.densify(v)) for v in reference(wv, pv, lf, lg))
     if backend == "ipopt":
         grad_f, hess_l, hess = funcs["nlp_grad_f"](wv, pv)[1], funcs["nlp_hess_l"](wv, pv, lf, lg), np.triu(hess)
@@ -324,6 +338,63 @@ def test_separation_holds_when_feasible_and_stays_soft(sep_problem: Problem, tmp
     assert on.success and np.min(_capsule_margins(sep_problem, on.X, p_on)) < 0.0
 
 
+ONE_SPHERE = dataclasses.replace(SEP_SPEC, separation_spheres=1)  # K = 1 of the 2 points: screening
+
+
+def test_screen_selects_the_nearest_spheres_and_checks_the_left_out() -> None:
+    """select writes, per knot 1..N, the sphere nearest to the robot of w (brute force over the pairs); verified is
+    False at a plan where the left-out sphere is nearer, True once selected there; the spec rejects K < 1."""
+    problem = Problem(load_robot("ur5"), ONE_SPHERE)
+    p, screen = sep_parameters(problem, 0.3), SphereScreen(problem, problem.screen_function)
+    values = problem.layout.unpack(p)
+    values["human_means"][:, 1] += [0.0, 0.6, 0.0]  # the head 0.6 m to the side of the wrist
+    p = problem.layout.pack(**values)
+    settings, radius = SeparationSettings(), problem.robot.body_radius
+    sigma = np.sqrt(values["human_covs"][0, 0, 0, 0] + SIGMA_EPS)  # isotropic: the bound is sigma itself
+    required = radius + np.array(RADII) + settings.d_min + settings.kappa * sigma
+    for X in (np.tile(UR5_Q0, (ONE_SPHERE.knots, 1)), UR5_Q0 + 0.4 * RNG.normal(size=(ONE_SPHERE.knots, 6))):
+        U = np.zeros((ONE_SPHERE.horizon, 6))
+        w = problem.decision.join(X, U, np.zeros((ONE_SPHERE.horizon, 1)))
+        screen.select(w, p)
+        chosen = problem.layout.unpack(p)["separation_spheres"]
+        for k in range(1, ONE_SPHERE.knots):
+            origins = np.asarray(problem.fk(X[k - 1])[0]).T  # knot k through x_{k-1} + dt u_{k-1}, u = 0
+            sep = capsule_separation(origins, radius, values["human_means"][k], RADII)[0]
+            margins = ((sep + required) ** 2 - required**2).min(axis=0) / (2 * required)
+            nearest = int(np.argmin(margins))
+            np.testing.assert_allclose(chosen[k, 0], [*values["human_means"][k, nearest], required[nearest]])
+        assert screen.verified(w, p)
+    far = problem.decision.join(np.tile(UR5_Q0, (ONE_SPHERE.knots, 1)), U, np.zeros((ONE_SPHERE.horizon, 1)))
+    screen.select(far, p)
+    moved = values["human_means"].copy()
+    values["human_means"] = moved[:, ::-1]  # the two points swap: the left-out one is now the nearer
+    assert not screen.verified(far, problem.layout.pack(**values))
+    with pytest.raises(ConfigError, match="separation_spheres"):
+        dataclasses.replace(SEP_SPEC, separation_spheres=0)
+
+
+def test_screened_solve_resolves_until_every_sphere_holds(monkeypatch) -> None:
+    """K = 1 of 2 spheres on the way, one a third and one two thirds along: the spheres nearest to the held start
+    leave the second out, the plan comes too near it, the solver selects again at the plan and solves again; the
+    final plan keeps every pair. A plan that never verifies is not a success (SEPARATION_UNVERIFIED)."""
+    problem = Problem(load_robot("ur5"), ONE_SPHERE)
+    values = problem.layout.unpack(sep_parameters(problem, 0.0))
+    start, goal = values["start_ee"], values["goal_pos"]
+    values["human_means"][:, 0] = start + (goal - start) / 3 + [0.0, 0.0, 0.3]
+    values["human_means"][:, 1] = start + 2 * (goal - start) / 3 + [0.0, 0.0, 0.3]
+    p = problem.layout.pack(**values)
+    selects = []
+    original = SphereScreen.select
+    monkeypatch.setattr(SphereScreen, "select", lambda self, w, p: selects.append(1) or original(self, w, p))
+    plan = WindowSolver(problem, SolverOptions()).solve(UR5_Q0, p)
+    assert plan.success and len(selects) >= 2
+    assert np.min(_exact_margins(problem, plan.X, p)) >= -1e-6
+    monkeypatch.setattr(SphereScreen, "verified", lambda self, w, p: False)
+    selects.clear()
+    plan = WindowSolver(problem, SolverOptions()).solve(UR5_Q0, p)
+    assert not plan.success and plan.status == SEPARATION_UNVERIFIED and len(selects) == SCREEN_SOLVES
+
+
 def _exact_margins(problem: Problem, X: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Per knot 1..N, min over pairs of the exact chance constraint d - r_R - r_j - kappa sqrt(n' Sigma n) - d_min."""
     values, settings = problem.layout.unpack(p), SeparationSettings()
@@ -351,21 +422,25 @@ def test_sigma_bound_covers_every_direction() -> None:
 
 
 def test_pair_margins_keep_the_exact_zero_set_and_the_soft_min_is_below_the_min() -> None:
-    """h_ij >= 0 exactly where the capsule distance clears R_ij; the soft minimum never exceeds the min."""
+    """h_ij >= 0 exactly where the capsule distance clears R_ij; the soft minimum never exceeds the min; the
+    screening margin of a sphere is its min over the capsules."""
     m, J = 4, 5
     points, means = ca.SX.sym("points", 3, m), ca.SX.sym("means", 3, J)
     covs, radii, params = ca.SX.sym("covs", 9, J), ca.SX.sym("radii", J), ca.SX.sym("params", 3)
     origins = RNG.normal(size=(m, 3)) * 0.4
     lengths = list(np.linalg.norm(np.diff(origins, axis=0), axis=1))
-    pairs = pair_margins(points, 0.15, lengths, means, covs, radii, params)
-    f = ca.Function("f", [points, means, covs, radii, params], [pairs, soft_min(pairs, SOFT_MIN_BETA)])
+    spheres = ca.vertcat(means, required_distances(0.15, covs, radii, params).T)
+    pairs = pair_margins(points, lengths, spheres)
+    screen = screen_values(points, 0.15, lengths, means, covs, radii, params)[0]
+    f = ca.Function("f", [points, means, covs, radii, params], [pairs, soft_min(pairs, SOFT_MIN_BETA), screen])
     settings = SeparationSettings()
     for _ in range(50):
         centres = RNG.normal(size=(J, 3)) * 0.5
         cov = np.stack([0.01 * np.diag(RNG.uniform(0.1, 1.0, 3)) for _ in range(J)])
         r = RNG.uniform(0.05, 0.2, J)
-        h, agg = f(origins.T, centres.T, cov.reshape(J, 9).T, r, settings.vector())
+        h, agg, nearest = f(origins.T, centres.T, cov.reshape(J, 9).T, r, settings.vector())
         h = np.asarray(h).ravel()
+        np.testing.assert_allclose(np.asarray(nearest).ravel(), h.reshape(m - 1, J).min(axis=0), atol=1e-12)
         sep, _, _ = capsule_separation(origins, 0.15, centres, r)
         sigma = np.sqrt(cov[:, [0, 1, 2], [0, 1, 2]].max(axis=1))  # diagonal: the bound is the largest variance
         margin = (sep - settings.kappa * sigma[None, :] - settings.d_min).ravel()
@@ -380,12 +455,12 @@ def test_separation_rows_are_the_next_knots(sep_problem: Problem) -> None:
     U = RNG.normal(size=(SEP_SPEC.horizon, 6))
     X = np.vstack([UR5_Q0, UR5_Q0 + np.cumsum(SEP_SPEC.dt * U, axis=0)])  # dynamics hold
     S = np.abs(RNG.normal(size=(SEP_SPEC.horizon, 1)))
+    p = screened(sep_problem, p, X, U, S)
     g = ca.Function("g", [sep_problem.nlp["x"], sep_problem.nlp["p"]], [sep_problem.nlp["g"]])
     rows = np.asarray(g(sep_problem.decision.join(X, U, S), p)).reshape(SEP_SPEC.horizon, -1)[:, -1]
     values = sep_problem.layout.unpack(p)
     for k in range(SEP_SPEC.horizon):
-        human = np.concatenate([values["human_means"][k + 1].ravel(), values["human_covs"][k + 1].ravel()])
-        h = float(sep_problem.separation_row(X[k + 1], human, values["human_radii"], values["separation"]))
+        h = float(sep_problem.separation_row(X[k + 1], values["separation_spheres"][k + 1].ravel()))
         assert rows[k] == pytest.approx(h + SLACK_UNIT * S[k, 0], abs=1e-12)
 
 
@@ -420,7 +495,8 @@ def replace_spec(problem: Problem) -> Problem:
 
 def _without_separation(p: np.ndarray, problem: Problem) -> np.ndarray:
     values = problem.layout.unpack(p)
-    values.pop("human_covs"), values.pop("human_radii"), values.pop("separation")
+    for name in ("human_covs", "human_radii", "separation", "separation_spheres"):
+        values.pop(name)
     return replace_spec(problem).layout.pack(**values)
 
 
@@ -429,9 +505,11 @@ def test_scenario_switches_separation_and_monitor_parameters(tmp_path) -> None:
 
     text = (SCENARIOS_DIR / "default.toml").read_text()
     path = tmp_path / "s.toml"
-    path.write_text(text.replace("[planner]", "[planner]\nseparation = true") + "\n[monitor]\nhuman_speed = 1.6\n")
+    planner = "[planner]\nseparation = true\nseparation_spheres = 3"
+    path.write_text(text.replace("[planner]", planner) + "\n[monitor]\nhuman_speed = 1.6\n")
     scenario = load_scenario(str(path), monitor=False)
     assert scenario.spec.separation and scenario.loop.safety.human_speed == 1.6 and not scenario.loop.monitor
+    assert scenario.spec.separation_spheres == 3
     path.write_text(text + "\n[monitor]\nreaction = 0.1\n")
     with pytest.raises(ConfigError, match="unknown key"):
         load_scenario(str(path))

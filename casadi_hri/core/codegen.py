@@ -45,11 +45,11 @@ from casadi_hri.core.problem import HEAD_JOINT, Problem, ProblemSpec
 from casadi_hri.core.robot import load_robot
 from casadi_hri.core.rti_solver import RTISolver, sqp_options
 from casadi_hri.core.solver import (
-    HELPERS,
     HESSIAN_COUNTER,
     OUTPUT_BOUND,
     SolverOptions,
     WindowSolver,
+    helper_attributes,
     problem_nlpsol_options,
 )
 from casadi_hri.exceptions import CasadiHriError, CodegenError, ConfigError
@@ -118,7 +118,7 @@ def solver_functions(problem: Problem, backend: str) -> dict[str, ca.Function]:
     """The functions a compiled solver of ``backend`` loads by name, built stage-wise.
 
     ``nlp`` (the oracle), ``nlp_f``, ``nlp_g``, ``nlp_grad_f``, ``nlp_jac_g``, ``nlp_hess_l`` (and for fatrop
-    ``nlp_grad``), plus the window solver's :data:`~casadi_hri.core.solver.HELPERS`, with the inputs
+    ``nlp_grad``), plus the window solver's helpers (:func:`~casadi_hri.core.solver.helper_attributes`), with the inputs
     and outputs the backend's CasADi interface expects (Ipopt: the upper triangle of the Hessian, and the cost with
     its gradient; fatrop: the full Hessian with the Lagrangian gradient). Every cost, gradient and Hessian value goes
     through :func:`bounded`, so that the solver never sees a NaN or an Inf. The Lagrangian Hessian is block diagonal
@@ -216,7 +216,7 @@ def solver_functions(problem: Problem, backend: str) -> dict[str, ca.Function]:
                 ["f", "g", "grad_gamma_x", "grad_gamma_p"],
             ),
         ]
-    functions += [getattr(problem, attribute) for attribute in HELPERS.values()]
+    functions += [getattr(problem, attribute) for attribute in helper_attributes(problem).values()]
     return {function.name(): function for function in functions}
 
 

@@ -36,7 +36,7 @@ from casadi_hri.core.costs import (
 from casadi_hri.core.kinematics import forward_kinematics
 from casadi_hri.core.plan_filter import plan_filter_function
 from casadi_hri.core.robot import Robot
-from casadi_hri.core.separation import SEPARATION_VERSION, SLACK_UNIT, separation_constraints
+from casadi_hri.core.separation import SEPARATION_VERSION, SLACK_UNIT, screen_values, separation_constraints
 from casadi_hri.exceptions import ConfigError, ParameterError
 from casadi_hri.human.model import UOLA_SKELETON
 from casadi_hri.limits import check_at_least, check_at_most
@@ -67,7 +67,10 @@ class ProblemSpec:
             one stage's variables only, as fatrop's stage structure needs, and knot N is covered although its stage
             has no slack. Knot 0 is the measured state, which no decision changes. Its numbers (d_min, kappa,
             penalty) are the ``separation`` parameter, the covariances ``human_covs``, the human model's point radii
-            ``human_radii``.
+            ``human_radii``; the window solver writes the screened spheres, ``separation_spheres``.
+        separation_spheres: K, the predicted spheres per knot in the separation row: the nearest to the initial
+            guess, every plan checked against all of them (screening, :mod:`casadi_hri.core.separation`); K >= the
+            number of human points keeps them all. Default 5 of 11.
     """
 
     horizon: int = 5
@@ -80,6 +83,7 @@ class ProblemSpec:
     goal_delta: float = 0.05
     head: str | None = HEAD_JOINT
     separation: bool = False
+    separation_spheres: int = field(default=5, repr=False)  # out of repr(spec): in the key with the separation only
 
     def __post_init__(self) -> None:
         for name in ("terms", "human_joints"):
@@ -93,6 +97,9 @@ class ProblemSpec:
             raise ConfigError(f"dt must be a positive number of seconds, got {self.dt!r}")
         check_at_least(self.dt, "MIN_DT", "dt [s]")
         check_at_most(self.dt, "MAX_DT", "dt [s]")
+        spheres = self.separation_spheres
+        if not isinstance(spheres, int) or isinstance(spheres, bool) or spheres < 1:
+            raise ConfigError(f"separation_spheres must be an integer >= 1, got {spheres!r}")
         if not isinstance(self.n_goals, int) or self.n_goals < 1:
             raise ConfigError(f"n_goals must be an integer >= 1, got {self.n_goals!r}")
         check_at_most(self.n_goals, "MAX_GOALS", "n_goals (the goal set: the true goal and task.other_goals)")
@@ -267,6 +274,7 @@ class Problem:
         self.spec = spec
         self.fk = forward_kinematics(robot)
         self.n_points = len(robot.point_frames)
+        self.n_spheres = min(spec.separation_spheres, len(spec.human_joints))  # per knot in the separation row
         self.layout = self._parameter_layout()
         self.n_slack = 1 if spec.separation else 0
         self.decision = DecisionLayout(robot.nq, spec.horizon, self.n_slack)
@@ -290,7 +298,12 @@ class Problem:
                 ("head_sigma", (s.knots,)),
             )
             + (
-                (("human_covs", (s.knots, J, 3, 3)), ("human_radii", (J,)), ("separation", (3,)))
+                (
+                    ("human_covs", (s.knots, J, 3, 3)),
+                    ("human_radii", (J,)),
+                    ("separation", (3,)),
+                    ("separation_spheres", (s.knots, self.n_spheres, 4)),
+                )
                 if s.separation
                 else ()
             )
@@ -321,13 +334,12 @@ class Problem:
         p_knot = ca.vertcat(nominal, ca.vec(means), ca.vec(precisions), head_sigma)
         p_global = ca.vertcat(weights, goal_pos, ca.vec(goal_rot), legible_goal, ca.vec(other_goals), obj, start_ee)
         separation, penalty = ca.SX(0, 1), ca.SX(0)
-        if s.separation:  # knot k+1's human (next_means, covs) and its robot at x + dt u
-            next_means, covs = ca.SX.sym("next_human_means", 3, J), ca.SX.sym("next_human_covs", 9, J)
-            params, radii = ca.SX.sym("separation", 3), ca.SX.sym("human_radii", J)
-            row = self.separation_row(x + s.dt * u, ca.vertcat(ca.vec(next_means), ca.vec(covs)), radii, params)
+        if s.separation:  # knot k+1's screened spheres and its robot at x + dt u
+            spheres, params = ca.SX.sym("next_spheres", 4 * self.n_spheres), ca.SX.sym("separation", 3)
+            row = self.separation_row(x + s.dt * u, spheres)
             separation, penalty = row + SLACK_UNIT * slack, SLACK_UNIT * params[2] * ca.sum1(slack)
-            p_knot = ca.vertcat(p_knot, ca.vec(next_means), ca.vec(covs))
-            p_global = ca.vertcat(p_global, radii, params)
+            p_knot = ca.vertcat(p_knot, spheres)
+            p_global = ca.vertcat(p_global, params)
         return ca.Function(
             "stage",
             [x, u, slack, p_knot, p_global],
@@ -338,22 +350,42 @@ class Problem:
 
     @cached_property
     def separation_row(self) -> ca.Function:
-        """SX Function ``(q, human, radii, params) -> h``: the separation value of one knot at joint positions q
-        [rad], without the slack (:func:`separation_constraints`; ``human`` is the knot's means then covariances)."""
-        nq, J = self.robot.nq, len(self.spec.human_joints)
-        q, human = ca.SX.sym("q", nq), ca.SX.sym("human", 12 * J)
-        radii, params = ca.SX.sym("human_radii", J), ca.SX.sym("separation", 3)
-        means, covs = ca.reshape(human[: 3 * J], 3, J), ca.reshape(human[3 * J :], 9, J)
+        """SX Function ``(q, spheres) -> h``: the separation value of one knot at joint positions q [rad], without the
+        slack (:func:`separation_constraints`; ``spheres``: the knot's screened [mean, R] (4 K,) [m])."""
+        q, spheres = ca.SX.sym("q", self.robot.nq), ca.SX.sym("spheres", 4 * self.n_spheres)
         points, lengths = self.fk(q)[0], self._axis_lengths()
-        h = separation_constraints(points, self.robot.body_radius, lengths, means, covs, radii, params)
-        names = ["q", "human", "human_radii", "separation"]
-        return ca.Function("separation_row", [q, human, radii, params], [h], names, ["h"])
+        h = separation_constraints(points, lengths, ca.reshape(spheres, 4, self.n_spheres))
+        return ca.Function("separation_row", [q, spheres], [h], ["q", "spheres"], ["h"])
 
-    def separation_inputs(self, p_knot: ca.SX, p_global: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
-        """The ``human``, ``human_radii`` and ``separation`` arguments of :attr:`separation_row` within a stage's
-        ``p_knot`` and ``p_global`` (they end them)."""
-        J = len(self.spec.human_joints)
-        return p_knot[-12 * J :], p_global[-(J + 3) : -3], p_global[-3:]
+    def separation_inputs(self, p_knot: ca.SX, p_global: ca.SX) -> tuple[ca.SX]:
+        """The ``spheres`` argument of :attr:`separation_row` within a stage's ``p_knot`` (it ends it)."""
+        return (p_knot[-4 * self.n_spheres :],)
+
+    @cached_property
+    def screen_function(self) -> ca.Function:
+        """Function ``(w, p) -> (margins, spheres)`` for screening, at knots 1..N of the decision vector w (knot k+1
+        through x_k + dt u_k, as the rows): ``margins`` (N, J) of every predicted sphere (min over the capsules of
+        h_ij [m]) and ``spheres`` (N, J, 4) its [mean, R] [m], in C order (:func:`screen_values`). Compiled into the
+        solver's library (:mod:`casadi_hri.core.codegen`)."""
+        s, nq, L = self.spec, self.robot.nq, self.layout
+        J = len(s.human_joints)
+        q, means, covs = ca.SX.sym("q", nq), ca.SX.sym("means", 3, J), ca.SX.sym("covs", 9, J)
+        radii, params = ca.SX.sym("human_radii", J), ca.SX.sym("separation", 3)
+        margins, spheres = screen_values(
+            self.fk(q)[0], self.robot.body_radius, self._axis_lengths(), means, covs, radii, params
+        )
+        knot = ca.Function("screen_knot", [q, means, covs, radii, params], [margins, ca.vec(spheres)])
+        w, p = ca.MX.sym("w", self.decision.size), ca.MX.sym("p", L.size)
+        X, U_ext = self.stage_inputs(w, p)[:2]
+        means_all = ca.reshape(L.symbolic(p, "human_means", 3 * J), 3, J * s.knots)
+        margins_all, spheres_all = knot.map(s.horizon, "serial")(
+            X[:, :-1] + s.dt * U_ext[:, :-1],
+            means_all[:, J:],
+            ca.reshape(L.symbolic(p, "human_covs", 9 * J)[:, 1:], 9, J * s.horizon),
+            L.symbolic(p, "human_radii", J),
+            L.symbolic(p, "separation", 3),
+        )
+        return ca.Function("separation_screen", [w, p], [margins_all, spheres_all], ["w", "p"], ["margins", "spheres"])
 
     def _axis_lengths(self) -> list[float]:
         """Lengths [m] of the capsule axes between consecutive distance points (rigid: taken at the mid-range q)."""
@@ -459,11 +491,9 @@ class Problem:
             L.symbolic(p, "head_sigma", 1),
         )
         if s.separation:  # stage k's separation row is knot k+1's (knot N's entries repeat: its row is dropped)
-            covs = L.symbolic(p, "human_covs", 9 * J)
-            p_knots = ca.vertcat(
-                p_knots, ca.horzcat(means[:, 1:], means[:, -1:]), ca.horzcat(covs[:, 1:], covs[:, -1:])
-            )
-            p_global = ca.vertcat(p_global, L.symbolic(p, "human_radii", J), L.symbolic(p, "separation", 3))
+            spheres = L.symbolic(p, "separation_spheres", 4 * self.n_spheres)
+            p_knots = ca.vertcat(p_knots, ca.horzcat(spheres[:, 1:], spheres[:, -1:]))
+            p_global = ca.vertcat(p_global, L.symbolic(p, "separation", 3))
         # Knot N has no control: its smoothness term sees u = 0.
         U_ext, S_ext = ca.horzcat(U, ca.MX.zeros(nq, 1)), ca.horzcat(S, ca.MX.zeros(self.n_slack, 1))
         return X, U_ext, S_ext, p_knots, ca.repmat(p_global, 1, s.knots)
@@ -535,7 +565,7 @@ class Problem:
         with the separation constraints their formulation's version)."""
         h = hashlib.sha256()
         if self.spec.separation:  # a problem without them keeps its key (and its cached library)
-            h.update(f"separation {SEPARATION_VERSION}".encode())
+            h.update(f"separation {SEPARATION_VERSION} spheres {self.n_spheres}".encode())
         h.update(self.robot.urdf_bytes)
         h.update(repr((self.robot.ee_frame, self.robot.point_frames, self.robot.joint_names)).encode())
         h.update(repr(self.spec).encode())

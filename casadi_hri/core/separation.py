@@ -13,7 +13,12 @@ NLP uses a conservative, cheaper form of it (one row per knot, not one per pair;
 - h_ij = (d^2 - R_ij^2) / (2 R_ij), which is >= 0 exactly when d >= R_ij, and has no 1/d curvature where a mean
   nears a capsule axis (d and n are singular there);
 - the rows of one knot are aggregated by a soft minimum, h = -log(sum exp(-beta h_ij)) / beta <= min h_ij, so that
-  h >= 0 implies every h_ij >= 0 (the bound is at most ln(pairs) / beta below the min, when all pairs tie).
+  h >= 0 implies every h_ij >= 0 (the bound is at most ln(pairs) / beta below the min, when all pairs tie);
+- screening: a knot's row holds the K (``ProblemSpec.separation_spheres``) predicted spheres nearest to the robot of
+  the initial guess, as parameters [mean, R] (:func:`screen_values` ranks all of them); the window solver then
+  checks the plan against every sphere and solves again with the nearest ones at the plan while an unselected
+  sphere is closer than the selected ones (:class:`casadi_hri.core.solver.WindowSolver`): the Hessian of 7 x 5
+  pairs instead of 7 x 11.
 
 Hence h >= 0 implies the exact constraint for every pair. The slack s >= 0 (one per stage) is scaled: the row is
 h + SLACK_UNIT s >= 0 and the cost penalty * SLACK_UNIT * s, an exact L1 penalty on the violation (penalty [1/m] times
@@ -33,7 +38,8 @@ from scipy.stats import norm
 from casadi_hri.exceptions import ConfigError
 
 # Bump when the formulation changes: it enters the compiled solver's cache key (Problem.structure_key).
-SEPARATION_VERSION = 2  # 1: one row per pair at knots 0..N-1; 2: one soft-min row per knot at knots 1..N
+SEPARATION_VERSION = 3  # 1: one row per pair at knots 0..N-1; 2: one soft-min row per knot at knots 1..N;
+# 3: the row holds the K screened spheres
 SIGMA_EPS = 1e-8  # [m^2] keeps sigma differentiable at a zero variance
 # [1/m] sharpness of the soft minimum over a knot's pairs: below the min by at most ln(77) / 100 = 4.3 cm (77 pairs
 # that tie), 0.7 cm for two that tie, ~0 when one pair is nearest by more than 5 cm.
@@ -96,36 +102,48 @@ def soft_min(values: ca.SX, beta: float) -> ca.SX:
     return low - ca.log(ca.sum1(ca.exp(-beta * (values - low)))) / beta
 
 
-def pair_margins(
-    points: ca.SX, radius: float, lengths: list[float], means: ca.SX, covs: ca.SX, radii: ca.SX, params: ca.SX
-) -> ca.SX:
-    """The pair values h_ij, capsule-major: ((m - 1) J,) [m]; h_ij >= 0 implies the exact chance constraint.
+def required_distances(radius: float, covs: ca.SX, radii: ca.SX, params: ca.SX) -> ca.SX:
+    """R_j = r_R + r_j + d_min + kappa sigma_j (J,) [m]: the distance from a capsule axis sphere j needs.
 
     Args:
-        points: robot link origins (3, m) [m].
         radius: capsule radius r_R [m].
-        lengths: the numeric axis lengths |a_{i+1} - a_i| [m] (rigid, so constant); a zero-length axis is a sphere.
-        means: human means (3, J) [m].
         covs: human covariances (9, J) [m^2], column j row-major.
         radii: human point radii (J,) [m] (the human model's ``radii``, a parameter).
         params: [d_min, kappa, penalty].
     """
     d_min, kappa = params[0], params[1]
-    required = [
-        radius + radii[j] + d_min + kappa * sigma_bound(ca.reshape(covs[:, j], 3, 3).T) for j in range(means.shape[1])
-    ]
+    sigmas = [sigma_bound(ca.reshape(covs[:, j], 3, 3).T) for j in range(covs.shape[1])]
+    return radius + radii + d_min + kappa * ca.vertcat(*sigmas)
+
+
+def pair_margins(points: ca.SX, lengths: list[float], spheres: ca.SX) -> ca.SX:
+    """The pair values h_ij, capsule-major: ((m - 1) K,) [m]; h_ij >= 0 implies the exact chance constraint.
+
+    Args:
+        points: robot link origins (3, m) [m].
+        lengths: the numeric axis lengths |a_{i+1} - a_i| [m] (rigid, so constant); a zero-length axis is a sphere.
+        spheres: (4, K) columns [mean (3) [m], R_j [m]] (:func:`required_distances`).
+    """
     values = []
     for i, length in enumerate(lengths):
         a, step = points[:, i], points[:, i + 1] - points[:, i]
-        for j, R in enumerate(required):
-            rel = means[:, j] - a
+        for j in range(spheres.shape[1]):
+            rel, R = spheres[:3, j] - a, spheres[3, j]
             t = ca.fmin(ca.fmax(ca.dot(rel, step) / length**2, 0), 1) if length > 0 else 0
             values.append((ca.sumsqr(rel - t * step) - R**2) / (2 * R))
     return ca.vertcat(*values)
 
 
-def separation_constraints(
-    points: ca.SX, radius: float, lengths: list[float], means: ca.SX, covs: ca.SX, radii: ca.SX, params: ca.SX
-) -> ca.SX:
+def separation_constraints(points: ca.SX, lengths: list[float], spheres: ca.SX) -> ca.SX:
     """The knot's constraint value h (without the slack), the soft minimum of :func:`pair_margins` [m]."""
-    return soft_min(pair_margins(points, radius, lengths, means, covs, radii, params), SOFT_MIN_BETA)
+    return soft_min(pair_margins(points, lengths, spheres), SOFT_MIN_BETA)
+
+
+def screen_values(
+    points: ca.SX, radius: float, lengths: list[float], means: ca.SX, covs: ca.SX, radii: ca.SX, params: ca.SX
+) -> tuple[ca.SX, ca.SX]:
+    """Every sphere of one knot, for screening: its margin min_i h_ij over the capsules (J,) [m] and its
+    [mean, R_j] (4, J) [m] (the arguments as in :func:`required_distances` and :func:`pair_margins`; means (3, J))."""
+    spheres = ca.vertcat(means, required_distances(radius, covs, radii, params).T)
+    margins = ca.reshape(pair_margins(points, lengths, spheres), spheres.shape[1], len(lengths))
+    return ca.vertcat(*[ca.mmin(margins[j, :]) for j in range(spheres.shape[1])]), spheres

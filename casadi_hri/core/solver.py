@@ -1,4 +1,8 @@
-"""Solving one planning window: initial guess, warm start, status and per-term cost breakdown."""
+"""Solving one planning window: initial guess, warm start, screening, status and per-term cost breakdown.
+
+Over 400 lines because one window's solve (input checks, warm start, the separation's screening, statuses) is one
+sequence that reads best in one place, with the options and parameter ranges it enforces.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +16,7 @@ import numpy as np
 
 from casadi_hri.core.bound_function import BoundFunction
 from casadi_hri.core.problem import ParameterLayout, Problem
+from casadi_hri.core.screening import SCREEN_SOLVES, SphereScreen
 from casadi_hri.core.separation import SEPARATION_FATROP_OPTIONS
 from casadi_hri.exceptions import ConfigError
 
@@ -52,6 +57,7 @@ RTI_STATUSES = ("Solve_Succeeded", "Maximum_Iterations_Exceeded")
 # The helper functions a window solver carries besides the NLP (compiled into the same library): the per-window
 # parameters (Problem.window_function) and the safety filter's limit and table rules (Problem.filter_function).
 HELPERS = {"window_parameters": "window_function", "plan_filter": "filter_function"}
+SEPARATION_UNVERIFIED = "separation_unverified"  # the status of a plan that screening could not verify
 # fatrop's nlpsol raises (error_on_fail) when a solve does not converge: a converged solve then needs no statistics.
 NLPSOL_FAILED = "nlpsol process failed"
 # The compiled library counts the evaluations of its Lagrangian Hessian here: one per solver iteration
@@ -183,12 +189,28 @@ def parameter_ranges(layout: ParameterLayout) -> tuple[np.ndarray, np.ndarray]:
     return lower, upper
 
 
+def helper_attributes(problem: Problem) -> dict[str, str]:
+    """The problem's helper Functions by name: :data:`HELPERS`, with the separation also its ``separation_screen``."""
+    return HELPERS | ({"separation_screen": "screen_function"} if problem.spec.separation else {})
+
+
 def helper_functions(problem: Problem, library: str | None = None) -> dict[str, ca.Function]:
-    """The :data:`HELPERS` by name: loaded from a compiled ``library``, or the problem's SX Functions."""
+    """The :func:`helper_attributes` by name: loaded from a compiled ``library``, or the problem's SX Functions."""
     return {
         name: ca.external(name, library) if library is not None else getattr(problem, attribute)
-        for name, attribute in HELPERS.items()
+        for name, attribute in helper_attributes(problem).items()
     }
+
+
+def _evaluate(call: BoundFunction) -> bool:
+    """Run the solver: False when fatrop's error_on_fail reports a solve that ran and did not converge."""
+    try:
+        call.evaluate()
+        return True
+    except RuntimeError as e:
+        if NLPSOL_FAILED not in str(e) or "KeyboardInterrupt" in str(e):
+            raise
+        return False
 
 
 class WindowSolver:
@@ -219,6 +241,8 @@ class WindowSolver:
     ):
         self.problem = problem
         self.helpers = helper_functions(problem, library)
+        screen = self.helpers.get("separation_screen")
+        self._screen = SphereScreen(problem, screen) if screen is not None else None
         self.options = options or SolverOptions()
         backend = self.options.backend
         if nlpsol is None:
@@ -351,14 +375,21 @@ class WindowSolver:
         x = out["x"]
         x.fill(np.nan)  # a solver that fails before writing its result must not return the previous one
         hessians = self._hessians.value if self._hessians is not None else 0
+        screen, earlier, unverified = self._screen, 0, False  # earlier: iterations of the screening's first solves
+        if screen is not None:
+            screen.select(w0, args["p"])
         start = time.perf_counter()
-        try:
-            call.evaluate()
-            converged = True
-        except RuntimeError as e:
-            if NLPSOL_FAILED not in str(e) or "KeyboardInterrupt" in str(e):
-                raise
-            converged = False  # fatrop's error_on_fail: the solve ran and did not converge
+        converged = _evaluate(call)
+        for solves in range(1, SCREEN_SOLVES + 1 if screen is not None else 0):
+            if not converged or screen.verified(x, args["p"]):
+                break
+            if solves == SCREEN_SOLVES:
+                unverified = True
+                break
+            earlier += 0 if self._hessians is not None else int(self._fetch(terminal).get("iter_count", 0))
+            screen.select(x, args["p"])  # the spheres nearest to this plan, from this plan
+            w0[:] = x
+            converged = _evaluate(call)
         wall = time.perf_counter() - start
         lam_g = out["lam_g"][self._from_backend]
         cost = float(out["f"][0])
@@ -370,8 +401,10 @@ class WindowSolver:
         else:
             stats = self._fetch(terminal)
             success = bool(stats.get("success", False)) and finite
-            iterations = int(stats.get("iter_count", -1))
+            iterations = earlier + int(stats.get("iter_count", -1))
             status = self._status(str(stats.get("return_status", "unknown")), success, iterations)
+        if unverified:  # a sphere the rows left out is still nearer: not a plan of the constrained problem
+            success, status = False, SEPARATION_UNVERIFIED
         return PlanResult(
             status=status,
             success=success,

@@ -53,6 +53,7 @@ SCHEMA: dict[str, dict[str, str]] = {
         "time_limit": "number",
         "z_floor": "number",
         "separation": "bool",
+        "separation_spheres": "int",
         "monitor": "bool",
         "goal_tolerance": "number",
         "target_in_last_window": "bool",
@@ -64,7 +65,7 @@ SCHEMA: dict[str, dict[str, str]] = {
 }
 TASK_TABLES = "task"  # [task] may also hold one sub-table per robot name
 # Which [planner] keys set which dataclass's field; an absent key takes that dataclass's default.
-SPEC_KEYS = ("horizon", "dt", "separation")
+SPEC_KEYS = ("horizon", "dt", "separation", "separation_spheres")
 LOOP_KEYS = (
     "replan_every",
     "windows",

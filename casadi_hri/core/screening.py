@@ -1,0 +1,60 @@
+"""Screening the separation rows: the K predicted spheres per knot that a window's NLP holds, and the check of a
+plan against all of them (:mod:`casadi_hri.core.separation`)."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from casadi_hri.core.bound_function import BoundFunction
+from casadi_hri.core.problem import Problem
+
+# Solves per window at most: the first with the spheres nearest to the initial guess, then again with the nearest to
+# the plan while an unselected sphere is closer than the selected ones. On the paper windows with K = 5 of 11 the
+# first solve was always verified (K = 3: 11 % of the windows needed a second solve, 3 % a third).
+SCREEN_SOLVES = 3
+SCREEN_TOLERANCE = 1e-4  # [m] an unselected sphere may be this much closer than the selected ones
+
+
+class SphereScreen:
+    """Selects the spheres of a problem's separation rows and checks plans (one compiled call each).
+
+    Args:
+        problem: a problem with ``spec.separation``.
+        function: its :attr:`Problem.screen_function` (compiled or interpreted).
+    """
+
+    def __init__(self, problem: Problem, function: ca.Function) -> None:
+        self._call = BoundFunction(function)
+        self._entry = problem.layout.slice("separation_spheres")
+        self._N, self._J, self._K = problem.spec.horizon, len(problem.spec.human_joints), problem.n_spheres
+        self._selected = np.zeros((self._N, self._J), dtype=bool)
+
+    def _evaluate(self, w: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Every sphere's margin (N, J) [m] at knots 1..N of w, and its [mean, R] (N, J, 4) [m]."""
+        call = self._call
+        call.inputs["w"][:], call.inputs["p"][:] = w, p
+        call.evaluate()
+        return call.outputs["margins"].reshape(self._N, self._J), call.outputs["spheres"].reshape(self._N, self._J, 4)
+
+    def select(self, w: np.ndarray, p: np.ndarray) -> None:
+        """Write into p's ``separation_spheres`` the K spheres of each knot 1..N nearest to the robot of the decision
+        vector w (knot 0's entry, which no row uses, repeats knot 1's)."""
+        margins, spheres = self._evaluate(w, p)
+        N, J, K = self._N, self._J, self._K
+        order = np.argpartition(margins, K - 1, axis=1)[:, :K] if K < J else np.tile(np.arange(J), (N, 1))
+        entry = p[self._entry].reshape(N + 1, K, 4)
+        entry[1:] = np.take_along_axis(spheres, order[:, :, None], axis=1)
+        entry[0] = entry[1]
+        self._selected.fill(False)
+        np.put_along_axis(self._selected, order, True, axis=1)
+
+    def verified(self, w: np.ndarray, p: np.ndarray) -> bool:
+        """Whether at the plan w no sphere left out of the last :meth:`select` is closer than the selected ones at any
+        knot (or than 0 where they all clear): then every pair holds wherever the rows hold."""
+        if self._K >= self._J:
+            return True
+        margins = self._evaluate(w, p)[0]
+        chosen = np.where(self._selected, margins, np.inf).min(axis=1)
+        left_out = np.where(self._selected, np.inf, margins).min(axis=1)
+        return bool(np.all(left_out >= np.minimum(chosen, 0.0) - SCREEN_TOLERANCE))
