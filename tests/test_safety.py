@@ -373,6 +373,25 @@ def test_screen_selects_the_nearest_spheres_and_checks_the_left_out() -> None:
         dataclasses.replace(SEP_SPEC, separation_spheres=0)
 
 
+def test_compiled_screen_matches_interpreted(tmp_path) -> None:
+    """The library of a separation problem holds its screen helper, equal to the SX Function; the compiled window
+    solver screens with it (the same plan as the interpreted solver)."""
+    problem = Problem(load_robot("ur5"), ONE_SPHERE)
+    options = SolverOptions(backend="fatrop")
+    nlpsol, artifact = codegen.compiled_library(problem, options, flags=FAST_FLAGS, cache_dir=tmp_path)
+    fast = WindowSolver(problem, options, nlpsol, artifact.path)
+    assert fast.helpers.keys() == {"window_parameters", "plan_filter", "separation_screen"}
+    p = sep_parameters(problem, 0.3)
+    for _ in range(10):
+        X = UR5_Q0 + 0.3 * RNG.normal(size=(ONE_SPHERE.knots, 6))
+        w = problem.decision.join(X, RNG.normal(size=(3, 6)), np.abs(RNG.normal(size=(3, 1))))
+        for a, b in zip(fast.helpers["separation_screen"](w, p), problem.screen_function(w, p), strict=True):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-14)
+    plan, reference = fast.solve(UR5_Q0, p), WindowSolver(problem, options).solve(UR5_Q0, p)
+    assert plan.success and reference.success
+    np.testing.assert_allclose(plan.X, reference.X, atol=1e-6)
+
+
 def test_screened_solve_resolves_until_every_sphere_holds(monkeypatch) -> None:
     """K = 1 of 2 spheres on the way, one a third and one two thirds along: the spheres nearest to the held start
     leave the second out, the plan comes too near it, the solver selects again at the plan and solves again; the
