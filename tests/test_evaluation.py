@@ -353,11 +353,12 @@ def test_paper_table_end_to_end_on_one_scene(data_dir, tmp_path, weight_sets):
     assert (tmp_path / "paper_spider.png").is_file() and (tmp_path / "paper_120.png").is_file()
     # the columns under the monitor: a section of the page and a key of the JSON, 0 violations where monitored
     assert "## Under the speed-and-separation monitor, run until the goal" in text
-    assert "| | NMPC + monitor | Nominal + monitor | Full-horizon + monitor | NMPC, no monitor |" in text
-    assert "| monitor violations (total; 0 where monitored) | 0 | 0 | 0 |" in text
+    header = "| | NMPC + monitor | Nominal + monitor | Full-horizon + monitor | NMPC + chance constraints + monitor |"
+    assert header + " NMPC, no monitor |" in text
+    assert "| monitor violations (total; 0 where monitored) | 0 | 0 | 0 | 0 |" in text
     monitored = payload["monitored"]
     assert set(monitored["scenes"]["paper-120"]) == set(monitored["columns"])
-    for column in monitored["columns"][:3]:
+    for column in monitored["columns"][:4]:
         assert monitored["summary"][column]["violations"] == 0
         row = monitored["scenes"]["paper-120"][column]
         assert {"success", "task_time", "stops", "stop_time", "slowdowns", "slow_time", "contact_frames"} <= set(row)

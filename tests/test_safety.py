@@ -566,7 +566,8 @@ def test_monitored_summary_and_notes_follow_the_numbers() -> None:
     assert table[COLUMNS[0]]["stops"] == 4 and table[COLUMNS[1]]["task_time"] == pytest.approx(5.0)
     text = notes(table, 2)
     assert text[0].startswith("Anticipatory claim") and ": supported." in text[0]  # 1.75 s vs 5.75 s lost
-    assert "4.0 protective stops per failed run" in text[2]
-    assert "| successes (of 2) | 1 | 1 | 1 | 1 |" in markdown(table, 2)
+    assert "With the chance constraints" in text[2] and "stopped or slowed 5.75 s per scene (1.75 s" in text[2]
+    assert "4.0 protective stops per failed run" in text[3]
+    assert "| successes (of 2) | 1 | 1 | 1 | 1 | 1 |" in markdown(table, 2)
     scenes[0][COLUMNS[0]] = run(False, 9.0, 5.0)
     assert ": not supported." in notes(summary(scenes), 2)[0]

@@ -29,9 +29,10 @@ Our choices, stated in the outputs as well:
   its null-space part), Nom and Dst on each side, and the smoothness cost of that window against the others. The
   cause stated in the notes follows from those numbers (thresholds :data:`CAUSE_RATIO`, :data:`NULL_SHARE`).
 - **Under the monitor** (``monitored``, on by default): the columns of :mod:`casadi_hri.studies.monitored` (NMPC +
-  monitor, Nominal + monitor, Full-horizon + monitor, NMPC without the monitor), run until the goal is held or the
-  time limit, with the first variant's weights (the paper set by default) and the paper's limits, in a section of
-  their own: the paper-protocol columns above them are not changed by it.
+  monitor, Nominal + monitor, Full-horizon + monitor, NMPC + chance constraints + monitor, NMPC without the
+  monitor), run until the goal is held or the time limit, with the first variant's weights (the paper set by
+  default) and the paper's limits, in a section of their own: the paper-protocol columns above them are not changed
+  by it.
 - **UOLA scenes** whose ground truth ends less than :data:`MIN_FUTURE_TRUTH` after the observation are skipped,
   with the reason written in the output.
 """

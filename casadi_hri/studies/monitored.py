@@ -1,10 +1,11 @@
 """Side by side under the speed-and-separation monitor: does a planner that foresees the person lose less time?
 
 Columns (issue 14): NMPC + monitor, Nominal + monitor (the industrial baseline: a fixed path with speed scaling),
-Full-horizon + monitor, and NMPC without the monitor. Every column runs until the goal is held or the scenario's
-time limit, with no fixed window count: an arm that the monitor slows needs the time. The Nominal's and the
-Full-horizon's plans (the joint line, the one whole-task NLP) are executed through the same safety filter at the
-control rate, along their path, from the scene's start time.
+Full-horizon + monitor, NMPC + chance constraints + monitor (``ProblemSpec.separation``: what the chance-constrained
+separation adds under the same monitor) and NMPC without the monitor. Every column runs until the goal is held or
+the scenario's time limit, with no fixed window count: an arm that the monitor slows needs the time. The Nominal's
+and the Full-horizon's plans (the joint line, the one whole-task NLP) are executed through the same safety filter at
+the control rate, along their path, from the scene's start time.
 
 Rows: successes, mean task time over the successful runs [s], stop time and slow-down time [s], protective stops and
 slow-downs, monitor violations (must be 0 in every monitored column), frames in contact (PROTOCOL spheres
@@ -30,13 +31,15 @@ from casadi_hri.sim.scenario import Scenario, run_scenario
 from casadi_hri.studies.baselines import full_horizon, full_horizon_scenario, nominal_line
 from casadi_hri.tables import pipe_table
 
-NMPC_MONITOR, NOMINAL_MONITOR, FULL_MONITOR, NMPC_FREE = (
+NMPC_MONITOR, NOMINAL_MONITOR, FULL_MONITOR, CHANCE_MONITOR, NMPC_FREE = (
     "NMPC + monitor",
     "Nominal + monitor",
     "Full-horizon + monitor",
+    "NMPC + chance constraints + monitor",
     "NMPC, no monitor",
 )
-COLUMNS = (NMPC_MONITOR, NOMINAL_MONITOR, FULL_MONITOR, NMPC_FREE)
+COLUMNS = (NMPC_MONITOR, NOMINAL_MONITOR, FULL_MONITOR, CHANCE_MONITOR, NMPC_FREE)
+MONITORED = COLUMNS[:4]
 ROWS = (
     "success",
     "task_time",
@@ -85,7 +88,7 @@ def monitored_scene(
     full_nlpsol: Callable[[Scenario], object | None] = lambda s: None,
     options: SolverOptions | None = None,
 ) -> dict:
-    """The four columns on one scenario: {column: metrics}.
+    """The :data:`COLUMNS` on one scenario: {column: metrics}.
 
     Args:
         scenario: the scenario (its own weights and predictor).
@@ -95,8 +98,13 @@ def monitored_scene(
         options: solver options (default :class:`SolverOptions`).
     """
     out = {}
-    for column, monitor in ((NMPC_MONITOR, True), (NMPC_FREE, False)):
-        run = until_goal(scenario, monitor)
+    chance = replace(scenario, spec=replace(scenario.spec, separation=True))
+    for column, monitor, base in (
+        (NMPC_MONITOR, True, scenario),
+        (CHANCE_MONITOR, True, chance),
+        (NMPC_FREE, False, scenario),
+    ):
+        run = until_goal(base, monitor)
         out[column] = {k: run_scenario(run, options, nlpsol(run)).metrics.get(k) for k in ROWS}
     task = scenario.task
     out[NOMINAL_MONITOR] = execute_plan(scenario, nominal_line(task.start, task.target, task.task_knots))
@@ -160,17 +168,17 @@ def notes(table: dict[str, dict[str, float]], n_scenes: int) -> list[str]:
     """What the table shows, from its numbers: the anticipatory claim (NMPC + monitor against Nominal + monitor:
     time lost to stops and slow-downs, successes, task time), how the NMPC's failures end, and the must-shows
     (violations, contact above the permitted speed)."""
-    nmpc, nominal = table[NMPC_MONITOR], table[NOMINAL_MONITOR]
+    nmpc, nominal, chance = table[NMPC_MONITOR], table[NOMINAL_MONITOR], table[CHANCE_MONITOR]
     lost_nmpc = nmpc["stop_time"] + nmpc["slow_time"]
     lost_nominal = nominal["stop_time"] + nominal["slow_time"]
+    lost_chance = chance["stop_time"] + chance["slow_time"]
     checks = (
         lost_nmpc < lost_nominal,
         nmpc["success"] >= nominal["success"],
         nmpc["task_time"] == nmpc["task_time"] and not nmpc["task_time"] > nominal["task_time"],  # NaN: no success
     )
     verdict = "supported" if all(checks) else "partly supported" if any(checks) else "not supported"
-    monitored = (NMPC_MONITOR, NOMINAL_MONITOR, FULL_MONITOR)
-    violations = sum(table[c]["violations"] for c in monitored)
+    violations = sum(table[c]["violations"] for c in MONITORED)
     failures = n_scenes - nmpc["success"]
     lines = [
         f"Anticipatory claim (under the same monitor the NMPC loses less time than the fixed path): {verdict}. "
@@ -182,6 +190,11 @@ def notes(table: dict[str, dict[str, float]], n_scenes: int) -> list[str]:
         f"Monitor violations in the monitored columns: {violations:.0f} (a contact frame above the permitted "
         "Annex A speed counts as one, so contact above the permitted speed is included); "
         f"without the monitor the NMPC has {table[NMPC_FREE]['violations']:.0f}.",
+        f"With the chance constraints under the same monitor the NMPC is stopped or slowed {lost_chance:.2f} s per "
+        f"scene ({lost_nmpc:.2f} s without them), stops {chance['stops']:.0f} times ({nmpc['stops']:.0f}), is in "
+        f"contact on {chance['contact_frames']:.0f} frames ({nmpc['contact_frames']:.0f}) and finishes "
+        f"{chance['success']:.0f} of {n_scenes} tasks ({nmpc['success']:.0f}); mean task time of the successes "
+        f"{_cell('task_time', chance['task_time'])} s ({_cell('task_time', nmpc['task_time'])} s).",
     ]
     if failures > 0:
         lines.append(
