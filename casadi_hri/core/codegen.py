@@ -125,7 +125,7 @@ def solver_functions(problem: Problem, backend: str) -> dict[str, ca.Function]:
     (the dynamics are linear): each block is the SX Hessian of one knot's
     ``lam_f * (sum(terms) + penalty) + lam_path' path`` over (x, u, s), plus that of ``lam_sep * separation``, which
     depends on (x, u) through y = x + dt u only and is taken over y (7 variables, not 14: 44k SX instructions instead
-    of 81k for the iiwa14 and 11 human points),
+    of 81k for the iiwa14 and 11 human points; 22k for the 5 screened spheres),
     evaluated through ``map``, so the code does not grow with N.
 
     Args:

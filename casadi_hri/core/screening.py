@@ -11,7 +11,8 @@ from casadi_hri.core.problem import Problem
 
 # Solves per window at most: the first with the spheres nearest to the initial guess, then again with the nearest to
 # the plan while an unselected sphere is closer than the selected ones. On the paper windows with K = 5 of 11 the
-# first solve was always verified (K = 3: 11 % of the windows needed a second solve, 3 % a third).
+# first solve was always verified (K = 3: 11 % of the windows needed a second solve, 3 % a third, and those 3 %
+# stayed unverified).
 SCREEN_SOLVES = 3
 SCREEN_TOLERANCE = 1e-4  # [m] an unselected sphere may be this much closer than the selected ones
 

@@ -375,7 +375,7 @@ class WindowSolver:
         x = out["x"]
         x.fill(np.nan)  # a solver that fails before writing its result must not return the previous one
         hessians = self._hessians.value if self._hessians is not None else 0
-        screen, earlier, unverified = self._screen, 0, False  # earlier: iterations of the screening's first solves
+        screen, earlier, unverified = self._screen, 0, False  # earlier: iterations of the solves before the last
         if screen is not None:
             screen.select(w0, args["p"])
         start = time.perf_counter()
@@ -386,7 +386,10 @@ class WindowSolver:
             if solves == SCREEN_SOLVES:
                 unverified = True
                 break
-            earlier += 0 if self._hessians is not None else int(self._fetch(terminal).get("iter_count", 0))
+            if self._hessians is not None:
+                earlier = self._hessians.value - hessians
+            else:
+                earlier += int(self._fetch(terminal).get("iter_count", 0))
             screen.select(x, args["p"])  # the spheres nearest to this plan, from this plan
             w0[:] = x
             converged = _evaluate(call)
