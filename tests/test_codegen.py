@@ -345,6 +345,24 @@ def test_fatrop_honours_its_options_after_a_terminal_window(problem: Problem):
     assert max(plan.iterations for plan in (first, terminal, after)) <= 4  # fatrop counts iterations 0..max_iter
 
 
+def test_solvers_in_turn_on_one_nlpsol_keep_its_options(problem: Problem):
+    """Solvers made one after another on one fatrop nlpsol (as the evaluation's solver cache does) plan alike: a
+    later solver gets the free bound call of its own pattern, never a memory that solved with the other pattern
+    (before the fix: a later free window with max_iter 3 ran to convergence)."""
+    p = window_parameters(problem)
+    options = SolverOptions(backend="fatrop", tol=1e-8, max_iter=3)
+    nlpsol = WindowSolver(problem, options).nlpsol
+    runs = []
+    for _ in range(3):
+        solver = WindowSolver(problem, options, nlpsol)
+        runs.append([solver.solve(Q0, p), solver.solve(Q0, p, x_terminal=TARGET)])
+        del solver  # its bound calls go back to the nlpsol's pool
+    for later in runs[1:]:
+        assert [plan.iterations for plan in later] == [plan.iterations for plan in runs[0]]
+        assert max(plan.iterations for plan in later) <= 4 and not later[0].success
+        np.testing.assert_array_equal(later[0].X, runs[0][0].X)
+
+
 @pytest.mark.parametrize(
     ("entry", "value", "message"),
     [

@@ -28,8 +28,7 @@ class BoundFunction:
     """
 
     def __init__(self, function: ca.Function, outputs: Mapping[str, np.ndarray] | None = None) -> None:
-        self.function = function
-        self._buffer, self.evaluate = function.buffer()
+        self._buffer, self.evaluate = function.buffer()  # (no reference to the Python Function is kept)
         given = dict(outputs or {})
         self.inputs = {name: np.zeros(function.nnz_in(i)) for i, name in enumerate(function.name_in())}
         self.outputs = {

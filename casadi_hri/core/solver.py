@@ -9,6 +9,7 @@ from __future__ import annotations
 import ctypes
 import math
 import time
+import weakref
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -202,6 +203,24 @@ def helper_functions(problem: Problem, library: str | None = None) -> dict[str, 
     }
 
 
+# Per nlpsol, the bound calls of each pattern of fixed bounds and the solver holding each (weakly): a solver made later
+# on the same nlpsol takes a free call of its pattern, so that no fatrop memory solves with two patterns (casadi hands
+# a released memory to the next buffer of either pattern; with it every later run of the nlpsol planned otherwise).
+_BOUND_CALLS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _pooled_call(nlpsol: ca.Function, terminal: bool, owner: object) -> tuple[BoundFunction, bool]:
+    """A bound call of ``nlpsol`` for one pattern that no live solver holds, and whether it has been used before."""
+    calls = _BOUND_CALLS.setdefault(nlpsol, {}).setdefault(terminal, [])
+    for i, (call, holder) in enumerate(calls):
+        if holder() is None:
+            calls[i] = (call, weakref.ref(owner))
+            return call, True
+    call = BoundFunction(nlpsol)
+    calls.append((call, weakref.ref(owner)))
+    return call, False
+
+
 def _evaluate(call: BoundFunction) -> bool:
     """Run the solver: False when fatrop's error_on_fail reports a solve that ran and did not converge."""
     try:
@@ -218,7 +237,8 @@ class WindowSolver:
 
     Each pattern of fixed bounds (x0 only, or x0 and a terminal x_N) gets its own bound call on ``nlpsol``: a fatrop
     memory that has solved with one pattern ignores every option (``max_iter``, ``tol``...) after it has solved with
-    another (casadi 3.8 / fatrop 1.1.8, tests/test_solver.py), and one memory per pattern never switches.
+    another (casadi 3.8 / fatrop 1.1.8, tests/test_solver.py), and one memory per pattern never switches. The calls
+    outlive the solver: the next solver on the same ``nlpsol`` reuses a free one of its pattern.
 
     Args:
         problem: the symbolic problem.
@@ -294,7 +314,10 @@ class WindowSolver:
         """The bound call of one pattern of fixed bounds, its constant inputs written once (made on first use)."""
         call = self._calls.get(terminal)
         if call is None:
-            call = self._calls[terminal] = BoundFunction(self.nlpsol)
+            call, used = _pooled_call(self.nlpsol, terminal, self)
+            self._calls[terminal] = call
+            if used:  # its statistics add up from before this solver
+                self._raw[terminal] = call.stats()
             inputs, problem = call.inputs, self.problem
             inputs["lbx"][:], inputs["ubx"][:] = problem.bounds(np.zeros(self._nq))
             inputs["lbg"][:], inputs["ubg"][:] = problem.lbg[self._order], problem.ubg[self._order]
