@@ -1,8 +1,9 @@
-"""Side by side under the speed-and-separation monitor (issue 14): NMPC + monitor, Nominal + monitor, Full-horizon +
-monitor and NMPC without the monitor, on the 4 paper scenes (and uola/dev scenes given with --uola).
+"""Side by side under the speed-and-separation monitor (issue 14): the columns of casadi_hri.studies.monitored
+(NMPC + monitor, Nominal + monitor, Full-horizon + monitor, NMPC + chance constraints + monitor, NMPC without the
+monitor), on the 4 paper scenes (and uola/dev scenes given with --uola).
 
-Writes results/monitor_table.md/.json (casadi_hri.studies.monitored). The NMPC uses the compiled (cached) Ipopt
-solver, the Full-horizon the interpreted one.
+Writes results/monitor_table.md/.json. Each NMPC run gets its own compiled (cached) solver of the default backend
+(fatrop), the Full-horizon the interpreted one.
 
 Usage: python scripts/monitor_table.py [--data-dir ../shared/data] [--out-dir results] [--uola 1 2 ...]
 """
