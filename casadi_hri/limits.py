@@ -33,6 +33,25 @@ MAX_RESULT_BYTES = 100_000_000  # a result JSON
 MAX_MODEL_BYTES = 50_000_000  # a predictor model .npz, expanded (the sum of its arrays)
 
 
+# Robots
+# Joints of a URDF, fixed ones included: 4x the largest fixed-base robot of example-robot-data (tiago_dual, 129).
+# Pinocchio's URDF parser takes time quadratic in a chain's length (1,000 joints 0.12 s, 3,000 joints 3.6 s) and
+# crashes the process (a segmentation fault: its recursion overflows the stack) at 4,000.
+MAX_URDF_JOINTS = 500
+# Planned joints (movable, not locked): the NLP has 2 nq variables per knot and the symbolic FK grows with nq (100
+# joints: 0.5 s to build); an arm plans 6-7, two arms and a torso about 20 (tiago_dual, 101 movable joints with its
+# wheels, casters and fingers, must lock some).
+MAX_PLANNED_JOINTS = 50
+MAX_BASE_OFFSET = 100.0  # [m] |xyz| of a robot's base pose in the world: a work cell is metres across
+
+# Human models
+# Points of a human model: a forecast's J. The distance terms and the separation grow with J x robot points per
+# knot (1,000 points: about 25 s and 2 GB to build the problem); the UOLA skeleton has 11, a dense tracker 30-100.
+MAX_HUMAN_POINTS = 200
+# Spheres of a human body model's segments: the separation grows with them (the UOLA model has 170).
+MAX_HUMAN_SPHERES = 2000
+
+
 def _show(value: float) -> str:
     """A number for a message: integers in full (up to 15 digits), others in %g."""
     return str(value) if isinstance(value, int) and abs(value) < 10**15 else f"{value:g}"

@@ -133,7 +133,7 @@ def test_synthetic_unaligned_prismatic_fixed(tmp_path: Path) -> None:
 def test_planar_joint_is_unsupported(tmp_path: Path) -> None:
     (tmp_path / "planar.urdf").write_text(PLANAR_URDF)
     (tmp_path / "planar.toml").write_text(PLANAR_TOML)
-    with pytest.raises(UnsupportedJoint, match="'floor'.*JointModelPlanar"):
+    with pytest.raises(UnsupportedJoint, match="'floor'.*'planar'"):
         load_robot(tmp_path / "planar.toml")
 
 

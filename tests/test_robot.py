@@ -1,14 +1,23 @@
 """Robot loading, limits and configuration conversions, including every error path."""
 
+import dataclasses
 import math
+import re
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
+from casadi_hri.core.kinematics import forward_kinematics
+from casadi_hri.core.problem import Problem, ProblemSpec
 from casadi_hri.core.robot import Robot, load_robot
 from casadi_hri.core.robot_files import known_robots
 from casadi_hri.exceptions import ConfigError, DataFileError, FrameNotFound, LimitError, RobotNotFound
+
+ROBOTS = Path(__file__).resolve().parent / "robots"
 
 PANDA_TOML = """[robot]
 name = "my_panda"
@@ -213,6 +222,12 @@ def test_frame_pose_unknown_frame(panda: Robot) -> None:
             "position_limits.low.*lower, upper",
         ),
         (PANDA_TOML + "[robot.position_limits]\nlower = 0\n", ConfigError, "lower = 0.*list of numbers"),
+        (PANDA_TOML + "[robot.base_pose]\nxy = [0, 0]\n", ConfigError, "base_pose.xy.*valid keys: xyz, rpy"),
+        (PANDA_TOML + "[robot.base_pose]\nxyz = [0, 0]\n", ConfigError, "base_pose.xyz.*has 2 values; expected 3"),
+        (PANDA_TOML + "[robot.base_pose]\nrpy = [0, nan, 0]\n", ConfigError, "base_pose.rpy.*3 finite numbers"),
+        (PANDA_TOML + "[robot.base_pose]\nxyz = [0, 0, inf]\n", ConfigError, "base_pose.xyz.*3 finite numbers"),
+        (PANDA_TOML + "[robot.base_pose]\nxyz = [0, 1e3, 0]\n", ConfigError, "MAX_BASE_OFFSET = 100"),
+        (PANDA_TOML + "base_pose = [0, 0, 0]\n", ConfigError, "base_pose = .*expected a table"),
         (
             PANDA_TOML + "[robot.position_limits]\nlower = [-9, 0, 0, -2, 0, 0, 0]\n",
             ConfigError,
@@ -276,3 +291,185 @@ def test_clamp(tmp_path: Path, kinova: Robot) -> None:
     )
     with pytest.raises(ConfigError, match="expected 2 finite numbers"):
         robot.clamp(np.zeros(3))
+
+
+def _pinocchio_model(robot: Robot) -> pin.Model:
+    """The robot's URDF as pinocchio reads it (its base at the origin), with the robot's other joints locked."""
+    full = pin.buildModelFromUrdf(str(robot.urdf_path))
+    locked = [full.getJointId(name) for name in full.names[1:] if name not in robot.joint_names]
+    return pin.buildReducedModel(full, locked, pin.neutral(full))
+
+
+def test_base_pose_moves_every_frame_into_the_world(tmp_path: Path) -> None:
+    base = "[robot.base_pose]\nxyz = [0.4, -0.3, 0.75]\nrpy = [0.2, -0.1, 2.5]\n"
+    robot = load_robot(write(tmp_path, "p.toml", PANDA_TOML + base))
+    world_base = pin.SE3(pin.rpy.rpyToMatrix(0.2, -0.1, 2.5), np.array([0.4, -0.3, 0.75]))
+    np.testing.assert_allclose(robot.base_pose, world_base.homogeneous)
+    reference = _pinocchio_model(robot)
+    data = reference.createData()
+    fk = forward_kinematics(robot)
+    for q in np.random.default_rng(0).uniform(robot.lower, robot.upper, (20, robot.nq)):
+        pin.framesForwardKinematics(reference, data, q)
+        expected = {name: world_base * data.oMf[reference.getFrameId(name)] for name in robot.point_frames}
+        points, ee_pos, ee_rot = (np.asarray(value) for value in fk(q))
+        for column, name in enumerate(robot.point_frames):
+            np.testing.assert_allclose(points[:, column], expected[name].translation, atol=1e-10)
+            np.testing.assert_allclose(robot.frame_pose(q, name)[0], expected[name].translation, atol=1e-10)
+        np.testing.assert_allclose(ee_pos.ravel(), expected["panda_hand_tcp"].translation, atol=1e-10)
+        np.testing.assert_allclose(ee_rot, expected["panda_hand_tcp"].rotation, atol=1e-10)
+
+
+def test_base_pose_is_in_the_cache_key(tmp_path: Path) -> None:
+    spec = ProblemSpec(horizon=2, human_joints=("head",), n_goals=1, z_floor=None)
+    plain = load_robot(two_link(tmp_path))
+    identity = load_robot(two_link(tmp_path, "[robot.base_pose]\nxyz = [0, 0, 0]\n"))
+    moved = load_robot(two_link(tmp_path, "[robot.base_pose]\nxyz = [0, 0, 0.01]\n"))
+    keys = [Problem(robot, spec).structure_key() for robot in (plain, identity, moved)]
+    assert keys[0] == keys[1] != keys[2]
+    turned = load_robot(two_link(tmp_path, "[robot.base_pose]\nrpy = [0, 0, 1e-6]\n"))
+    assert Problem(turned, spec).structure_key() not in keys
+
+
+def test_robot_refuses_a_base_pose_that_is_no_rigid_transform(tmp_path: Path) -> None:
+    robot = load_robot(two_link(tmp_path))
+    for bad in (np.eye(3), np.diag([1.0, 1.0, -1.0, 1.0]), np.full((4, 4), math.nan), 2 * np.eye(4)):
+        with pytest.raises(ConfigError, match="base_pose of robot 'two_link'.*4x4 rigid transform"):
+            dataclasses.replace(robot, base_pose=bad)
+
+
+def test_a_link_and_a_joint_sharing_a_name_resolve_to_the_body_frame() -> None:
+    robot = load_robot(ROBOTS / "shared_names.toml")
+    assert robot.joint_names == ("shoulder", "wrist")
+    frames = {(frame.name, frame.type) for frame in robot.model.frames}
+    assert {("tool", pin.FrameType.BODY), ("tool#joint", pin.FrameType.FIXED_JOINT)} <= frames
+    assert {("elbow", pin.FrameType.BODY), ("elbow#joint", pin.FrameType.FIXED_JOINT)} <= frames
+    reference = pin.buildModelFromUrdf(str(robot.urdf_path))
+    data = reference.createData()
+    fk = forward_kinematics(robot)
+    for q in np.random.default_rng(1).uniform(robot.lower, robot.upper, (10, robot.nq)):
+        pin.framesForwardKinematics(reference, data, np.array([q[0], 0.0, q[1]]))  # the elbow locked at 0
+        for column, name in enumerate(robot.point_frames):
+            body = data.oMf[reference.getFrameId(name, pin.FrameType.BODY)]
+            np.testing.assert_allclose(np.asarray(fk(q)[0])[:, column], body.translation, atol=1e-10)
+            np.testing.assert_allclose(robot.frame_pose(q, name)[0], body.translation, atol=1e-10)
+
+
+def test_z1_with_its_shared_gripper_stator_name_loads(tmp_path: Path) -> None:
+    text = PANDA_TOML.replace('"panda"', '"z1"').replace("panda_hand_tcp", "gripperStator")
+    text = text.replace('"panda_link2"', '"link02"').replace("locked_joints", "# locked_joints")
+    robot = load_robot(write(tmp_path, "z1.toml", text))
+    assert robot.nq == 7 and robot.ee_frame == "gripperStator"
+    assert "gripperStator#joint" in [frame.name for frame in robot.model.frames]
+
+
+# --- a hostile robot folder: every file pinocchio cannot model is one line and exit 2 from the CLI -----------------
+
+LIMIT = '<limit lower="-1" upper="1" effort="1" velocity="1"/>'
+
+
+def _joint(name: str, parent: str, child: str, kind: str = "revolute", inner: str = LIMIT) -> str:
+    return f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>{inner}</joint>'
+
+
+def _chain(joints: int, kind: str = "revolute") -> str:
+    links = "".join(f'<link name="l{i}"/>' for i in range(joints + 1))
+    inner = f'<origin xyz="0 0 0.1"/><axis xyz="0 1 0"/>{LIMIT}'
+    joint_text = "".join(_joint(f"j{i}", f"l{i}", f"l{i + 1}", kind, inner) for i in range(joints))
+    return f'<robot name="c">{links}{joint_text}</robot>'
+
+
+def _two(first: str = LIMIT, second_kind: str = "revolute") -> str:
+    return (
+        '<robot name="t"><link name="l0"/><link name="l1"/><link name="l2"/>'
+        f"{_joint('j0', 'l0', 'l1', inner=first)}{_joint('j1', 'l1', 'l2', second_kind)}</robot>"
+    )
+
+
+LAUGHS = (
+    '<?xml version="1.0"?><!DOCTYPE r [<!ENTITY a "aaaaaaaaaa">'
+    + "".join(f'<!ENTITY {chr(98 + i)} "{("&" + chr(97 + i) + ";") * 10}">' for i in range(8))
+    + ']><robot name="&i;"><link name="l0"/></robot>'
+)
+HOSTILE = {
+    "no joints": ('<robot name="r"><link name="base"/></robot>', "", "no movable joint"),
+    "only fixed joints": (_chain(3, "fixed"), "", r"no movable joint \(3 joints, all fixed\)"),
+    "1,000 joints": (_chain(1000), "", "MAX_URDF_JOINTS = 500"),
+    "60 planned joints": (_chain(60), "", "MAX_PLANNED_JOINTS = 50"),
+    "every joint locked": (_two(), 'locked_joints = ["j0", "j1"]\n', "locks every movable joint"),
+    "a locked fixed joint": (_two(second_kind="fixed"), 'locked_joints = ["j1"]\n', "'j1' .* is not a joint"),
+    "duplicate joint names": (_two().replace("'j1'", "'j0'").replace('"j1"', '"j0"'), "", "two <joint>.*'j0'"),
+    "duplicate link names": (
+        _two().replace('<link name="l2"/>', '<link name="l1"/><link name="l2"/>'),
+        "",
+        "two <link>",
+    ),
+    "a joint without a name": (_two().replace('name="j1"', ""), "", "a <joint> without a name"),
+    "a NaN limit": (_two(LIMIT.replace('lower="-1"', 'lower="nan"')), "", "limit lower='nan'.*finite number"),
+    "an infinite velocity": (_two(LIMIT.replace('velocity="1"', 'velocity="inf"')), "", "velocity='inf'"),
+    "a NaN origin": (_two(f'<origin xyz="0 nan 0"/>{LIMIT}'), "", "origin xyz='0 nan 0'"),
+    "a zero axis": (_two(f'<axis xyz="0 0 0"/>{LIMIT}'), "", "nonzero axis"),
+    "lower above upper": (_two(LIMIT.replace('lower="-1"', 'lower="2"')), "", "lower=2 > upper=1"),
+    "no limit on a revolute joint": (_two(""), "", "no <limit>"),
+    "a floating joint": (_two(second_kind="floating"), "", "type 'floating'.*fixed-base"),
+    "an unknown joint type": (_two(second_kind="spherical"), "", "type 'spherical'"),
+    "a missing child link": (_two().replace('<child link="l2"/>', '<child link="l9"/>'), "", "child link 'l9'"),
+    "two roots": (_two().replace("</robot>", '<link name="extra"/></robot>'), "", "2 root links"),
+    "a link with two parents": (_two().replace('<child link="l1"/>', '<child link="l2"/>', 1), "", "child of two"),
+    "a loop": (_two().replace('<child link="l2"/>', '<child link="l0"/>'), "", r"links \['l0', 'l1'\].*in a loop"),
+    "not XML": ("<robot><link", "", "cannot parse URDF"),
+    "not a robot": ("<sdf/>", "", "root element <sdf>"),
+    "entity expansion": (LAUGHS, "", "cannot parse URDF"),
+    "a mesh folder in a symlink loop": (_two(), 'mesh_dirs = ["loop/meshes"]\n', "robot.mesh_dirs.*cannot be resolv"),
+    "a package in a symlink loop": (
+        _two(),
+        '[robot.packages]\narm = "loop"\n',
+        "robot.packages.arm.*cannot be resolved",
+    ),
+}
+
+
+def hostile_folder(folder: Path, case: str) -> Path:
+    """A robot folder holding case's URDF, a TOML for it and a symlink loop ``loop`` (loop -> ring -> loop)."""
+    urdf, extra, _ = HOSTILE[case]
+    folder.mkdir(exist_ok=True)
+    (folder / "robot.urdf").write_text(urdf)
+    (folder / "loop").symlink_to("ring")
+    (folder / "ring").symlink_to("loop")
+    text = '[robot]\nname = "hostile"\nsource = "urdf"\nurdf = "robot.urdf"\nee_frame = "l0"\npoint_frames = ["l0"]\n'
+    return write(folder, "robot.toml", text + extra)
+
+
+@pytest.mark.parametrize("case", sorted(HOSTILE))
+def test_hostile_robot_folder_is_one_line_from_the_cli(tmp_path: Path, case: str, capsys) -> None:
+    from casadi_hri.cli import main
+
+    toml = hostile_folder(tmp_path, case)
+    try:
+        status = main(["codegen", "--robot", str(toml)])
+    except SystemExit as exit_:
+        status = exit_.code
+    out, err = capsys.readouterr()
+    assert status == 2 and "Traceback" not in out + err, (status, out, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("casadi-hri: error: "), err
+    assert re.search(HOSTILE[case][2], lines[0]), lines[0]
+
+
+@pytest.mark.parametrize("case", ["no joints", "every joint locked", "5,000 joints"])
+def test_what_crashed_pinocchio_is_one_line_in_a_process_of_its_own(tmp_path: Path, case: str) -> None:
+    if case == "5,000 joints":  # pinocchio's parser overflows its stack on this chain (a segmentation fault)
+        HOSTILE[case] = (_chain(5000), "", "MAX_URDF_JOINTS = 500")
+    toml = hostile_folder(tmp_path, case)
+    command = [sys.executable, "-m", "casadi_hri.cli", "codegen", "--robot", str(toml)]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 2, (done.returncode, done.stderr)  # -11 for a segmentation fault
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in done.stderr and re.search(HOSTILE[case][2], lines[0]), done.stderr
+
+
+def test_a_urdf_in_a_symlink_loop_is_a_config_error(tmp_path: Path) -> None:
+    toml = hostile_folder(tmp_path, "no joints")
+    (tmp_path / "robot.urdf").unlink()
+    (tmp_path / "robot.urdf").symlink_to("robot.urdf")
+    with pytest.raises(ConfigError, match="robot.urdf = 'robot.urdf' in .* cannot be resolved: Symlink loop"):
+        load_robot(toml)

@@ -566,7 +566,7 @@ class Problem:
         h = hashlib.sha256()
         if self.spec.separation:  # a problem without them keeps its key (and its cached library)
             h.update(f"separation {SEPARATION_VERSION} spheres {self.n_spheres}".encode())
-        h.update(self.robot.urdf_bytes)
+        h.update(self.robot.structure_bytes)
         h.update(repr((self.robot.ee_frame, self.robot.point_frames, self.robot.joint_names)).encode())
         h.update(repr(self.spec).encode())
         h.update(ca.__version__.encode())

@@ -16,6 +16,9 @@ A robot is described by a TOML file (``models/robots/<name>.toml`` for the known
     mesh_dirs = ["meshes"]                          # optional: folders searched for the URDF's meshes
     body_radius = 0.15                              # optional [m]: capsule radius between the distance points
     contact_area = 1.0                              # optional [cm^2]: ISO/TS 15066 Annex A contact area
+    [robot.base_pose]                               # optional: the base's pose in the world (table) frame
+    xyz = [0.0, 0.0, 0.0]                           # [m]
+    rpy = [0.0, 0.0, 0.0]                           # [rad] roll, pitch, yaw about the fixed x, y, z (URDF <origin>)
     [robot.position_limits]                         # optional, tightens the URDF limits
     lower = [-1.0, -1.0]
     upper = [1.0, 1.0]
@@ -26,12 +29,18 @@ Every path in the file (``urdf``, ``mesh_dirs``, ``packages``) is absolute, rela
 relative ``urdf`` is looked up in the data folder first), or ``python://<package>/<path>`` inside an installed Python
 package. The meshes are only read by the replay.
 
+The URDF is checked (:mod:`casadi_hri.core.urdf_check`) before pinocchio parses it. The base pose is applied to the
+model (to the placements of the joints and frames on the base), so every frame pose, in pinocchio and in the symbolic
+kinematics, is in the world frame. Where a link and a joint share a name (Z1's ``gripperStator``), the name is the
+link's (body) frame, and the joint's frame is renamed ``<name>#joint``.
+
 The planning coordinates are one angle [rad] or position [m] per joint. Continuous (revolute-unbounded)
 joints, stored by pinocchio as (cos, sin), are one unbounded angle for the planner (``Robot.to_pinocchio``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -50,6 +59,8 @@ from casadi_hri.core.robot_files import (
     toml_path,
 )
 from casadi_hri.core.robot_files import config_path as find_config
+from casadi_hri.core.robot_model import is_transform, park_body_names, placed_at, restore_body_names
+from casadi_hri.core.urdf_check import check_urdf
 from casadi_hri.exceptions import (
     ConfigError,
     DataFileError,
@@ -57,6 +68,7 @@ from casadi_hri.exceptions import (
     LimitError,
     UnsupportedJoint,
 )
+from casadi_hri.limits import check_at_most
 from casadi_hri.storage import read_limited
 
 CONTINUOUS_JOINT_TYPES = frozenset(
@@ -77,10 +89,25 @@ def _frame_names(model: pin.Model) -> list[str]:
 
 
 def _check_frame(model: pin.Model, frame: str, what: str) -> int:
-    """Index of ``frame`` in ``model``, or FrameNotFound listing the valid frames."""
-    if not isinstance(frame, str) or not model.existFrame(frame):
+    """Index of ``frame`` in ``model``, or FrameNotFound listing the valid frames (ConfigError if several share it)."""
+    matches = [index for index, name in enumerate(_frame_names(model)) if name == frame]
+    if not isinstance(frame, str) or not matches:
         raise FrameNotFound(f"unknown {what} {frame!r}; valid frames: {', '.join(_frame_names(model))}")
-    return model.getFrameId(frame)
+    if len(matches) > 1:
+        raise ConfigError(f"{what} {frame!r} names {len(matches)} frames of the model; expected unique frame names")
+    return matches[0]
+
+
+def _base_pose(config: dict, where: str) -> np.ndarray:
+    """The ``[robot.base_pose]`` table as a (4, 4) transform (identity without one)."""
+    table = config.get("base_pose", {})
+    xyz = _numbers(table.get("xyz", [0.0, 0.0, 0.0]), 3, "robot.base_pose.xyz", where)
+    rpy = _numbers(table.get("rpy", [0.0, 0.0, 0.0]), 3, "robot.base_pose.rpy", where)
+    for key, value in (("xyz", xyz), ("rpy", rpy)):
+        if not np.all(np.isfinite(value)):
+            raise ConfigError(f"robot.base_pose.{key} = {value.tolist()} in {where}; expected 3 finite numbers")
+    check_at_most(float(np.linalg.norm(xyz)), "MAX_BASE_OFFSET", f"|robot.base_pose.xyz| [m] in {where}")
+    return pin.SE3(pin.rpy.rpyToMatrix(rpy), xyz).homogeneous
 
 
 def _check_joints(model: pin.Model, where: str) -> None:
@@ -117,6 +144,8 @@ class Robot:
         body_radius: Radius [m] of the body capsules between consecutive distance points (safety.geometry).
         contact_area: Annex A contact area [cm^2] of the pressure-based permitted contact speed (safety.monitor;
             default :data:`CONTACT_AREA`).
+        base_pose: The base's pose in the world frame, a homogeneous transform (4, 4) [m]; ``model`` already holds it
+            (``load_robot`` applies it with :func:`placed_at`), this records it for cache keys and the replay.
     """
 
     name: str
@@ -137,6 +166,7 @@ class Robot:
     packages: tuple[tuple[str, Path], ...] = ()
     body_radius: float = BODY_RADIUS
     contact_area: float = CONTACT_AREA
+    base_pose: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))
 
     def __post_init__(self) -> None:
         _check_joints(self.model, f"robot {self.name!r}")
@@ -169,6 +199,11 @@ class Robot:
             raise ConfigError(f"contact_area of robot {self.name!r} is {area!r}; expected a number > 0 [cm^2]")
         if np.any(self.lower > self.upper):
             raise ConfigError(f"lower limits {self.lower} exceed upper limits {self.upper} for robot {self.name!r}")
+        base = np.array(self.base_pose, dtype=float)
+        if base.shape != (4, 4) or not is_transform(base):
+            raise ConfigError(f"base_pose of robot {self.name!r} is {base.tolist()}; expected a 4x4 rigid transform")
+        base.setflags(write=False)
+        object.__setattr__(self, "base_pose", base)
         if not np.all(np.isfinite(self.velocity_limit) & (self.velocity_limit > 0)):
             raise ConfigError(
                 f"velocity_limit {self.velocity_limit} of robot {self.name!r}; expected finite values > 0"
@@ -178,6 +213,14 @@ class Robot:
     def nq(self) -> int:
         """Number of planned coordinates (kinova: 6, although its pinocchio nq is 9)."""
         return len(self.joint_names)
+
+    @property
+    def structure_bytes(self) -> bytes:
+        """What shapes the kinematics, for cache keys: the URDF text, and the base pose unless it is the identity (a
+        robot without one keeps its key)."""
+        if np.array_equal(self.base_pose, np.eye(4)):
+            return self.urdf_bytes
+        return self.urdf_bytes + b"\nbase_pose " + self.base_pose.tobytes()
 
     def _unit(self, index: int) -> str:
         joint = self.model.joints[self.model.getJointId(self.joint_names[index])]
@@ -227,7 +270,7 @@ class Robot:
         return q
 
     def frame_pose(self, q: np.ndarray, frame: str) -> tuple[np.ndarray, np.ndarray]:
-        """Numeric pose of a frame in the base frame, computed by pinocchio (for checks).
+        """Numeric pose of a frame in the world frame (the base pose applied), computed by pinocchio (for checks).
 
         Args:
             q: Joint angles [rad] / positions [m], shape (nq,).
@@ -320,22 +363,25 @@ def load_robot(
         (name, toml_path(folder, f"robot.packages.{name}", config_path))
         for name, folder in config.get("packages", {}).items()
     )
+    where = str(config_path)
+    base_pose = _base_pose(config, where)
     urdf_bytes = read_limited(urdf_path, "MAX_URDF_BYTES", "URDF")
+    locked = config.get("locked_joints", [])
+    check_urdf(urdf_bytes, str(urdf_path), locked, where)  # before pinocchio: what it cannot model can crash it
+    try:
+        text = urdf_bytes.decode()
+    except UnicodeDecodeError as error:
+        raise DataFileError(f"cannot parse URDF {urdf_path}: not UTF-8 text ({error.reason})") from None
     try:
         with silenced_output():
-            full_model = pin.buildModelFromUrdf(str(urdf_path))
+            full_model = pin.buildModelFromXML(text)
     except (ValueError, RuntimeError) as error:
         raise DataFileError(f"cannot parse URDF {urdf_path}: {error}") from None
-
-    locked = config.get("locked_joints", [])
-    joint_names = list(full_model.names)
-    for joint_name in locked:
-        if joint_name not in joint_names[1:]:
-            raise ConfigError(
-                f"robot.locked_joints entry {joint_name!r} in {config_path} is not a joint; "
-                f"valid joints: {', '.join(joint_names[1:])}"
-            )
-    model = pin.buildReducedModel(full_model, [full_model.getJointId(name) for name in locked], pin.neutral(full_model))
+    full_model, shared = park_body_names(full_model)
+    locked_ids = [full_model.getJointId(name) for name in locked]
+    reduced = pin.buildReducedModel(full_model, locked_ids, pin.neutral(full_model))
+    restore_body_names(reduced, shared)
+    model = placed_at(reduced, base_pose)
 
     _check_joints(model, str(urdf_path))
     joints = list(model.joints)[1:]
@@ -345,7 +391,6 @@ def load_robot(
     lower = np.where(continuous, -math.inf, model.lowerPositionLimit[first_q])
     upper = np.where(continuous, math.inf, model.upperPositionLimit[first_q])
     limits = config.get("position_limits", {})
-    where = str(config_path)
     for key, urdf_limit in (("lower", lower), ("upper", upper)):
         if key in limits:
             user = _numbers(limits[key], nq, f"robot.position_limits.{key}", where)
@@ -389,6 +434,7 @@ def load_robot(
         packages=packages,
         body_radius=float(config.get("body_radius", BODY_RADIUS)),
         contact_area=float(config.get("contact_area", CONTACT_AREA)),
+        base_pose=base_pose,
     )
 
 

@@ -44,9 +44,11 @@ _ROBOT_KEYS = {
     "tool_axis": "list of numbers",
     "mesh_dirs": "list of strings",
     "packages": "table",
+    "base_pose": "table",
 }
 _REQUIRED_KEYS = ("name", "source", "ee_frame", "point_frames")
 _LIMIT_KEYS = ("lower", "upper")
+_BASE_POSE_KEYS = ("xyz", "rpy")
 
 
 def known_robots() -> tuple[str, ...]:
@@ -93,13 +95,11 @@ def read_config(path: Path) -> dict[str, Any]:
                 f"robot.source = {config['source']!r} in {path} needs the key 'robot.{wanted}' "
                 f"and not 'robot.{key}' (that one goes with source {source!r})"
             )
-    limits = config.get("position_limits", {})
-    for key, value in limits.items():
-        if key not in _LIMIT_KEYS:
-            raise ConfigError(
-                f"unknown key 'robot.position_limits.{key}' in {path}; valid keys: {', '.join(_LIMIT_KEYS)}"
-            )
-        _check_type(f"robot.position_limits.{key}", value, "list of numbers", path)
+    for table, keys in (("position_limits", _LIMIT_KEYS), ("base_pose", _BASE_POSE_KEYS)):
+        for key, value in config.get(table, {}).items():
+            if key not in keys:
+                raise ConfigError(f"unknown key 'robot.{table}.{key}' in {path}; valid keys: {', '.join(keys)}")
+            _check_type(f"robot.{table}.{key}", value, "list of numbers", path)
     for key, value in config.get("packages", {}).items():
         _check_type(f"robot.packages.{key}", value, "string", path)
     return config
@@ -156,7 +156,10 @@ def toml_path(value: str, key: str, config_path: Path) -> Path:
     """A path named in a robot TOML: ``python://``, absolute, or relative to the TOML's folder."""
     if value.startswith(PYTHON_SCHEME):
         return _python_package_path(value, key, config_path)
-    return (config_path.parent / Path(value).expanduser()).resolve()
+    try:
+        return (config_path.parent / Path(value).expanduser()).resolve()
+    except (RuntimeError, OSError) as error:  # a symlink loop (RuntimeError before Python 3.13), an unknown ~user
+        raise ConfigError(f"{key} = {value!r} in {config_path} cannot be resolved: {error}") from None
 
 
 def resolve_urdf(urdf: str, data_dir: Path | None, config_path: Path) -> tuple[Path, Path | None]:

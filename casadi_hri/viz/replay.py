@@ -406,11 +406,12 @@ def _robot_meshes(b: _SceneBuilder, robot: Robot, visual: tuple[pin.Model, pin.G
     viz.display(robot.to_pinocchio(q[0]))
     data, gdata = model.createData(), geom.createData()
     poses: dict[str, list[pin.SE3]] = {g.name: [] for g in geom.geometryObjects}
+    base = pin.SE3(robot.base_pose)
     for qi in q:
         pin.forwardKinematics(model, data, robot.to_pinocchio(qi))
         pin.updateGeometryPlacements(model, data, geom, gdata)
         for g_id, g in enumerate(geom.geometryObjects):
-            poses[g.name].append(gdata.oMg[g_id].copy())
+            poses[g.name].append(base * gdata.oMg[g_id])  # the URDF's model is in the base frame
     for name, placements in poses.items():
         node = f"{ROOT}/robot/visuals/{name}"
         b.animation.pose(
