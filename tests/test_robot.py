@@ -332,7 +332,7 @@ def test_base_pose_is_in_the_cache_key(tmp_path: Path) -> None:
 
 def test_robot_refuses_a_base_pose_that_is_no_rigid_transform(tmp_path: Path) -> None:
     robot = load_robot(two_link(tmp_path))
-    for bad in (np.eye(3), np.diag([1.0, 1.0, -1.0, 1.0]), np.full((4, 4), math.nan), 2 * np.eye(4)):
+    for bad in (np.eye(3), np.diag([1.0, 1.0, -1.0, 1.0]), np.full((4, 4), math.nan), 2 * np.eye(4), "up"):
         with pytest.raises(ConfigError, match="base_pose of robot 'two_link'.*4x4 rigid transform"):
             dataclasses.replace(robot, base_pose=bad)
 

@@ -29,10 +29,9 @@ Every path in the file (``urdf``, ``mesh_dirs``, ``packages``) is absolute, rela
 relative ``urdf`` is looked up in the data folder first), or ``python://<package>/<path>`` inside an installed Python
 package. The meshes are only read by the replay.
 
-The URDF is checked (:mod:`casadi_hri.core.urdf_check`) before pinocchio parses it. The base pose is applied to the
-model (to the placements of the joints and frames on the base), so every frame pose, in pinocchio and in the symbolic
-kinematics, is in the world frame. Where a link and a joint share a name (Z1's ``gripperStator``), the name is the
-link's (body) frame, and the joint's frame is renamed ``<name>#joint``.
+The URDF is checked (:mod:`.urdf_check`) before pinocchio parses it. The base pose is applied to the model, so every
+frame pose is in the world frame. A name that a link and a joint share (Z1's ``gripperStator``) is the link's frame;
+the joint's becomes ``<name>#joint``.
 
 The planning coordinates are one angle [rad] or position [m] per joint. Continuous (revolute-unbounded)
 joints, stored by pinocchio as (cos, sin), are one unbounded angle for the planner (``Robot.to_pinocchio``).
@@ -59,16 +58,22 @@ from casadi_hri.core.robot_files import (
     toml_path,
 )
 from casadi_hri.core.robot_files import config_path as find_config
-from casadi_hri.core.robot_model import is_transform, park_body_names, placed_at, restore_body_names
+from casadi_hri.core.robot_model import (
+    base_pose_of,
+    check_frame,
+    check_joints,
+    numbers,
+    park_body_names,
+    placed_at,
+    restore_body_names,
+    rigid_transform,
+)
 from casadi_hri.core.urdf_check import check_urdf
 from casadi_hri.exceptions import (
     ConfigError,
     DataFileError,
-    FrameNotFound,
     LimitError,
-    UnsupportedJoint,
 )
-from casadi_hri.limits import check_at_most
 from casadi_hri.storage import read_limited
 
 CONTINUOUS_JOINT_TYPES = frozenset(
@@ -82,42 +87,6 @@ BODY_RADIUS = 0.15  # [m] default body capsule radius: the PROTOCOL metric's rob
 # calculator at safety.stimba.sk/en/pfl: "k is calibrated for ~1 cm^2; larger A is non-conservative"). A rounded
 # link touches over more, an edge or a tool tip over less: measure it for the real tool.
 CONTACT_AREA = 1.0
-
-
-def _frame_names(model: pin.Model) -> list[str]:
-    return [frame.name for frame in model.frames]
-
-
-def _check_frame(model: pin.Model, frame: str, what: str) -> int:
-    """Index of ``frame`` in ``model``, or FrameNotFound listing the valid frames (ConfigError if several share it)."""
-    matches = [index for index, name in enumerate(_frame_names(model)) if name == frame]
-    if not isinstance(frame, str) or not matches:
-        raise FrameNotFound(f"unknown {what} {frame!r}; valid frames: {', '.join(_frame_names(model))}")
-    if len(matches) > 1:
-        raise ConfigError(f"{what} {frame!r} names {len(matches)} frames of the model; expected unique frame names")
-    return matches[0]
-
-
-def _base_pose(config: dict, where: str) -> np.ndarray:
-    """The ``[robot.base_pose]`` table as a (4, 4) transform (identity without one)."""
-    table = config.get("base_pose", {})
-    xyz = _numbers(table.get("xyz", [0.0, 0.0, 0.0]), 3, "robot.base_pose.xyz", where)
-    rpy = _numbers(table.get("rpy", [0.0, 0.0, 0.0]), 3, "robot.base_pose.rpy", where)
-    for key, value in (("xyz", xyz), ("rpy", rpy)):
-        if not np.all(np.isfinite(value)):
-            raise ConfigError(f"robot.base_pose.{key} = {value.tolist()} in {where}; expected 3 finite numbers")
-    check_at_most(float(np.linalg.norm(xyz)), "MAX_BASE_OFFSET", f"|robot.base_pose.xyz| [m] in {where}")
-    return pin.SE3(pin.rpy.rpyToMatrix(rpy), xyz).homogeneous
-
-
-def _check_joints(model: pin.Model, where: str) -> None:
-    """UnsupportedJoint unless every joint has one degree of freedom (one planned angle or position)."""
-    for joint_name, joint in zip(model.names[1:], list(model.joints)[1:], strict=True):
-        if joint.nv != 1:
-            raise UnsupportedJoint(
-                f"joint {joint_name!r} of {where} has type {joint.shortname()} with {joint.nv} degrees of "
-                "freedom; expected joints with one angle or position each"
-            )
 
 
 @dataclass(frozen=True, eq=False)
@@ -169,16 +138,16 @@ class Robot:
     base_pose: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))
 
     def __post_init__(self) -> None:
-        _check_joints(self.model, f"robot {self.name!r}")
+        check_joints(self.model, f"robot {self.name!r}")
         if tuple(self.model.names[1:]) != tuple(self.joint_names):
             raise ConfigError(
                 f"joint_names {self.joint_names} do not match the model joints {tuple(self.model.names[1:])}"
             )
-        _check_frame(self.model, self.ee_frame, "ee_frame")
+        check_frame(self.model, self.ee_frame, "ee_frame")
         if not self.point_frames:
             raise ConfigError(f"point_frames of robot {self.name!r} is empty; expected at least one frame")
         for frame in self.point_frames:
-            _check_frame(self.model, frame, "point frame")
+            check_frame(self.model, frame, "point frame")
         for field in ("lower", "upper", "velocity_limit", "continuous"):
             value = np.array(getattr(self, field), dtype=bool if field == "continuous" else float)
             if value.shape != (self.nq,):
@@ -199,11 +168,7 @@ class Robot:
             raise ConfigError(f"contact_area of robot {self.name!r} is {area!r}; expected a number > 0 [cm^2]")
         if np.any(self.lower > self.upper):
             raise ConfigError(f"lower limits {self.lower} exceed upper limits {self.upper} for robot {self.name!r}")
-        base = np.array(self.base_pose, dtype=float)
-        if base.shape != (4, 4) or not is_transform(base):
-            raise ConfigError(f"base_pose of robot {self.name!r} is {base.tolist()}; expected a 4x4 rigid transform")
-        base.setflags(write=False)
-        object.__setattr__(self, "base_pose", base)
+        object.__setattr__(self, "base_pose", rigid_transform(self.base_pose, f"base_pose of robot {self.name!r}"))
         if not np.all(np.isfinite(self.velocity_limit) & (self.velocity_limit > 0)):
             raise ConfigError(
                 f"velocity_limit {self.velocity_limit} of robot {self.name!r}; expected finite values > 0"
@@ -216,11 +181,9 @@ class Robot:
 
     @property
     def structure_bytes(self) -> bytes:
-        """What shapes the kinematics, for cache keys: the URDF text, and the base pose unless it is the identity (a
-        robot without one keeps its key)."""
-        if np.array_equal(self.base_pose, np.eye(4)):
-            return self.urdf_bytes
-        return self.urdf_bytes + b"\nbase_pose " + self.base_pose.tobytes()
+        """For cache keys: the URDF text, and the base pose unless it is the identity (then the key is unchanged)."""
+        identity = np.array_equal(self.base_pose, np.eye(4))
+        return self.urdf_bytes + (b"" if identity else b"\nbase_pose " + self.base_pose.tobytes())
 
     def _unit(self, index: int) -> str:
         joint = self.model.joints[self.model.getJointId(self.joint_names[index])]
@@ -279,7 +242,7 @@ class Robot:
         Returns:
             The frame origin position [m], shape (3,), and rotation matrix, shape (3, 3).
         """
-        frame_id = _check_frame(self.model, frame, "frame")
+        frame_id = check_frame(self.model, frame, "frame")
         data = self.model.createData()
         pin.framesForwardKinematics(self.model, data, self.to_pinocchio(q))
         pose = data.oMf[frame_id]
@@ -318,16 +281,6 @@ class Robot:
         return np.clip(self._vector(q, self.nq, "q"), self.lower, self.upper)
 
 
-def _numbers(values: Sequence[float], size: int, what: str, where: str, *, positive: bool = False) -> np.ndarray:
-    """``values`` as a float array of shape (size,), or ConfigError naming ``what`` and ``where``."""
-    array = np.asarray(values, dtype=float)
-    if array.shape != (size,):
-        raise ConfigError(f"{what} {list(values)} in {where} has {array.size} values; expected {size}")
-    if positive and not np.all(np.isfinite(array) & (array > 0)):
-        raise ConfigError(f"{what} {array.tolist()} in {where}; expected finite values > 0")
-    return array
-
-
 def load_robot(
     name_or_config: str | Path,
     data_dir: Path | None = None,
@@ -364,7 +317,7 @@ def load_robot(
         for name, folder in config.get("packages", {}).items()
     )
     where = str(config_path)
-    base_pose = _base_pose(config, where)
+    base_pose = base_pose_of(config, where)
     urdf_bytes = read_limited(urdf_path, "MAX_URDF_BYTES", "URDF")
     locked = config.get("locked_joints", [])
     check_urdf(urdf_bytes, str(urdf_path), locked, where)  # before pinocchio: what it cannot model can crash it
@@ -383,7 +336,7 @@ def load_robot(
     restore_body_names(reduced, shared)
     model = placed_at(reduced, base_pose)
 
-    _check_joints(model, str(urdf_path))
+    check_joints(model, str(urdf_path))
     joints = list(model.joints)[1:]
     nq = len(joints)
     continuous = np.array([joint.shortname() in CONTINUOUS_JOINT_TYPES for joint in joints])
@@ -393,7 +346,7 @@ def load_robot(
     limits = config.get("position_limits", {})
     for key, urdf_limit in (("lower", lower), ("upper", upper)):
         if key in limits:
-            user = _numbers(limits[key], nq, f"robot.position_limits.{key}", where)
+            user = numbers(limits[key], nq, f"robot.position_limits.{key}", where)
             tighter = user >= urdf_limit if key == "lower" else user <= urdf_limit
             if not np.all(tighter):
                 raise ConfigError(
@@ -403,9 +356,9 @@ def load_robot(
             urdf_limit[:] = user
 
     if velocity_limit is not None:
-        velocity = _numbers(velocity_limit, nq, "velocity_limit", "the velocity_limit argument", positive=True)
+        velocity = numbers(velocity_limit, nq, "velocity_limit", "the velocity_limit argument", positive=True)
     elif "velocity_limit" in config:
-        velocity = _numbers(config["velocity_limit"], nq, "robot.velocity_limit", where, positive=True)
+        velocity = numbers(config["velocity_limit"], nq, "robot.velocity_limit", where, positive=True)
     else:
         velocity = np.array([model.velocityLimit[joint.idx_v] for joint in joints])
         missing = [name for name, v in zip(model.names[1:], velocity, strict=True) if not (0 < v < math.inf)]
@@ -430,7 +383,7 @@ def load_robot(
         package_dirs=mesh_dirs + package_dirs,
         config=_config_reference(name_or_config, config_path),
         data_dir=found_in,
-        tool_axis=_numbers(config.get("tool_axis", [0.0, 0.0, 1.0]), 3, "robot.tool_axis", where),
+        tool_axis=numbers(config.get("tool_axis", [0.0, 0.0, 1.0]), 3, "robot.tool_axis", where),
         packages=packages,
         body_radius=float(config.get("body_radius", BODY_RADIUS)),
         contact_area=float(config.get("contact_area", CONTACT_AREA)),

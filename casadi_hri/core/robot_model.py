@@ -1,16 +1,18 @@
-"""Edits of a robot's pinocchio model at load: its base placed in the world, and frame names made unique where a
-link and a joint share one (pinocchio's ``getFrameId`` and model reduction refuse a name that several frames hold)."""
+"""A robot's pinocchio model at load: its checks (frames, joints, numbers of the TOML), its base placed in the world,
+and frame names made unique where a link and a joint share one (pinocchio's ``getFrameId`` and model reduction refuse a
+name that several frames hold)."""
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 import pinocchio as pin
 
+from casadi_hri.exceptions import ConfigError, FrameNotFound, UnsupportedJoint
+from casadi_hri.limits import check_at_most
+
 JOINT_FRAME_SUFFIX = "#joint"  # the joint frame's new name where a link and a joint share one
-
-
-def _frame_names(model: pin.Model) -> list[str]:
-    return [frame.name for frame in model.frames]
 
 
 def _set_frame_name(model: pin.Model, index: int, name: str) -> None:
@@ -23,7 +25,7 @@ def park_body_names(model: pin.Model) -> tuple[pin.Model, list[str]]:
     """A copy of ``model`` in which each body frame whose name a joint frame shares is renamed ``<name>\\0`` (no
     XML name holds a NUL), and those names: pinocchio's reduction refuses a name that several frames hold."""
     model = model.copy()
-    names = _frame_names(model)
+    names = frame_names(model)
     shared = sorted({name for name in names if names.count(name) > 1})
     for index, frame in enumerate(model.frames):
         if frame.name in shared and frame.type == pin.FrameType.BODY:
@@ -33,7 +35,7 @@ def park_body_names(model: pin.Model) -> tuple[pin.Model, list[str]]:
 
 def restore_body_names(model: pin.Model, shared: list[str]) -> None:
     """Give each parked body frame its name back, renaming the joint frame that held it ``<name>#joint``."""
-    names = _frame_names(model)
+    names = frame_names(model)
     for name in shared:
         new_name = name + JOINT_FRAME_SUFFIX
         while new_name in names:
@@ -43,15 +45,28 @@ def restore_body_names(model: pin.Model, shared: list[str]) -> None:
                 _set_frame_name(model, index, new_name)
             elif held == name + "\0":
                 _set_frame_name(model, index, name)
-        names = _frame_names(model)
+        names = frame_names(model)
 
 
-def is_transform(matrix: np.ndarray) -> bool:
-    """Whether a (4, 4) matrix is a finite rigid transform: a rotation (to 1e-9) and [0, 0, 0, 1] below it."""
-    if not np.all(np.isfinite(matrix)) or not np.array_equal(matrix[3], [0.0, 0.0, 0.0, 1.0]):
-        return False
-    rotation = matrix[:3, :3]
-    return bool(np.abs(rotation.T @ rotation - np.eye(3)).max() < 1e-9 and np.linalg.det(rotation) > 0)
+def rigid_transform(value: np.ndarray, what: str) -> np.ndarray:
+    """``value`` as a read-only (4, 4) array, or ConfigError naming ``what`` unless it is a finite rigid transform: a
+    rotation (to 1e-9) and [0, 0, 0, 1] below it."""
+    try:
+        matrix = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{what} is {value!r}; expected a 4x4 rigid transform") from None
+    rotation = matrix[:3, :3] if matrix.shape == (4, 4) else np.zeros((3, 3))
+    rigid = (
+        matrix.shape == (4, 4)
+        and np.all(np.isfinite(matrix))
+        and np.array_equal(matrix[3], [0.0, 0.0, 0.0, 1.0])
+        and np.abs(rotation.T @ rotation - np.eye(3)).max() < 1e-9
+        and np.linalg.det(rotation) > 0
+    )
+    if not rigid:
+        raise ConfigError(f"{what} is {matrix.tolist()}; expected a 4x4 rigid transform")
+    matrix.setflags(write=False)
+    return matrix
 
 
 def placed_at(model: pin.Model, base_pose: np.ndarray) -> pin.Model:
@@ -68,3 +83,49 @@ def placed_at(model: pin.Model, base_pose: np.ndarray) -> pin.Model:
             frame.placement = base * frame.placement
             model.frames[index] = frame
     return model
+
+
+def frame_names(model: pin.Model) -> list[str]:
+    return [frame.name for frame in model.frames]
+
+
+def check_frame(model: pin.Model, frame: str, what: str) -> int:
+    """Index of ``frame`` in ``model``, or FrameNotFound listing the valid frames (ConfigError if several share it)."""
+    matches = [index for index, name in enumerate(frame_names(model)) if name == frame]
+    if not isinstance(frame, str) or not matches:
+        raise FrameNotFound(f"unknown {what} {frame!r}; valid frames: {', '.join(frame_names(model))}")
+    if len(matches) > 1:
+        raise ConfigError(f"{what} {frame!r} names {len(matches)} frames of the model; expected unique frame names")
+    return matches[0]
+
+
+def check_joints(model: pin.Model, where: str) -> None:
+    """UnsupportedJoint unless every joint has one degree of freedom (one planned angle or position)."""
+    for joint_name, joint in zip(model.names[1:], list(model.joints)[1:], strict=True):
+        if joint.nv != 1:
+            raise UnsupportedJoint(
+                f"joint {joint_name!r} of {where} has type {joint.shortname()} with {joint.nv} degrees of "
+                "freedom; expected joints with one angle or position each"
+            )
+
+
+def numbers(values: Sequence[float], size: int, what: str, where: str, *, positive: bool = False) -> np.ndarray:
+    """``values`` as a float array of shape (size,), or ConfigError naming ``what`` and ``where``."""
+    array = np.asarray(values, dtype=float)
+    if array.shape != (size,):
+        raise ConfigError(f"{what} {list(values)} in {where} has {array.size} values; expected {size}")
+    if positive and not np.all(np.isfinite(array) & (array > 0)):
+        raise ConfigError(f"{what} {array.tolist()} in {where}; expected finite values > 0")
+    return array
+
+
+def base_pose_of(config: dict, where: str) -> np.ndarray:
+    """The ``[robot.base_pose]`` table as a (4, 4) transform (identity without one)."""
+    table = config.get("base_pose", {})
+    xyz = numbers(table.get("xyz", [0.0, 0.0, 0.0]), 3, "robot.base_pose.xyz", where)
+    rpy = numbers(table.get("rpy", [0.0, 0.0, 0.0]), 3, "robot.base_pose.rpy", where)
+    for key, value in (("xyz", xyz), ("rpy", rpy)):
+        if not np.all(np.isfinite(value)):
+            raise ConfigError(f"robot.base_pose.{key} = {value.tolist()} in {where}; expected 3 finite numbers")
+    check_at_most(float(np.linalg.norm(xyz)), "MAX_BASE_OFFSET", f"|robot.base_pose.xyz| [m] in {where}")
+    return pin.SE3(pin.rpy.rpyToMatrix(rpy), xyz).homogeneous
