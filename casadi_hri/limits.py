@@ -42,7 +42,10 @@ MAX_URDF_JOINTS = 500
 # joints: 0.5 s to build); an arm plans 6-7, two arms and a torso about 20 (tiago_dual, 101 movable joints with its
 # wheels, casters and fingers, must lock some).
 MAX_PLANNED_JOINTS = 50
-MAX_BASE_OFFSET = 100.0  # [m] |xyz| of a robot's base pose in the world: a work cell is metres across
+# [m] |a position| given in the world frame (a robot's base, a task's goals and object): a work cell is metres across,
+# and magnitudes such as 1e160 overflow the costs.
+MAX_WORKSPACE = 100.0
+MAX_JOINT_COORDINATE = 100.0  # [rad]/[m] |a task's start or target joint|: 16 turns of a continuous joint
 
 # Human models
 # Points of a human model: a forecast's J. The distance terms and the separation grow with J x robot points per

@@ -12,6 +12,7 @@ LAYERS = {
     "casadi_hri.exceptions": 0,
     "casadi_hri.storage": 0,
     "casadi_hri.limits": 0,
+    "casadi_hri.arguments": 0,
     "casadi_hri.provenance": 0,
     "casadi_hri.version": 0,
     "casadi_hri.progress": 0,

@@ -216,7 +216,7 @@ def test_a_forecast_at_other_times_is_interpolated_at_the_knots():
 
 
 def test_forecast_and_human_model_shapes_are_checked():
-    with pytest.raises(ConfigError, match="forecast shapes"):
+    with pytest.raises(ConfigError, match=r"forecast covs = .* has shape \(3, 4, 3\); expected .*\(3, 4, 3, 3\)"):
         Forecast(np.zeros(3), np.zeros((3, 4, 3)), np.zeros((3, 4, 3)))
     with pytest.raises(ConfigError, match="has 2 points but 1 radii"):
         HumanModel("bad", ("a", "b"), (0.1,))

@@ -10,13 +10,14 @@ them; nothing in the core assumes a particular skeleton. Two presets:
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from casadi_hri.arguments import integer, numbers, real, show
 from casadi_hri.exceptions import ConfigError
+from casadi_hri.limits import check_at_most
 
 
 @dataclass(frozen=True)
@@ -39,27 +40,37 @@ class HumanModel:
     head: str | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "points", tuple(self.points))
-        object.__setattr__(self, "radii", tuple(float(r) for r in self.radii))
-        object.__setattr__(self, "segments", tuple(tuple(s) for s in self.segments))
-        if not self.points:
-            raise ConfigError(f"human model {self.name!r} has no points")
+        if not isinstance(self.name, str):
+            raise ConfigError(f"human model name = {show(self.name)}; expected a string")
+        what = f"human model {self.name!r}"
+        points = _names(self.points, f"{what}: points")
+        check_at_most(len(points), "MAX_HUMAN_POINTS", f"the points of {what}")
+        object.__setattr__(self, "points", points)
         if len(set(self.points)) != len(self.points):
-            raise ConfigError(f"human model {self.name!r} has duplicate points: {list(self.points)}")
-        if len(self.radii) != len(self.points):
-            raise ConfigError(f"human model {self.name!r} has {len(self.points)} points but {len(self.radii)} radii")
-        if not all(math.isfinite(r) and r >= 0 for r in self.radii):
-            raise ConfigError(f"human model {self.name!r}: radii must be finite and >= 0 m, got {list(self.radii)}")
-        for segment in self.segments:
-            if len(segment) != 4:
-                raise ConfigError(f"human model {self.name!r}: a segment is (from, to, n, radius), got {segment!r}")
-            start, end, n, radius = segment
-            self.index(start)
-            self.index(end)
-            if not isinstance(n, int) or n < 1 or not (math.isfinite(radius) and radius >= 0):
-                raise ConfigError(f"human model {self.name!r}: segment {segment!r} needs n >= 1 and a radius >= 0")
+            raise ConfigError(f"{what} has duplicate points: {list(self.points)}; expected unique names")
+        radii = numbers(self.radii, f"{what}: radii [m]", (None,))
+        if radii.size != len(self.points):
+            raise ConfigError(f"{what} has {len(self.points)} points but {radii.size} radii")
+        if np.any(radii < 0):
+            raise ConfigError(f"{what}: radii = {radii.tolist()}; expected radii >= 0 m")
+        object.__setattr__(self, "radii", tuple(radii.tolist()))
+        if isinstance(self.segments, str) or not isinstance(self.segments, Sequence):
+            raise ConfigError(f"{what}: segments = {show(self.segments)}; expected a sequence of (from, to, n, radius)")
+        segments = tuple(self._segment(segment) for segment in self.segments)
+        check_at_most(sum(n for _, _, n, _ in segments), "MAX_HUMAN_SPHERES", f"the spheres of {what}'s segments")
+        object.__setattr__(self, "segments", segments)
         if self.head is not None:
             self.index(self.head)
+
+    def _segment(self, segment: object) -> tuple[str, str, int, float]:
+        """One segment checked: (from, to) points of the model, n >= 1 spheres, a radius >= 0 [m]."""
+        what = f"human model {self.name!r}: segment {show(segment)}"
+        if isinstance(segment, str) or not isinstance(segment, Sequence) or len(segment) != 4:
+            raise ConfigError(f"{what}; expected (from, to, n, radius)")
+        start, end, n, radius = segment
+        self.index(start)
+        self.index(end)
+        return start, end, integer(n, f"{what}: n", 1), real(radius, f"{what}: radius [m]", minimum=0.0)
 
     @property
     def size(self) -> int:
@@ -68,7 +79,7 @@ class HumanModel:
 
     def index(self, name: str) -> int:
         """Position of point ``name`` in a forecast; ConfigError lists the model's points otherwise."""
-        if name not in self.points:
+        if not isinstance(name, str) or name not in self.points:
             raise ConfigError(f"human model {self.name!r} has no point {name!r}; its points: {list(self.points)}")
         return self.points.index(name)
 
@@ -97,6 +108,16 @@ class HumanModel:
             fractions = (np.arange(n) / n)[:, None]
             centres.append(start[..., None, :] + fractions * (end - start)[..., None, :])
         return np.concatenate(centres, axis=-2), self.sphere_radii()
+
+
+def _names(value: object, what: str) -> tuple[str, ...]:
+    """``value`` as a tuple of non-empty strings (a string itself is no sequence of names here), or ConfigError."""
+    if isinstance(value, str) or not isinstance(value, Sequence | np.ndarray):
+        raise ConfigError(f"{what} = {show(value)}; expected a sequence of point names")
+    names = tuple(value)
+    if not names or not all(isinstance(name, str) and name for name in names):
+        raise ConfigError(f"{what} = {show(value)}; expected at least one point, each a non-empty string")
+    return names
 
 
 _LIMB_RADIUS = 0.10  # [m] PROTOCOL.md: every human sphere ...

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from casadi_hri.arguments import numbers, show
 from casadi_hri.exceptions import ConfigError
 
 
@@ -14,7 +15,7 @@ class Forecast:
     """A probabilistic forecast of the person's points.
 
     Attributes:
-        times: absolute times of the rows (K,) [s], increasing.
+        times: absolute times of the rows (K,) [s], finite and increasing, K >= 2.
         means: point means (K, J, 3) [m], J = the human model's points, in its order.
         covs: point covariances (K, J, 3, 3) [m^2], symmetric positive definite.
     """
@@ -24,15 +25,21 @@ class Forecast:
     covs: np.ndarray
 
     def __post_init__(self) -> None:
-        for name in ("times", "means", "covs"):
-            object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=float))
-        K = len(self.times) if self.times.ndim == 1 else -1
-        J = self.means.shape[1] if self.means.ndim == 3 else -1
-        if K < 1 or self.means.shape != (K, J, 3) or self.covs.shape != (K, J, 3, 3):
+        object.__setattr__(self, "times", numbers(self.times, "forecast times", ("K",)))
+        if self.times.size < 2:
             raise ConfigError(
-                f"forecast shapes times {self.times.shape}, means {self.means.shape}, covs {self.covs.shape}; "
-                "expected (K,), (K, J, 3), (K, J, 3, 3)"
+                f"forecast times = {self.times.tolist()} hold {self.times.size} rows; expected K >= 2 rows to "
+                "interpolate between (the window's knots, e.g. t + dt * arange(N + 1))"
             )
+        K = self.times.size
+        means = numbers(self.means, "forecast means", (K, "J", 3), finite=False)  # not finite: a status at the step
+        covs = numbers(self.covs, "forecast covs", (K, means.shape[1], 3, 3), finite=False)
+        if means.shape[1] < 1:
+            raise ConfigError(f"forecast means have shape {means.shape}; expected (K, J, 3) with J >= 1 points")
+        if np.any(np.diff(self.times) <= 0):
+            raise ConfigError(f"forecast times = {show(self.times)}; expected times [s] that increase")
+        object.__setattr__(self, "means", means)
+        object.__setattr__(self, "covs", covs)
 
     def is_at(self, times: np.ndarray) -> bool:
         """Whether the forecast's rows are at ``times`` [s] (to 1 ns): then :meth:`at` returns them as they are."""
@@ -42,12 +49,9 @@ class Forecast:
         """Means and covariances linearly interpolated at ``times`` [s], held beyond the forecast's ends."""
         if self.is_at(times):
             return self.means, self.covs
-        if np.any(np.diff(self.times) <= 0):
-            raise ConfigError(f"forecast times must increase, got {self.times.tolist()}")
-        hi = np.clip(np.searchsorted(self.times, times, side="right"), 1, max(len(self.times) - 1, 1))
+        hi = np.clip(np.searchsorted(self.times, times, side="right"), 1, len(self.times) - 1)
         lo = hi - 1
-        span = np.where(len(self.times) > 1, self.times[hi] - self.times[lo], 1.0)
-        w = np.clip((times - self.times[lo]) / span, 0.0, 1.0) if len(self.times) > 1 else np.zeros(len(times))
+        w = np.clip((times - self.times[lo]) / (self.times[hi] - self.times[lo]), 0.0, 1.0)
         means = (1 - w)[:, None, None] * self.means[lo] + w[:, None, None] * self.means[hi]
         covs = (1 - w)[:, None, None, None] * self.covs[lo] + w[:, None, None, None] * self.covs[hi]
         return means, covs

@@ -8,13 +8,27 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from casadi_hri.arguments import integer, numbers
 from casadi_hri.core.robot import Robot
 from casadi_hri.core.separation import SeparationSettings
 from casadi_hri.exceptions import ConfigError
+from casadi_hri.limits import MAX_TASK_KNOTS, check_at_most
 from casadi_hri.safety.monitor import MonitorSettings
 
 NOMINAL_MODES = ("task", "window")
 WARM_STARTS = ("shifted", "nominal")
+
+
+def _goal_rows(value: object) -> np.ndarray:
+    """``other_goals`` as (G-1, 3) [m]: rows of 3 numbers, one goal as (3,), or none (an empty sequence)."""
+    try:
+        array = np.asarray(value)
+    except (TypeError, ValueError):  # ragged: numbers() names it
+        array = np.zeros((1, 1))
+    if array.size == 0 and array.dtype.kind in "iuf":
+        return np.zeros((0, 3))
+    shape = (3,) if array.ndim == 1 else ("G-1", 3)
+    return numbers(value, "task.other_goals [m]", shape).reshape(-1, 3)
 
 
 @dataclass(frozen=True, eq=False)
@@ -25,7 +39,7 @@ class Task:
         start: start joint positions (nq,) [rad], within the limits.
         target: joint target (nq,) [rad]; the goal pose is its EE pose.
         legible_goal: the true goal of the legibility term (3,) [m].
-        other_goals: the other goal candidates (G-1, 3) [m].
+        other_goals: the other goal candidates (G-1, 3) [m] (one goal may be given as (3,), none as ``[]``).
         object: the object the person looks at (3,) [m].
         task_knots: the task's duration in knots; the nominal path reaches the target at this knot.
     """
@@ -38,19 +52,23 @@ class Task:
     task_knots: int
 
     def __post_init__(self) -> None:
-        for name in ("start", "target", "legible_goal", "object"):
-            object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=float))
-        object.__setattr__(self, "other_goals", np.asarray(self.other_goals, dtype=float).reshape(-1, 3))
-        if not isinstance(self.task_knots, int | np.integer) or isinstance(self.task_knots, bool):
-            raise ConfigError(f"task_knots must be an integer >= 2, got {self.task_knots!r}")
-        if self.task_knots < 2:
-            raise ConfigError(f"task_knots must be an integer >= 2, got {self.task_knots!r}")
+        for name in ("start", "target"):
+            joints = numbers(getattr(self, name), f"task.{name} [rad]", ("nq",))
+            check_at_most(float(np.abs(joints).max(initial=0.0)), "MAX_JOINT_COORDINATE", f"|task.{name}| [rad]")
+            object.__setattr__(self, name, joints)
+        if self.start.size < 1 or self.target.shape != self.start.shape:
+            raise ConfigError(
+                f"task.start has shape {self.start.shape} and task.target {self.target.shape}; expected the same "
+                "shape (nq,), nq >= 1"
+            )
+        object.__setattr__(self, "other_goals", _goal_rows(self.other_goals))
+        check_at_most(self.n_goals, "MAX_GOALS", "the task's goals (legible_goal and other_goals)")
         for name in ("legible_goal", "object"):
-            if getattr(self, name).shape != (3,):
-                raise ConfigError(f"task.{name} must be a 3-vector [m], got shape {getattr(self, name).shape}")
-        for name in ("start", "target", "legible_goal", "other_goals", "object"):
-            if not np.all(np.isfinite(getattr(self, name))):
-                raise ConfigError(f"task.{name} must be finite, got {getattr(self, name).tolist()}")
+            object.__setattr__(self, name, numbers(getattr(self, name), f"task.{name} [m]", (3,)))
+        for name in ("legible_goal", "other_goals", "object"):
+            largest = float(np.abs(getattr(self, name)).max(initial=0.0))
+            check_at_most(largest, "MAX_WORKSPACE", f"the largest coordinate of task.{name} [m]")
+        object.__setattr__(self, "task_knots", integer(self.task_knots, "task.task_knots", 2, MAX_TASK_KNOTS))
 
     @classmethod
     def between(
