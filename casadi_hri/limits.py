@@ -22,6 +22,7 @@ MIN_TASK_KNOTS = 1
 MAX_TASK_KNOTS = 10_000  # task.task_knots, the knot at which the nominal path reaches the target
 MAX_RUN_KNOTS = MAX_WINDOWS * MAX_HORIZON + 1  # executed knots of a result
 MAX_RESULT_TIME = 1e6  # [s] |time| in a result (a run starts after the observed history)
+MAX_ABS_TIME = 1e10  # [s] |an absolute time| given to the API (forecast times): a Unix clock reads 1.8e9 s
 MAX_SEED = 2**32 - 1  # training seed (what NumPy's legacy and scikit-learn's random states accept)
 
 # Files

@@ -2,6 +2,7 @@
 the argument, its value and what is expected."""
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -10,7 +11,7 @@ from casadi_hri.arguments import integer, numbers, real, show
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.human.model import UOLA_SKELETON, HumanModel
 from casadi_hri.limits import MAX_HUMAN_POINTS
-from casadi_hri.planner.forecast import Forecast
+from casadi_hri.planner.forecast import Forecast, positive_definite
 from casadi_hri.planner.task import Task
 
 
@@ -102,6 +103,7 @@ def _forecast(**changes):
         ({"times": [0.0, math.nan, 1.0]}, "forecast times = \\[0.0, nan, 1.0\\] is not finite"),
         ({"times": [0.0, 0.5, 0.5]}, "expected times \\[s\\] that increase"),
         ({"times": [0.0, 1.0, 0.5]}, "that increase"),
+        ({"times": [-1e308, 0.0, 1e308]}, r"\|forecast time\| \[s\] = 1e\+308 is beyond the limit MAX_ABS_TIME"),
         ({"means": np.zeros((2, 2, 3))}, r"forecast means = .* has shape \(2, 2, 3\); .*\(3, J, 3\)"),
         ({"means": np.zeros((3, 0, 3)), "covs": np.zeros((3, 0, 3, 3))}, "J >= 1 points"),
         ({"means": "x"}, "forecast means = 'x' holds string values"),
@@ -112,6 +114,14 @@ def _forecast(**changes):
 def test_forecast_arguments(changes, match):
     with pytest.raises(ConfigError, match=match):
         _forecast(**changes)
+
+
+def test_positive_definite_is_quiet_on_huge_entries():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert positive_definite(np.tile(1e200 * np.eye(3), (2, 1, 1)))
+        assert not positive_definite(np.full((2, 3, 3), 1e200))
+        assert not positive_definite(np.full((3, 3), math.nan))
 
 
 def test_a_forecast_with_nan_data_is_built_and_left_to_the_step_status():
@@ -167,3 +177,23 @@ def test_task_goal_forms():
     assert _task(other_goals=[0.1, 0.2, 0.3]).other_goals.shape == (1, 3)
     assert _task(other_goals=[[0.1, 0.2, 0.3], [0.0, 0.0, 0.5]]).n_goals == 3
     assert isinstance(_task(task_knots=np.int32(5)).task_knots, int)
+
+
+def test_planner_parts_of_another_type_are_named():
+    from casadi_hri import ARM4, Planner, ProblemSpec, load_robot
+
+    spec = ProblemSpec(human_joints=ARM4.points, head=None, n_goals=1, terms=("goal", "smoothness"))
+    robot = load_robot("panda")
+    parts = {"robot": robot, "human": ARM4, "spec": spec, "task": None, "weights": {"goal": 1.0}}
+    cases = [
+        ("robot", "panda", "Planner robot = 'panda' is a str; expected a Robot"),
+        ("human", ("a",), "Planner human = \\('a',\\) is a tuple; expected a HumanModel"),
+        ("spec", {}, "Planner spec = {} is a dict; expected a ProblemSpec"),
+        ("weights", [1.0], "Planner weights = \\[1.0\\] is a list; expected a mapping"),
+        ("settings", 3, "Planner settings = 3 is a int; expected a LoopSettings or None"),
+        ("options", "fatrop", "Planner options = 'fatrop' is a str; expected a SolverOptions or None"),
+        ("task", np.zeros(7), "Planner task = array.* is a ndarray; expected a Task"),
+    ]
+    for name, value, match in cases:
+        with pytest.raises(ConfigError, match=match):
+            Planner(**{**parts, "task": np.zeros(7), name: value})

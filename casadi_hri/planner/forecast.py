@@ -8,6 +8,7 @@ import numpy as np
 
 from casadi_hri.arguments import numbers, show
 from casadi_hri.exceptions import ConfigError
+from casadi_hri.limits import check_at_most
 
 
 @dataclass(frozen=True, eq=False)
@@ -36,8 +37,9 @@ class Forecast:
         covs = numbers(self.covs, "forecast covs", (K, means.shape[1], 3, 3), finite=False)
         if means.shape[1] < 1:
             raise ConfigError(f"forecast means have shape {means.shape}; expected (K, J, 3) with J >= 1 points")
-        if np.any(np.diff(self.times) <= 0):
+        if np.any(self.times[1:] <= self.times[:-1]):
             raise ConfigError(f"forecast times = {show(self.times)}; expected times [s] that increase")
+        check_at_most(float(np.abs(self.times).max()), "MAX_ABS_TIME", "the largest |forecast time| [s]")
         object.__setattr__(self, "means", means)
         object.__setattr__(self, "covs", covs)
 
@@ -59,7 +61,13 @@ class Forecast:
 
 def positive_definite(covs: np.ndarray) -> bool:
     """Whether every symmetric part of the 3x3 matrices covs (..., 3, 3) is positive definite (Sylvester's
-    criterion on the leading minors; a few microseconds where a batched eigvalsh takes tens)."""
+    criterion on the leading minors; a few microseconds where a batched eigvalsh takes tens). Entries beyond ~1e150
+    overflow the minors quietly: an infinite minor counts as positive, a NaN one (inf - inf) as not."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _leading_minors_positive(np.asarray(covs, dtype=float))
+
+
+def _leading_minors_positive(covs: np.ndarray) -> bool:
     a, d, f = covs[..., 0, 0], covs[..., 1, 1], covs[..., 2, 2]
     b = 0.5 * (covs[..., 0, 1] + covs[..., 1, 0])
     c = 0.5 * (covs[..., 0, 2] + covs[..., 2, 0])

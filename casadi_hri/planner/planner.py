@@ -56,6 +56,13 @@ NOMINAL_TABLE_KNOTS = 10_000  # a task of at most this many knots (plus N) keeps
 TERMINAL_REACH = 0.5  # the terminal phase starts when the joint line to the target needs <= this share of the limits
 
 
+def _check_parts(**parts: tuple[object, type, str]) -> None:
+    """ConfigError naming the first part (argument name -> (value, type, what is expected)) of another type."""
+    for name, (value, expected, wanted) in parts.items():
+        if not isinstance(value, expected):
+            raise ConfigError(f"Planner {name} = {value!r:.200} is a {type(value).__name__}; expected {wanted}")
+
+
 def _interrupted(error: BaseException) -> bool:
     """Whether an error raised through the solver's C code carries a Ctrl-C."""
     chained = (error.__cause__, error.__context__)
@@ -94,6 +101,14 @@ class Planner:
         options: SolverOptions | None = None,
         codegen: bool = True,
     ) -> None:
+        _check_parts(
+            robot=(robot, Robot, "a Robot (load_robot)"),
+            human=(human, HumanModel, "a HumanModel"),
+            spec=(spec, ProblemSpec, "a ProblemSpec"),
+            weights=(weights, Mapping, "a mapping of term names to weights"),
+            settings=(settings, LoopSettings | None, "a LoopSettings or None"),
+            options=(options, SolverOptions | None, "a SolverOptions or None"),
+        )
         self.robot, self.human, self.spec = robot, human, spec
         self.settings = settings or LoopSettings()
         self.settings.check_horizon(spec.horizon)
@@ -183,6 +198,7 @@ class Planner:
         self.reset()
 
     def _check_task(self, task: Task) -> None:
+        _check_parts(task=(task, Task, "a Task"))
         nq = self.robot.nq
         for name in ("start", "target"):
             if getattr(task, name).shape != (nq,):
