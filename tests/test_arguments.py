@@ -197,3 +197,7 @@ def test_planner_parts_of_another_type_are_named():
     for name, value, match in cases:
         with pytest.raises(ConfigError, match=match):
             Planner(**{**parts, "task": np.zeros(7), name: value})
+    start = np.array([0.3412, 0.3242, 0.4986, -1.7535, -0.1711, 2.0346, 1.6803])
+    planner = Planner(**{**parts, "task": Task.between(robot, start, start)}, codegen=False)
+    with pytest.raises(ConfigError, match="Planner weights = b'' is a bytes; expected a mapping"):
+        planner.set_weights(b"")

@@ -33,8 +33,8 @@ The URDF is checked (:mod:`.urdf_check`) before pinocchio parses it. The base po
 frame pose is in the world frame. A name that a link and a joint share (Z1's ``gripperStator``) is the link's frame;
 the joint's becomes ``<name>#joint``.
 
-The planning coordinates are one angle [rad] or position [m] per joint. Continuous (revolute-unbounded)
-joints, stored by pinocchio as (cos, sin), are one unbounded angle for the planner (``Robot.to_pinocchio``).
+The planning coordinates are one angle [rad] or position [m] per joint. Continuous joints, (cos, sin) in pinocchio,
+are one unbounded angle for the planner (``Robot.to_pinocchio``).
 """
 
 from __future__ import annotations
@@ -42,7 +42,6 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -89,7 +88,7 @@ BODY_RADIUS = 0.15  # [m] default body capsule radius: the PROTOCOL metric's rob
 CONTACT_AREA = 1.0
 
 
-@dataclass(frozen=True, eq=False)
+@dataclasses.dataclass(frozen=True, eq=False)
 class Robot:
     """A robot arm ready for planning.
 
@@ -173,6 +172,9 @@ class Robot:
             raise ConfigError(
                 f"velocity_limit {self.velocity_limit} of robot {self.name!r}; expected finite values > 0"
             )
+
+    def __repr__(self) -> str:  # not the dataclass's: that one prints the whole URDF
+        return f"Robot(name={self.name!r}, nq={self.nq}, config={self.config!r})"
 
     @property
     def nq(self) -> int:

@@ -53,7 +53,8 @@ class Forecast:
             return self.means, self.covs
         hi = np.clip(np.searchsorted(self.times, times, side="right"), 1, len(self.times) - 1)
         lo = hi - 1
-        w = np.clip((times - self.times[lo]) / (self.times[hi] - self.times[lo]), 0.0, 1.0)
+        with np.errstate(over="ignore"):  # rows 1e-300 s apart: the weight overflows to inf, clipped to 1
+            w = np.clip((times - self.times[lo]) / (self.times[hi] - self.times[lo]), 0.0, 1.0)
         means = (1 - w)[:, None, None] * self.means[lo] + w[:, None, None] * self.means[hi]
         covs = (1 - w)[:, None, None, None] * self.covs[lo] + w[:, None, None, None] * self.covs[hi]
         return means, covs

@@ -159,6 +159,7 @@ class Planner:
     # --- configuration ----------------------------------------------------------------------------------------
     def set_weights(self, weights: Mapping[str, float]) -> None:
         """Replace the cost weights (by term name); takes effect at the next step, no recompilation."""
+        _check_parts(weights=(weights, Mapping, "a mapping of term names to weights"))
         self._weights = self.spec.weights_vector(weights)
         self.weights = dict(weights)
         self._p[self.problem.layout.slice("weights")] = self._weights
