@@ -1,4 +1,5 @@
-"""Fuzz of the loaders of user files (issue 15, must show): the result JSON, the scenario TOML and the robot TOML.
+"""Fuzz of the loaders of user files (issue 15, must show): the result JSON, the scenario TOML, the robot TOML and
+the URDF it names (issue 28: checked before pinocchio sees it, which crashes on some).
 
 Each example starts from a valid document and applies a few mutations: a value replaced by another of any JSON/TOML
 type (nested lists and tables, huge and non-finite numbers, strings, booleans), a key deleted, a value wrapped in a
@@ -11,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
 
@@ -169,7 +171,9 @@ def _scenario_document() -> dict:
 
 
 def _robot_document() -> dict:
-    return tomllib.loads((ROBOTS_DIR / "panda.toml").read_text())
+    document = tomllib.loads((ROBOTS_DIR / "panda.toml").read_text())
+    document["robot"]["base_pose"] = {"xyz": [0.1, -0.2, 0.75], "rpy": [0.0, 0.1, 1.5]}
+    return document
 
 
 @pytest.fixture(scope="module")
@@ -198,3 +202,86 @@ def test_robot_loader(tmp_path, robot_document, changes):
     robot = _must_load_or_refuse(lambda: load_robot(Path(path)))
     if robot is not None:
         assert robot.nq >= 1 and np.all(robot.velocity_limit > 0)
+
+
+# --- the URDF --------------------------------------------------------------------------------------------------
+URDF = """<robot name="fuzz">
+  <link name="base"/><link name="upper"/><link name="tool"/><link name="finger"/>
+  <joint name="shoulder" type="revolute">
+    <parent link="base"/><child link="upper"/><origin xyz="0 0 0.3" rpy="0 0 0"/><axis xyz="0 0 1"/>
+    <limit lower="-2" upper="2" effort="10" velocity="1.5"/>
+  </joint>
+  <joint name="tool" type="fixed"><parent link="upper"/><child link="tool"/><origin xyz="0.4 0 0"/></joint>
+  <joint name="slide" type="prismatic">
+    <parent link="tool"/><child link="finger"/><axis xyz="0 1 0"/>
+    <limit lower="0" upper="0.04" effort="5" velocity="0.2"/>
+  </joint>
+</robot>
+"""
+URDF_TOML = '[robot]\nname = "fuzz"\nsource = "urdf"\nurdf = "fuzz.urdf"\nee_frame = "tool"\npoint_frames = ["tool"]\n'
+TOKENS = st.sampled_from(
+    [
+        "0.5",
+        "1 0 0",
+        "0 0.1 0",
+        "nan",
+        "inf",
+        "-inf",
+        "1e308 1e308 1e308",
+        "1e-320",
+        "",
+        "0 0",
+        "0 0 0",
+        "0 0 0 0",
+        "a b c",
+        "-1e400",
+        "2",
+        "-2",
+    ]
+)
+URDF_VALUES = TOKENS | st.text(max_size=6) | st.floats(allow_nan=True, allow_infinity=True).map(repr)
+URDF_CHANGES = st.lists(
+    st.tuples(
+        st.floats(0.0, 1.0, exclude_max=True),
+        st.sampled_from(["attribute", "attribute", "delete", "duplicate", "type", "rename"]),
+        URDF_VALUES,
+    ),
+    max_size=4,
+)
+JOINT_TYPES = ["revolute", "continuous", "prismatic", "fixed", "floating", "planar", "spherical", ""]
+
+
+def _mutate_urdf(changes: list) -> str:
+    """URDF with each change applied: an attribute set, an element deleted or duplicated, a joint's type changed or
+    a link renamed to another link's name."""
+    root = ET.fromstring(URDF)
+    for where, kind, value in changes:
+        parents = [(parent, child) for parent in root.iter() for child in parent]
+        parent, element = parents[int(where * len(parents))]
+        if kind == "attribute" and element.attrib:
+            names = sorted(element.attrib)
+            element.set(names[int(where * 997) % len(names)], value)
+        elif kind == "delete":
+            parent.remove(element)
+        elif kind == "duplicate":
+            parent.append(ET.fromstring(ET.tostring(element)))
+        elif kind == "type":
+            joints = root.findall("joint") or [root]
+            joints[int(where * 991) % len(joints)].set("type", JOINT_TYPES[int(where * 983) % len(JOINT_TYPES)])
+        elif kind == "rename":
+            links = root.findall("link")
+            if len(links) > 1:
+                links[0].set("name", links[int(where * 977) % (len(links) - 1) + 1].get("name", ""))
+    return ET.tostring(root, encoding="unicode")
+
+
+@FUZZ
+@given(changes=URDF_CHANGES)
+def test_urdf_loader(tmp_path, changes):
+    (tmp_path / "fuzz.urdf").write_text(_mutate_urdf(changes))
+    (tmp_path / "fuzz.toml").write_text(URDF_TOML)
+    robot = _must_load_or_refuse(lambda: load_robot(tmp_path / "fuzz.toml"))
+    if robot is not None:
+        assert robot.nq >= 1 and np.all(robot.velocity_limit > 0) and not np.isnan(robot.lower + robot.upper).any()
+        points = robot.frame_pose(np.clip(np.zeros(robot.nq), robot.lower, robot.upper), "tool")[0]
+        assert np.isfinite(points).all()

@@ -410,6 +410,7 @@ HOSTILE = {
     "a zero axis": (_two(f'<axis xyz="0 0 0"/>{LIMIT}'), "", "nonzero axis"),
     "lower above upper": (_two(LIMIT.replace('lower="-1"', 'lower="2"')), "", "lower=2 > upper=1"),
     "no limit on a revolute joint": (_two(""), "", "no <limit>"),
+    "a limit without effort": (_two(LIMIT.replace('effort="1" ', "")), "", "<limit> .* has no effort"),
     "a floating joint": (_two(second_kind="floating"), "", "type 'floating'.*fixed-base"),
     "an unknown joint type": (_two(second_kind="spherical"), "", "type 'spherical'"),
     "a missing child link": (_two().replace('<child link="l2"/>', '<child link="l9"/>'), "", "child link 'l9'"),

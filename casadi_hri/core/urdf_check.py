@@ -103,13 +103,17 @@ def _check_joint(joint: ET.Element, links: set[str], where: str) -> tuple[str, s
 
 
 def _check_limit(joint: ET.Element, kind: str, what: str, where: str) -> None:
-    """A movable joint's <limit>: finite numbers, lower <= upper, velocity >= 0; required where the URDF says so."""
+    """A movable joint's <limit>: finite numbers, velocity and effort given, lower <= upper, velocity >= 0; the
+    element required where the URDF says so."""
     limit = joint.find("limit")
     if limit is None:
         if kind in _LIMITED_TYPES:
             raise ConfigError(f"{what} of URDF {where} has no <limit>; a {kind} joint needs lower, upper and velocity")
         return
     values = {key: _number(limit, key, f"{what} limit", where) for key in ("lower", "upper", "velocity", "effort")}
+    for key in ("velocity", "effort"):  # urdfdom's required attributes
+        if values[key] is None:
+            raise ConfigError(f'{what} <limit> of URDF {where} has no {key}; expected {key}="<number>"')
     lower, upper, velocity = (values[key] or 0.0 for key in ("lower", "upper", "velocity"))
     if kind in _LIMITED_TYPES and lower > upper:
         raise ConfigError(f"{what} limit lower={lower:g} > upper={upper:g} in URDF {where}")
