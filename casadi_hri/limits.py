@@ -49,9 +49,10 @@ MAX_WORKSPACE = 100.0
 MAX_JOINT_COORDINATE = 100.0  # [rad]/[m] |a task's start or target joint|: 16 turns of a continuous joint
 
 # Human models
-# Points of a human model: a forecast's J. The distance terms and the separation grow with J x robot points per
-# knot (1,000 points: about 25 s and 2 GB to build the problem); the UOLA skeleton has 11, a dense tracker 30-100.
-MAX_HUMAN_POINTS = 200
+# Points of a human model: a forecast's J. The window solver grows with the points the spec plans against: building
+# the interpreted one (Panda, N = 5) took 1.4 s for 11 points and 22 s and 545 MB for 200 (load 16 on 2 cores); the
+# UOLA skeleton has 11, body trackers deliver 17 (COCO) to 33 (MediaPipe Pose).
+MAX_HUMAN_POINTS = 100
 # Spheres of a human body model's segments: the separation grows with them (the UOLA model has 170).
 MAX_HUMAN_SPHERES = 2000
 

@@ -59,7 +59,7 @@ def _human(**changes):
         ({"points": ()}, r"points = \(\); expected at least one point"),
         ({"points": ("a", 2)}, "each a non-empty string"),
         ({"points": ("a", "a")}, "duplicate points"),
-        ({"points": tuple(f"p{i}" for i in range(3000)), "radii": (0.1,) * 3000}, "MAX_HUMAN_POINTS = 200"),
+        ({"points": tuple(f"p{i}" for i in range(3000)), "radii": (0.1,) * 3000}, "MAX_HUMAN_POINTS = 100"),
         ({"radii": (0.1,)}, "has 2 points but 1 radii"),
         ({"radii": ("a", "b")}, "radii \\[m\\] = \\('a', 'b'\\) holds string values"),
         ({"radii": (0.1, math.nan)}, "is not finite"),
