@@ -43,9 +43,11 @@ MAX_URDF_JOINTS = 500
 # joints: 0.5 s to build); an arm plans 6-7, two arms and a torso about 20 (tiago_dual, 101 movable joints with its
 # wheels, casters and fingers, must lock some).
 MAX_PLANNED_JOINTS = 50
-# [m] |a position| given in the world frame (a robot's base, a task's goals and object): a work cell is metres across,
-# and magnitudes such as 1e160 overflow the costs.
-MAX_WORKSPACE = 100.0
+# [m] |a coordinate| of a position a task gives in the world frame (its goals and object): what the solver accepts
+# (solver.MAX_COORDINATE: the legibility term's exponentials overflow beyond), so a task beyond it fails at once.
+MAX_WORKSPACE = 10.0
+# [m] |a coordinate| of a robot's base in the world: its arm's reach around it stays within MAX_WORKSPACE.
+MAX_BASE_OFFSET = 5.0
 MAX_JOINT_COORDINATE = 100.0  # [rad]/[m] |a task's start or target joint|: 16 turns of a continuous joint
 
 # Human models

@@ -226,7 +226,7 @@ def test_frame_pose_unknown_frame(panda: Robot) -> None:
         (PANDA_TOML + "[robot.base_pose]\nxyz = [0, 0]\n", ConfigError, "base_pose.xyz.*has 2 values; expected 3"),
         (PANDA_TOML + "[robot.base_pose]\nrpy = [0, nan, 0]\n", ConfigError, "base_pose.rpy.*3 finite numbers"),
         (PANDA_TOML + "[robot.base_pose]\nxyz = [0, 0, inf]\n", ConfigError, "base_pose.xyz.*3 finite numbers"),
-        (PANDA_TOML + "[robot.base_pose]\nxyz = [0, 1e3, 0]\n", ConfigError, "MAX_WORKSPACE = 100"),
+        (PANDA_TOML + "[robot.base_pose]\nxyz = [0, 1e3, 0]\n", ConfigError, "MAX_BASE_OFFSET = 5"),
         (PANDA_TOML + "base_pose = [0, 0, 0]\n", ConfigError, "base_pose = .*expected a table"),
         (
             PANDA_TOML + "[robot.position_limits]\nlower = [-9, 0, 0, -2, 0, 0, 0]\n",

@@ -127,5 +127,5 @@ def base_pose_of(config: dict, where: str) -> np.ndarray:
     for key, value in (("xyz", xyz), ("rpy", rpy)):
         if not np.all(np.isfinite(value)):
             raise ConfigError(f"robot.base_pose.{key} = {value.tolist()} in {where}; expected 3 finite numbers")
-    check_at_most(float(np.abs(xyz).max()), "MAX_WORKSPACE", f"the largest of robot.base_pose.xyz [m] in {where}")
+    check_at_most(float(np.abs(xyz).max()), "MAX_BASE_OFFSET", f"the largest of robot.base_pose.xyz [m] in {where}")
     return pin.SE3(pin.rpy.rpyToMatrix(rpy), xyz).homogeneous
