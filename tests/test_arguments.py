@@ -159,7 +159,7 @@ def _task(**changes):
         ({"other_goals": [[1, 2]]}, r"task.other_goals \[m\] = \[\[1, 2\]\] has shape \(1, 2\); .*\(G-1, 3\)"),
         ({"other_goals": [[1, 2, 3], [4]]}, r"task.other_goals \[m\] = \[\[1, 2, 3\], \[4\]\]; expected"),
         ({"other_goals": "abc"}, "holds string values"),
-        ({"other_goals": np.zeros((30, 3))}, "the task's goals .* = 31 is beyond the limit MAX_GOALS = 20"),
+        ({"other_goals": np.zeros((30, 3))}, r"n_goals \(the goal set: .* = 31 is beyond the limit MAX_GOALS = 20"),
         ({"other_goals": [[0, 0, 11]]}, r"largest coordinate of task.other_goals \[m\] = 11 is beyond"),
         ({"task_knots": 20.0}, "task.task_knots = 20.0 is a float; expected an integer >= 2"),
         ({"task_knots": True}, "task.task_knots = True is a bool"),

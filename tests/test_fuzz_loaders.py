@@ -9,6 +9,7 @@ or raise a CasadiHriError (one line in the CLI); any other exception fails the t
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import sys
@@ -264,7 +265,7 @@ def _mutate_urdf(changes: list) -> str:
         elif kind == "delete":
             parent.remove(element)
         elif kind == "duplicate":
-            parent.append(ET.fromstring(ET.tostring(element)))
+            parent.append(copy.deepcopy(element))
         elif kind == "type":
             joints = root.findall("joint") or [root]
             joints[int(where * 991) % len(joints)].set("type", JOINT_TYPES[int(where * 983) % len(JOINT_TYPES)])
@@ -282,6 +283,6 @@ def test_urdf_loader(tmp_path, changes):
     (tmp_path / "fuzz.toml").write_text(URDF_TOML)
     robot = _must_load_or_refuse(lambda: load_robot(tmp_path / "fuzz.toml"))
     if robot is not None:
-        assert robot.nq >= 1 and np.all(robot.velocity_limit > 0) and not np.isnan(robot.lower + robot.upper).any()
+        assert robot.nq >= 1 and np.all(robot.velocity_limit > 0) and not np.isnan([robot.lower, robot.upper]).any()
         points = robot.frame_pose(np.clip(np.zeros(robot.nq), robot.lower, robot.upper), "tool")[0]
         assert np.isfinite(points).all()

@@ -62,7 +62,7 @@ class Task:
                 "shape (nq,), nq >= 1"
             )
         object.__setattr__(self, "other_goals", _goal_rows(self.other_goals))
-        check_at_most(self.n_goals, "MAX_GOALS", "the task's goals (legible_goal and other_goals)")
+        check_at_most(self.n_goals, "MAX_GOALS", "n_goals (the goal set: task.legible_goal and task.other_goals)")
         for name in ("legible_goal", "object"):
             object.__setattr__(self, name, numbers(getattr(self, name), f"task.{name} [m]", (3,)))
         for name in ("legible_goal", "other_goals", "object"):
