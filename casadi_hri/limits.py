@@ -15,6 +15,9 @@ MIN_HORIZON = 1
 MAX_HORIZON = 100  # intervals N of a window (the generated C does not grow with N, the interpreted SX does)
 MIN_DT = 1e-3  # [s] knot spacing
 MAX_GOALS = 20  # the legibility goal set (the true goal and task.other_goals); the NLP grows with it
+MAX_WEIGHT = 1e6  # [-] a cost weight: the weighted cost stays far below the solver's output bound (OUTPUT_BOUND)
+MAX_COORDINATE = 10.0  # [m] |coordinate| of a goal, object, EE or human position and of the table plane: beyond, the
+# legibility exponentials overflow (and no arm reaches)
 MAX_DT = 1.0  # [s]
 MAX_WINDOWS = 2000  # windows of a run, given (planner.windows) or implied (time_limit / (replan_every dt))
 MAX_RUN_TIME = 600.0  # [s] task time of a run: planner.time_limit, or the knots that the windows execute

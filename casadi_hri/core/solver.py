@@ -16,7 +16,7 @@ import casadi as ca
 import numpy as np
 
 from casadi_hri.core.bound_function import BoundFunction
-from casadi_hri.core.problem import ParameterLayout, Problem
+from casadi_hri.core.problem import Problem
 from casadi_hri.core.screening import SCREEN_SOLVES, SphereScreen
 from casadi_hri.core.separation import SEPARATION_FATROP_OPTIONS
 from casadi_hri.exceptions import ConfigError
@@ -34,24 +34,6 @@ _ACCUMULATED_STATS = ("n_call_", "t_wall_", "t_proc_")
 # Every output of the compiled NLP functions is clipped to [-OUTPUT_BOUND, OUTPUT_BOUND] (NaN to the lower bound):
 # fatrop's inertia correction never ends on a non-finite KKT matrix (issue 15). Legitimate values stay below 1e11.
 OUTPUT_BOUND = 1e15
-MAX_WEIGHT = 1e6  # [-] largest weight a solve accepts
-MAX_COORDINATE = 10.0  # [m] largest |coordinate| of a position parameter (the legibility exponentials overflow beyond)
-# Accepted range of each parameter by name: within it, every NLP function is finite on the bounded decision box, so
-# that the interpreted solver (whose derivatives casadi builds and which therefore cannot be clipped) cannot see a
-# NaN either. A name missing here gets DEFAULT_RANGE.
-PARAMETER_RANGES: dict[str, tuple[float, float]] = {
-    "weights": (0.0, MAX_WEIGHT),
-    "goal_pos": (-MAX_COORDINATE, MAX_COORDINATE),
-    "goal_rot": (-1.0 - 1e-6, 1.0 + 1e-6),
-    "legible_goal": (-MAX_COORDINATE, MAX_COORDINATE),
-    "other_goals": (-MAX_COORDINATE, MAX_COORDINATE),
-    "object": (-MAX_COORDINATE, MAX_COORDINATE),
-    "start_ee": (-MAX_COORDINATE, MAX_COORDINATE),
-    "nominal_ee": (-MAX_COORDINATE, MAX_COORDINATE),
-    "human_means": (-MAX_COORDINATE, MAX_COORDINATE),
-    "head_sigma": (1e-6, 1e3),
-}
-DEFAULT_RANGE = (-1e12, 1e12)
 RTI_STEPS = (1, 2)  # SQP steps per window of the real-time-iteration mode
 # What sqpmethod returns after its steps: the plan is a usable RTI plan (its limits are then enforced by the loop).
 RTI_STATUSES = ("Solve_Succeeded", "Maximum_Iterations_Exceeded")
@@ -83,7 +65,7 @@ class SolverOptions:
             fatrop for the windows it solves to convergence).
         max_wall_time: wall-clock limit of one Ipopt solve [s]. fatrop has no such option: its solves are bounded by
             ``max_iter`` (which it honours, see :class:`WindowSolver`) and by finite function values
-            (:data:`OUTPUT_BOUND`, :data:`PARAMETER_RANGES`).
+            (:data:`OUTPUT_BOUND`, the layout's parameter ranges).
     """
 
     backend: str = DEFAULT_BACKEND
@@ -182,14 +164,6 @@ class PlanResult:
     lam_g: np.ndarray = field(repr=False)
 
 
-def parameter_ranges(layout: ParameterLayout) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper bounds (layout.size,) of the parameters a solve accepts (:data:`PARAMETER_RANGES`)."""
-    lower, upper = np.empty(layout.size), np.empty(layout.size)
-    for name in layout.names:
-        lower[layout.slice(name)], upper[layout.slice(name)] = PARAMETER_RANGES.get(name, DEFAULT_RANGE)
-    return lower, upper
-
-
 def helper_attributes(problem: Problem) -> dict[str, str]:
     """The problem's helper Functions by name: :data:`HELPERS`, with the separation also its ``separation_screen``."""
     return HELPERS | ({"separation_screen": "screen_function"} if problem.spec.separation else {})
@@ -284,7 +258,7 @@ class WindowSolver:
             if library is not None and backend == "fatrop"
             else None
         )
-        self._p_lower, self._p_upper = parameter_ranges(problem.layout)
+        self._p_lower, self._p_upper = problem.layout.bounds()
         # Where X (N+1, nq) and U (N, nq) sit in the decision vector: copied in and out by index, without temporaries.
         index = np.arange(problem.decision.size)
         self._x_index, self._u_index = (part.astype(int) for part in problem.decision.split(index))
@@ -329,7 +303,7 @@ class WindowSolver:
         return np.tile(x0, (N + 1, 1)), np.zeros((N, len(x0)))
 
     def _invalid_input(self, w0: np.ndarray, p: np.ndarray, x_terminal: np.ndarray | None, p_in: np.ndarray) -> str:
-        """Why a solve must not start ("" when it may): a NaN or Inf, or a parameter out of :data:`PARAMETER_RANGES`.
+        """Why a solve must not start ("" when it may): a NaN or Inf, or a parameter out of its range (the layout's).
 
         Writes p into the solver's input ``p_in`` clipped into the ranges: p is inside them exactly when it comes out
         unchanged (a NaN stays NaN, which equals nothing).
@@ -345,7 +319,7 @@ class WindowSolver:
         inside = (p >= self._p_lower) & (p <= self._p_upper)  # False for NaN
         layout = self.problem.layout
         name = next(n for n in layout.names if not np.all(inside[layout.slice(n)]))
-        low, high = PARAMETER_RANGES.get(name, DEFAULT_RANGE)
+        low, high = layout.range(name)
         return f"invalid_input: parameter {name!r} is NaN or outside [{low:g}, {high:g}]"
 
     def solve(
@@ -358,8 +332,8 @@ class WindowSolver:
     ) -> PlanResult:
         """Solve the window from the measured state x0 with packed parameters p.
 
-        Inputs with a NaN or Inf, or parameters outside :data:`PARAMETER_RANGES`, are not given to the solver: the
-        result then has ``success`` False and a status ``invalid_input: ...``.
+        Inputs with a NaN or Inf, or parameters outside their ranges (``ParameterLayout.range``), are not given to
+        the solver: the result then has ``success`` False and a status ``invalid_input: ...``.
 
         Args:
             x0: measured joint positions (nq,) [rad], within the position limits.

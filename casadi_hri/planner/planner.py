@@ -114,7 +114,7 @@ class Planner:
         else:
             solver = make_solver(Problem(robot, spec), options, codegen=codegen)
         self.solver = solver
-        # A WindowSolver refuses a NaN or Inf parameter itself (PARAMETER_RANGES, before its C call): the planner then
+        # A WindowSolver refuses a NaN or Inf parameter itself (its ranges, before its C call): the planner then
         # looks for one only after a solve that did not succeed, to name it; for other solvers, before each solve.
         self._solver_checks = isinstance(solver, WindowSolver)
         self.problem: Problem = solver.problem
@@ -164,15 +164,8 @@ class Planner:
         self.goal_pos = np.asarray(goal_pos).ravel()
         self.goal_rot = np.asarray(goal_rot)
         layout = self.problem.layout
-        constants = {
-            "goal_pos": self.goal_pos,
-            "goal_rot": self.goal_rot,
-            "legible_goal": task.legible_goal,
-            "other_goals": task.other_goals,
-            "object": task.object,
-        }
-        for name, value in constants.items():
-            self._p[layout.slice(name)] = np.asarray(value, dtype=float).ravel()
+        for name, value in self.problem.task_parameters(task).items():  # the terms' own (Parameter.from_task)
+            self._p[layout.slice(name)] = value.ravel()
         # The task's nominal line at knots 0 .. task_knots - 1 + N, flat in C order: a window's nominal is a slice.
         rows = task.task_knots + self.spec.horizon
         self._nominal_table = (

@@ -1,22 +1,30 @@
-"""The six stage-cost terms of the planner, one pure factory per term.
+"""The six stage-cost terms of the planner, one module per term, and their registry.
 
-Each factory builds its term in casadi SX and returns a named ``casadi.Function`` with named inputs and one
-output ``"cost"`` (1x1). See DESIGN.md for the cost table; each module documents where it departs from the
-paper's formula.
+Each module holds a pure factory that builds its term in casadi SX and returns a named ``casadi.Function`` with
+named inputs and one output ``"cost"`` (1x1), and the :class:`~casadi_hri.core.costs.term.CostTerm` that declares
+the term's parameters and applies the factory at a knot. See DESIGN.md for the cost table; each module documents
+where it departs from the paper's formula. A new term is one module plus one :func:`register_term` call.
 """
 
 import numpy as np
 
-from casadi_hri.core.costs.distance import distance_cost
-from casadi_hri.core.costs.goal import goal_cost
-from casadi_hri.core.costs.legibility import legibility_cost
-from casadi_hri.core.costs.nominal import nominal_cost
-from casadi_hri.core.costs.smoothness import smoothness_cost
-from casadi_hri.core.costs.visibility import visibility_cost
+from casadi_hri.core.costs.distance import DISTANCE, distance_cost
+from casadi_hri.core.costs.goal import GOAL, goal_cost
+from casadi_hri.core.costs.legibility import LEGIBILITY, legibility_cost
+from casadi_hri.core.costs.nominal import NOMINAL, nominal_cost
+from casadi_hri.core.costs.smoothness import SMOOTHNESS, smoothness_cost
+from casadi_hri.core.costs.term import TERMS, CostTerm, Knot, register_term
+from casadi_hri.core.costs.visibility import VISIBILITY, visibility_cost
 from casadi_hri.exceptions import ParameterError
 
 TERM_NAMES: tuple[str, ...] = ("distance", "visibility", "legibility", "nominal", "smoothness", "goal")
-"""Names of the cost terms, in their canonical order."""
+"""Names of the built-in cost terms, in their canonical order (the default ``ProblemSpec.terms``, the order of the
+weights)."""
+
+# The registration order is the order of the terms' parameters in the layout (goal_pos, goal_rot, legible_goal,
+# other_goals, object: the layout from before the terms declared their parameters, kept for the compiled solvers).
+for _term in (GOAL, LEGIBILITY, VISIBILITY, DISTANCE, NOMINAL, SMOOTHNESS):
+    register_term(_term)
 
 ROTATION_SHAPE = (3, 3)
 """Shape of a rotation matrix."""
@@ -48,12 +56,16 @@ def orientation_error(R_a: np.ndarray, R_b: np.ndarray) -> float:
 
 
 __all__ = [
+    "TERMS",
     "TERM_NAMES",
+    "CostTerm",
+    "Knot",
     "distance_cost",
     "goal_cost",
     "legibility_cost",
     "nominal_cost",
     "orientation_error",
+    "register_term",
     "smoothness_cost",
     "visibility_cost",
 ]

@@ -9,7 +9,7 @@ import math
 
 import casadi as ca
 
-from casadi_hri.core.costs.term import term_function
+from casadi_hri.core.costs.term import CostTerm, Knot, term_function
 from casadi_hri.exceptions import ConfigError
 
 SPACE_DIM = 3
@@ -51,3 +51,13 @@ def distance_cost(n_points: int, n_human: int, eps: float = 1e-2) -> ca.Function
         cost += ca.sum2(1.0 / (mahalanobis_sq + eps))
 
     return term_function("distance", cost, points=points, means=means, precisions=precisions)
+
+
+def _at_knot(knot: Knot) -> ca.SX:
+    means = knot["human_means"]
+    cost = distance_cost(knot.points.shape[1], means.shape[1], knot.spec.distance_eps)
+    return cost(knot.points, means, knot["human_precisions"])
+
+
+DISTANCE = CostTerm("distance", _at_knot)
+"""The term: every distance point against every predicted human point (the per-window means and precisions)."""

@@ -14,8 +14,10 @@ import math
 
 import casadi as ca
 
-from casadi_hri.core.costs.term import term_function
+from casadi_hri.core.costs.term import CostTerm, term_function
+from casadi_hri.core.layout import Parameter
 from casadi_hri.exceptions import ConfigError
+from casadi_hri.limits import MAX_COORDINATE
 
 SPACE_DIM = 3
 """Dimension of the Cartesian space [-]."""
@@ -50,3 +52,19 @@ def goal_cost(delta: float = 0.05) -> ca.Function:
     return term_function(
         "goal", position_cost + orientation_cost, ee_pos=ee_pos, ee_rot=ee_rot, goal_pos=goal_pos, goal_rot=goal_rot
     )
+
+
+ROTATION_RANGE = (-1.0 - 1e-6, 1.0 + 1e-6)
+"""Valid range of a rotation matrix's elements [-], with room for rounding."""
+
+GOAL = CostTerm(
+    "goal",
+    lambda knot: goal_cost(knot.spec.goal_delta)(knot.ee_pos, knot.ee_rot, knot["goal_pos"], knot["goal_rot"]),
+    (  # the EE pose of the task's joint target
+        Parameter(
+            "goal_pos", (3,), valid=(-MAX_COORDINATE, MAX_COORDINATE), from_task=lambda task, fk: fk(task.target)[1]
+        ),  # [m]
+        Parameter("goal_rot", (3, 3), valid=ROTATION_RANGE, matrix=True, from_task=lambda task, fk: fk(task.target)[2]),
+    ),
+)
+"""The term: the EE pose against the goal pose."""

@@ -7,7 +7,7 @@ there).
 
 import casadi as ca
 
-from casadi_hri.core.costs.term import term_function
+from casadi_hri.core.costs.term import CostTerm, term_function
 
 SPACE_DIM = 3
 """Dimension of the Cartesian space [-]."""
@@ -24,3 +24,7 @@ def nominal_cost() -> ca.Function:
     ee_nominal = ca.SX.sym("ee_nominal", SPACE_DIM)
     cost = ca.sumsqr(ee_pos - ee_nominal)
     return term_function("nominal", cost, ee_pos=ee_pos, ee_nominal=ee_nominal)
+
+
+NOMINAL = CostTerm("nominal", lambda knot: nominal_cost()(knot.ee_pos, knot["nominal_ee"]))
+"""The term: the EE against the window's nominal EE path (a per-window parameter)."""

@@ -2,7 +2,7 @@
 
 import casadi as ca
 
-from casadi_hri.core.costs.term import term_function
+from casadi_hri.core.costs.term import CostTerm, term_function
 from casadi_hri.exceptions import ConfigError
 
 
@@ -23,3 +23,7 @@ def smoothness_cost(nq: int) -> ca.Function:
         raise ConfigError(f"smoothness_cost: nq must be a positive integer, got {nq!r}")
     u = ca.SX.sym("u", nq)
     return term_function("smoothness", ca.sumsqr(u), u=u)
+
+
+SMOOTHNESS = CostTerm("smoothness", lambda knot: smoothness_cost(knot.u.shape[0])(knot.u))
+"""The term: the knot's joint velocities."""

@@ -12,8 +12,10 @@ import math
 
 import casadi as ca
 
-from casadi_hri.core.costs.term import term_function
+from casadi_hri.core.costs.term import CostTerm, Knot, term_function
+from casadi_hri.core.layout import Parameter
 from casadi_hri.exceptions import ConfigError
+from casadi_hri.limits import MAX_COORDINATE
 
 SPACE_DIM = 3
 """Dimension of the Cartesian space [-]."""
@@ -46,3 +48,20 @@ def visibility_cost(tiny: float = 1e-10) -> ca.Function:
     cost = (1.0 - cos_theta) / head_sigma
 
     return term_function("visibility", cost, ee_pos=ee_pos, head=head, object=target, head_sigma=head_sigma)
+
+
+def _at_knot(knot: Knot) -> ca.SX:
+    head = knot["human_means"][:, knot.spec.human_joints.index(knot.spec.head)]
+    return visibility_cost()(knot.ee_pos, head, knot["object"], knot["head_sigma"])
+
+
+VISIBILITY = CostTerm(
+    "visibility",
+    _at_knot,
+    (
+        Parameter(
+            "object", (3,), valid=(-MAX_COORDINATE, MAX_COORDINATE), from_task=lambda task, fk: task.object
+        ),  # [m]
+    ),
+)
+"""The term: the EE against the line from the head (``ProblemSpec.head``'s mean) to the task's object."""
