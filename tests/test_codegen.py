@@ -406,16 +406,15 @@ def test_compiled_functions_stay_finite_on_overflowing_parameters(problem: Probl
 HANG_BOUND = 240.0  # [s] wall-clock bound of the hang tests: a run that does not end fails instead of hanging
 
 
-def test_fatrop_cli_run_with_an_overflowing_weight_ends():
-    """``run --solver fatrop --no-codegen --weights goal=1e308`` ends (it spun for ever before): every window is
-    refused before the solver and falls back."""
+def test_fatrop_cli_run_with_an_overflowing_weight_is_refused():
+    """``run --solver fatrop --no-codegen --weights goal=1e308`` (it spun for ever, then fell back on every window)
+    is refused at load: one line, exit 2."""
     command = [sys.executable, "-m", "casadi_hri.cli", "run", "--solver", "fatrop", "--no-codegen"]
     out = subprocess.run(
         [*command, "--weights", "goal=1e308"], capture_output=True, text=True, timeout=HANG_BOUND, check=False
     )
-    assert out.returncode == 1, out.stderr  # it ended; every window fell back, which the run reports
-    assert "invalid_input: parameter 'weights'" in out.stdout and "-> decelerate" in out.stdout
-    assert "20 of 20 windows (100%) fell back" in out.stderr
+    assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
+    assert "weight 'goal' = 1e+308 is beyond the limit MAX_WEIGHT" in out.stderr
 
 
 HANG_SCRIPT = """
@@ -425,12 +424,12 @@ from pathlib import Path
 from casadi_hri.core import codegen, solver
 sys.path.insert(0, sys.argv[2])
 from test_codegen import FAST_FLAGS, Q0, SPEC, TARGET, window_parameters
-from casadi_hri.core.problem import Problem
+from casadi_hri.core.problem import ParameterLayout, Problem
 from casadi_hri.core.robot import load_robot
 
-solver.PARAMETER_RANGES.clear()  # let the overflowing parameters through, to the compiled functions' bounds
-solver.DEFAULT_RANGE = (-np.inf, np.inf)
 problem = Problem(load_robot("ur5"), SPEC)
+# No ranges: let the overflowing parameters through, to the compiled functions' bounds.
+problem.layout = ParameterLayout(problem.layout.entries, dict.fromkeys(problem.layout.names, (-np.inf, np.inf)))
 options = solver.SolverOptions(backend="fatrop", max_iter=50)
 nlpsol = codegen.compiled_nlpsol(problem, options, flags=FAST_FLAGS, cache_dir=Path(sys.argv[1]))
 window = solver.WindowSolver(problem, options, nlpsol)

@@ -1,22 +1,32 @@
-"""Tests of the six cost terms against independent NumPy references, finite differences and hand checks."""
+"""Tests of the cost terms against independent NumPy references, finite differences and hand checks: the six
+factories, and every registered term (the six and the test-only seventh, :mod:`posture_term`) at a knot."""
 
 import math
 
 import casadi as ca
 import numpy as np
 import pytest
+from posture_term import POSTURE
 from scipy.spatial.transform import Rotation
 
 from casadi_hri.core.costs import (
     TERM_NAMES,
+    TERMS,
+    CostTerm,
+    Knot,
     distance_cost,
     goal_cost,
     legibility_cost,
     nominal_cost,
     orientation_error,
+    register_term,
     smoothness_cost,
     visibility_cost,
 )
+from casadi_hri.core.costs.term import term_function
+from casadi_hri.core.layout import Parameter
+from casadi_hri.core.spec import ProblemSpec
+from casadi_hri.core.window import WINDOW_PARAMETERS
 from casadi_hri.exceptions import ConfigError, ParameterError
 
 SEEDS = range(5)
@@ -482,3 +492,118 @@ def test_orientation_error_rejects_bad_matrices():
 def test_factories_reject_bad_arguments(factory, kwargs, message):
     with pytest.raises(ConfigError, match=message):
         factory(**kwargs)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Registered terms at a knot (CostTerm): the six and the test-only seventh, "posture"
+
+KNOT_SPEC = ProblemSpec(human_joints=("right_wrist", "head", "left_wrist"), n_goals=N_GOALS)
+KNOT_SIZES = {"nq": NQ, "points": N_POINTS, "human": N_HUMAN, "other_goals": N_GOALS - 1, "spheres": 1, "terms": 7}
+
+
+def _knot_function(term: CostTerm) -> ca.Function:
+    """The term at one knot as a Function of the knot's symbols, the per-window parameters and its own (their stage
+    views: :meth:`Parameter.stage_symbol`)."""
+    x, u = ca.SX.sym("x", NQ), ca.SX.sym("u", NQ)
+    points, ee_pos, ee_rot = ca.SX.sym("points", 3, N_POINTS), ca.SX.sym("ee_pos", 3), ca.SX.sym("ee_rot", 3, 3)
+    parameters = {p.name: p.stage_symbol(KNOT_SIZES) for p in WINDOW_PARAMETERS + term.parameters}
+    cost = term.at(Knot(KNOT_SPEC, x, u, points, ee_pos, ee_rot, parameters))
+    return term_function(term.name, cost, x=x, u=u, points=points, ee_pos=ee_pos, ee_rot=ee_rot, **parameters)
+
+
+def _knot_inputs(rng: np.random.Generator) -> dict[str, np.ndarray]:
+    inputs = {
+        "x": rng.normal(size=NQ),
+        "u": rng.normal(size=NQ),
+        "points": rng.normal(size=(3, N_POINTS)),
+        "ee_pos": rng.normal(size=3),
+        "ee_rot": Rotation.random(random_state=rng).as_matrix(),
+        "start_ee": rng.normal(size=3),
+        "nominal_ee": rng.normal(size=3),
+        "human_means": rng.normal(size=(3, N_HUMAN)),
+        "human_precisions": _random_precisions(rng, N_HUMAN),
+        "head_sigma": rng.uniform(0.05, 0.2),
+        "goal_pos": rng.normal(size=3),
+        "goal_rot": Rotation.random(random_state=rng).as_matrix(),
+        "legible_goal": rng.normal(size=3),
+        "other_goals": rng.normal(size=(3, N_GOALS - 1)),
+        "object": rng.normal(size=3),
+        "rest_posture": rng.normal(size=NQ),
+    }
+    return inputs
+
+
+def _knot_reference(name: str, v: dict[str, np.ndarray]) -> float:
+    """The NumPy reference of a registered term on the knot inputs ``v``."""
+    head = KNOT_SPEC.human_joints.index(KNOT_SPEC.head)
+    return {
+        "distance": lambda: _distance_reference(
+            v["points"], v["human_means"], v["human_precisions"], KNOT_SPEC.distance_eps
+        ),
+        "visibility": lambda: _visibility_reference(
+            v["ee_pos"], v["human_means"][:, head], v["object"], v["head_sigma"]
+        ),
+        "legibility": lambda: _legibility_reference(v["ee_pos"], v["start_ee"], v["legible_goal"], v["other_goals"]),
+        "nominal": lambda: float(np.sum((v["ee_pos"] - v["nominal_ee"]) ** 2)),
+        "smoothness": lambda: float(v["u"] @ v["u"]),
+        "goal": lambda: _goal_reference(v["ee_pos"], v["ee_rot"], v["goal_pos"], v["goal_rot"], KNOT_SPEC.goal_delta),
+        "posture": lambda: float(np.sum((v["x"] - v["rest_posture"]) ** 2)),
+    }[name]()
+
+
+def test_the_seventh_term_is_registered_beside_the_six():
+    assert tuple(TERMS) == ("goal", "legibility", "visibility", "distance", "nominal", "smoothness", "posture")
+    assert TERMS["posture"] is POSTURE and set(TERM_NAMES) == set(TERMS) - {"posture"}
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("name", [*TERM_NAMES, "posture"])
+def test_registered_terms_match_reference_and_finite_differences(name, seed):
+    """Each registered term reads the right parameters at a knot (its value is the NumPy reference's) and its
+    gradient matches central finite differences (the derivative check)."""
+    function = _knot_function(TERMS[name])
+    inputs = {k: v for k, v in _knot_inputs(np.random.default_rng(seed)).items() if k in function.name_in()}
+    assert _cost(function, inputs) == pytest.approx(_knot_reference(name, inputs), rel=1e-8)
+    _check_gradient(function, inputs)
+    _check_finite(function, inputs)
+
+
+def test_register_term_rejects_a_second_term_of_a_name_and_a_non_term():
+    with pytest.raises(ConfigError, match="a cost term named 'posture' is registered already"):
+        register_term(CostTerm("posture", lambda knot: ca.SX(0)))
+    with pytest.raises(ConfigError, match="register_term takes a CostTerm, got str"):
+        register_term("posture")
+
+
+@pytest.mark.parametrize(
+    ("arguments", "message"),
+    [
+        ({"name": "two words", "shape": (3,)}, "a parameter's name must be an identifier, got 'two words'"),
+        ({"name": "p", "shape": (3, "joints")}, r"shape \(3, 'joints'\) must be a tuple of integers >= 0 or sizes"),
+        ({"name": "p", "shape": (-1,)}, "must be a tuple of integers"),
+        ({"name": "p", "shape": [3]}, "must be a tuple of integers"),
+        ({"name": "p", "shape": (3,), "valid": (1.0, -1.0)}, r"valid range \(1.0, -1.0\) must have low <= high"),
+        ({"name": "p", "shape": (3, 3), "matrix": True, "per_knot": True}, "a matrix entry is global and 2-D"),
+        ({"name": "p", "shape": (3,), "matrix": True}, "a matrix entry is global and 2-D"),
+    ],
+)
+def test_parameter_declarations_are_checked(arguments, message):
+    with pytest.raises(ConfigError, match=message):
+        Parameter(**arguments)
+
+
+def test_cost_term_declarations_are_checked():
+    with pytest.raises(ConfigError, match="a cost term's name must be an identifier, got ''"):
+        CostTerm("", lambda knot: ca.SX(0))
+    with pytest.raises(ConfigError, match="parameters must be Parameter declarations"):
+        CostTerm("p", lambda knot: ca.SX(0), ("rest_posture",))
+
+
+def test_a_term_must_return_one_sx_value_and_read_declared_parameters():
+    vector = CostTerm("vector", lambda knot: knot.x)
+    with pytest.raises(ConfigError, match=r"cost term 'vector' must return a 1x1 casadi.SX, got \(7, 1\)"):
+        _knot_function(vector)
+    with pytest.raises(ConfigError, match="cost term 'number' must return a 1x1 casadi.SX, got float"):
+        _knot_function(CostTerm("number", lambda knot: 1.0))
+    with pytest.raises(ConfigError, match=r"no parameter 'speed' at a knot; declared: \['start_ee'"):
+        _knot_function(CostTerm("speed", lambda knot: knot["speed"]))

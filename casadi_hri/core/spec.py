@@ -46,9 +46,8 @@ def _names(name: str, values: object) -> tuple[str, ...]:
 def _in_range(name: str, value: object, bounds: tuple[float, float], unit: str) -> float:
     """``value`` as a float when it is a finite number within ``bounds``, or ConfigError naming ``name``."""
     if not (_is_number(value) and bounds[0] <= value <= bounds[1]):
-        raise ConfigError(
-            f"ProblemSpec.{name} must be a number in [{bounds[0]:g}, {bounds[1]:g}] {unit}, got {value!r}"
-        )
+        expected = f"a number in [{bounds[0]:g}, {bounds[1]:g}] {unit}".rstrip()
+        raise ConfigError(f"ProblemSpec.{name} must be {expected}, got {value!r}")
     return float(value)
 
 
