@@ -348,3 +348,7 @@ def test_a_seventh_term_plans_and_its_weight_acts():
     p[planner.problem.layout.slice("rest_posture")] = 1e3
     plan = planner.solver.solve(START, p)
     assert not plan.success and plan.status == "invalid_input: parameter 'rest_posture' is NaN or outside [-100, 100]"
+    with pytest.raises(ConfigError, match=r"weights must be finite and >= 0, got \{'posture': '2'\}"):
+        planner.set_weights({**PAPER_WEIGHTS, "posture": "2"})
+    with pytest.raises(ConfigError, match="weight 'posture' = 2e\\+06 is beyond the limit MAX_WEIGHT"):
+        planner.set_weights({**PAPER_WEIGHTS, "posture": 2e6})
