@@ -11,9 +11,12 @@ import casadi as ca
 import numpy as np
 
 from casadi_hri.exceptions import ConfigError, ParameterError
+from casadi_hri.limits import MAX_COORDINATE
 
 DEFAULT_RANGE = (-1e12, 1e12)
 """The valid range of an entry that declares none: any value the NLP functions stay finite on."""
+COORDINATE_RANGE = (-MAX_COORDINATE, MAX_COORDINATE)
+"""The valid range of a position's coordinates [m] (the legibility exponentials overflow beyond)."""
 
 SIZES = ("nq", "points", "human", "other_goals", "spheres", "terms")
 """The problem's sizes a shape may name: joints, distance points, human points, legibility goals besides the true

@@ -5,14 +5,12 @@ from __future__ import annotations
 
 import casadi as ca
 
-from casadi_hri.core.layout import Parameter
-from casadi_hri.limits import MAX_COORDINATE
+from casadi_hri.core.layout import COORDINATE_RANGE, Parameter
 
-_COORDINATE = (-MAX_COORDINATE, MAX_COORDINATE)
 WINDOW_PARAMETERS = (
-    Parameter("start_ee", (3,), valid=_COORDINATE),  # the EE at the window's start [m]
-    Parameter("nominal_ee", (3,), per_knot=True, valid=_COORDINATE),  # the EE of the nominal joint path [m]
-    Parameter("human_means", ("human", 3), per_knot=True, valid=_COORDINATE),  # the forecast's means [m]
+    Parameter("start_ee", (3,), valid=COORDINATE_RANGE),  # the EE at the window's start [m]
+    Parameter("nominal_ee", (3,), per_knot=True, valid=COORDINATE_RANGE),  # the EE of the nominal joint path [m]
+    Parameter("human_means", ("human", 3), per_knot=True, valid=COORDINATE_RANGE),  # the forecast's means [m]
     Parameter("human_precisions", ("human", 3, 3), per_knot=True),  # their inverse covariances [1/m^2]
     Parameter("head_sigma", (), per_knot=True, valid=(1e-6, 1e3)),  # the head's standard deviation [m]
 )

@@ -15,9 +15,8 @@ import math
 import casadi as ca
 
 from casadi_hri.core.costs.term import CostTerm, term_function
-from casadi_hri.core.layout import Parameter
+from casadi_hri.core.layout import COORDINATE_RANGE, Parameter
 from casadi_hri.exceptions import ConfigError
-from casadi_hri.limits import MAX_COORDINATE
 
 SPACE_DIM = 3
 """Dimension of the Cartesian space [-]."""
@@ -61,9 +60,7 @@ GOAL = CostTerm(
     "goal",
     lambda knot: goal_cost(knot.spec.goal_delta)(knot.ee_pos, knot.ee_rot, knot["goal_pos"], knot["goal_rot"]),
     (  # the EE pose of the task's joint target
-        Parameter(
-            "goal_pos", (3,), valid=(-MAX_COORDINATE, MAX_COORDINATE), from_task=lambda task, fk: fk(task.target)[1]
-        ),  # [m]
+        Parameter("goal_pos", (3,), valid=COORDINATE_RANGE, from_task=lambda task, fk: fk(task.target)[1]),  # [m]
         Parameter("goal_rot", (3, 3), valid=ROTATION_RANGE, matrix=True, from_task=lambda task, fk: fk(task.target)[2]),
     ),
 )

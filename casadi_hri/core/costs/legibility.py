@@ -10,9 +10,8 @@ exponentials and cannot divide zero by zero. With a single goal the sum is empty
 import casadi as ca
 
 from casadi_hri.core.costs.term import CostTerm, term_function
-from casadi_hri.core.layout import Parameter
+from casadi_hri.core.layout import COORDINATE_RANGE, Parameter
 from casadi_hri.exceptions import ConfigError
-from casadi_hri.limits import MAX_COORDINATE
 
 SPACE_DIM = 3
 """Dimension of the Cartesian space [-]."""
@@ -55,15 +54,16 @@ def legibility_cost(n_goals: int) -> ca.Function:
     return term_function("legibility", cost, ee_pos=ee_pos, start=start, true_goal=true_goal, other_goals=other_goals)
 
 
-_COORDINATE = (-MAX_COORDINATE, MAX_COORDINATE)  # [m] the exponentials overflow beyond
 LEGIBILITY = CostTerm(
     "legibility",
     lambda knot: legibility_cost(knot.spec.n_goals)(
         knot.ee_pos, knot["start_ee"], knot["legible_goal"], knot["other_goals"]
     ),
     (
-        Parameter("legible_goal", (3,), valid=_COORDINATE, from_task=lambda task, fk: task.legible_goal),  # [m]
-        Parameter("other_goals", ("other_goals", 3), valid=_COORDINATE, from_task=lambda task, fk: task.other_goals),
+        Parameter("legible_goal", (3,), valid=COORDINATE_RANGE, from_task=lambda task, fk: task.legible_goal),  # [m]
+        Parameter(
+            "other_goals", ("other_goals", 3), valid=COORDINATE_RANGE, from_task=lambda task, fk: task.other_goals
+        ),  # [m]
     ),
 )
 """The term: the task's goal set, seen from the window's start EE (a per-window parameter)."""

@@ -13,9 +13,8 @@ import math
 import casadi as ca
 
 from casadi_hri.core.costs.term import CostTerm, Knot, term_function
-from casadi_hri.core.layout import Parameter
+from casadi_hri.core.layout import COORDINATE_RANGE, Parameter
 from casadi_hri.exceptions import ConfigError
-from casadi_hri.limits import MAX_COORDINATE
 
 SPACE_DIM = 3
 """Dimension of the Cartesian space [-]."""
@@ -59,9 +58,7 @@ VISIBILITY = CostTerm(
     "visibility",
     _at_knot,
     (
-        Parameter(
-            "object", (3,), valid=(-MAX_COORDINATE, MAX_COORDINATE), from_task=lambda task, fk: task.object
-        ),  # [m]
+        Parameter("object", (3,), valid=COORDINATE_RANGE, from_task=lambda task, fk: task.object),  # [m]
     ),
 )
 """The term: the EE against the line from the head (``ProblemSpec.head``'s mean) to the task's object."""
