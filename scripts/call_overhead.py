@@ -30,6 +30,7 @@ from casadi_hri.core.problem import Problem
 from casadi_hri.core.solver import SolverOptions, WindowSolver, problem_nlpsol_options
 from casadi_hri.provenance import machine_description
 from casadi_hri.sim.loop import RecedingHorizon
+from casadi_hri.sim.planners import make_planner
 from casadi_hri.studies.bench import bench_scenarios
 
 REPO = Path(__file__).resolve().parents[1]
@@ -68,11 +69,9 @@ def main() -> None:
     windows: list[dict[str, np.ndarray]] = []
     for scenario in scenarios:
         loop = RecedingHorizon(
-            recorder,
-            scenario.task,
+            make_planner(scenario, recorder),
             scenario.human,
-            scenario.weights,
-            scenario.loop,
+            scenario.sim,
             on_window=lambda _record, _q: windows.append({k: v.copy() for k, v in recorder.last_inputs.items()}),
         )
         loop.run(scenario.name)

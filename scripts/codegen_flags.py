@@ -21,6 +21,7 @@ from casadi_hri.core.problem import Problem
 from casadi_hri.core.solver import SolverOptions, WindowSolver
 from casadi_hri.provenance import machine_description
 from casadi_hri.sim.loop import RecedingHorizon
+from casadi_hri.sim.planners import make_planner
 from casadi_hri.studies.bench import bench_scenarios
 
 REPO = Path(__file__).resolve().parents[1]
@@ -61,7 +62,7 @@ def main() -> None:
     for repeat in range(args.repeats):
         for scenario in scenarios:
             for name in order:
-                loop = RecedingHorizon(solvers[name], scenario.task, scenario.human, scenario.weights, scenario.loop)
+                loop = RecedingHorizon(make_planner(scenario, solvers[name]), scenario.human, scenario.sim)
                 replans = loop.run(scenario.name).replans
                 latency[name] += [1e3 * r.latency for r in replans]
                 solve[name] += [1e3 * r.solver_time for r in replans]

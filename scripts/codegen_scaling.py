@@ -14,7 +14,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from casadi_hri.core import codegen
+from casadi_hri.core import codegen, factory
 from casadi_hri.core.solver import SolverOptions
 from casadi_hri.provenance import machine_description
 
@@ -37,7 +37,7 @@ def main() -> None:
     rows = []
     for horizon in HORIZONS:
         start = time.perf_counter()
-        problem = codegen.synthetic_problem(robot, horizon, DT, HUMAN_JOINTS, data_dir)
+        problem = factory.synthetic_problem(robot, horizon, DT, HUMAN_JOINTS, data_dir)
         build = time.perf_counter() - start
         for backend in BACKENDS:
             with tempfile.TemporaryDirectory(prefix="casadi_hri_scaling_") as fresh:

@@ -2,8 +2,8 @@
 (NMPC + monitor, Nominal + monitor, Full-horizon + monitor, NMPC + chance constraints + monitor, NMPC without the
 monitor), on the 4 paper scenes (and uola/dev scenes given with --uola).
 
-Writes results/monitor_table.md/.json. Each NMPC run gets its own compiled (cached) solver of the default backend
-(fatrop), the Full-horizon the interpreted one.
+Writes results/monitor_table.md/.json. Every run plans with a compiled planner of the default backend (fatrop), one
+per structure, kept between runs (``PlannerCache``).
 
 Usage: python scripts/monitor_table.py [--data-dir ../shared/data] [--out-dir results] [--uola 1 2 ...]
 """
@@ -15,10 +15,9 @@ import json
 import platform
 from pathlib import Path
 
-from casadi_hri.core.codegen import compiled_nlpsol
-from casadi_hri.core.problem import Problem
 from casadi_hri.core.solver import SolverOptions
 from casadi_hri.sim.scenario import PAPER_SCENES, load_scenario
+from casadi_hri.studies.evaluation import PlannerCache
 from casadi_hri.studies.monitored import markdown, monitored_scene, notes, summary
 
 REPO = Path(__file__).resolve().parents[1]
@@ -31,10 +30,10 @@ def main() -> None:
     parser.add_argument("--uola", type=int, nargs="*", default=[])
     args = parser.parse_args()
     names = [f"paper-{n}" for n in PAPER_SCENES] + [f"uola-{n}" for n in args.uola]
-    scenes = {}
+    scenes, planners = {}, PlannerCache(SolverOptions())
     for name in names:
         scenario = load_scenario(name, args.data_dir)
-        scenes[name] = monitored_scene(scenario, lambda s: compiled_nlpsol(Problem(s.robot, s.spec), SolverOptions()))
+        scenes[name] = monitored_scene(scenario, planners.get)
         print(name, json.dumps(scenes[name]), flush=True)
     table = summary(list(scenes.values()))
     text = (

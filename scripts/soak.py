@@ -28,6 +28,7 @@ from casadi_hri.core.solver import SolverOptions, WindowSolver
 from casadi_hri.provenance import machine_description
 from casadi_hri.safety.limits import invariant_violations
 from casadi_hri.sim.loop import RecedingHorizon
+from casadi_hri.sim.planners import make_planner
 from casadi_hri.sim.result import ReplanRecord
 from casadi_hri.sim.scenario import load_scenario
 
@@ -65,14 +66,14 @@ def run(replans: int, warmup: int, codegen: bool) -> tuple[Soak, dict]:
     options = SolverOptions(backend="ipopt")
     start = time.perf_counter()
     if codegen:
-        from casadi_hri.core.codegen import make_solver
+        from casadi_hri.core.factory import make_solver
 
         solver = make_solver(problem, options, progress=lambda line: print(line, flush=True))
     else:
         solver = WindowSolver(problem, options)
     build_time = time.perf_counter() - start
     soak = Soak(problem, warmup)
-    loop = RecedingHorizon(solver, scenario.task, scenario.human, scenario.weights, scenario.loop, soak.on_window)
+    loop = RecedingHorizon(make_planner(scenario, solver), scenario.human, scenario.sim, soak.on_window)
     runs, start = 0, time.perf_counter()
     while len(soak.records) < replans:
         result = loop.run(scenario.name)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "casadi_hri"
@@ -105,3 +106,72 @@ def test_a_module_over_400_lines_says_why():
         if lines > MAX_LINES and "Over 400 lines because" not in (ast.get_docstring(ast.parse(text)) or ""):
             unexplained.append(f"{path.relative_to(PACKAGE)}: {lines} lines")
     assert not unexplained, unexplained
+
+
+# What only the core may pass around: an nlpsol (a casadi solver Function) and a solver options dict (the plain
+# ``casadi.nlpsol`` options that SolverOptions.nlpsol_options builds). Above the core a casadi Function is a helper
+# (forward kinematics, a generated filter), passed under one of these names; SolverOptions, the validated description
+# of which solver the factory builds, may reach the code that builds Planners, never code that receives one.
+HELPER_FUNCTIONS = frozenset({"fk", "function", "plan_filter"})
+CASADI_FUNCTION = re.compile(r"\bFunction\b")
+RECEIVES_PLANNERS = re.compile(r"\b(Planner|PlannerCache)\b")
+
+
+def _signature_problems(path: Path, root: Path = PACKAGE) -> list[str]:
+    problems = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if not isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            continue
+        where = f"{path.relative_to(root)}:{node.lineno} {node.name}"
+        a = node.args
+        arguments = [*a.posonlyargs, *a.args, *a.kwonlyargs, *(x for x in (a.vararg, a.kwarg) if x is not None)]
+        annotations = {arg.arg: ast.unparse(arg.annotation) if arg.annotation is not None else "" for arg in arguments}
+        returns = ast.unparse(node.returns) if node.returns is not None else ""
+        for name, annotation in annotations.items():
+            if "nlpsol" in name.lower() or (CASADI_FUNCTION.search(annotation) and name not in HELPER_FUNCTIONS):
+                problems.append(f"{where}: parameter {name}: {annotation or '(unannotated)'}")
+            options = "option" in name.lower() or "opts" in name.lower()
+            if options and (not annotation or any(kind in annotation for kind in ("dict", "Mapping", "Any"))):
+                problems.append(f"{where}: parameter {name}: {annotation or '(unannotated)'} (a solver options dict?)")
+        if CASADI_FUNCTION.search(returns) or "nlpsol" in node.name.lower():
+            problems.append(f"{where}: returns {returns or '(unannotated)'}")
+        if "option" in node.name.lower() and ("dict" in returns or "Mapping" in returns):
+            problems.append(f"{where}: returns {returns} (a solver options dict)")
+        receives = any(RECEIVES_PLANNERS.search(annotation) for annotation in annotations.values())
+        if receives and any("SolverOptions" in annotation for annotation in annotations.values()):
+            problems.append(f"{where}: receives a Planner and SolverOptions (the planner holds its solver's)")
+    return problems
+
+
+def test_no_nlpsol_or_solver_options_dict_outside_the_core():
+    """No signature outside casadi_hri/core/ takes or returns an nlpsol or a solver options dict: the floors above the
+    core receive Planners (DESIGN.md), built by the one factory (casadi_hri.core.factory.make_solver)."""
+    problems = [
+        problem
+        for path in sorted(PACKAGE.rglob("*.py"))
+        if path.relative_to(PACKAGE).parts[0] != "core"
+        for problem in _signature_problems(path)
+    ]
+    assert not problems, problems
+
+
+def test_the_signature_check_finds_what_it_forbids(tmp_path):
+    """The check above is not vacuous: it names each forbidden form in a module written to break it."""
+    module = tmp_path / "bad.py"
+    module.write_text(
+        "def run(scenario, nlpsol=None): ...\n"
+        "def get(self) -> ca.Function: ...\n"
+        "def build(solver: ca.Function, options: dict): ...\n"
+        "def solver_options(backend) -> dict: ...\n"
+        "def plan(planner: Planner, options: SolverOptions): ...\n"
+        "def fine(fk: ca.Function, options: SolverOptions, s: PlannerSettings) -> BoundFunction: ...\n"
+    )
+    problems = _signature_problems(module, tmp_path)
+    assert [problem.split(":")[1].split()[1] for problem in problems] == [
+        "run",
+        "get",
+        "build",
+        "build",
+        "solver_options",
+        "plan",
+    ]

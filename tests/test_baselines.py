@@ -37,9 +37,9 @@ def test_nominal_line_rejects_bad_input(start, target, knots):
 def test_full_horizon_scenario_is_one_window_over_the_task(short_scenario):
     whole = full_horizon_scenario(short_scenario)
     assert whole.spec.horizon == SHORT_TASK_KNOTS - 1
-    assert whole.loop.windows == 1
-    assert whole.loop.replan_every == SHORT_TASK_KNOTS - 1
-    assert whole.loop.target_in_last_window
+    assert whole.sim.windows == 1
+    assert whole.planning.replan_every == SHORT_TASK_KNOTS - 1
+    assert whole.sim.target_in_last_window
 
 
 def test_full_horizon_scenario_rejects_a_one_knot_task(short_scenario):

@@ -81,7 +81,7 @@ def test_bench_scenarios_fall_back_without_data():
 def recorded_windows() -> list[bench.Window]:
     """Six windows of the built-in scenario, the last one terminal, recorded with interpreted Ipopt."""
     scenario = load_scenario(bench.FALLBACK_SCENARIO)
-    scenario = replace(scenario, loop=replace(scenario.loop, windows=6, target_in_last_window=True))
+    scenario = replace(scenario, sim=replace(scenario.sim, windows=6, target_in_last_window=True))
     problem = Problem(scenario.robot, scenario.spec)
     return bench.record_windows(WindowSolver(problem, SolverOptions(backend="ipopt")), [scenario])
 
@@ -120,7 +120,7 @@ def test_bench_quick_prints_without_writing(tmp_path: Path, capsys, monkeypatch:
 def test_rti_mode_steps_the_middle_windows_and_converges_the_others(recorded_windows: list[bench.Window], steps):
     """RTI: the first and terminal windows are solved to convergence (fatrop), the others take exactly ``steps`` SQP
     steps from their warm start; every plan is usable and its cost gap to converged Ipopt is measured, not hidden."""
-    from casadi_hri.core.codegen import make_solver
+    from casadi_hri.core.factory import make_solver
 
     scenario = load_scenario(bench.FALLBACK_SCENARIO)
     problem = Problem(scenario.robot, scenario.spec)
@@ -150,7 +150,7 @@ def test_planner_overhead_replays_the_same_plans_as_the_bare_loop():
     from casadi_hri.studies.planner_overhead import planner_overhead
 
     scenario = load_scenario("default")
-    scenario = replace(scenario, loop=replace(scenario.loop, windows=4))
+    scenario = replace(scenario, sim=replace(scenario.sim, windows=4))
     report = planner_overhead(WindowSolver(Problem(scenario.robot, scenario.spec)), [scenario], repeats=1)
     assert report["windows"] == 4
     assert report["max_plan_difference"] == 0.0

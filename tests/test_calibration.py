@@ -13,7 +13,7 @@ from casadi_hri.core.costs import TERM_NAMES
 from casadi_hri.core.problem import Problem
 from casadi_hri.exceptions import ConfigError, DataFileError
 from casadi_hri.human.motion import JOINT_NAMES, joint_index
-from casadi_hri.sim.loop import RecedingHorizon
+from casadi_hri.planner.planner import Planner
 from casadi_hri.sim.scenario import load_scenario
 from casadi_hri.studies.calibration import (
     LEGIBILITY_EPS,
@@ -101,14 +101,14 @@ def test_our_terms_equal_the_nlp_terms_on_a_window(scenario):
     geometry = _geometry(scenario, samples)
     ours = our_terms(scenario, samples, geometry)
     problem = Problem(scenario.robot, scenario.spec)
-    loop = RecedingHorizon(
-        SimpleNamespace(problem=problem), scenario.task, scenario.human, dict.fromkeys(TERM_NAMES, 1)
-    )
+    weights = dict.fromkeys(TERM_NAMES, 1)
+    s = scenario
+    planner = Planner(s.robot, s.human_model, s.spec, s.task, weights, s.planning, SimpleNamespace(problem=problem))
     knots = scenario.spec.knots
     window = slice(2 * knots, 3 * knots)  # the third window: it starts at knot 2 * replan_every
-    start_knot = 2 * scenario.loop.replan_every
+    start_knot = 2 * scenario.planning.replan_every
     q, u = samples.q[window], samples.u[window]
-    p = loop.pack(q[0], start_knot, samples.means[window], samples.covs[window])
+    p = planner.pack(q[0], start_knot, samples.means[window], samples.covs[window])
     w = problem.decision.join(q, u[:-1])
     nlp_terms = np.asarray(problem.breakdown(w, p)).ravel()
     for index, term in enumerate(problem.spec.terms):
@@ -117,12 +117,12 @@ def test_our_terms_equal_the_nlp_terms_on_a_window(scenario):
 
 def test_samples_follow_the_nmpc_windows(scenario):
     samples = scenario_samples(scenario)
-    knots, windows = scenario.spec.knots, scenario.loop.windows
+    knots, windows = scenario.spec.knots, scenario.sim.windows
     assert len(samples.q) == knots * windows
     np.testing.assert_allclose(samples.q[-1], scenario.task.target, atol=1e-12)  # the last window ends the task
     np.testing.assert_allclose(samples.u[knots - 1], 0.0)  # no control at a window's last knot
     second = samples.q[knots : 2 * knots]
-    np.testing.assert_allclose(second[0], samples.q[scenario.loop.replan_every], atol=1e-12)
+    np.testing.assert_allclose(second[0], samples.q[scenario.planning.replan_every], atol=1e-12)
     assert np.all(np.linalg.eigvalsh(samples.covs) > 0)
 
 
@@ -163,7 +163,7 @@ def test_term_scale_rules():
 
 def test_scenario_samples_need_fixed_windows(scenario):
     with pytest.raises(ConfigError, match="windows = None"):
-        scenario_samples(replace(scenario, loop=replace(scenario.loop, windows=None)))
+        scenario_samples(replace(scenario, sim=replace(scenario.sim, windows=None)))
 
 
 def test_written_page_names_the_command(few, tmp_path, monkeypatch):

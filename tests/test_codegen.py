@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from casadi_hri import storage
-from casadi_hri.core import codegen
+from casadi_hri.core import codegen, factory, nlp_functions, solver
 from casadi_hri.core.problem import Problem, ProblemSpec
 from casadi_hri.core.robot import load_robot
 from casadi_hri.core.solver import SolverOptions, WindowSolver
@@ -64,7 +64,7 @@ def compiled(problem: Problem, tmp_path_factory: pytest.TempPathFactory) -> tupl
 @pytest.mark.parametrize("backend", ["ipopt", "fatrop"])
 def test_stage_wise_derivatives_match_casadi_ad(problem: Problem, backend: str):
     """The hand-assembled gradient, Jacobian and Hessian equal CasADi's AD of the whole (expanded) NLP."""
-    funcs = codegen.solver_functions(problem, backend)
+    funcs = nlp_functions.solver_functions(problem, backend)
     nlp = problem.solver_nlp(backend)
     w, p = nlp["x"], nlp["p"]
     lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", nlp["g"].numel())
@@ -303,15 +303,13 @@ def test_codegen_command_rejects_structure_options_with_a_scenario(capsys):
     assert err.strip() == f"casadi-hri: error: {expected}"
 
 
-def test_compiled_fatrop_counts_its_iterations_without_the_statistics(problem: Problem, fatrop_cache: Path):
-    """A converged compiled-fatrop solve takes its iterations from the library's Hessian counter, not from casadi's
-    statistics: they equal the statistics' iter_count, free and terminal, and a solve that does not converge
-    (fatrop's error_on_fail) still gets its status and iterations from the statistics."""
+def test_compiled_fatrop_reports_its_iterations(problem: Problem, fatrop_cache: Path):
+    """A compiled-fatrop solve takes its status and iterations from casadi's statistics, free and terminal, whether
+    it converges or fatrop's error_on_fail reports that it did not."""
     rng = np.random.default_rng(4)
     for max_iter, converges in ((200, True), (2, False)):
         options = SolverOptions(backend="fatrop", max_iter=max_iter)
-        nlpsol, artifact = codegen.compiled_library(problem, options, flags=FAST_FLAGS, cache_dir=fatrop_cache)
-        solver = WindowSolver(problem, options, nlpsol, artifact.path)
+        solver = factory.make_solver(problem, options, flags=FAST_FLAGS, cache_dir=fatrop_cache)
         for terminal in (None, TARGET, None, TARGET):
             p = window_parameters(problem)
             p[problem.layout.slice("human_means")] += (
@@ -320,15 +318,14 @@ def test_compiled_fatrop_counts_its_iterations_without_the_statistics(problem: P
             plan = solver.solve(Q0, p, x_terminal=terminal)
             assert plan.success == converges
             assert plan.status == ("Solve_Succeeded" if converges else "Maximum_Iterations_Exceeded")
-            assert solver._pending == (terminal is not None if converges else None)
             assert plan.iterations == solver.stats["iter_count"] > 0
             assert solver.stats["success"] == converges
 
 
 def test_human_joint_subset_keeps_the_head():
-    assert codegen.human_joint_subset(1) == ("head",)
-    assert codegen.human_joint_subset(2) == ("right_shoulder", "head")
-    assert len(codegen.human_joint_subset(11)) == 11
+    assert factory.human_joint_subset(1) == ("head",)
+    assert factory.human_joint_subset(2) == ("right_shoulder", "head")
+    assert len(factory.human_joint_subset(11)) == 11
 
 
 def test_fatrop_honours_its_options_after_a_terminal_window(problem: Problem):
@@ -345,22 +342,21 @@ def test_fatrop_honours_its_options_after_a_terminal_window(problem: Problem):
     assert max(plan.iterations for plan in (first, terminal, after)) <= 4  # fatrop counts iterations 0..max_iter
 
 
-def test_solvers_in_turn_on_one_nlpsol_keep_its_options(problem: Problem):
-    """Solvers made one after another on one fatrop nlpsol (as the evaluation's solver cache does) plan alike: a
-    later solver gets the free bound call of its own pattern, never a memory that solved with the other pattern
-    (before the fix: a later free window with max_iter 3 ran to convergence)."""
+def test_a_reused_solver_plans_as_a_fresh_one(problem: Problem):
+    """A solver reused run after run, free and terminal windows in turn (as a cached Planner is), plans exactly as a
+    fresh one: each pattern of fixed bounds keeps its own bound call, so no fatrop memory switches patterns (when
+    solvers shared one nlpsol, a later free window with max_iter 3 ran to convergence)."""
     p = window_parameters(problem)
     options = SolverOptions(backend="fatrop", tol=1e-8, max_iter=3)
-    nlpsol = WindowSolver(problem, options).nlpsol
-    runs = []
-    for _ in range(3):
-        solver = WindowSolver(problem, options, nlpsol)
-        runs.append([solver.solve(Q0, p), solver.solve(Q0, p, x_terminal=TARGET)])
-        del solver  # its bound calls go back to the nlpsol's pool
-    for later in runs[1:]:
-        assert [plan.iterations for plan in later] == [plan.iterations for plan in runs[0]]
-        assert max(plan.iterations for plan in later) <= 4 and not later[0].success
-        np.testing.assert_array_equal(later[0].X, runs[0][0].X)
+    solver = WindowSolver(problem, options)
+    runs = [[solver.solve(Q0, p), solver.solve(Q0, p, x_terminal=TARGET)] for _ in range(3)]
+    fresh = WindowSolver(problem, options)
+    first = [fresh.solve(Q0, p), fresh.solve(Q0, p, x_terminal=TARGET)]
+    for run in runs:
+        assert [plan.iterations for plan in run] == [plan.iterations for plan in first]
+        assert max(plan.iterations for plan in run) <= 4 and not run[0].success
+        for plan, reference in zip(run, first, strict=True):
+            np.testing.assert_array_equal(plan.X, reference.X)
 
 
 @pytest.mark.parametrize(
@@ -388,7 +384,7 @@ def test_inputs_out_of_range_are_not_solved(problem: Problem, entry: str, value:
 def test_compiled_functions_stay_finite_on_overflowing_parameters(problem: Problem):
     """Every cost, gradient and Hessian value the solver sees is finite, even where the cost overflows (weight 1e308)
     or its derivatives are NaN (a legibility goal 1e6 m away)."""
-    functions = codegen.solver_functions(problem, "fatrop")
+    functions = nlp_functions.solver_functions(problem, "fatrop")
     nlp, layout = problem.nlp, problem.layout
     plain_gradient = ca.Function("plain", [nlp["x"], nlp["p"]], [ca.gradient(nlp["f"], nlp["x"])])
     X = np.linspace(Q0, TARGET, SPEC.knots)  # the EE leaves the legibility start: the exponentials overflow
@@ -400,7 +396,7 @@ def test_compiled_functions_stay_finite_on_overflowing_parameters(problem: Probl
         hess = [np.asarray(v.full()) for v in functions["nlp_hess_l"](w, p, 1.0, np.ones(len(problem.lbg)))]
         f = float(functions["nlp_f"](w, p))
         assert np.isfinite(f) and all(np.all(np.isfinite(v)) for v in hess)
-        assert np.max(np.abs(np.concatenate([v.ravel() for v in hess]))) <= codegen.OUTPUT_BOUND
+        assert np.max(np.abs(np.concatenate([v.ravel() for v in hess]))) <= solver.OUTPUT_BOUND
 
 
 HANG_BOUND = 240.0  # [s] wall-clock bound of the hang tests: a run that does not end fails instead of hanging

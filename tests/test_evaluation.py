@@ -17,7 +17,7 @@ from casadi_hri.sim.scenario import load_scenario
 from casadi_hri.studies.baselines import nominal
 from casadi_hri.studies.diagnostics import diagnose, diagnostic_notes
 from casadi_hri.studies.evaluation import (
-    SolverCache,
+    PlannerCache,
     evaluate_scene,
     paper_table,
     uola_dev,
@@ -394,7 +394,7 @@ def test_uola_dev_end_to_end_on_one_scene_with_both_weight_sets(data_dir, tmp_pa
 
 def test_evaluated_drifts_add_up_to_nom(data_dir):
     scenario = load_scenario("paper-303", data_dir)
-    scene = evaluate_scene(scenario, SolverCache(SolverOptions(), compiled=False))
+    scene = evaluate_scene(scenario, PlannerCache(SolverOptions(), compiled=False))
     for evaluation in scene.methods.values():
         assert np.sum(evaluation.ee_drift) == pytest.approx(evaluation.metrics.nom, rel=1e-9, abs=1e-12)
         assert np.all(evaluation.null_drift <= evaluation.joint_drift + 1e-12)

@@ -36,7 +36,7 @@ def airo_dir() -> Path:
 
 
 def few_windows(scenario, windows: int = 2):
-    return replace(scenario, loop=replace(scenario.loop, windows=windows))
+    return replace(scenario, sim=replace(scenario.sim, windows=windows))
 
 
 @pytest.mark.parametrize("name", known_robots())

@@ -22,7 +22,7 @@ from casadi_hri.core.problem import Problem
 from casadi_hri.core.solver import WindowSolver
 from casadi_hri.exceptions import LimitError
 from casadi_hri.planner import planner as planner_module
-from casadi_hri.planner.task import LoopSettings
+from casadi_hri.planner.task import PlannerSettings
 from casadi_hri.safety.limits import invariant_violations
 
 START = np.array([0.3412, 0.3242, 0.4986, -1.7535, -0.1711, 2.0346, 1.6803])
@@ -264,15 +264,12 @@ def test_the_terminal_phase_fixes_the_last_knot_once_the_nominal_arrives(robot, 
     t = (task.task_knots - 1 - N) * SPEC.dt  # the first window whose nominal reaches the target
     late = planner.step(START, t, _forecast(t, far))
     assert late.terminal and np.allclose(late.X[-1], target, atol=1e-6)
-    off = _planner(robot, solver, task=task, settings=LoopSettings(terminal_phase=False))
+    off = _planner(robot, solver, task=task, settings=PlannerSettings(terminal_phase=False))
     off.step(START, 0.0, _forecast(0.0, far))
     assert not off.step(START, t, _forecast(t, far)).terminal
     # START -> TARGET needs 0.55 of joint 7's limit over one window (> TERMINAL_REACH): out of reach, no terminal knot
     out_of_reach = Task.between(robot, START, TARGET, task_knots=2)
     assert not _planner(robot, solver, task=out_of_reach).step(START, 0.0, _forecast(0.0, far)).terminal
-    fixed = _planner(robot, solver, task=task, settings=LoopSettings(windows=8))  # the paper protocol decides there
-    fixed.step(START, 0.0, _forecast(0.0, far))
-    assert not fixed.step(START, t, _forecast(t, far)).terminal
 
 
 def test_a_retreat_moves_the_arm_away_from_the_person(robot, solver):

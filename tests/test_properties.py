@@ -23,6 +23,7 @@ from casadi_hri.core.problem import Problem, ProblemSpec
 from casadi_hri.core.robot import load_robot
 from casadi_hri.core.solver import SolverOptions, WindowSolver
 from casadi_hri.exceptions import CasadiHriError
+from casadi_hri.human.model import UOLA_SKELETON
 from casadi_hri.human.motion import (
     ARM_JOINT_NAMES,
     JOINT_NAMES,
@@ -35,10 +36,12 @@ from casadi_hri.human.motion import (
     write_uola_prediction,
     write_uola_recording,
 )
-from casadi_hri.planner.task import LoopSettings, Task
+from casadi_hri.planner.planner import Planner
+from casadi_hri.planner.task import PlannerSettings, Task
 from casadi_hri.safety.limits import enforce_limits, invariant_violations
 from casadi_hri.sim.loop import HumanSource, RecedingHorizon
 from casadi_hri.sim.result import ReplanRecord, RunResult, load_result
+from casadi_hri.sim.settings import SimSettings
 
 READER_EXAMPLES = 60
 LOOP_EXAMPLES = 20
@@ -331,8 +334,10 @@ def test_loop_stays_within_limits(window_solver, start, target, weights, seed, s
     )
     still = HumanMotion(times=np.array([0.0]), joints=np.zeros((1, len(JOINT_NAMES), 3)))
     human = HumanSource(truth=still, predictor=RandomForecast(seed, sigma))
-    loop = LoopSettings(replan_every=2, windows=WINDOWS)
-    result = RecedingHorizon(window_solver, task, human, dict(zip(TERMS, weights, strict=True)), loop).run()
+    weighted = dict(zip(TERMS, weights, strict=True))
+    settings = PlannerSettings(replan_every=2, terminal_phase=False)
+    planner = Planner(robot, UOLA_SKELETON, problem.spec, task, weighted, settings, window_solver)
+    result = RecedingHorizon(planner, human, SimSettings(windows=WINDOWS)).run()
     dt = problem.spec.dt
     limits = (robot.lower, robot.upper, robot.velocity_limit, dt)
     assert invariant_violations(result.q, result.u, *limits) == []

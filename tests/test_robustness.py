@@ -22,6 +22,7 @@ from casadi_hri.exceptions import ConfigError
 from casadi_hri.human.motion import JOINT_NAMES
 from casadi_hri.safety.limits import invariant_violations
 from casadi_hri.sim.loop import HumanSource, RecedingHorizon
+from casadi_hri.sim.planners import make_planner
 from casadi_hri.sim.result import RunResult, load_result
 from casadi_hri.sim.scenario import Scenario, load_scenario
 
@@ -36,7 +37,7 @@ WRIST = JOINT_NAMES.index("right_wrist")
 @pytest.fixture(scope="module")
 def scenario() -> Scenario:
     base = load_scenario("default")
-    return replace(base, loop=replace(base.loop, windows=WINDOWS))
+    return replace(base, sim=replace(base.sim, windows=WINDOWS))
 
 
 @pytest.fixture(scope="module")
@@ -108,13 +109,12 @@ class FaultyPredictor:
         return means, covs
 
 
-def run(scenario: Scenario, problem: Problem, solver, human: HumanSource | None = None, **loop) -> RunResult:
+def run(scenario: Scenario, problem: Problem, solver, human: HumanSource | None = None, **sim) -> RunResult:
     """Run the loop, check the invariant on the executed knots and every window's plan, return the result."""
     window_solver = solver if isinstance(solver, WindowSolver) else WindowSolver(problem, IPOPT, solver)
-    settings = replace(scenario.loop, **loop)
-    result = RecedingHorizon(window_solver, scenario.task, human or scenario.human, scenario.weights, settings).run(
-        scenario.name
-    )
+    scenario = replace(scenario, sim=replace(scenario.sim, **sim))
+    planner = make_planner(scenario, window_solver)
+    result = RecedingHorizon(planner, human or scenario.human, scenario.sim).run(scenario.name)
     robot, dt = scenario.robot, window_solver.problem.spec.dt
     limits = (robot.lower, robot.upper, robot.velocity_limit, dt)
     assert invariant_violations(result.q, result.u, *limits) == []
@@ -161,7 +161,7 @@ def test_iteration_limit_midway_shifts_then_decelerates(scenario, problem, nlpso
     ]
     plan0 = np.asarray(result.replans[0].plan_q)
     np.testing.assert_allclose(result.q[: len(plan0)], plan0, atol=1e-12)  # the shifted plan, knot by knot
-    u, N, stop = result.u, scenario.spec.horizon, scenario.loop.stop_knots
+    u, N, stop = result.u, scenario.spec.horizon, scenario.planning.stop_knots
     np.testing.assert_allclose(u[:N], np.diff(plan0, axis=0) / scenario.spec.dt, atol=1e-9)  # the whole plan
     np.testing.assert_allclose(u[N : N + stop - 1], (1 - np.arange(1, stop)[:, None] / stop) * u[N - 1], atol=1e-12)
     assert np.all(u[N + stop - 1 :] == 0.0)  # at rest stop_knots after the plan ran out, and it stays there
@@ -205,7 +205,7 @@ def test_compiled_artifact_deleted_halfway(tmp_path):
     """
     base = load_scenario("default", robot="ur5")
     scenario = replace(
-        base, spec=replace(base.spec, human_joints=("right_palm", "head")), loop=replace(base.loop, windows=WINDOWS)
+        base, spec=replace(base.spec, human_joints=("right_palm", "head")), sim=replace(base.sim, windows=WINDOWS)
     )
     problem = Problem(scenario.robot, scenario.spec)
     artifact, built = codegen.build_artifact(problem, IPOPT, flags=("-O0",), cache_dir=tmp_path / "cache")
@@ -215,7 +215,7 @@ def test_compiled_artifact_deleted_halfway(tmp_path):
         for path in (tmp_path / "cache").glob(f"{artifact.key}.*"):
             path.unlink()
 
-    loop = RecedingHorizon(solver, scenario.task, scenario.human, scenario.weights, scenario.loop, delete_artifact)
+    loop = RecedingHorizon(make_planner(scenario, solver), scenario.human, scenario.sim, delete_artifact)
     result = loop.run(scenario.name)
     assert built and not Path(artifact.path).exists()
     robot = scenario.robot
@@ -299,7 +299,7 @@ def test_palm_through_the_robot(scenario, problem, nlpsol, tmp_path):
     predictor = PalmOnRobot(scenario.human.predictor, problem, scenario.task.start)
     human = replace(scenario.human, predictor=predictor)
     solver = WindowSolver(problem, IPOPT, nlpsol)
-    result = RecedingHorizon(solver, scenario.task, human, scenario.weights, scenario.loop, predictor.observe).run()
+    result = RecedingHorizon(make_planner(scenario, solver), human, scenario.sim, predictor.observe).run()
     robot = scenario.robot
     limits = (robot.lower, robot.upper, robot.velocity_limit, problem.spec.dt)
     assert invariant_violations(result.q, result.u, *limits) == []

@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from casadi_hri.core import codegen
+from casadi_hri.core import codegen, nlp_functions
 from casadi_hri.core.kinematics import forward_kinematics
 from casadi_hri.core.problem import Problem, ProblemSpec
 from casadi_hri.core.robot import load_robot
@@ -290,7 +290,7 @@ def _capsule_margins(problem: Problem, X: np.ndarray, p: np.ndarray) -> np.ndarr
 
 @pytest.mark.parametrize("backend", ["ipopt", "fatrop"])
 def test_separation_stage_derivatives_match_ad(sep_problem: Problem, backend: str) -> None:
-    funcs = codegen.solver_functions(sep_problem, backend)
+    funcs = nlp_functions.solver_functions(sep_problem, backend)
     nlp = sep_problem.solver_nlp(backend)
     w, p = nlp["x"], nlp["p"]
     lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", nlp["g"].numel())
@@ -527,7 +527,7 @@ def test_scenario_switches_separation_and_monitor_parameters(tmp_path) -> None:
     planner = "[planner]\nseparation = true\nseparation_spheres = 3"
     path.write_text(text.replace("[planner]", planner) + "\n[monitor]\nhuman_speed = 1.6\n")
     scenario = load_scenario(str(path), monitor=False)
-    assert scenario.spec.separation and scenario.loop.safety.human_speed == 1.6 and not scenario.loop.monitor
+    assert scenario.spec.separation and scenario.planning.safety.human_speed == 1.6 and not scenario.planning.monitor
     assert scenario.spec.separation_spheres == 3
     path.write_text(text + "\n[monitor]\nreaction = 0.1\n")
     with pytest.raises(ConfigError, match="unknown key"):
@@ -541,7 +541,7 @@ def test_no_monitor_is_recorded_and_fixed_plans_run_through_the_filter() -> None
 
     scenario = load_scenario("default")
     off = run_scenario(load_scenario("default", monitor=False))
-    assert off.settings["loop"]["monitor"] is False and off.settings["loop"]["safety"]["rate"] == 100.0
+    assert off.settings["planner"]["monitor"] is False and off.settings["planner"]["safety"]["rate"] == 100.0
     for key in ("task_time", "success", "violations", "contact_frames", "stops", "stop_time", "slow_time"):
         assert key in off.metrics
     task = scenario.task

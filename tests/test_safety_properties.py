@@ -18,10 +18,13 @@ from casadi_hri.core.kinematics import positions
 from casadi_hri.core.problem import Problem, ProblemSpec
 from casadi_hri.core.robot import load_robot
 from casadi_hri.core.solver import SolverOptions, WindowSolver
+from casadi_hri.human.model import UOLA_SKELETON
 from casadi_hri.human.motion import HumanMotion, complete_skeleton
-from casadi_hri.planner.task import LoopSettings, Task
+from casadi_hri.planner.planner import Planner
+from casadi_hri.planner.task import PlannerSettings, Task
 from casadi_hri.safety.limits import invariant_violations
 from casadi_hri.sim.loop import HumanSource, RecedingHorizon
+from casadi_hri.sim.settings import SimSettings
 
 EXAMPLES = 8
 RATE = 100.0  # [Hz]
@@ -102,13 +105,10 @@ def test_safety_invariant_at_every_control_step(window_solver, kind, offset, fai
     goal = ee[1]
     task = Task(start, target, goal, goal[None, :] + [0.0, 0.3, 0.0], goal, 6)
     human = HumanSource(truth=_motion(kind, ee[0], rng), predictor=HeldPredictor())
-    loop = RecedingHorizon(
-        FlakySolver(window_solver, failing),
-        task,
-        human,
-        {"goal": 10.0, "smoothness": 0.1, "nominal": 1.0, "distance": 0.1},
-        LoopSettings(replan_every=2, time_limit=DURATION),
-    )
+    weights = {"goal": 10.0, "smoothness": 0.1, "nominal": 1.0, "distance": 0.1}
+    solver = FlakySolver(window_solver, failing)
+    planner = Planner(robot, UOLA_SKELETON, problem.spec, task, weights, PlannerSettings(replan_every=2), solver)
+    loop = RecedingHorizon(planner, human, SimSettings(time_limit=DURATION))
     result = loop.run()
     metrics = loop.safety_metrics(result)
     dt, dtc = problem.spec.dt, 1.0 / RATE
@@ -135,13 +135,10 @@ def test_thrust_violates_without_the_monitor_and_stops_with_it(window_solver):
     out = {}
     for monitor in (False, True):
         human = HumanSource(truth=_motion("thrust", ee[0], np.random.default_rng(1)), predictor=HeldPredictor())
-        loop = RecedingHorizon(
-            FlakySolver(window_solver, {1}),
-            task,
-            human,
-            {"goal": 10.0, "smoothness": 0.1},
-            LoopSettings(time_limit=DURATION, monitor=monitor),
-        )
+        weights, solver = {"goal": 10.0, "smoothness": 0.1}, FlakySolver(window_solver, {1})
+        settings = PlannerSettings(monitor=monitor)
+        planner = Planner(problem.robot, UOLA_SKELETON, problem.spec, task, weights, settings, solver)
+        loop = RecedingHorizon(planner, human, SimSettings(time_limit=DURATION))
         out[monitor] = loop.safety_metrics(loop.run())
     assert out[False]["violations"] > 0 and out[False]["stop_time"] == 0.0
     assert out[True]["violations"] == 0 and out[True]["stops"] >= 1 and out[True]["stop_time"] > 0.0

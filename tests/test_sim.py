@@ -12,7 +12,7 @@ from casadi_hri.exceptions import ConfigError, LimitError
 from casadi_hri.planner.step import decelerate
 from casadi_hri.safety.limits import enforce_limits
 from casadi_hri.sim.result import load_result
-from casadi_hri.sim.scenario import known_scenarios, load_scenario, point_clearance, run_scenario
+from casadi_hri.sim.scenario import known_scenarios, load_scenario, run_scenario
 
 PAPER_WEIGHTS = {"legibility": 2.0, "visibility": 1.5, "distance": 1.5, "nominal": 20.0, "smoothness": 0.1, "goal": 1.5}
 
@@ -108,8 +108,8 @@ def test_human_awareness_is_measurable():
     blind = run_scenario(
         load_scenario("default", weights={**PAPER_WEIGHTS, "distance": 0.0, "visibility": 0.0, "legibility": 0.0})
     )
-    assert point_clearance(blind) < 0.2
-    assert point_clearance(aware) > point_clearance(blind) + 0.05
+    assert blind.metrics["min_point_distance"] < 0.2
+    assert aware.metrics["min_point_distance"] > blind.metrics["min_point_distance"] + 0.05
 
 
 def test_result_json_round_trip(default_run, tmp_path):
@@ -161,12 +161,14 @@ def test_uola_scene_runs_online_with_each_predictor(data_dir, tmp_path, kind):
 def test_nominal_warm_start_runs_within_limits():
     from dataclasses import replace
 
-    from casadi_hri.planner.task import LoopSettings
+    from casadi_hri.planner.task import PlannerSettings
 
     with pytest.raises(ConfigError, match=r"warm_start must be one of \['shifted', 'nominal'\]"):
-        LoopSettings(warm_start="previous")
+        PlannerSettings(warm_start="previous")
     scenario = load_scenario("default")
-    scenario = replace(scenario, loop=replace(scenario.loop, warm_start="nominal", windows=4))
+    scenario = replace(
+        scenario, planning=replace(scenario.planning, warm_start="nominal"), sim=replace(scenario.sim, windows=4)
+    )
     result = run_scenario(scenario)
     robot = scenario.robot
     q, u = result.q, result.u
@@ -186,18 +188,20 @@ def test_family_source_needs_a_member_name(data_dir, tmp_path):
 
 
 def test_absent_planner_keys_take_the_dataclass_defaults(tmp_path):
-    """The [planner] table names fields of ProblemSpec and LoopSettings; a key left out takes the dataclass's own
-    default (one source of truth), except z_floor: absent means no floor."""
+    """The [planner] table names fields of ProblemSpec, PlannerSettings and SimSettings; a key left out takes the
+    dataclass's own default (one source of truth), except z_floor: absent means no floor."""
     from dataclasses import fields
 
     from casadi_hri.core.problem import ProblemSpec
-    from casadi_hri.planner.task import LoopSettings
+    from casadi_hri.planner.task import PlannerSettings
     from casadi_hri.sim.scenario import SCENARIOS_DIR
-    from casadi_hri.sim.scenario_file import LOOP_KEYS, SCHEMA, SPEC_KEYS
+    from casadi_hri.sim.scenario_file import PLANNER_KEYS, SCHEMA, SIM_KEYS, SPEC_KEYS
+    from casadi_hri.sim.settings import SimSettings
 
-    assert set(SPEC_KEYS) | set(LOOP_KEYS) | {"z_floor"} == set(SCHEMA["planner"])
+    assert set(SPEC_KEYS) | set(PLANNER_KEYS) | set(SIM_KEYS) | {"z_floor"} == set(SCHEMA["planner"])
     assert set(SPEC_KEYS) <= {f.name for f in fields(ProblemSpec)}
-    assert set(LOOP_KEYS) <= {f.name for f in fields(LoopSettings)}
+    assert set(PLANNER_KEYS) <= {f.name for f in fields(PlannerSettings)}
+    assert set(SIM_KEYS) <= {f.name for f in fields(SimSettings)}
     text = (SCENARIOS_DIR / "default.toml").read_text()
     planner = text.index("[planner]")
     bare = tmp_path / "bare.toml"
@@ -206,9 +210,11 @@ def test_absent_planner_keys_take_the_dataclass_defaults(tmp_path):
     assert scenario.spec.z_floor is None
     for name in SPEC_KEYS:
         assert getattr(scenario.spec, name) == getattr(ProblemSpec(), name), name
-    for name in LOOP_KEYS:
-        assert getattr(scenario.loop, name) == getattr(LoopSettings(), name), name
+    for name in PLANNER_KEYS:
+        assert getattr(scenario.planning, name) == getattr(PlannerSettings(), name), name
+    for name in SIM_KEYS:
+        assert getattr(scenario.sim, name) == getattr(SimSettings(), name), name
     given = load_scenario("default")
-    assert (given.spec.dt, given.loop.time_limit, given.spec.z_floor) == (0.25, 10.0, 0.0)
-    assert isinstance(given.loop.time_limit, float)
-    assert load_scenario("default", monitor=False).loop.monitor is False
+    assert (given.spec.dt, given.sim.time_limit, given.spec.z_floor) == (0.25, 10.0, 0.0)
+    assert isinstance(given.sim.time_limit, float)
+    assert load_scenario("default", monitor=False).planning.monitor is False

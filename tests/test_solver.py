@@ -13,11 +13,12 @@ def test_window_solver_matches_a_plain_call_and_reports_per_solve_stats():
     (casadi accumulates the buffer's call counters and timers over solves)."""
     from casadi_hri.core.solver import WindowSolver
     from casadi_hri.sim.loop import RecedingHorizon
+    from casadi_hri.sim.planners import make_planner
 
     scenario = load_scenario("default")
     problem = Problem(scenario.robot, scenario.spec)
     solver = WindowSolver(problem)
-    loop = RecedingHorizon(solver, scenario.task, scenario.human, scenario.weights, scenario.loop)
+    loop = RecedingHorizon(make_planner(scenario, solver), scenario.human, scenario.sim)
     q = np.asarray(scenario.task.start, dtype=float)
     p = loop.pack(q, 0, *loop.predict(scenario.human.start_time))
     first = solver.solve(q, p)

@@ -27,16 +27,15 @@ def _solver_options(args: argparse.Namespace):
     return SolverOptions(backend=args.solver)
 
 
-def _window_solver(args: argparse.Namespace, scenario):
-    """The window solver of ``run``: compiled (cached) unless ``--no-codegen``."""
-    from casadi_hri.core.codegen import make_solver
-    from casadi_hri.core.problem import Problem
+def _planner(args: argparse.Namespace, scenario):
+    """The planner of ``run``: its solver compiled (cached) unless ``--no-codegen``."""
+    from casadi_hri.sim.planners import make_planner
 
-    problem = Problem(scenario.robot, scenario.spec)
+    options = _solver_options(args)
     if args.no_codegen:
-        return make_solver(problem, _solver_options(args), codegen=False)
+        return make_planner(scenario, options=options, codegen=False)
     with activity("compiling the solver (first use of this structure; cached afterwards)"):
-        return make_solver(problem, _solver_options(args), flags=args.flags, compiler=args.compiler, progress=write)
+        return make_planner(scenario, options=options, flags=args.flags, compiler=args.compiler, progress=write)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -58,9 +57,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"scenario {scenario.name}: {scenario.description}")
     print(
         f"robot {scenario.robot.name} ({scenario.robot.nq} joints), N={scenario.spec.horizon}, "
-        f"dt={scenario.spec.dt} s, replan every {scenario.loop.replan_every} knots"
+        f"dt={scenario.spec.dt} s, replan every {scenario.planning.replan_every} knots"
     )
-    solver = _window_solver(args, scenario)
+    planner = _planner(args, scenario)
+    solver = planner.solver
     kind = "interpreted (SX)" if args.no_codegen else "compiled"
     rti = f" RTI, {solver.options.rti_steps} SQP steps per window" if solver.options.rti_steps else ""
     print(f"solver: {kind} {solver.options.backend}{rti}")
@@ -74,14 +74,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     def report(record, q) -> None:
         fallback = "" if record.fallback == "none" else f" -> {record.fallback}"
         print(
-            f"{record.knot // scenario.loop.replan_every:>6} {record.time:>7.2f} {1e3 * record.latency:>13.2f} "
+            f"{record.knot // scenario.planning.replan_every:>6} {record.time:>7.2f} {1e3 * record.latency:>13.2f} "
             f"{record.iterations:>5}  {record.status}{fallback}",
             flush=True,
         )
         if viewer is not None:
             viewer.update(record, q)
 
-    result = run_scenario(scenario, on_window=report, solver=solver)
+    result = run_scenario(scenario, planner, on_window=report)
     lat = 1e3 * result.latencies
     task = result.task
     if len(lat):
@@ -101,7 +101,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.out:
         result.save(args.out)
         print(f"wrote {args.out}")
-    status = _report_degradation(result, scenario.loop)
+    status = _report_degradation(result, scenario.sim)
     if viewer is not None:
         from casadi_hri.viz.live import keep_serving, send
         from casadi_hri.viz.replay import build_scene
@@ -139,7 +139,8 @@ def cmd_codegen(args: argparse.Namespace) -> int:
     """Build (or find in the cache) a compiled solver and print its key, path, size, C lines and compile time."""
     import time
 
-    from casadi_hri.core.codegen import build_artifact, load_nlpsol, synthetic_problem
+    from casadi_hri.core.codegen import build_artifact, load_nlpsol
+    from casadi_hri.core.factory import synthetic_problem
     from casadi_hri.core.problem import Problem
     from casadi_hri.core.solver import SolverOptions
     from casadi_hri.sim.scenario import load_scenario

@@ -1,11 +1,9 @@
 """Compiled window solvers: generate C for the NLP functions, compile them with a C compiler, cache and load them.
 
 Over 400 lines because generating, compiling, caching and loading are one pipeline whose cache key, locking and
-integrity checks must agree (DESIGN.md, "cache"); each stage is a short function below.
-
-The NLP functions given to the solver (objective, gradient, constraint Jacobian, exact Lagrangian Hessian) are
-built from per-knot SX derivatives of :attr:`Problem.stage`, mapped over the horizon. The generated C therefore
-holds one stage's derivatives, whatever N is, and the Hessian is as cheap as the expanded (SX) one.
+integrity checks must agree (DESIGN.md, "cache"); each stage is a short function below. The functions compiled are
+:func:`casadi_hri.core.nlp_functions.solver_functions`; :func:`casadi_hri.core.factory.make_solver` turns a
+loaded library into a window solver.
 
 The cache (DESIGN.md):
 
@@ -38,27 +36,18 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import casadi as ca
-import numpy as np
 
 from casadi_hri import storage
-from casadi_hri.core.problem import HEAD_JOINT, Problem, ProblemSpec
-from casadi_hri.core.robot import load_robot
-from casadi_hri.core.rti_solver import RTISolver, sqp_options
-from casadi_hri.core.solver import (
-    HESSIAN_COUNTER,
-    OUTPUT_BOUND,
-    SolverOptions,
-    WindowSolver,
-    helper_attributes,
-    problem_nlpsol_options,
-)
-from casadi_hri.exceptions import CasadiHriError, CodegenError, ConfigError
-from casadi_hri.human.model import UOLA_SKELETON
+from casadi_hri.core.nlp_functions import solver_functions
+from casadi_hri.core.problem import Problem
+from casadi_hri.core.solver import SolverOptions, problem_nlpsol_options
+from casadi_hri.exceptions import CasadiHriError, CodegenError
 
 DEFAULT_FLAGS = ("-O3", "-march=native")  # chosen by scripts/codegen_flags.py (results/codegen_flags.md)
 # Bump when the generated functions change in a way the structure key cannot see.
-# 2: the library exports its key (casadi_hri_key); 3: outputs clipped to +-OUTPUT_BOUND
-CODEGEN_VERSION = 7  # 5: the helpers (Problem.window_function, .filter_function) and the Hessian counter; 7: mapped
+# 2: the library exports its key (casadi_hri_key); 3: outputs clipped to +-OUTPUT_BOUND; 5: the helpers
+# (Problem.window_function, .filter_function) and the Hessian counter; 7: mapped; 8: no Hessian counter
+CODEGEN_VERSION = 8
 PROGRESS_PERIOD = 5.0  # seconds between "still compiling" messages
 KEY_SYMBOL = "casadi_hri_key"
 STALE_BUILD_AGE = 86400.0  # [s] a .build-* folder of an older version (no key in its name) this old is removed
@@ -107,119 +96,6 @@ def _compiler_version(compiler: str) -> str:
     return (out.stdout or out.stderr).splitlines()[0] if (out.stdout or out.stderr) else compiler
 
 
-def bounded(expr: ca.SX | ca.MX) -> ca.SX | ca.MX:
-    """``expr`` with each nonzero clipped to [-OUTPUT_BOUND, OUTPUT_BOUND] and NaN mapped to -OUTPUT_BOUND (C fmax)."""
-    if isinstance(expr, ca.SX):  # on the nonzeros only: the structural zeros stay structural
-        return ca.SX(expr.sparsity(), ca.fmin(ca.fmax(expr.nz[:], -OUTPUT_BOUND), OUTPUT_BOUND))
-    return ca.fmin(ca.fmax(expr, -OUTPUT_BOUND), OUTPUT_BOUND)
-
-
-def solver_functions(problem: Problem, backend: str) -> dict[str, ca.Function]:
-    """The functions a compiled solver of ``backend`` loads by name, built stage-wise.
-
-    ``nlp`` (the oracle), ``nlp_f``, ``nlp_g``, ``nlp_grad_f``, ``nlp_jac_g``, ``nlp_hess_l`` (and for fatrop
-    ``nlp_grad``), plus the window solver's helpers (:func:`~casadi_hri.core.solver.helper_attributes`), with the inputs
-    and outputs the backend's CasADi interface expects (Ipopt: the upper triangle of the Hessian, and the cost with
-    its gradient; fatrop: the full Hessian with the Lagrangian gradient). Every cost, gradient and Hessian value goes
-    through :func:`bounded`, so that the solver never sees a NaN or an Inf. The Lagrangian Hessian is block diagonal
-    (the dynamics are linear): each block is the SX Hessian of one knot's
-    ``lam_f * (sum(terms) + penalty) + lam_path' path`` over (x, u, s), plus that of ``lam_sep * separation``, which
-    depends on (x, u) through y = x + dt u only and is taken over y (7 variables, not 14: 44k SX instructions instead
-    of 81k for the iiwa14 and 11 human points; 22k for the 5 screened spheres),
-    evaluated through ``map``, so the code does not grow with N.
-
-    Args:
-        problem: the symbolic problem.
-        backend: "ipopt" or "fatrop"; it also fixes the constraint order.
-    """
-    s, nq, n_path, n_sep, ns = problem.spec, problem.robot.nq, problem.n_path, problem.n_sep, problem.n_slack
-    N, size = s.horizon, problem.decision.stage_size
-    x, u, slack = ca.SX.sym("x", nq), ca.SX.sym("u", nq), ca.SX.sym("s", ns)
-    p_knot = ca.SX.sym("p_knot", problem.stage.size1_in("p_knot"))
-    p_global = ca.SX.sym("p_global", problem.stage.size1_in("p_global"))
-    lam_f, lam_path, lam_sep = ca.SX.sym("lam_f"), ca.SX.sym("lam_path", n_path), ca.SX.sym("lam_sep", n_sep)
-    terms, path, separation, penalty = problem.stage(x, u, slack, p_knot, p_global)
-    z, cost = ca.vertcat(x, u, slack), ca.sum1(terms) + penalty
-    stage_args = [x, u, slack, p_knot, p_global]
-    grad_stage = ca.Function("stage_grad", stage_args, [bounded(cost), bounded(ca.gradient(cost, z))])
-    path_stage = ca.Function("stage_path", [x], [path])
-    sep_stage = ca.Function("stage_sep", stage_args, [separation, ca.jacobian(separation, z)])
-    lagrangian = lam_f * cost + (ca.dot(lam_path, path) if n_path else 0)
-    hess = ca.hessian(lagrangian, z)[0]
-    if n_sep:  # the separation row is h(x + dt u) + linear in s: its Hessian is T' H_y T, H_y taken over y alone
-        y = ca.SX.sym("y", nq)
-        row = problem.separation_row(y, *problem.separation_inputs(p_knot, p_global))
-        hess_y = ca.substitute(ca.hessian(lam_sep[0] * row, y)[0], y, x + s.dt * u)
-        T = ca.horzcat(ca.SX.eye(nq), s.dt * ca.SX.eye(nq), ca.SX(nq, ns))
-        hess = hess + ca.mtimes([T.T, hess_y, T])
-    hess_stage = ca.Function("stage_hess", [*stage_args, lam_f, lam_path, lam_sep], [bounded(hess)])
-
-    nlp = problem.solver_nlp(backend)
-    w, p = nlp["x"], nlp["p"]
-    lam_f_mx, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", len(problem.lbg))
-    X, U, S, P_knot, P_global = problem.stage_inputs(w, p)
-    order = problem.constraint_order(backend).tolist()
-
-    costs, grads = grad_stage.map(s.knots, "serial")(X, U, S, P_knot, P_global)
-    f = ca.sum2(costs)
-    grad = ca.vertcat(ca.vec(grads[:, :N]), grads[:nq, N])  # stage order: (x_k, u_k, s_k) for k < N, then x_N
-
-    dynamics = X[:, 1:] - X[:, :-1] - s.dt * U[:, :N]
-    # The gaps and path bounds, then the separation rows with their stage-wise Jacobian blocks (AD through the map
-    # would seed every decision variable), stacked and permuted into the problem's, then the backend's, order.
-    g_linear = ca.vec(ca.vertcat(dynamics, path_stage.map(s.knots, "serial")(X)[:, 1:]))
-    seps, sep_jacs = sep_stage.map(N, "serial")(X[:, :N], U[:, :N], S[:, :N], P_knot[:, :N], P_global[:, :N])
-    sep_jac = (
-        ca.horzcat(ca.diagcat(*ca.horzsplit(sep_jacs, size)), ca.MX(N * n_sep, nq)) if n_sep else ca.MX(0, w.numel())
-    )
-    width = nq + n_path
-    stacked = np.concatenate(
-        [np.concatenate([k * width + np.arange(width), N * width + k * n_sep + np.arange(n_sep)]) for k in range(N)]
-    )[order].tolist()  # problem row -> stacked row, in the backend's order
-    g = ca.vertcat(g_linear, ca.vec(seps))[stacked]
-    jac = ca.vertcat(ca.jacobian(g_linear, w), sep_jac)[stacked, :]
-
-    lam_problem = ca.MX.zeros(len(order))
-    lam_problem[order] = lam_g  # back to the problem's order: per stage k, gap k, path of knot k+1, separation k
-    lam_rows = ca.reshape(lam_problem, nq + n_path + n_sep, N)
-    lam_knots = ca.horzcat(ca.MX.zeros(n_path, 1), lam_rows[nq : nq + n_path, :])
-    lam_seps = ca.horzcat(lam_rows[nq + n_path :, :], ca.MX.zeros(n_sep, 1))  # knot N has no separation rows
-    lam_args = ca.repmat(lam_f_mx, 1, s.knots), lam_knots, lam_seps
-    blocks = ca.horzsplit(hess_stage.map(s.knots, "serial")(X, U, S, P_knot, P_global, *lam_args), size)
-    hess = ca.diagcat(*blocks[:N], blocks[N][:nq, :nq])
-
-    xp, hess_in = ["x", "p"], ["x", "p", "lam_f", "lam_g"]
-    functions = [
-        ca.Function("nlp", [w, p], [nlp["f"], nlp["g"]], xp, ["f", "g"]),
-        ca.Function("nlp_f", [w, p], [f], xp, ["f"]),
-        ca.Function("nlp_g", [w, p], [g], xp, ["g"]),
-        ca.Function("nlp_jac_g", [w, p], [g, jac], xp, ["g", "jac_g_x"]),
-    ]
-    if backend == "ipopt":
-        functions += [
-            ca.Function("nlp_grad_f", [w, p], [f, grad], xp, ["f", "grad_f_x"]),
-            ca.Function("nlp_hess_l", [w, p, lam_f_mx, lam_g], [ca.triu(hess)], hess_in, ["triu_hess_gamma_x_x"]),
-        ]
-    else:
-        grad_lagrangian = bounded(lam_f_mx * grad + ca.mtimes(jac.T, lam_g))
-        grad_p = ca.gradient(lam_f_mx * nlp["f"] + ca.dot(lam_g, nlp["g"]), p)
-        outputs = ["grad_gamma_x", "hess_gamma_x_x"]
-        functions += [
-            ca.Function("nlp_grad_f", [w, p], [grad], xp, ["grad_f_x"]),
-            ca.Function("nlp_hess_l", [w, p, lam_f_mx, lam_g], [grad_lagrangian, hess], hess_in, outputs),
-            # fatrop calls nlp_grad after the solve (for the multipliers).
-            ca.Function(
-                "nlp_grad",
-                [w, p, lam_f_mx, lam_g],
-                [f, g, grad_lagrangian, grad_p],
-                hess_in,
-                ["f", "g", "grad_gamma_x", "grad_gamma_p"],
-            ),
-        ]
-    functions += [getattr(problem, attribute) for attribute in helper_attributes(problem).values()]
-    return {function.name(): function for function in functions}
-
-
 def generate_c(problem: Problem, options: SolverOptions, folder: Path, name: str, key: str) -> Path:
     """Write the C of :func:`solver_functions` to ``<folder>/<name>.c``, with ``casadi_hri_key()`` returning ``key``
     (SHA-256 hex), and return its path."""
@@ -227,23 +103,10 @@ def generate_c(problem: Problem, options: SolverOptions, folder: Path, name: str
     for function in solver_functions(problem, options.backend).values():
         generator.add(function)
     c_file = Path(generator.generate(f"{folder}{os.sep}"))
-    # Count the Lagrangian Hessian's evaluations (one per solver iteration): WindowSolver reads the iterations of a
-    # converged solve there instead of in casadi's statistics dict (~40 us a solve).
-    code = c_file.read_text()
-    if code.count(_HESSIAN_ENTRY) != 1:
-        raise CodegenError(f"casadi {ca.__version__} generated nlp_hess_l in an unexpected form; cannot count it")
-    counter = f"CASADI_SYMBOL_EXPORT unsigned long long {HESSIAN_COUNTER} = 0;\n"
-    c_file.write_text(code.replace(_HESSIAN_ENTRY, f"{counter}{_HESSIAN_ENTRY}\n  ++{HESSIAN_COUNTER};"))
     with open(c_file, "a") as f:
         f.write("\n/* The cache key this library was built for (casadi_hri.core.codegen._key_marker). */\n")
         f.write(f'const char* {KEY_SYMBOL}(void) {{ return "{_key_marker(key).decode()}" + {len(KEY_SYMBOL) + 1}; }}\n')
     return c_file
-
-
-_HESSIAN_ENTRY = (
-    "CASADI_SYMBOL_EXPORT int nlp_hess_l(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, "
-    "int mem){"
-)
 
 
 def _key_marker(key: str) -> bytes:
@@ -540,67 +403,3 @@ def compiled_library(problem: Problem, options: SolverOptions, **kw) -> tuple[ca
             raise
     artifact, _ = build_artifact(problem, options, **kw, force=True)
     return load_nlpsol(problem, options, artifact), artifact
-
-
-def human_joint_subset(count: int) -> tuple[str, ...]:
-    """``count`` points of the UOLA skeleton preset: the head (the visibility term needs it), then the others in order.
-
-    Raises:
-        ConfigError: ``count`` is not between 1 and the preset's size.
-    """
-    names = UOLA_SKELETON.points
-    if not 1 <= count <= len(names):
-        raise ConfigError(f"the number of human joints must be in 1..{len(names)}, got {count}")
-    others = [name for name in names if name != HEAD_JOINT]
-    chosen = {HEAD_JOINT, *others[: count - 1]}
-    return tuple(name for name in names if name in chosen)
-
-
-def synthetic_problem(robot: str, horizon: int, dt: float, human_joints: int, data_dir: Path | None = None) -> Problem:
-    """The problem of a robot with a chosen structure (no task needed): what ``codegen --robot`` compiles.
-
-    Args:
-        robot: robot name or TOML path (the iiwa14 needs ``data_dir``).
-        horizon: number of intervals N.
-        dt: knot spacing [s].
-        human_joints: number of predicted human joints (see :func:`human_joint_subset`).
-        data_dir: the shared data folder.
-    """
-    spec = ProblemSpec(horizon=horizon, dt=dt, human_joints=human_joint_subset(human_joints))
-    return Problem(load_robot(robot, data_dir), spec)
-
-
-def rti_nlpsol(problem: Problem, options: SolverOptions, artifact: Artifact | None = None) -> ca.Function:
-    """The SQP Function of the real-time-iteration mode; with a compiled fatrop ``artifact``, its Jacobian and
-    Hessian are that library's (loaded with ``casadi.external``), else casadi's from the expanded problem."""
-    nlp = problem.solver_nlp("fatrop")
-    opts = sqp_options(options.rti_steps)
-    if artifact is not None:
-        library = {
-            name: ca.external(name, artifact.path) for name in ("nlp_f", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l")
-        }
-        x, p = nlp["x"], nlp["p"]
-        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", nlp["g"].shape[0])
-        g, jac = library["nlp_jac_g"](x, p)
-        f, grad = library["nlp_f"](x, p), library["nlp_grad_f"](x, p)
-        opts["jac_fg"] = ca.Function("jac_fg", [x, p], [f, grad, g, jac], ["x", "p"], ["f", "grad_f_x", "g", "jac_g_x"])
-        hess = library["nlp_hess_l"](x, p, lam_f, lam_g)[1]
-        names = ["x", "p", "lam_f", "lam_g"]
-        opts["hess_lag"] = ca.Function("hess_lag", [x, p, lam_f, lam_g], [hess], names, ["hess_gamma_x_x"])
-    return ca.nlpsol("rti", "sqpmethod", nlp, opts)
-
-
-def make_solver(problem: Problem, options: SolverOptions | None = None, codegen: bool = True, **kw) -> WindowSolver:
-    """A :class:`WindowSolver` (an :class:`RTISolver` when ``options.rti_steps``), compiled (``codegen``; ``kw`` go to
-    :func:`compiled_nlpsol`) or interpreted."""
-    options = options or SolverOptions()
-    if not options.rti_steps:
-        if not codegen:
-            return WindowSolver(problem, options)
-        nlpsol, artifact = compiled_library(problem, options, **kw)
-        return WindowSolver(problem, options, nlpsol, artifact.path)
-    if not codegen:
-        return RTISolver(problem, options, WindowSolver(problem, options), rti_nlpsol(problem, options))
-    artifact, _ = build_artifact(problem, options, **kw)
-    converged = WindowSolver(problem, options, load_nlpsol(problem, options, artifact), artifact.path)
-    return RTISolver(problem, options, converged, rti_nlpsol(problem, options, artifact), artifact.path)

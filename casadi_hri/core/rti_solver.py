@@ -56,7 +56,6 @@ class RTISolver(WindowSolver):
         library: str | None = None,
     ) -> None:
         super().__init__(problem, options, sqp, library)
-        self._hessians = None  # the SQP's statuses come from its statistics
         self.converged = converged
         self._delegated = False  # whether the last window went to ``converged``
 

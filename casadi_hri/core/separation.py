@@ -41,18 +41,16 @@ from casadi_hri.exceptions import ConfigError
 SEPARATION_VERSION = 3  # 1: one row per pair at knots 0..N-1; 2: one soft-min row per knot at knots 1..N;
 # 3: the row holds the K screened spheres
 SIGMA_EPS = 1e-8  # [m^2] keeps sigma differentiable at a zero variance
-# [1/m] sharpness of the soft minimum over a knot's pairs: below the min by at most ln(77) / 100 = 4.3 cm (77 pairs
-# that tie), 0.7 cm for two that tie, ~0 when one pair is nearest by more than 5 cm.
+# [1/m] sharpness of the soft minimum over a knot's pairs: a few cm below the true minimum at worst, ~0 once one
+# pair is clearly nearest (the numbers: results/separation_constants.md).
 SOFT_MIN_BETA = 100.0
-# [m] separation violation covered by one unit of slack (row h + SLACK_UNIT s, cost penalty * SLACK_UNIT * s):
-# 0.1 m took the fewest fatrop iterations on the paper windows (1 m: 19 median, 0.1 m: 11; 0.01 m and 0.001 m: 10,
-# but a window failed) and kept the infeasible test windows converging.
+# [m] separation violation covered by one unit of slack (row h + SLACK_UNIT s, cost penalty * SLACK_UNIT * s): the
+# fewest fatrop iterations among the units that kept every test window converging (results/separation_constants.md).
 SLACK_UNIT = 0.1
 # fatrop's push of the initial point into its bounds (default 1e-2, absolute and relative) for a problem with these
 # constraints: their slacks start at the bound 0 and the warm start sits at the active rows, which the default push
-# moves away. On the paper windows (compiled, interleaved, 3 repeats): median iterations 9 -> 8, latency median
-# 3.38 -> 2.89 ms, mean plan cost -5.6 % (no window more than 0.01 % above Ipopt at tol 1e-8). Ipopt's iterations do
-# not change with it. A problem without the constraints keeps the defaults (and with them the committed plans).
+# moves away (fewer iterations and lower costs: results/separation_constants.md). A problem without the constraints
+# keeps the defaults (and with them the committed plans).
 SEPARATION_FATROP_OPTIONS = {"bound_push": 1e-8, "bound_frac": 1e-8}
 
 
@@ -65,8 +63,7 @@ class SeparationSettings:
         confidence: probability that the margin holds along the separation direction; kappa = Phi^-1(confidence).
             Default 0.95 (kappa = 1.645).
         penalty: L1 penalty on the violation [1/m]. Default 1000: an exact penalty once it exceeds the constraint's
-            multiplier, which the cost terms' scale (weights up to ~20 on squared metres) keeps far below (at most
-            58 1/m in the feasible paper windows; 200 took 11 median fatrop iterations there instead of 14).
+            multiplier, which the cost terms' scale keeps far below (results/separation_constants.md).
     """
 
     d_min: float = 0.05

@@ -6,10 +6,8 @@ sequence that reads best in one place, with the options and parameter ranges it 
 
 from __future__ import annotations
 
-import ctypes
 import math
 import time
-import weakref
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -22,7 +20,7 @@ from casadi_hri.core.separation import SEPARATION_FATROP_OPTIONS
 from casadi_hri.exceptions import ConfigError
 
 BACKENDS = ("ipopt", "fatrop")
-DEFAULT_BACKEND = "fatrop"  # 0.3-0.5x compiled Ipopt's latency at the same cost (results/bench.md)
+DEFAULT_BACKEND = "fatrop"  # faster than compiled Ipopt at the same cost (results/bench.md)
 # Per-backend defaults of the options left at None. fatrop's: the fewest iterations with the mean cost within 0.1 %
 # of converged Ipopt and no window worse than 1 % on the paper windows (scripts/fatrop_options.py ->
 # results/fatrop_options.md); None leaves the solver's own default.
@@ -59,12 +57,8 @@ RTI_STATUSES = ("Solve_Succeeded", "Maximum_Iterations_Exceeded")
 # parameters (Problem.window_function) and the safety filter's limit and table rules (Problem.filter_function).
 HELPERS = {"window_parameters": "window_function", "plan_filter": "filter_function"}
 SEPARATION_UNVERIFIED = "separation_unverified"  # the status of a plan that screening could not verify
-# fatrop's nlpsol raises (error_on_fail) when a solve does not converge: a converged solve then needs no statistics.
+# fatrop's nlpsol raises (error_on_fail) when a solve does not converge.
 NLPSOL_FAILED = "nlpsol process failed"
-# The compiled library counts the evaluations of its Lagrangian Hessian here: one per solver iteration
-# (casadi_hri.core.codegen; tests/test_codegen.py checks it against the solver's iter_count). One counter per loaded
-# library: solvers of one library that solve at the same time in several threads would share it.
-HESSIAN_COUNTER = "casadi_hri_hessians"
 # casadi runs Ipopt's intermediate callback at the iterations that are multiples of this step: only at iteration 0.
 _CALLBACK_STEP = 2**30
 
@@ -139,7 +133,7 @@ class SolverOptions:
         else:
             opts["fatrop"] = solver = {"print_level": 0, "max_iter": self.max_iter, "tol": self.tol}
             opts["structure_detection"] = "auto"
-            opts["error_on_fail"] = True  # a converged solve is known without the statistics (WindowSolver.solve)
+            opts["error_on_fail"] = True  # a solve that does not converge raises (WindowSolver.solve catches it)
         if self.mu_init is not None:
             solver["mu_init"] = float(self.mu_init)
         return opts
@@ -203,24 +197,6 @@ def helper_functions(problem: Problem, library: str | None = None) -> dict[str, 
     }
 
 
-# Per nlpsol, the bound calls of each pattern of fixed bounds and the solver holding each (weakly): a solver made later
-# on the same nlpsol takes a free call of its pattern, so that no fatrop memory solves with two patterns (casadi hands
-# a released memory to the next buffer of either pattern; with it every later run of the nlpsol planned otherwise).
-_BOUND_CALLS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-def _pooled_call(nlpsol: ca.Function, terminal: bool, owner: object) -> tuple[BoundFunction, bool]:
-    """A bound call of ``nlpsol`` for one pattern that no live solver holds, and whether it has been used before."""
-    calls = _BOUND_CALLS.setdefault(nlpsol, {}).setdefault(terminal, [])
-    for i, (call, holder) in enumerate(calls):
-        if holder() is None:
-            calls[i] = (call, weakref.ref(owner))
-            return call, True
-    call = BoundFunction(nlpsol)
-    calls.append((call, weakref.ref(owner)))
-    return call, False
-
-
 def _evaluate(call: BoundFunction) -> bool:
     """Run the solver: False when fatrop's error_on_fail reports a solve that ran and did not converge."""
     try:
@@ -237,8 +213,9 @@ class WindowSolver:
 
     Each pattern of fixed bounds (x0 only, or x0 and a terminal x_N) gets its own bound call on ``nlpsol``: a fatrop
     memory that has solved with one pattern ignores every option (``max_iter``, ``tol``...) after it has solved with
-    another (casadi 3.8 / fatrop 1.1.8, tests/test_solver.py), and one memory per pattern never switches. The calls
-    outlive the solver: the next solver on the same ``nlpsol`` reuses a free one of its pattern.
+    another (casadi 3.8 / fatrop 1.1.8, tests/test_solver.py), and one memory per pattern never switches. A solver
+    therefore owns its ``nlpsol``: reuse the solver (or its :class:`~casadi_hri.planner.planner.Planner`) across
+    runs, never its ``nlpsol`` in another solver.
 
     Args:
         problem: the symbolic problem.
@@ -277,13 +254,6 @@ class WindowSolver:
         self._calls: dict[bool, BoundFunction] = {}  # by pattern of fixed bounds: terminal knot fixed or not
         self._raw: dict[bool, dict] = {}  # per bound call: its statistics after its last solve (accumulated)
         self._last: tuple[dict, dict] = ({}, {})  # the raw statistics after and before the last solve
-        self._pending: bool | None = None  # the bound call whose last solve's statistics were not fetched yet
-        # A compiled fatrop: the library's Hessian counter gives the iterations of a converged solve.
-        self._hessians = (
-            ctypes.c_ulonglong.in_dll(ctypes.CDLL(library), HESSIAN_COUNTER)
-            if library is not None and backend == "fatrop"
-            else None
-        )
         self._p_lower, self._p_upper = parameter_ranges(problem.layout)
         # Where X (N+1, nq) and U (N, nq) sit in the decision vector: copied in and out by index, without temporaries.
         index = np.arange(problem.decision.size)
@@ -295,29 +265,22 @@ class WindowSolver:
     def stats(self) -> dict:
         """The solver's statistics of the last solve (iterations, status, timers [s]); empty if it did not run.
 
-        casadi adds a bound call's counters and timers up over its solves: this is the last solve's share (computed
-        on demand: the loop itself needs only the status and the iterations). A converged compiled-fatrop solve does
-        not fetch them; read after it, they cover the solves of its bound call since they were last fetched.
+        casadi adds a bound call's counters and timers up over its solves: this is the last solve's share.
         """
-        if self._pending is not None:
-            self._fetch(self._pending)
         raw, before = self._last
         return {**raw, **{k: v - before.get(k, 0) for k, v in raw.items() if k.startswith(_ACCUMULATED_STATS)}}
 
     def _fetch(self, terminal: bool) -> dict:
         """The raw (accumulated) statistics of a bound call, now; they become the last solve's."""
         stats = self._calls[terminal].stats()
-        self._last, self._raw[terminal], self._pending = (stats, self._raw.get(terminal, {})), stats, None
+        self._last, self._raw[terminal] = (stats, self._raw.get(terminal, {})), stats
         return stats
 
     def _call(self, terminal: bool) -> BoundFunction:
         """The bound call of one pattern of fixed bounds, its constant inputs written once (made on first use)."""
         call = self._calls.get(terminal)
         if call is None:
-            call, used = _pooled_call(self.nlpsol, terminal, self)
-            self._calls[terminal] = call
-            if used:  # its statistics add up from before this solver
-                self._raw[terminal] = call.stats()
+            call = self._calls[terminal] = BoundFunction(self.nlpsol)
             inputs, problem = call.inputs, self.problem
             inputs["lbx"][:], inputs["ubx"][:] = problem.bounds(np.zeros(self._nq))
             inputs["lbg"][:], inputs["ubg"][:] = problem.lbg[self._order], problem.ubg[self._order]
@@ -382,7 +345,7 @@ class WindowSolver:
             lbx[-nq:] = ubx[-nq:] = x_terminal  # ... and xN closes it
         invalid = self._invalid_input(w0, p, x_terminal, args["p"])  # (and writes p)
         if invalid:
-            self._last, self._pending = ({}, {}), None
+            self._last = ({}, {})
             w = np.clip(np.nan_to_num(w0), lbx, ubx)
             X, U = w[self._x_index], w[self._u_index]
             return PlanResult(invalid, False, X, U, math.nan, 0, 0.0, np.zeros(len(w)), np.zeros(len(self._order)))
@@ -397,7 +360,6 @@ class WindowSolver:
         self.last_inputs = args
         x = out["x"]
         x.fill(np.nan)  # a solver that fails before writing its result must not return the previous one
-        hessians = self._hessians.value if self._hessians is not None else 0
         screen, earlier, unverified = self._screen, 0, False  # earlier: iterations of the solves before the last
         if screen is not None:
             screen.select(w0, args["p"])
@@ -409,10 +371,7 @@ class WindowSolver:
             if solves == SCREEN_SOLVES:
                 unverified = True
                 break
-            if self._hessians is not None:
-                earlier = self._hessians.value - hessians
-            else:
-                earlier += int(self._fetch(terminal).get("iter_count", 0))
+            earlier += int(self._fetch(terminal).get("iter_count", 0))
             screen.select(x, args["p"])  # the spheres nearest to this plan, from this plan
             w0[:] = x
             converged = _evaluate(call)
@@ -421,14 +380,10 @@ class WindowSolver:
         cost = float(out["f"][0])
         # A clipped objective (OUTPUT_BOUND) means the solver saw a NaN or an overflow: never a success.
         finite = abs(cost) < OUTPUT_BOUND and math.isfinite(x.sum())  # (a sum: see _invalid_input)
-        if converged and finite and self._hessians is not None:
-            self._pending = terminal
-            success, iterations, status = True, self._hessians.value - hessians, "Solve_Succeeded"
-        else:
-            stats = self._fetch(terminal)
-            success = bool(stats.get("success", False)) and finite
-            iterations = earlier + int(stats.get("iter_count", -1))
-            status = self._status(str(stats.get("return_status", "unknown")), success, iterations)
+        stats = self._fetch(terminal)
+        success = bool(stats.get("success", False)) and finite
+        iterations = earlier + int(stats.get("iter_count", -1))
+        status = self._status(str(stats.get("return_status", "unknown")), success, iterations)
         if unverified:  # a sphere the rows left out is still nearer: not a plan of the constrained problem
             success, status = False, SEPARATION_UNVERIFIED
         return PlanResult(

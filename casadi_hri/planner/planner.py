@@ -38,7 +38,7 @@ from functools import partial
 import numpy as np
 
 from casadi_hri.core.bound_function import BoundFunction
-from casadi_hri.core.codegen import make_solver
+from casadi_hri.core.factory import make_solver
 from casadi_hri.core.problem import Problem, ProblemSpec
 from casadi_hri.core.robot import Robot
 from casadi_hri.core.solver import SolverOptions, WindowSolver, helper_functions
@@ -46,7 +46,7 @@ from casadi_hri.exceptions import CasadiHriError, ConfigError, ParameterError
 from casadi_hri.human.model import HumanModel
 from casadi_hri.planner.forecast import Forecast, positive_definite
 from casadi_hri.planner.step import Step, decelerate
-from casadi_hri.planner.task import LoopSettings, Task
+from casadi_hri.planner.task import PlannerSettings, Task
 from casadi_hri.safety.filter import SafetyFilter
 
 NOT_FINITE = "prediction_failed: prediction contains NaN or Inf"
@@ -71,9 +71,10 @@ class Planner:
         spec: the NLP structure (its ``human_joints`` are points of ``human``).
         task: the task (its goal set has ``spec.n_goals`` goals).
         weights: cost weights by term name (unknown names are rejected, missing ones are 0).
-        settings: loop settings (replanning period, fallback, nominal and warm start modes).
-        solver: a ready window solver for ``Problem(robot, spec)``; default: built with :func:`make_solver`
-            (compiled and cached, or interpreted with ``codegen=False``).
+        settings: planner settings (replanning period, fallback, nominal and warm start modes, terminal phase,
+            safety filter).
+        solver: a ready window solver for ``Problem(robot, spec)``; default: built with
+            :func:`~casadi_hri.core.factory.make_solver` (compiled and cached, or interpreted with ``codegen=False``).
         options: solver options when ``solver`` is None.
         codegen: compile the solver when ``solver`` is None.
 
@@ -88,14 +89,14 @@ class Planner:
         spec: ProblemSpec,
         task: Task,
         weights: Mapping[str, float],
-        settings: LoopSettings | None = None,
+        settings: PlannerSettings | None = None,
         solver: WindowSolver | None = None,
         *,
         options: SolverOptions | None = None,
         codegen: bool = True,
     ) -> None:
         self.robot, self.human, self.spec = robot, human, spec
-        self.settings = settings or LoopSettings()
+        self.settings = settings or PlannerSettings()
         self.settings.check_horizon(spec.horizon)
         missing = [name for name in spec.human_joints if name not in human.points]
         if missing:
@@ -436,9 +437,9 @@ class Planner:
 
     def _terminal_phase(self, q: np.ndarray, knot: int) -> bool:
         """Whether the window starting at ``knot`` from q fixes its last knot to the target (see
-        ``LoopSettings.terminal_phase``)."""
+        ``PlannerSettings.terminal_phase``)."""
         s, N = self.settings, self.spec.horizon
-        if not s.terminal_phase or s.windows is not None or knot + N < self.task.task_knots - 1:
+        if not s.terminal_phase or knot + N < self.task.task_knots - 1:
             return False
         need = np.abs(self.task.target - q) / (self.robot.velocity_limit * N * self.spec.dt)
         return float(np.max(need)) <= TERMINAL_REACH

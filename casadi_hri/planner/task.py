@@ -1,9 +1,8 @@
-"""What the planner is asked to do (:class:`Task`: start, target, goal set, object) and how its loop runs
-(:class:`LoopSettings`)."""
+"""What the planner is asked to do (:class:`Task`: start, target, goal set, object) and how it plans
+(:class:`PlannerSettings`)."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -83,41 +82,29 @@ class Task:
 
 
 @dataclass(frozen=True)
-class LoopSettings:
-    """Settings of the planner and of the simulated receding-horizon loop.
+class PlannerSettings:
+    """Settings of the planner: how often it replans, its fallback, nominal and warm start, its terminal phase and
+    its safety filter (what a simulation adds is :class:`casadi_hri.sim.settings.SimSettings`).
 
     Attributes:
         replan_every: knots R executed per window (1..N); the planner expects a step every R knots.
-        windows: simulation: run exactly this many windows, executing the last plan to its end (the paper's
-            protocol), or None.
-        time_limit: simulation: stop after this much task time [s].
-        goal_tolerance: position tolerance [m] of the goal check.
-        rot_tolerance: orientation tolerance [rad] of the goal check.
-        rest_tolerance: max |u| [rad/s] that counts as at rest.
         stop_knots: knots over which the decelerate fallback brings the arm to rest.
-        target_in_last_window: with ``windows``, the last window fixes its final knot to the joint target (the
-            paper's code does this: its final window is a CoMOTO problem with a goal constraint).
         nominal: "task" (track the task's joint line by absolute knot) or "window" (re-anchor it at each window).
         warm_start: initial guess of each window: "shifted" (the previous plan shifted by the executed knots) or
             "nominal" (the window's nominal joint path; each window starts afresh near the task's line instead of
             from the previous local optimum; more iterations).
-        terminal_phase: without ``windows`` (run until the goal), fix each window's last knot to the joint target
-            once the task's nominal reaches it within the window and the joint line from the measured state reaches
-            it at <= :data:`TERMINAL_REACH` of the velocity limits (the paper protocol's terminal window, receding):
-            the soft goal and nominal terms alone leave the EE ~3 cm and 0.4 rad off the goal pose.
+        terminal_phase: fix each window's last knot to the joint target once the task's nominal reaches it within the
+            window and the joint line from the measured state reaches it at <= ``TERMINAL_REACH`` of the velocity
+            limits (the paper protocol's terminal window, receding): the soft goal and nominal terms alone leave the
+            EE ~3 cm and 0.4 rad off the goal pose. A run of a fixed window count (the paper protocol) has its own
+            terminal window and switches this off.
         monitor: whether the speed-and-separation monitor acts (``--no-monitor`` sets False; it still observes).
         safety: the monitor's parameters (the scenario's ``[monitor]`` table).
         separation: the numbers of the NLP's chance-constrained separation (used when ``ProblemSpec.separation``).
     """
 
     replan_every: int = 2
-    windows: int | None = None
-    time_limit: float = 15.0
-    goal_tolerance: float = 0.01
-    rot_tolerance: float = 0.05
-    rest_tolerance: float = 1e-3
     stop_knots: int = 2
-    target_in_last_window: bool = False
     nominal: str = "task"
     warm_start: str = "shifted"
     terminal_phase: bool = True
@@ -128,14 +115,6 @@ class LoopSettings:
     def __post_init__(self) -> None:
         if not isinstance(self.replan_every, int) or self.replan_every < 1:
             raise ConfigError(f"replan_every must be an integer >= 1, got {self.replan_every!r}")
-        if self.windows is not None and (not isinstance(self.windows, int) or self.windows < 1):
-            raise ConfigError(f"windows must be an integer >= 1 or absent, got {self.windows!r}")
-        for name in ("goal_tolerance", "rot_tolerance", "rest_tolerance"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
-        if not self.time_limit > 0:
-            raise ConfigError(f"time_limit must be > 0 s, got {self.time_limit!r}")
         if self.warm_start not in WARM_STARTS:
             raise ConfigError(f"warm_start must be one of {list(WARM_STARTS)}, got {self.warm_start!r}")
         if self.nominal not in NOMINAL_MODES:

@@ -15,28 +15,25 @@ there; and when an executed segment ends in a protective stop, the next step ask
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
 from casadi_hri.core.costs import orientation_error
 from casadi_hri.core.kinematics import positions
-from casadi_hri.core.solver import WindowSolver
-from casadi_hri.exceptions import CasadiHriError
-from casadi_hri.human.model import UOLA_SKELETON, HumanModel
-from casadi_hri.human.motion import N_JOINTS, HumanMotion
+from casadi_hri.exceptions import CasadiHriError, ConfigError
+from casadi_hri.human.motion import HumanMotion
 from casadi_hri.human.prediction import Predictor
 from casadi_hri.interpolation import interp_rows
-from casadi_hri.metrics.continuous import task_time
-from casadi_hri.metrics.safety import monitor_metrics
+from casadi_hri.metrics.run import trace_metrics
 from casadi_hri.planner.forecast import Forecast
 from casadi_hri.planner.planner import Planner
 from casadi_hri.planner.step import Step
-from casadi_hri.planner.task import LoopSettings, Task
-from casadi_hri.safety.filter import Execution, SafetyFilter
+from casadi_hri.safety.filter import Execution
 from casadi_hri.safety.monitor import STOPPED
-from casadi_hri.sim.result import ReplanRecord, RunResult, finite_or_none
+from casadi_hri.sim.result import ReplanRecord, RunResult
+from casadi_hri.sim.settings import SimSettings
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,39 +61,36 @@ class HumanSource:
 
 
 class RecedingHorizon:
-    """Runs a :class:`Planner` in a simulated receding horizon against a human source.
+    """Runs a :class:`Planner` (its task, weights and settings) in a simulated receding horizon against a human
+    source.
 
     Args:
-        solver: the window solver (its problem fixes the robot, N and dt).
-        task: the task.
-        human: the human source (its predictor forecasts the points of ``human_model``).
-        weights: cost weights by term name.
-        settings: loop settings.
+        planner: the planner; each run starts its task afresh (:meth:`Planner.reset`).
+        human: the human source (its predictor forecasts the points of the planner's human model).
+        settings: the simulation's settings.
         on_window: optional callback called after each replan with (record, executed q so far).
-        human_model: the body model of the source's motion and forecasts.
+
+    Raises:
+        ConfigError: a run of a fixed window count with a planner whose terminal phase is on (the window count
+            has its own terminal window: :class:`~casadi_hri.planner.task.PlannerSettings`).
     """
 
     def __init__(
         self,
-        solver: WindowSolver,
-        task: Task,
+        planner: Planner,
         human: HumanSource,
-        weights: Mapping[str, float],
-        settings: LoopSettings | None = None,
+        settings: SimSettings | None = None,
         on_window: Callable[[ReplanRecord, np.ndarray], None] | None = None,
-        human_model: HumanModel = UOLA_SKELETON,
     ) -> None:
-        self.problem = solver.problem
-        self.planner = Planner(solver.problem.robot, human_model, solver.problem.spec, task, weights, settings, solver)
-        self.solver, self.task, self.human = solver, task, human
-        self.settings, self.weights = self.planner.settings, self.planner.weights
+        self.settings = settings or SimSettings()
+        if self.settings.windows is not None and planner.settings.terminal_phase:
+            raise ConfigError(
+                f"a run of {self.settings.windows} windows has its own last window: give the planner "
+                "PlannerSettings(terminal_phase=False)"
+            )
+        self.planner, self.problem, self.human = planner, planner.problem, human
         self.on_window = on_window
-        self.goal_pos, self.goal_rot = self.planner.goal_pos, self.planner.goal_rot
-        self.filter = self.planner.filter
-
-    def nominal(self, q: np.ndarray, knot: int) -> np.ndarray:
-        """The nominal joint path of a window (see :meth:`Planner.nominal`)."""
-        return self.planner.nominal(q, knot)
+        self.filter = planner.filter
 
     def pack(self, q: np.ndarray, knot: int, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
         """The parameter vector of a window (see :meth:`Planner.pack`)."""
@@ -124,11 +118,10 @@ class RecedingHorizon:
 
     def run(self, scenario: str = "") -> RunResult:
         """Run the loop until the goal is reached at rest, the window count or the time limit is hit."""
-        s, spec, robot = self.settings, self.problem.spec, self.problem.robot
-        dt, N, R = spec.dt, spec.horizon, s.replan_every
-        planner = self.planner
+        s, spec, robot, planner = self.settings, self.problem.spec, self.problem.robot, self.planner
+        dt, N, R = spec.dt, spec.horizon, planner.settings.replan_every
         planner.reset()
-        q = np.asarray(self.task.start, dtype=float)
+        q = np.asarray(planner.task.start, dtype=float)
         t = self.human.start_time
         Q, Uexec, records, executions = [q.copy()], [], [], []
         window, execute, arrived = 0, 0, False
@@ -150,8 +143,8 @@ class RecedingHorizon:
                 reason = f"{type(e).__name__}: {e}"
             predict_time = time.perf_counter() - t_pred
             last = s.windows is not None and window == s.windows - 1
-            terminal = self.task.target if last and s.target_in_last_window else None
-            stopped = bool(executions) and executions[-1].states[-1] == STOPPED and s.monitor
+            terminal = planner.task.target if last and s.target_in_last_window else None
+            stopped = bool(executions) and executions[-1].states[-1] == STOPPED and planner.settings.monitor
             step = planner.step(
                 q, t, forecast, executed=execute, x_terminal=terminal, missing_reason=reason, retreat=stopped
             )
@@ -193,14 +186,16 @@ class RecedingHorizon:
         )
 
     def safety_metrics(self, result: RunResult) -> dict[str, float | bool | None]:
-        """Task time, success and the monitor metrics of a run (:func:`trace_metrics`)."""
-        return trace_metrics(result.monitor, self.human, self.filter, self.goal_errors, self.settings)
+        """Task time, success and the monitor metrics of a run (:func:`casadi_hri.metrics.run.trace_metrics`)."""
+        s, measure = self.settings, self.human.measure
+        tolerances = (s.goal_tolerance, s.rot_tolerance)
+        return trace_metrics(result.monitor, measure, self.filter, self.goal_errors, tolerances, s.time_limit)
 
     def goal_errors(self, q: np.ndarray) -> tuple[float, float]:
-        """EE position error [m] and orientation error [rad] of configuration q to the goal pose."""
+        """EE position error [m] and orientation error [rad] of configuration q to the planner's goal pose."""
         _, ee, rot = self.problem.fk(q)
-        return float(np.linalg.norm(np.asarray(ee).ravel() - self.goal_pos)), orientation_error(
-            np.asarray(rot), self.goal_rot
+        return float(np.linalg.norm(np.asarray(ee).ravel() - self.planner.goal_pos)), orientation_error(
+            np.asarray(rot), self.planner.goal_rot
         )
 
     def _at_goal(self, q: np.ndarray, Uexec: list, arrived: bool) -> bool:
@@ -211,7 +206,7 @@ class RecedingHorizon:
         return pos_err <= self.settings.goal_tolerance and rot_err <= self.settings.rot_tolerance and at_rest
 
     def _result(self, scenario: str, Q: np.ndarray, U: np.ndarray, records: list[ReplanRecord]) -> RunResult:
-        spec, robot = self.problem.spec, self.problem.robot
+        spec, robot, planner = self.problem.spec, self.problem.robot, self.planner
         points, ee = positions(self.problem.fk, Q)
         truth = self.human.truth
         return RunResult(
@@ -227,15 +222,16 @@ class RecedingHorizon:
             replans=records,
             settings={
                 "problem": asdict(spec),
-                "loop": asdict(self.settings),
-                "solver": asdict(self.solver.options),
-                "weights": self.weights,
-                "human_model": self.planner.human.name,
+                "planner": asdict(planner.settings),
+                "sim": asdict(self.settings),
+                "solver": asdict(planner.solver.options),
+                "weights": planner.weights,
+                "human_model": planner.human.name,
             },
             task={
-                **self.task.to_dict(),
-                "goal_pos": self.goal_pos.tolist(),
-                "goal_rot": self.goal_rot.tolist(),
+                **planner.task.to_dict(),
+                "goal_pos": planner.goal_pos.tolist(),
+                "goal_rot": planner.goal_rot.tolist(),
             },
             human_truth={"times": truth.times, "joints": truth.joints},
         )
@@ -263,31 +259,3 @@ def _trace(executions: list[Execution], q_end: np.ndarray, t_end: float) -> dict
         "separation": np.append(sep, sep[-1]).tolist(),
         "protective_distance": np.append(protective, protective[-1]).tolist(),
     }
-
-
-def trace_metrics(
-    trace: dict,
-    human: HumanSource,
-    safety: SafetyFilter,
-    goal_errors: Callable[[np.ndarray], tuple[float, float]],
-    settings: LoopSettings,
-) -> dict[str, float | bool | None]:
-    """Task time (None: never reached), success and the monitor metrics (:func:`.metrics.monitor_metrics`) of a
-    control-rate trace (``RunResult.monitor``).
-
-    The task time is the first control instant from which the EE stays within the goal tolerances; success is
-    reaching it within ``settings.time_limit``. The person is measured as the filter measured it
-    (:meth:`HumanSource.measure`, finite-difference velocity), so that a monitored run scores 0 violations exactly
-    when the filter kept its invariant.
-    """
-    times, q = np.asarray(trace["times"]), np.asarray(trace["q"])
-    errors = np.array([goal_errors(qi) for qi in q])
-    t_task = task_time(times, errors[:, 0], errors[:, 1], settings.goal_tolerance, settings.rot_tolerance)
-    dtc = 1.0 / safety.rate
-    human_now = np.array([human.measure(t) for t in times[:-1]]).reshape(-1, N_JOINTS, 3)
-    before = np.array([human.measure(t - dtc) for t in times[:-1]]).reshape(human_now.shape)
-    origins, _ = positions(safety.fk, q)
-    states = trace["state"][: len(times) - 1]  # per step; the last instant starts none
-    monitored = monitor_metrics(origins, human_now, (human_now - before) / dtc, states, dtc, safety.monitor)
-    success = bool(t_task <= settings.time_limit)  # False when NaN (never reached)
-    return {"task_time": finite_or_none(t_task), "success": success, **monitored}

@@ -15,21 +15,18 @@ from __future__ import annotations
 
 import re
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-import casadi as ca
 import numpy as np
 import pinocchio as pin
 
 from casadi_hri.core.ik import PoseGoal, solve_ik
-from casadi_hri.core.problem import Problem, ProblemSpec
+from casadi_hri.core.problem import ProblemSpec
 from casadi_hri.core.robot import Robot, load_robot
 from casadi_hri.core.robot_files import MODELS_DIR
-from casadi_hri.core.solver import SolverOptions, WindowSolver
 from casadi_hri.exceptions import ConfigError, DataFileError, LimitError, UnreachableGoal
-from casadi_hri.human.model import UOLA_SKELETON, HumanModel
 from casadi_hri.human.motion import (
     DEFAULT_OBSERVED_ROWS,
     DEFAULT_STATION,
@@ -41,14 +38,25 @@ from casadi_hri.human.motion import (
 )
 from casadi_hri.human.prediction import ConstantVelocityPredictor, RecordedPredictor, make_predictor
 from casadi_hri.human.synthetic import minimum_jerk_reach
-from casadi_hri.interpolation import interp_rows
 from casadi_hri.limits import check_at_least, check_at_most, check_run_length
-from casadi_hri.metrics.paper import CLEARANCE_DEFINITION, SEPARATION_DEFINITION, separation
-from casadi_hri.planner.task import LoopSettings, Task
+from casadi_hri.metrics.run import knot_metrics, truth_at_knots
+from casadi_hri.planner.planner import Planner
+from casadi_hri.planner.task import PlannerSettings, Task
 from casadi_hri.safety.monitor import MonitorSettings
+from casadi_hri.sim.definition import Scenario
 from casadi_hri.sim.loop import HumanSource, RecedingHorizon
+from casadi_hri.sim.planners import check_fits, make_planner
 from casadi_hri.sim.result import ReplanRecord, RunResult
-from casadi_hri.sim.scenario_file import LOOP_KEYS, SPEC_KEYS, planner_values, read_scenario_file, require, vector
+from casadi_hri.sim.scenario_file import (
+    PLANNER_KEYS,
+    SIM_KEYS,
+    SPEC_KEYS,
+    planner_values,
+    read_scenario_file,
+    require,
+    vector,
+)
+from casadi_hri.sim.settings import SimSettings
 
 SCENARIOS_DIR = MODELS_DIR / "scenarios"
 PAPER_SCENES = (120, 303, 524, 669)
@@ -56,33 +64,6 @@ FAMILIES = ("paper", "uola")
 # Constant-velocity noise used when no data folder is given (the built-in scenario): the maximum-likelihood fit
 # on uola/train (`casadi-hri train-predictor --kind cv`), rounded.
 BUILTIN_CV = {"accel_psd": 0.187, "measurement_var": 3.19e-7, "initial_speed_var": 0.0504, "history_rows": 50}
-
-
-@dataclass(frozen=True, eq=False)
-class Scenario:
-    """Everything one run needs.
-
-    Attributes:
-        name: the scenario name.
-        description: one line for people.
-        robot: the robot.
-        task: the robot's task.
-        human: the human source.
-        spec: the NLP structure.
-        loop: the receding-horizon settings.
-        weights: cost weights by term name.
-        human_model: the body model of the human source and its forecasts.
-    """
-
-    name: str
-    description: str
-    robot: Robot
-    task: Task
-    human: HumanSource
-    spec: ProblemSpec
-    loop: LoopSettings
-    weights: dict[str, float]
-    human_model: HumanModel = UOLA_SKELETON
 
 
 def known_scenarios(data_dir: Path | None = None) -> tuple[str, ...]:
@@ -251,13 +232,14 @@ def load_scenario(
             z_floor=planner.get("z_floor"),  # absent: no floor (TOML has no null), not ProblemSpec's 0.0
             **planner_values(planner, SPEC_KEYS),
         )
-        loop = LoopSettings(
-            **planner_values(planner, LOOP_KEYS),
+        planning = PlannerSettings(
+            **planner_values(planner, PLANNER_KEYS),
             **({} if monitor else {"monitor": False}),
             safety=MonitorSettings.from_table(data.get("monitor", {}), where),
         )
-        loop.check_horizon(spec.horizon)  # checked here, before any solver is built, like the weights
-        check_run_length(loop.windows, loop.time_limit, loop.replan_every, spec.horizon, spec.dt)
+        sim = SimSettings(**planner_values(planner, SIM_KEYS))
+        planning.check_horizon(spec.horizon)  # checked here, before any solver is built, like the weights
+        check_run_length(sim.windows, sim.time_limit, planning.replan_every, spec.horizon, spec.dt)
     except ConfigError as e:
         raise ConfigError(f"{where}: [planner] {e}") from None
     w = {**data.get("weights", {}), **(weights or {})}
@@ -267,7 +249,7 @@ def load_scenario(
         label = name if split == "train" else f"{family}-{number}"
     else:
         label = path.stem if path.parent == SCENARIOS_DIR else str(path)
-    return Scenario(label, str(meta.get("description", "")), rob, task, source, spec, loop, w)
+    return Scenario(label, str(meta.get("description", "")), rob, task, source, spec, planning, sim, w)
 
 
 _POSE_KEYS = ("start_position", "start_rpy", "goal_position", "goal_rpy", "tool_direction")
@@ -326,50 +308,32 @@ def with_weights(scenario: Scenario, weights: Mapping[str, float]) -> Scenario:
 
 def run_scenario(
     scenario: Scenario,
-    options: SolverOptions | None = None,
-    nlpsol: ca.Function | None = None,
+    planner: Planner | None = None,
     on_window: Callable[[ReplanRecord, np.ndarray], None] | None = None,
-    solver: WindowSolver | None = None,
 ) -> RunResult:
     """Plan a whole scenario in a receding horizon; the result carries the final goal errors in ``metrics``.
 
     Args:
         scenario: the scenario.
-        options: solver options.
-        nlpsol: a ready (e.g. compiled) solver for the scenario's problem; default: interpreted.
+        planner: a planner built for the scenario (:func:`~casadi_hri.sim.planners.make_planner`, or one kept
+            from a scenario of the same :func:`~casadi_hri.sim.planners.planner_key`): it gets the scenario's task
+            and weights and starts afresh. Default: an interpreted one.
         on_window: callback after each replan.
-        solver: a ready window solver for the scenario's problem (then ``options`` and ``nlpsol`` are not used).
+
+    Raises:
+        ConfigError: the planner was built for another robot, human model, spec or settings.
     """
-    problem = solver.problem if solver is not None else Problem(scenario.robot, scenario.spec)
-    solver = solver or WindowSolver(problem, options, nlpsol)
-    loop = RecedingHorizon(
-        solver, scenario.task, scenario.human, scenario.weights, scenario.loop, on_window, scenario.human_model
-    )
+    if planner is None:
+        planner = make_planner(scenario, codegen=False)
+    else:
+        check_fits(planner, scenario)
+        planner.set_weights(scenario.weights)
+        planner.set_task(scenario.task)
+    loop = RecedingHorizon(planner, scenario.human, scenario.sim, on_window)
     robot = scenario.robot
     data_dir = None if robot.data_dir is None else str(robot.data_dir)
     run = loop.run(scenario.name)
-    pos_err, rot_err = loop.goal_errors(run.q[-1])
-    metrics = {
-        **run.metrics,
-        "final_position_error": pos_err,
-        "final_orientation_error": rot_err,
-        "min_point_distance": point_clearance(run),
-        "min_separation": float(separation(run.points, truth_at_knots(run)).min()),
-        "distance_definitions": {"min_point_distance": CLEARANCE_DEFINITION, "min_separation": SEPARATION_DEFINITION},
-        **loop.safety_metrics(run),
-    }
+    human = truth_at_knots(run.times, run.human_truth["times"], run.human_truth["joints"])
+    at_knots = knot_metrics(run.points, human, run.q[-1], loop.goal_errors)
+    metrics = {**run.metrics, **at_knots, **loop.safety_metrics(run)}
     return replace(run, metrics=metrics, robot_config=robot.config, data_dir=data_dir)
-
-
-def truth_at_knots(result: RunResult) -> np.ndarray:
-    """The result's ground-truth human (for the paper scenes, the stored means) at the knot times (K, J, 3) [m],
-    interpolated linearly."""
-    return interp_rows(result.times, result.human_truth["times"], result.human_truth["joints"])
-
-
-def point_clearance(result: RunResult) -> float:
-    """Minimum distance [m] between the robot's distance points and the human joints at the executed knots
-    (:data:`casadi_hri.metrics.paper.CLEARANCE_DEFINITION`)."""
-    human = truth_at_knots(result)
-    gaps = np.linalg.norm(result.points[:, :, None, :] - human[:, None, :, :], axis=-1)
-    return float(gaps.min())

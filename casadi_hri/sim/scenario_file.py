@@ -66,16 +66,8 @@ SCHEMA: dict[str, dict[str, str]] = {
 TASK_TABLES = "task"  # [task] may also hold one sub-table per robot name
 # Which [planner] keys set which dataclass's field; an absent key takes that dataclass's default.
 SPEC_KEYS = ("horizon", "dt", "separation", "separation_spheres")
-LOOP_KEYS = (
-    "replan_every",
-    "windows",
-    "time_limit",
-    "goal_tolerance",
-    "target_in_last_window",
-    "nominal",
-    "warm_start",
-    "monitor",
-)
+PLANNER_KEYS = ("replan_every", "nominal", "warm_start", "monitor")  # PlannerSettings
+SIM_KEYS = ("windows", "time_limit", "goal_tolerance", "target_in_last_window")  # SimSettings
 
 
 def _check_kind(value: Any, kind: str, where: str) -> None:

@@ -14,13 +14,12 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-import casadi as ca
 import numpy as np
 
 from casadi_hri.core.kinematics import forward_kinematics, positions
-from casadi_hri.core.solver import SolverOptions
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.interpolation import straight_line
+from casadi_hri.planner.planner import Planner
 from casadi_hri.sim.result import RunResult
 from casadi_hri.sim.scenario import Scenario, run_scenario
 
@@ -74,25 +73,23 @@ def full_horizon_scenario(scenario: Scenario) -> Scenario:
     return replace(
         scenario,
         spec=replace(scenario.spec, horizon=intervals),
-        loop=replace(scenario.loop, replan_every=intervals, windows=1, target_in_last_window=True),
+        planning=replace(scenario.planning, replan_every=intervals),
+        sim=replace(scenario.sim, windows=1, target_in_last_window=True),
     )
 
 
-def full_horizon(
-    scenario: Scenario, options: SolverOptions | None = None, nlpsol: ca.Function | None = None
-) -> RunResult:
+def full_horizon(scenario: Scenario, planner: Planner | None = None) -> RunResult:
     """Solve the whole task in one NLP (the CoMOTO-style baseline).
 
     Args:
         scenario: The scenario (as for the NMPC).
-        options: Solver options; default :class:`SolverOptions`.
-        nlpsol: A ready solver for the problem of :func:`full_horizon_scenario` (e.g. compiled); default:
+        planner: A planner built for :func:`full_horizon_scenario` of the scenario (e.g. compiled); default:
             interpreted.
 
     Returns:
         The result: ``task_knots`` knots, one replan record (its latency is the planning call's).
     """
-    result = run_scenario(full_horizon_scenario(scenario), options, nlpsol)
+    result = run_scenario(full_horizon_scenario(scenario), planner)
     return replace(result, settings={**result.settings, "method": FULL_HORIZON})
 
 

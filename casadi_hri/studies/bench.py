@@ -29,13 +29,14 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from casadi_hri.core import codegen
+from casadi_hri.core import codegen, factory
 from casadi_hri.core.problem import Problem
 from casadi_hri.core.solver import SolverOptions, WindowSolver
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.progress import manual
 from casadi_hri.provenance import machine_description
 from casadi_hri.sim.loop import RecedingHorizon
+from casadi_hri.sim.planners import make_planner
 from casadi_hri.sim.scenario import PAPER_SCENES, Scenario, load_scenario
 
 SCHEMA = "casadi_hri.bench/2"
@@ -108,7 +109,7 @@ def _prepare(
     options = SolverOptions(backend=backend, rti_steps=rti_steps)
     if rti_steps:  # the compiled fatrop library of the shared cache, plus the SQP: set-up time only
         start = time.perf_counter()
-        solver = codegen.make_solver(problem, options, flags=flags, progress=progress)
+        solver = factory.make_solver(problem, options, flags=flags, progress=progress)
         return solver, OneTime(setup=time.perf_counter() - start)
     if not compiled:
         start = time.perf_counter()
@@ -200,11 +201,9 @@ def run_bench(
                 kinds: list[str] = []
                 record_into = windows[name] if repeat == 0 else None
                 loop = RecedingHorizon(
-                    solver,
-                    scenario.task,
+                    make_planner(scenario, solver),
                     scenario.human,
-                    scenario.weights,
-                    scenario.loop,
+                    scenario.sim,
                     on_window=lambda record, _q, s=solver, f=function_times, k=kinds, w=record_into, n=scenario.name: (
                         f.append(_function_time(s) if record.iterations >= 0 else 0.0),
                         k.append(_keep_window(s, n, len(k), w, record)),
@@ -321,7 +320,7 @@ def record_windows(solver: WindowSolver, scenarios: Sequence[Scenario]) -> list[
                 )
             )
 
-        RecedingHorizon(solver, scenario.task, scenario.human, scenario.weights, scenario.loop, on_window=keep).run()
+        RecedingHorizon(make_planner(scenario, solver), scenario.human, scenario.sim, on_window=keep).run()
     return windows
 
 

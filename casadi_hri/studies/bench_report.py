@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from casadi_hri.core import codegen
+from casadi_hri.core import factory
 from casadi_hri.core.problem import Problem
 from casadi_hri.provenance import command_line, provenance
 from casadi_hri.studies.bench import (
@@ -257,7 +257,7 @@ def solver_bench(
     command = command_line()
     scenarios = bench_scenarios(data_dir)
     if windows is not None:
-        scenarios = [replace(s, loop=replace(s.loop, windows=windows)) for s in scenarios]
+        scenarios = [replace(s, sim=replace(s.sim, windows=windows)) for s in scenarios]
     log = lambda message: print(message, flush=True)  # noqa: E731
     if quick:
         report = run_bench(scenarios, repeats=1, flags=flags, solvers=QUICK_SOLVERS, progress=log, fresh_cache=False)
@@ -265,7 +265,7 @@ def solver_bench(
         return 0
     report = run_bench(scenarios, repeats=repeats, flags=flags, progress=log)
     log("Planner.step against the bare loop (default solver, from the cache)")
-    default = codegen.make_solver(Problem(scenarios[0].robot, scenarios[0].spec), flags=flags)
+    default = factory.make_solver(Problem(scenarios[0].robot, scenarios[0].spec), flags=flags)
     report["planner_overhead"] = planner_overhead(default, scenarios, repeats=repeats)
     log("compiled latency with and without the chance-constrained separation")
     report["separation"] = separation_latency(scenarios, repeats=repeats, flags=flags, progress=log)

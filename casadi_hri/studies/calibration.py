@@ -164,15 +164,15 @@ def scenario_samples(scenario: Scenario) -> Samples:
     Raises:
         ConfigError: If the scenario's loop does not fix the number of windows.
     """
-    spec, loop, task, human = scenario.spec, scenario.loop, scenario.task, scenario.human
-    if loop.windows is None:
+    spec, windows, task, human = scenario.spec, scenario.sim.windows, scenario.task, scenario.human
+    if windows is None:
         raise ConfigError(f"scenario {scenario.name!r} has windows = None; expected a fixed number of windows")
     task = replace(task, start=clamp_paper_joints(task.start, scenario.robot.joint_names))
     fk = forward_kinematics(scenario.robot)
     parts: dict[str, list[np.ndarray]] = {name: [] for name in ("q", "u", "step", "start_ee", "means", "covs")}
     steps = np.arange(spec.knots)
-    for window in range(loop.windows):
-        knots = window * loop.replan_every + steps
+    for window in range(windows):
+        knots = window * scenario.planning.replan_every + steps
         q = task.nominal_at(knots)
         u = np.vstack([np.diff(q, axis=0) / spec.dt, np.zeros((1, len(task.start)))])
         times = human.start_time + spec.dt * knots

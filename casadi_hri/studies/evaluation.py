@@ -44,19 +44,18 @@ from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 
-from casadi_hri.core.codegen import make_solver
-from casadi_hri.core.problem import Problem
 from casadi_hri.core.robot import Robot
 from casadi_hri.core.solver import SolverOptions
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.human.motion import future_truth_issue, joint_index, load_uola_scene, uola_dev_scenes
 from casadi_hri.interpolation import interp_rows
 from casadi_hri.metrics.paper import PAPER_CLAMP_LIMIT, PAPER_CLAMPED_JOINTS, clamp_paper_joints
+from casadi_hri.planner.planner import Planner
 from casadi_hri.progress import bar, manual
 from casadi_hri.provenance import command_line
+from casadi_hri.sim.planners import make_planner, planner_key
 from casadi_hri.sim.scenario import PAPER_SCENES, Scenario, load_scenario, run_scenario, with_weights
 from casadi_hri.studies.baselines import full_horizon, full_horizon_scenario, nominal
 from casadi_hri.studies.engine import Engine
@@ -127,11 +126,13 @@ def with_paper_limits(scenario: Scenario) -> Scenario:
     return replace(scenario, robot=limited, task=replace(scenario.task, start=start))
 
 
-class SolverCache:
-    """Ready solvers by problem structure, from :func:`casadi_hri.core.codegen.make_solver`.
+class PlannerCache:
+    """Planners by what they are built for (:func:`~casadi_hri.sim.planners.planner_key`), each made once by
+    :func:`~casadi_hri.sim.planners.make_planner` (the compiled solver with its helpers, as a user gets it) and
+    reused run after run: :func:`~casadi_hri.sim.scenario.run_scenario` gives it the scenario's task and weights.
 
     Args:
-        options: Solver options of every solver built.
+        options: Solver options of every planner built.
         compiled: Use the compiled solver; False: the interpreted one.
     """
 
@@ -139,34 +140,30 @@ class SolverCache:
         self.options = options
         self.compiled = compiled
         self.modes: set[str] = set()
-        self._solvers: dict[str, ca.Function] = {}
+        self._planners: dict[str, Planner] = {}
 
-    def get(self, scenario: Scenario) -> ca.Function:
-        """The solver of the scenario's window problem, built on first use."""
-        problem = Problem(scenario.robot, scenario.spec)
-        key = problem.structure_key(repr(self.options))
-        if key not in self._solvers:
-            self._solvers[key] = self._build(problem)
-        return self._solvers[key]
-
-    def _build(self, problem: Problem) -> ca.Function:
-        self.modes.add(COMPILED if self.compiled else INTERPRETED)
-        return make_solver(problem, self.options, codegen=self.compiled).nlpsol
+    def get(self, scenario: Scenario) -> Planner:
+        """The planner of the scenario, built on first use."""
+        key = planner_key(scenario)
+        if key not in self._planners:
+            self.modes.add(COMPILED if self.compiled else INTERPRETED)
+            self._planners[key] = make_planner(scenario, options=self.options, codegen=self.compiled)
+        return self._planners[key]
 
     @property
     def mode(self) -> str:
-        """ "compiled", "interpreted" or both (joined by "+") for the solvers built so far."""
+        """ "compiled", "interpreted" or both (joined by "+") for the planners built so far."""
         return "+".join(sorted(self.modes)) or "none"
 
 
 def evaluate_scene(
-    scenario: Scenario, solvers: SolverCache, variants: Sequence[Variant] | None = None, monitored: bool = False
+    scenario: Scenario, planners: PlannerCache, variants: Sequence[Variant] | None = None, monitored: bool = False
 ) -> SceneEvaluation:
     """Run NMPC, full-horizon and nominal on one scenario (with the paper's limits) and score them.
 
     Args:
         scenario: The scenario, as loaded.
-        solvers: Where the solvers come from (and are kept for the next scene).
+        planners: Where the planners come from (and are kept for the next scene).
         variants: Named variants (e.g. :func:`paper_variants`); each runs the NMPC, and the full-horizon unless it
             names another variant's, in columns named by :func:`weighted`. None: the scenario as loaded, methods
             named as :data:`METHODS`.
@@ -182,19 +179,19 @@ def evaluate_scene(
     scenario = with_paper_limits(scenario)
     if variants is None:
         results = {
-            NMPC: run_scenario(scenario, solvers.options, solvers.get(scenario)),
-            FULL_HORIZON: full_horizon(scenario, solvers.options, solvers.get(full_horizon_scenario(scenario))),
+            NMPC: run_scenario(scenario, planners.get(scenario)),
+            FULL_HORIZON: full_horizon(scenario, planners.get(full_horizon_scenario(scenario))),
         }
     else:
         check_variants(variants)
         results = {}
         for variant in variants:
             weighted_scenario = with_weights(scenario, variant.weights)
-            looped = replace(weighted_scenario, loop=replace(weighted_scenario.loop, **variant.loop))
-            results[weighted(NMPC, variant.label)] = run_scenario(looped, solvers.options, solvers.get(looped))
+            looped = replace(weighted_scenario, planning=replace(weighted_scenario.planning, **variant.loop))
+            results[weighted(NMPC, variant.label)] = run_scenario(looped, planners.get(looped))
             if variant.full_horizon is None:
                 whole = full_horizon_scenario(weighted_scenario)
-                results[variant.baseline] = full_horizon(weighted_scenario, solvers.options, solvers.get(whole))
+                results[variant.baseline] = full_horizon(weighted_scenario, planners.get(whole))
     results[NOMINAL] = nominal(scenario)
     methods = {method: evaluate_result(method, result, scenario) for method, result in results.items()}
     truth = scenario.human.truth
@@ -204,7 +201,7 @@ def evaluate_scene(
     under_monitor = None
     if monitored:
         weighted_scenario = with_weights(scenario, variants[0].weights) if variants else scenario
-        under_monitor = monitored_scene(weighted_scenario, solvers.get, solvers.get, solvers.options)
+        under_monitor = monitored_scene(weighted_scenario, planners.get)
     return SceneEvaluation(
         scene=scenario.name,
         methods=methods,
@@ -251,19 +248,19 @@ def paper_table(
     options = options or SolverOptions()
     weight_sets = tuple(weight_sets or load_weight_sets(DEFAULT_WEIGHT_SETS))
     variants = paper_variants({ws.name: ws.weights for ws in weight_sets})
-    solvers = SolverCache(options, compiled)
+    planners = PlannerCache(options, compiled)
     evaluations = []
     for number in bar(scenes, "eval --paper", unit="scene"):
         start = time.perf_counter()
         scenario = load_scenario(f"paper-{number}", data_dir)
-        evaluations.append(evaluate_scene(scenario, solvers, variants, monitored))
+        evaluations.append(evaluate_scene(scenario, planners, variants, monitored))
         log(f"paper-{number}: done in {time.perf_counter() - start:.1f} s")
     table = summary_table(evaluations, variant_columns(variants))
     for row, cells in paper_columns(data_dir).items():
         table[row].update(cells)
     out_dir = Path(out_dir)
     write_paper_table(
-        evaluations, table, scenes, out_dir, command, data_dir, solvers.mode, options, weight_sets, variants
+        evaluations, table, scenes, out_dir, command, data_dir, planners.mode, options, weight_sets, variants
     )
     columns_run = variant_columns(variants)
     plot_spider(
@@ -305,10 +302,10 @@ def _uola_scene(
     variants: Sequence[Variant],
     monitored: bool = True,
 ):
-    """Evaluate one UOLA scene in a worker process (its own solvers); returns (evaluation, solver mode)."""
-    solvers = SolverCache(options, compiled)
+    """Evaluate one UOLA scene in a worker process (its own planners); returns (evaluation, solver mode)."""
+    planners = PlannerCache(options, compiled)
     scenario = load_scenario(f"uola-{number}", data_dir, predictor=predictor)
-    return evaluate_scene(scenario, solvers, variants, monitored), solvers.mode
+    return evaluate_scene(scenario, planners, variants, monitored), planners.mode
 
 
 def uola_dev(
@@ -372,12 +369,12 @@ def uola_dev(
     evaluations: dict[int, SceneEvaluation] = {}
     modes: set[str] = set()
     if jobs == 1:
-        solvers = SolverCache(options, compiled)
+        planners = PlannerCache(options, compiled)
         for number in bar(usable, "eval --scenes uola-dev", unit="scene"):
             scenario = load_scenario(f"uola-{number}", data_dir, predictor=predictor)
-            evaluations[number] = evaluate_scene(scenario, solvers, variants, monitored)
+            evaluations[number] = evaluate_scene(scenario, planners, variants, monitored)
             log(f"uola-{number}: done ({len(evaluations)}/{len(usable)}, {time.perf_counter() - start:.0f} s)")
-        modes |= solvers.modes
+        modes |= planners.modes
     else:
         scenes_bar = manual("eval --scenes uola-dev", len(usable), unit="scene")
         with Engine(engine, jobs, address) as runner:

@@ -24,9 +24,9 @@ import numpy as np
 
 from casadi_hri.core.costs import orientation_error
 from casadi_hri.core.kinematics import forward_kinematics
-from casadi_hri.core.solver import SolverOptions
+from casadi_hri.metrics.run import trace_metrics
+from casadi_hri.planner.planner import Planner
 from casadi_hri.safety.filter import SafetyFilter
-from casadi_hri.sim.loop import trace_metrics
 from casadi_hri.sim.scenario import Scenario, run_scenario
 from casadi_hri.studies.baselines import full_horizon, full_horizon_scenario, nominal_line
 from casadi_hri.tables import pipe_table
@@ -55,17 +55,21 @@ ROWS = (
 
 def until_goal(scenario: Scenario, monitor: bool = True) -> Scenario:
     """The scenario run until the goal is held or its time limit (no fixed window count), monitor on or off."""
-    return replace(scenario, loop=replace(scenario.loop, windows=None, target_in_last_window=False, monitor=monitor))
+    return replace(
+        scenario,
+        planning=replace(scenario.planning, monitor=monitor),
+        sim=replace(scenario.sim, windows=None, target_in_last_window=False),
+    )
 
 
 def execute_plan(scenario: Scenario, X: np.ndarray) -> dict:
     """Execute plan knots X (K, nq) (spaced by the scenario's dt) through the monitored safety filter until the time
-    limit; the metrics of :func:`casadi_hri.sim.loop.trace_metrics`."""
-    robot, spec, loop = scenario.robot, scenario.spec, scenario.loop
+    limit; the metrics of :func:`casadi_hri.metrics.run.trace_metrics`."""
+    robot, spec, sim = scenario.robot, scenario.spec, scenario.sim
     fk = forward_kinematics(robot)
-    safety = SafetyFilter(robot, fk, spec.dt, spec.z_floor, loop.safety, True)
+    safety = SafetyFilter(robot, fk, spec.dt, spec.z_floor, scenario.planning.safety, True)
     t0 = scenario.human.start_time
-    run = safety.execute(np.asarray(X, dtype=float), t0, round(loop.time_limit * safety.rate), scenario.human.measure)
+    run = safety.execute(np.asarray(X, dtype=float), t0, round(sim.time_limit * safety.rate), scenario.human.measure)
     trace = {
         "times": np.append(run.times, run.times[-1] + 1.0 / safety.rate),
         "q": np.vstack([run.q, run.q_end[None, :]]),
@@ -79,24 +83,22 @@ def execute_plan(scenario: Scenario, X: np.ndarray) -> dict:
             np.asarray(rot), goal_rot
         )
 
-    return trace_metrics(trace, scenario.human, safety, goal_errors, loop)
+    tolerances = (sim.goal_tolerance, sim.rot_tolerance)
+    return trace_metrics(trace, scenario.human.measure, safety, goal_errors, tolerances, sim.time_limit)
 
 
-def monitored_scene(
-    scenario: Scenario,
-    nlpsol: Callable[[Scenario], object | None] = lambda s: None,
-    full_nlpsol: Callable[[Scenario], object | None] = lambda s: None,
-    options: SolverOptions | None = None,
-) -> dict:
+def monitored_scene(scenario: Scenario, planners: Callable[[Scenario], Planner] | None = None) -> dict:
     """The :data:`COLUMNS` on one scenario: {column: metrics}.
 
     Args:
         scenario: the scenario (its own weights and predictor).
-        nlpsol: a ready solver for a scenario's window problem (e.g. a compiled one), or None for the interpreted
-            one.
-        full_nlpsol: the same for the full-horizon problem (:func:`full_horizon_scenario`).
-        options: solver options (default :class:`SolverOptions`).
+        planners: the planner of a scenario (e.g. ``PlannerCache.get``: compiled, kept between runs), the window
+            problems' and the full-horizon's; None: an interpreted one for each run.
     """
+
+    def planner(run: Scenario) -> Planner | None:
+        return planners(run) if planners is not None else None
+
     out = {}
     chance = replace(scenario, spec=replace(scenario.spec, separation=True))
     for column, monitor, base in (
@@ -105,11 +107,11 @@ def monitored_scene(
         (NMPC_FREE, False, scenario),
     ):
         run = until_goal(base, monitor)
-        out[column] = {k: run_scenario(run, options, nlpsol(run)).metrics.get(k) for k in ROWS}
+        out[column] = {k: run_scenario(run, planner(run)).metrics.get(k) for k in ROWS}
     task = scenario.task
     out[NOMINAL_MONITOR] = execute_plan(scenario, nominal_line(task.start, task.target, task.task_knots))
-    free = replace(scenario, loop=replace(scenario.loop, monitor=False))
-    full = full_horizon(free, options, full_nlpsol(full_horizon_scenario(free)))
+    free = replace(scenario, planning=replace(scenario.planning, monitor=False))
+    full = full_horizon(free, planner(full_horizon_scenario(free)))
     out[FULL_MONITOR] = execute_plan(scenario, full.replans[0].plan_q)
     return {column: {k: out[column].get(k) for k in ROWS} for column in COLUMNS}
 

@@ -21,6 +21,7 @@ from casadi_hri.planner.forecast import Forecast
 from casadi_hri.planner.planner import Planner
 from casadi_hri.safety.limits import enforce_limits
 from casadi_hri.sim.loop import RecedingHorizon
+from casadi_hri.sim.planners import make_planner
 from casadi_hri.sim.scenario import Scenario
 
 
@@ -34,7 +35,7 @@ class _Window:
 
 def _record(solver: WindowSolver, scenario: Scenario) -> list[_Window]:
     """The windows (measured state, time, forecast, terminal knot) of one run of the scenario."""
-    loop = RecedingHorizon(solver, scenario.task, scenario.human, scenario.weights, scenario.loop)
+    loop = RecedingHorizon(make_planner(scenario, solver), scenario.human, scenario.sim)
     windows: list[_Window] = []
     step = loop.planner.step
 
@@ -76,12 +77,9 @@ def planner_overhead(solver: WindowSolver, scenarios: Sequence[Scenario], repeat
     bare_times, step_times, filtered_times, differences = [], [], [], []
     for scenario in scenarios:
         windows = _record(solver, scenario)
-        R = scenario.loop.replan_every
+        R = scenario.planning.replan_every
         for repeat in range(repeats):
-            planner = Planner(
-                scenario.robot, scenario.human_model, scenario.spec, scenario.task, scenario.weights,
-                scenario.loop, solver,
-            )  # fmt: skip
+            planner = make_planner(scenario, solver)
             bare, filtered = _BareLoop(planner), _BareLoop(planner, generated_filter=True)
             for index, window in enumerate(windows):
                 knot = index * R

@@ -178,7 +178,7 @@ def variant_notes(table: Table, scenes: Sequence[SceneEvaluation], variants: Seq
         if variant.loop:
             overrides = ", ".join(f"{name} = {value!r}" for name, value in variant.loop.items())
             notes.append(
-                f"{nmpc}: the NMPC with loop settings {overrides} (casadi_hri.sim.loop.LoopSettings), compared with "
+                f"{nmpc}: the NMPC with loop settings {overrides} (PlannerSettings), compared with "
                 f"{full}"
                 + ("" if variant.full_horizon is None else ", one NLP that the loop settings do not change")
                 + "."

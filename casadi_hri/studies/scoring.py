@@ -173,7 +173,7 @@ def evaluate_result(method: str, result: RunResult, scenario: Scenario) -> Metho
         method=method,
         metrics=metrics,
         continuous=continuous_metrics(
-            frame_times, frame_separation, gaze, ee_frames, goal, scenario.loop.goal_tolerance
+            frame_times, frame_separation, gaze, ee_frames, goal, scenario.sim.goal_tolerance
         ),
         latencies=tuple(float(r.latency) for r in result.replans),
         statuses=tuple(r.status for r in result.replans),

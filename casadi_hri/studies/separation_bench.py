@@ -14,6 +14,7 @@ from casadi_hri.core import codegen
 from casadi_hri.core.problem import Problem
 from casadi_hri.core.solver import SolverOptions, WindowSolver
 from casadi_hri.sim.loop import RecedingHorizon
+from casadi_hri.sim.planners import make_planner
 from casadi_hri.sim.scenario import Scenario
 from casadi_hri.studies.bench import DEFAULT_REPEATS
 
@@ -65,9 +66,7 @@ def separation_latency(
             shift = repeat % len(configs)
             for backend, separation in configs[shift:] + configs[:shift]:
                 run = replace(scenario, spec=replace(scenario.spec, separation=separation))
-                loop = RecedingHorizon(
-                    solvers[backend, separation], run.task, run.human, run.weights, run.loop, None, run.human_model
-                )
+                loop = RecedingHorizon(make_planner(run, solvers[backend, separation]), run.human, run.sim)
                 result = loop.run(run.name)
                 timed = result.replans[1:] or result.replans  # a one-window run keeps its window
                 latencies[backend, separation] += [r.latency for r in timed]

@@ -21,7 +21,7 @@ from casadi_hri.core.solver import SolverOptions
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.metrics.continuous import ContinuousMetrics
 from casadi_hri.sim.scenario import Scenario, load_scenario, run_scenario, with_weights
-from casadi_hri.studies.evaluation import SolverCache, with_paper_limits
+from casadi_hri.studies.evaluation import PlannerCache, with_paper_limits
 from casadi_hri.studies.scoring import evaluate_result
 from casadi_hri.studies.variants import NMPC
 from casadi_hri.studies.weight_sets import check_weights
@@ -64,14 +64,15 @@ def _scenes(names: tuple[str, ...], data_dir: str, predictor: str) -> tuple[Scen
 
 
 @functools.lru_cache(maxsize=4)
-def _solvers(options: SolverOptions) -> SolverCache:
-    """The compiled solvers of a worker, loaded once per process from the codegen cache."""
-    return SolverCache(options, compiled=True)
+def _planners(options: SolverOptions) -> PlannerCache:
+    """The compiled planners of a worker, built once per process (their solvers from the codegen cache) and given
+    each trial's weights."""
+    return PlannerCache(options, compiled=True)
 
 
-def scene_objectives(scenario: Scenario, options: SolverOptions, solvers: SolverCache) -> dict[str, float]:
+def scene_objectives(scenario: Scenario, planners: PlannerCache) -> dict[str, float]:
     """Run the NMPC on one (weighted) scene and return its :data:`OBJECTIVES` plus the failed-solve count."""
-    result = run_scenario(scenario, options, solvers.get(scenario))
+    result = run_scenario(scenario, planners.get(scenario))
     evaluation = evaluate_result(NMPC, result, scenario)
     continuous: ContinuousMetrics = evaluation.continuous
     span = float(evaluation.frame_times[-1] - evaluation.frame_times[0])
@@ -98,9 +99,9 @@ def run_trial(
     """
     start = time.perf_counter()
     check_weights(weights, "trial weights")
-    solvers = _solvers(options)
+    planners = _planners(options)
     per_scene = {
-        scenario.name: scene_objectives(with_weights(scenario, weights), options, solvers)
+        scenario.name: scene_objectives(with_weights(scenario, weights), planners)
         for scenario in _scenes(scenes, data_dir, predictor)
     }
     values = {name: float(np.mean([scene[name] for scene in per_scene.values()])) for name in OBJECTIVES}

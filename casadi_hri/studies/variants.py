@@ -6,7 +6,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 
 from casadi_hri.exceptions import ConfigError
-from casadi_hri.planner.task import LoopSettings
+from casadi_hri.planner.task import PlannerSettings
 from casadi_hri.studies.weight_sets import CALIBRATED, PAPER, WeightSet, load_weight_set
 
 NMPC, FULL_HORIZON, NOMINAL = "NMPC", "Full-horizon", "Nominal"
@@ -15,7 +15,7 @@ PAPER_WEIGHTS = PAPER  # the label of the paper's weight set
 DEFAULT_WEIGHT_SETS: tuple[str, ...] = (PAPER, CALIBRATED)
 CALIBRATED_NOMINAL = "calibrated, nominal warm start"  # the calibrated weights, each window warm-started nominally
 PLANNERS: tuple[str, ...] = (NMPC, FULL_HORIZON)
-LOOP_FIELDS: tuple[str, ...] = tuple(item.name for item in fields(LoopSettings))
+LOOP_FIELDS: tuple[str, ...] = tuple(item.name for item in fields(PlannerSettings))
 
 
 def weighted(method: str, label: str) -> str:
@@ -30,14 +30,14 @@ class Variant:
     Attributes:
         label: Name in the columns, e.g. "calibrated" gives "NMPC (calibrated)".
         weights: Weight overrides by term name ({}: the scenario's weights).
-        loop: Overrides of :class:`~casadi_hri.planner.task.LoopSettings` fields for the NMPC, e.g.
+        loop: Overrides of :class:`~casadi_hri.planner.task.PlannerSettings` fields for the NMPC, e.g.
             {"warm_start": "nominal"}.
         full_horizon: Label of the variant whose Full-horizon the NMPC is compared with; None: this variant runs
             its own Full-horizon. A variant that only changes the loop names another one: the Full-horizon is one
             NLP, which the loop settings do not change.
 
     Raises:
-        ConfigError: If ``loop`` names a field that :class:`casadi_hri.sim.loop.LoopSettings` does not have.
+        ConfigError: If ``loop`` names a field that :class:`~casadi_hri.planner.task.PlannerSettings` does not have.
     """
 
     label: str
