@@ -317,7 +317,7 @@ def test_paper_table_end_to_end_on_one_scene(data_dir, tmp_path, weight_sets):
     finally:
         provenance.set_command(previous)
     text = (tmp_path / "paper_table.md").read_text()
-    assert text.startswith(f"<!-- Made by: casadi-hri eval --paper --data-dir {data_dir} (scripts/paper_table.py ")
+    assert text.startswith(f"<!-- Made by: casadi-hri eval --paper --data-dir {data_dir}; data folder ")
     assert f"data folder {data_dir.resolve()}; casadi_hri" in text.splitlines()[0]
     assert "| Intrusion [m·s] ↓ |" in text and "| Gaze mean [rad] ↓ |" in text
     payload = json.loads((tmp_path / "paper_table.json").read_text())
@@ -431,7 +431,7 @@ def test_eval_on_another_data_folder_fits_nothing_and_names_it(data_dir, tmp_pat
     assert main([*argv, "--out-dir", str(out)]) == 0
     text = (out / "uola_dev.md").read_text()
     command = " ".join(["casadi-hri", *argv, "--out-dir", str(out)])
-    assert text.splitlines()[0].startswith(f"<!-- Made by: {command} (scripts/uola_dev.py runs the same); ")
+    assert text.splitlines()[0].startswith(f"<!-- Made by: {command}; data folder ")
     assert f"data folder {other.resolve()}; casadi_hri" in text.splitlines()[0]
     assert "# UOLA dev scenes, online (recorded predictor): 1 scenes" in text
     payload = json.loads((out / "uola_dev.json").read_text())

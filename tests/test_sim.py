@@ -218,3 +218,62 @@ def test_absent_planner_keys_take_the_dataclass_defaults(tmp_path):
     assert (given.spec.dt, given.sim.time_limit, given.spec.z_floor) == (0.25, 10.0, 0.0)
     assert isinstance(given.sim.time_limit, float)
     assert load_scenario("default", monitor=False).planning.monitor is False
+
+
+# --- planners kept between runs -----------------------------------------------------------------------------------
+def test_a_planner_reused_across_runs_plans_as_a_fresh_one():
+    """One planner, run after run with other weights and an interrupted run in between (as the evaluation's and the
+    tuning's caches reuse it), plans every run exactly as a fresh planner does, free and terminal windows alike
+    (each pattern of fixed bounds keeps its own solver memory): the same knots, iterations and statuses."""
+    from dataclasses import replace
+
+    from casadi_hri.sim.planners import make_planner
+    from casadi_hri.sim.scenario import with_weights
+
+    base = load_scenario("default")
+    scenario = replace(base, sim=replace(base.sim, windows=4, target_in_last_window=True))
+    fresh = run_scenario(scenario)
+    assert np.allclose(fresh.replans[-1].plan_q[-1], scenario.task.target)  # the last window is terminal
+    planner = make_planner(scenario, codegen=False)
+    first = run_scenario(scenario, planner)
+    run_scenario(with_weights(scenario, {"distance": 0.0, "nominal": 1.0}), planner)
+    run_scenario(replace(scenario, sim=replace(scenario.sim, windows=1)), planner)  # a terminal window only
+    again = run_scenario(scenario, planner)
+    for run in (first, again):
+        np.testing.assert_array_equal(run.q, fresh.q)
+        np.testing.assert_array_equal(run.u, fresh.u)
+        assert [r.iterations for r in run.replans] == [r.iterations for r in fresh.replans]
+        assert [r.status for r in run.replans] == [r.status for r in fresh.replans]
+
+
+def test_a_planner_built_for_another_scenario_is_refused():
+    from dataclasses import replace
+
+    from casadi_hri.sim.planners import make_planner
+
+    scenario = load_scenario("default")
+    planner = make_planner(scenario, codegen=False)
+    lower = scenario.robot.lower.copy()
+    lower[0] += 0.01
+    other_limits = replace(scenario, robot=replace(scenario.robot, lower=lower))
+    with pytest.raises(ConfigError, match="the planner was built for robot 'panda'.*needs robot 'panda'"):
+        run_scenario(other_limits, planner)
+    with pytest.raises(ConfigError, match="the planner was built for"):
+        run_scenario(replace(scenario, planning=replace(scenario.planning, warm_start="nominal")), planner)
+
+
+def test_a_fixed_window_count_has_no_terminal_phase():
+    """The simulator, not the planner, knows the window count: a scenario's planner of a fixed-window run has its
+    terminal phase off, and a loop of a fixed window count refuses a planner whose terminal phase is on."""
+    from dataclasses import replace
+
+    from casadi_hri.sim.loop import RecedingHorizon
+    from casadi_hri.sim.planners import make_planner, planner_settings
+
+    scenario = load_scenario("default")
+    assert planner_settings(scenario).terminal_phase
+    fixed = replace(scenario, sim=replace(scenario.sim, windows=3))
+    assert not planner_settings(fixed).terminal_phase and fixed.planning.terminal_phase
+    planner = make_planner(scenario, codegen=False)
+    with pytest.raises(ConfigError, match="a run of 3 windows has its own last window"):
+        RecedingHorizon(planner, fixed.human, fixed.sim)

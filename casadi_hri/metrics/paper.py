@@ -219,8 +219,21 @@ def leg_goal(ee_knots: np.ndarray, goals: np.ndarray, true_goal: int) -> float:
     return float(np.mean(softmax(log_scores, axis=1)[:, true_goal]))
 
 
+def nominal_drift(ee_knots: np.ndarray, ee_nominal: np.ndarray) -> np.ndarray:
+    """``|EE(q_i) - EE(nom_i)|`` at each of the K knots [m], shape (K,): the terms of :func:`nom`.
+
+    Args:
+        ee_knots: End-effector positions at the knots [m], shape (K, 3).
+        ee_nominal: End-effector positions of the nominal path at the same knots [m], shape (K, 3).
+    """
+    ee_knots = as_points(ee_knots, "ee_knots", leading=1)
+    ee_nominal = as_points(ee_nominal, "ee_nominal", leading=1)
+    same_length(ee_knots=ee_knots, ee_nominal=ee_nominal)
+    return np.linalg.norm(ee_knots - ee_nominal, axis=1)
+
+
 def nom(ee_knots: np.ndarray, ee_nominal: np.ndarray) -> float:
-    """Nom: the sum over the K knots of ``|EE(q_i) - EE(nom_i)|`` (a sum, not a mean).
+    """Nom: the sum over the K knots of ``|EE(q_i) - EE(nom_i)|`` (:func:`nominal_drift`; a sum, not a mean).
 
     Args:
         ee_knots: End-effector positions at the knots [m], shape (K, 3).
@@ -229,10 +242,7 @@ def nom(ee_knots: np.ndarray, ee_nominal: np.ndarray) -> float:
     Returns:
         Nom [m]; lower is better.
     """
-    ee_knots = as_points(ee_knots, "ee_knots", leading=1)
-    ee_nominal = as_points(ee_nominal, "ee_nominal", leading=1)
-    same_length(ee_knots=ee_knots, ee_nominal=ee_nominal)
-    return float(np.sum(np.linalg.norm(ee_knots - ee_nominal, axis=1)))
+    return float(np.sum(nominal_drift(ee_knots, ee_nominal)))
 
 
 def latency_stats(latencies_s: Sequence[float]) -> dict[str, float]:

@@ -345,7 +345,7 @@ def write_uola(scenes: Sequence[SceneEvaluation], table: Table, run: UolaRun, ou
     monitored_lines, monitored_payload = monitored_section(scenes)
     text = "\n".join(
         [
-            f"<!-- Made by: {run.command} (scripts/uola_dev.py runs the same); data folder {run.data_dir}; "
+            f"<!-- Made by: {run.command}; data folder {run.data_dir}; "
             f"casadi_hri {version()}; {machine_description()} -->",
             f"# UOLA dev scenes, online ({run.predictor} predictor): {len(scenes)} scenes",
             "",
@@ -435,7 +435,7 @@ def write_paper_table(
     monitored_lines, monitored_payload = monitored_section(evaluations)
     text = "\n".join(
         [
-            f"<!-- Made by: {command} (scripts/paper_table.py runs the same); data folder {Path(data_dir).resolve()}; "
+            f"<!-- Made by: {command}; data folder {Path(data_dir).resolve()}; "
             f"casadi_hri {version()}; {machine_description()} -->",
             "# Paper Table I, remade: scenarios " + ", ".join(str(n) for n in scenes),
             "",

@@ -13,7 +13,15 @@ from casadi_hri.core.kinematics import forward_kinematics, positions
 from casadi_hri.exceptions import ConfigError, DataFileError
 from casadi_hri.human.motion import joint_index
 from casadi_hri.metrics.continuous import ContinuousMetrics, continuous_metrics, summarize
-from casadi_hri.metrics.paper import Metrics, evaluate, evaluation_frames, latency_stats, separation, visibility_angle
+from casadi_hri.metrics.paper import (
+    Metrics,
+    evaluate,
+    evaluation_frames,
+    latency_stats,
+    nominal_drift,
+    separation,
+    visibility_angle,
+)
 from casadi_hri.metrics.paper_files import read_paper_latencies, read_paper_metrics
 from casadi_hri.sim.result import RunResult
 from casadi_hri.sim.scenario import Scenario
@@ -185,7 +193,7 @@ def evaluate_result(method: str, result: RunResult, scenario: Scenario) -> Metho
         knot_times=knot_times,
         joint_drift=np.linalg.norm(q - q_nominal, axis=1),
         null_drift=_null_space_drift(fk, q_nominal, q - q_nominal),
-        ee_drift=np.linalg.norm(ee_knots - ee_nominal, axis=1),
+        ee_drift=nominal_drift(ee_knots, ee_nominal),
         smoothness=weight * np.sum(u**2, axis=1),
         window_knots=tuple(r.knot for r in result.replans),
         window_smoothness=tuple(float(r.cost.get(SMOOTHNESS, np.nan)) for r in result.replans),
