@@ -89,7 +89,7 @@ def run(replans: int, warmup: int, codegen: bool) -> tuple[Soak, dict]:
         "scenario": scenario.name,
         "robot": scenario.robot.name,
         "horizon": scenario.spec.horizon,
-        "solver": "compiled (codegen.make_solver)" if codegen else "interpreted (expanded SX)",
+        "solver": "compiled (factory.make_solver)" if codegen else "interpreted (expanded SX)",
         "build_time": build_time,
         "wall_time": time.perf_counter() - start,
         "runs": runs,

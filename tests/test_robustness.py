@@ -112,7 +112,7 @@ class FaultyPredictor:
 def run(scenario: Scenario, problem: Problem, solver, human: HumanSource | None = None, **sim) -> RunResult:
     """Run the loop, check the invariant on the executed knots and every window's plan, return the result."""
     window_solver = solver if isinstance(solver, WindowSolver) else WindowSolver(problem, IPOPT, solver)
-    scenario = replace(scenario, sim=replace(scenario.sim, **sim))
+    scenario = replace(scenario, spec=window_solver.problem.spec, sim=replace(scenario.sim, **sim))
     planner = make_planner(scenario, window_solver)
     result = RecedingHorizon(planner, human or scenario.human, scenario.sim).run(scenario.name)
     robot, dt = scenario.robot, window_solver.problem.spec.dt
