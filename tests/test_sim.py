@@ -277,3 +277,26 @@ def test_a_fixed_window_count_has_no_terminal_phase():
     planner = make_planner(scenario, codegen=False)
     with pytest.raises(ConfigError, match="a run of 3 windows has its own last window"):
         RecedingHorizon(planner, fixed.human, fixed.sim)
+
+
+@pytest.mark.parametrize(
+    ("settings", "kwargs", "message"),
+    [
+        ("planner", {"replan_every": 0}, "replan_every must be an integer >= 1, got 0"),
+        ("planner", {"stop_knots": 1.5}, "stop_knots must be an integer >= 1, got 1.5"),
+        ("planner", {"nominal": "line"}, r"nominal must be one of \['task', 'window'\], got 'line'"),
+        ("sim", {"windows": 0}, "windows must be an integer >= 1 or absent, got 0"),
+        ("sim", {"goal_tolerance": -1.0}, "goal_tolerance must be a finite number >= 0, got -1.0"),
+        ("sim", {"rest_tolerance": float("nan")}, "rest_tolerance must be a finite number >= 0, got nan"),
+        ("sim", {"time_limit": 0.0}, "time_limit must be > 0 s, got 0.0"),
+    ],
+)
+def test_settings_name_the_bad_value(settings, kwargs, message):
+    from casadi_hri.planner.task import PlannerSettings
+    from casadi_hri.sim.settings import SimSettings
+
+    with pytest.raises(ConfigError, match=message):
+        (PlannerSettings if settings == "planner" else SimSettings)(**kwargs)
+    if settings == "planner":
+        with pytest.raises(ConfigError, match=r"replan_every \(3\) must be <= the horizon \(2\)"):
+            PlannerSettings(replan_every=3).check_horizon(2)
