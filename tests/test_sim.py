@@ -12,7 +12,7 @@ from casadi_hri.exceptions import ConfigError, LimitError
 from casadi_hri.planner.step import decelerate
 from casadi_hri.safety.limits import enforce_limits
 from casadi_hri.sim.result import load_result
-from casadi_hri.sim.scenario import known_scenarios, load_scenario, point_clearance, run_scenario
+from casadi_hri.sim.scenario import known_scenarios, load_scenario, run_scenario
 
 PAPER_WEIGHTS = {"legibility": 2.0, "visibility": 1.5, "distance": 1.5, "nominal": 20.0, "smoothness": 0.1, "goal": 1.5}
 
@@ -108,8 +108,8 @@ def test_human_awareness_is_measurable():
     blind = run_scenario(
         load_scenario("default", weights={**PAPER_WEIGHTS, "distance": 0.0, "visibility": 0.0, "legibility": 0.0})
     )
-    assert point_clearance(blind) < 0.2
-    assert point_clearance(aware) > point_clearance(blind) + 0.05
+    assert blind.metrics["min_point_distance"] < 0.2
+    assert aware.metrics["min_point_distance"] > blind.metrics["min_point_distance"] + 0.05
 
 
 def test_result_json_round_trip(default_run, tmp_path):
@@ -161,12 +161,14 @@ def test_uola_scene_runs_online_with_each_predictor(data_dir, tmp_path, kind):
 def test_nominal_warm_start_runs_within_limits():
     from dataclasses import replace
 
-    from casadi_hri.planner.task import LoopSettings
+    from casadi_hri.planner.task import PlannerSettings
 
     with pytest.raises(ConfigError, match=r"warm_start must be one of \['shifted', 'nominal'\]"):
-        LoopSettings(warm_start="previous")
+        PlannerSettings(warm_start="previous")
     scenario = load_scenario("default")
-    scenario = replace(scenario, loop=replace(scenario.loop, warm_start="nominal", windows=4))
+    scenario = replace(
+        scenario, planning=replace(scenario.planning, warm_start="nominal"), sim=replace(scenario.sim, windows=4)
+    )
     result = run_scenario(scenario)
     robot = scenario.robot
     q, u = result.q, result.u
@@ -186,18 +188,20 @@ def test_family_source_needs_a_member_name(data_dir, tmp_path):
 
 
 def test_absent_planner_keys_take_the_dataclass_defaults(tmp_path):
-    """The [planner] table names fields of ProblemSpec and LoopSettings; a key left out takes the dataclass's own
-    default (one source of truth), except z_floor: absent means no floor."""
+    """The [planner] table names fields of ProblemSpec, PlannerSettings and SimSettings; a key left out takes the
+    dataclass's own default (one source of truth), except z_floor: absent means no floor."""
     from dataclasses import fields
 
     from casadi_hri.core.problem import ProblemSpec
-    from casadi_hri.planner.task import LoopSettings
+    from casadi_hri.planner.task import PlannerSettings
     from casadi_hri.sim.scenario import SCENARIOS_DIR
-    from casadi_hri.sim.scenario_file import LOOP_KEYS, SCHEMA, SPEC_KEYS
+    from casadi_hri.sim.scenario_file import PLANNER_KEYS, SCHEMA, SIM_KEYS, SPEC_KEYS
+    from casadi_hri.sim.settings import SimSettings
 
-    assert set(SPEC_KEYS) | set(LOOP_KEYS) | {"z_floor"} == set(SCHEMA["planner"])
+    assert set(SPEC_KEYS) | set(PLANNER_KEYS) | set(SIM_KEYS) | {"z_floor"} == set(SCHEMA["planner"])
     assert set(SPEC_KEYS) <= {f.name for f in fields(ProblemSpec)}
-    assert set(LOOP_KEYS) <= {f.name for f in fields(LoopSettings)}
+    assert set(PLANNER_KEYS) <= {f.name for f in fields(PlannerSettings)}
+    assert set(SIM_KEYS) <= {f.name for f in fields(SimSettings)}
     text = (SCENARIOS_DIR / "default.toml").read_text()
     planner = text.index("[planner]")
     bare = tmp_path / "bare.toml"
@@ -206,9 +210,93 @@ def test_absent_planner_keys_take_the_dataclass_defaults(tmp_path):
     assert scenario.spec.z_floor is None
     for name in SPEC_KEYS:
         assert getattr(scenario.spec, name) == getattr(ProblemSpec(), name), name
-    for name in LOOP_KEYS:
-        assert getattr(scenario.loop, name) == getattr(LoopSettings(), name), name
+    for name in PLANNER_KEYS:
+        assert getattr(scenario.planning, name) == getattr(PlannerSettings(), name), name
+    for name in SIM_KEYS:
+        assert getattr(scenario.sim, name) == getattr(SimSettings(), name), name
     given = load_scenario("default")
-    assert (given.spec.dt, given.loop.time_limit, given.spec.z_floor) == (0.25, 10.0, 0.0)
-    assert isinstance(given.loop.time_limit, float)
-    assert load_scenario("default", monitor=False).loop.monitor is False
+    assert (given.spec.dt, given.sim.time_limit, given.spec.z_floor) == (0.25, 10.0, 0.0)
+    assert isinstance(given.sim.time_limit, float)
+    assert load_scenario("default", monitor=False).planning.monitor is False
+
+
+# --- planners kept between runs -----------------------------------------------------------------------------------
+def test_a_planner_reused_across_runs_plans_as_a_fresh_one():
+    """One planner, run after run with other weights and an interrupted run in between (as the evaluation's and the
+    tuning's caches reuse it), plans every run exactly as a fresh planner does, free and terminal windows alike
+    (each pattern of fixed bounds keeps its own solver memory): the same knots, iterations and statuses."""
+    from dataclasses import replace
+
+    from casadi_hri.sim.planners import make_planner
+    from casadi_hri.sim.scenario import with_weights
+
+    base = load_scenario("default")
+    scenario = replace(base, sim=replace(base.sim, windows=4, target_in_last_window=True))
+    fresh = run_scenario(scenario)
+    assert np.allclose(fresh.replans[-1].plan_q[-1], scenario.task.target)  # the last window is terminal
+    planner = make_planner(scenario, codegen=False)
+    first = run_scenario(scenario, planner)
+    run_scenario(with_weights(scenario, {"distance": 0.0, "nominal": 1.0}), planner)
+    run_scenario(replace(scenario, sim=replace(scenario.sim, windows=1)), planner)  # a terminal window only
+    again = run_scenario(scenario, planner)
+    for run in (first, again):
+        np.testing.assert_array_equal(run.q, fresh.q)
+        np.testing.assert_array_equal(run.u, fresh.u)
+        assert [r.iterations for r in run.replans] == [r.iterations for r in fresh.replans]
+        assert [r.status for r in run.replans] == [r.status for r in fresh.replans]
+
+
+def test_a_planner_built_for_another_scenario_is_refused():
+    from dataclasses import replace
+
+    from casadi_hri.sim.planners import make_planner
+
+    scenario = load_scenario("default")
+    planner = make_planner(scenario, codegen=False)
+    lower = scenario.robot.lower.copy()
+    lower[0] += 0.01
+    other_limits = replace(scenario, robot=replace(scenario.robot, lower=lower))
+    with pytest.raises(ConfigError, match="the planner was built for robot 'panda'.*needs robot 'panda'"):
+        run_scenario(other_limits, planner)
+    with pytest.raises(ConfigError, match="the planner was built for"):
+        run_scenario(replace(scenario, planning=replace(scenario.planning, warm_start="nominal")), planner)
+
+
+def test_a_fixed_window_count_has_no_terminal_phase():
+    """The simulator, not the planner, knows the window count: a scenario's planner of a fixed-window run has its
+    terminal phase off, and a loop of a fixed window count refuses a planner whose terminal phase is on."""
+    from dataclasses import replace
+
+    from casadi_hri.sim.loop import RecedingHorizon
+    from casadi_hri.sim.planners import make_planner, planner_settings
+
+    scenario = load_scenario("default")
+    assert planner_settings(scenario).terminal_phase
+    fixed = replace(scenario, sim=replace(scenario.sim, windows=3))
+    assert not planner_settings(fixed).terminal_phase and fixed.planning.terminal_phase
+    planner = make_planner(scenario, codegen=False)
+    with pytest.raises(ConfigError, match="a run of 3 windows has its own last window"):
+        RecedingHorizon(planner, fixed.human, fixed.sim)
+
+
+@pytest.mark.parametrize(
+    ("settings", "kwargs", "message"),
+    [
+        ("planner", {"replan_every": 0}, "replan_every must be an integer >= 1, got 0"),
+        ("planner", {"stop_knots": 1.5}, "stop_knots must be an integer >= 1, got 1.5"),
+        ("planner", {"nominal": "line"}, r"nominal must be one of \['task', 'window'\], got 'line'"),
+        ("sim", {"windows": 0}, "windows must be an integer >= 1 or absent, got 0"),
+        ("sim", {"goal_tolerance": -1.0}, "goal_tolerance must be a finite number >= 0, got -1.0"),
+        ("sim", {"rest_tolerance": float("nan")}, "rest_tolerance must be a finite number >= 0, got nan"),
+        ("sim", {"time_limit": 0.0}, "time_limit must be > 0 s, got 0.0"),
+    ],
+)
+def test_settings_name_the_bad_value(settings, kwargs, message):
+    from casadi_hri.planner.task import PlannerSettings
+    from casadi_hri.sim.settings import SimSettings
+
+    with pytest.raises(ConfigError, match=message):
+        (PlannerSettings if settings == "planner" else SimSettings)(**kwargs)
+    if settings == "planner":
+        with pytest.raises(ConfigError, match=r"replan_every \(3\) must be <= the horizon \(2\)"):
+            PlannerSettings(replan_every=3).check_horizon(2)

@@ -178,7 +178,7 @@ def variant_notes(table: Table, scenes: Sequence[SceneEvaluation], variants: Seq
         if variant.loop:
             overrides = ", ".join(f"{name} = {value!r}" for name, value in variant.loop.items())
             notes.append(
-                f"{nmpc}: the NMPC with loop settings {overrides} (casadi_hri.sim.loop.LoopSettings), compared with "
+                f"{nmpc}: the NMPC with loop settings {overrides} (PlannerSettings), compared with "
                 f"{full}"
                 + ("" if variant.full_horizon is None else ", one NLP that the loop settings do not change")
                 + "."
@@ -345,7 +345,7 @@ def write_uola(scenes: Sequence[SceneEvaluation], table: Table, run: UolaRun, ou
     monitored_lines, monitored_payload = monitored_section(scenes)
     text = "\n".join(
         [
-            f"<!-- Made by: {run.command} (scripts/uola_dev.py runs the same); data folder {run.data_dir}; "
+            f"<!-- Made by: {run.command}; data folder {run.data_dir}; "
             f"casadi_hri {version()}; {machine_description()} -->",
             f"# UOLA dev scenes, online ({run.predictor} predictor): {len(scenes)} scenes",
             "",
@@ -435,7 +435,7 @@ def write_paper_table(
     monitored_lines, monitored_payload = monitored_section(evaluations)
     text = "\n".join(
         [
-            f"<!-- Made by: {command} (scripts/paper_table.py runs the same); data folder {Path(data_dir).resolve()}; "
+            f"<!-- Made by: {command}; data folder {Path(data_dir).resolve()}; "
             f"casadi_hri {version()}; {machine_description()} -->",
             "# Paper Table I, remade: scenarios " + ", ".join(str(n) for n in scenes),
             "",
