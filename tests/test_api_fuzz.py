@@ -20,7 +20,17 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from casadi_hri import ARM4, UOLA_SKELETON, Forecast, HumanModel, LoopSettings, Planner, ProblemSpec, Task, load_robot
+from casadi_hri import (
+    ARM4,
+    UOLA_SKELETON,
+    Forecast,
+    HumanModel,
+    PlannerSettings,
+    Planner,
+    ProblemSpec,
+    Task,
+    load_robot,
+)
 from casadi_hri.core.problem import Problem
 from casadi_hri.core.solver import WindowSolver
 from casadi_hri.exceptions import CasadiHriError
@@ -264,7 +274,7 @@ PARTS = st.fixed_dictionaries(
             st.dictionaries(st.sampled_from([*WEIGHTS, "legibility", "speed"]), st.floats(0.0, 100.0), max_size=5),
             JUNK,
         ),
-        "settings": st.one_of(st.none(), st.just(LoopSettings()), JUNK),
+        "settings": st.one_of(st.none(), st.just(PlannerSettings()), JUNK),
     }
 )
 

@@ -190,7 +190,7 @@ def test_planner_parts_of_another_type_are_named():
         ("human", ("a",), "Planner human = \\('a',\\) is a tuple; expected a HumanModel"),
         ("spec", {}, "Planner spec = {} is a dict; expected a ProblemSpec"),
         ("weights", [1.0], "Planner weights = \\[1.0\\] is a list; expected a mapping"),
-        ("settings", 3, "Planner settings = 3 is a int; expected a LoopSettings or None"),
+        ("settings", 3, "Planner settings = 3 is a int; expected a PlannerSettings or None"),
         ("options", "fatrop", "Planner options = 'fatrop' is a str; expected a SolverOptions or None"),
         ("task", np.zeros(7), "Planner task = array.* is a ndarray; expected a Task"),
     ]

@@ -107,7 +107,7 @@ class Planner:
             human=(human, HumanModel, "a HumanModel"),
             spec=(spec, ProblemSpec, "a ProblemSpec"),
             weights=(weights, Mapping, "a mapping of term names to weights"),
-            settings=(settings, LoopSettings | None, "a LoopSettings or None"),
+            settings=(settings, PlannerSettings | None, "a PlannerSettings or None"),
             options=(options, SolverOptions | None, "a SolverOptions or None"),
         )
         self.robot, self.human, self.spec = robot, human, spec
