@@ -23,6 +23,8 @@ MAX_TASK_KNOTS = 10_000  # task.task_knots, the knot at which the nominal path r
 MAX_RUN_KNOTS = MAX_WINDOWS * MAX_HORIZON + 1  # executed knots of a result
 MAX_RESULT_TIME = 1e6  # [s] |time| in a result (a run starts after the observed history)
 MAX_SEED = 2**32 - 1  # training seed (what NumPy's legacy and scikit-learn's random states accept)
+MAX_JOINT_POSITION = 1e3  # [rad] or [m] |q| of a measured or terminal state (160 turns; the solver's numbers overflow
+# near 1e154, where fatrop then never returns)
 
 # Files
 MAX_CONFIG_BYTES = 1_000_000  # a scenario or robot TOML, a cache metadata JSON

@@ -52,6 +52,7 @@ PARAMETER_RANGES: dict[str, tuple[float, float]] = {
     "head_sigma": (1e-6, 1e3),
 }
 DEFAULT_RANGE = (-1e12, 1e12)
+MAX_STATE = 1e12  # largest |entry| of a state, terminal state or initial guess a solve accepts [rad]
 RTI_STEPS = (1, 2)  # SQP steps per window of the real-time-iteration mode
 # What sqpmethod returns after its steps: the plan is a usable RTI plan (its limits are then enforced by the loop).
 RTI_STATUSES = ("Solve_Succeeded", "Maximum_Iterations_Exceeded")
@@ -337,6 +338,9 @@ class WindowSolver:
         # A sum is NaN or Inf when an entry is (or, conservatively, when finite entries beyond ~1e306 overflow it).
         if not (math.isfinite(w0.sum()) and (x_terminal is None or math.isfinite(x_terminal.sum()))):
             return "invalid_input: non-finite state or initial guess"
+        # Beyond ~1e154, squares overflow inside fatrop, which then never returns (issue 28).
+        if np.abs(w0).max() > MAX_STATE or (x_terminal is not None and np.abs(x_terminal).max() > MAX_STATE):
+            return f"invalid_input: state or initial guess beyond +-{MAX_STATE:g}"
         if p is p_in:  # the solver's own input given back (last_inputs["p"]): compare against a copy
             p = p.copy()
         np.minimum(np.maximum(p, self._p_lower, out=p_in), self._p_upper, out=p_in)

@@ -1,18 +1,25 @@
 """The planner as a library: ``Planner.step(q_measured, t, forecast) -> Step``, called by a robot's own loop.
 
-Over 400 lines because :class:`Planner` is one state machine (pending plan, warm start, fallback chain, filter)
-whose checks at construction and at the first step belong beside the state they protect.
+Over 400 lines because :class:`Planner` holds, beside its one sequence ``step``, the checks at construction and the
+parameter packing that the step's stages share.
 
 A :class:`Planner` owns everything between a measured joint state plus a human forecast and the command sent to
-the robot: parameter packing, the warm start, the pending plan, the fallback chain and the safety filter. The
-simulated loop (:mod:`casadi_hri.sim.loop`) calls the same ``step``.
+the robot. ``step`` runs one sequence, forecast -> parameters -> solve -> choose -> filter, on two pieces of runtime
+state: the :class:`~casadi_hri.planner.held_plan.HeldPlan` (the plan being executed: the warm start and the fallback)
+and the :class:`~casadi_hri.planner.inputs.StepClock`. What happened is an
+:class:`~casadi_hri.planner.outcome.Outcome` with a reason. The simulated loop (:mod:`casadi_hri.sim.loop`) calls
+the same ``step``.
+
+Inputs are checked like sensor data (:mod:`casadi_hri.planner.inputs`): misuse raises ConfigError before the state
+changes; a measured state outside the limits is planned from clamped (``outside_limits``), one far from the held
+plan's path is replanned from with an acceleration-limited first command (``state_jump``), a NaN in it decelerates
+on the held plan (``invalid_measurement``), a forecast too old or from the future is not used (``stale_forecast``).
 
 Degraded mode (the safety invariant of DESIGN.md):
 
-1. A step whose forecast is missing or unusable (NaN, a covariance that is not positive definite: status
-   ``prediction_failed: ...``) or whose solve fails (any non-converged status, or the solver call raises:
-   ``solve_failed: ...``) reuses the previous solved plan, shifted by the knots executed since (fallback
-   ``shifted_plan``).
+1. A step whose forecast is missing or unusable (NaN, a covariance that is not positive definite: outcome
+   ``PREDICTION_FAILED``; or stale) or whose solve fails (``NOT_CONVERGED``, or ``SOLVE_FAILED`` when the solver
+   call raises) reuses the previous solved plan, shifted by the knots executed since (fallback ``shifted_plan``).
 2. When that plan runs out, the arm decelerates: its velocity falls linearly to zero over ``stop_knots`` knots,
    then holds at rest (fallback ``decelerate``).
 3. Every plan, solved or fallback, passes the safety filter (:class:`~casadi_hri.safety.filter.SafetyFilter`,
@@ -30,7 +37,6 @@ Interrupts (Ctrl-C) are never turned into a status.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Mapping
 from functools import partial
@@ -41,16 +47,28 @@ from casadi_hri.core.bound_function import BoundFunction
 from casadi_hri.core.codegen import make_solver
 from casadi_hri.core.problem import Problem, ProblemSpec
 from casadi_hri.core.robot import Robot
-from casadi_hri.core.solver import SolverOptions, WindowSolver, helper_functions
-from casadi_hri.exceptions import CasadiHriError, ConfigError, ParameterError
+from casadi_hri.core.solver import PlanResult, SolverOptions, WindowSolver, helper_functions
+from casadi_hri.exceptions import ConfigError, ParameterError
 from casadi_hri.human.model import HumanModel
 from casadi_hri.planner.forecast import Forecast, positive_definite
-from casadi_hri.planner.step import Step, decelerate
+from casadi_hri.planner.held_plan import HeldPlan
+from casadi_hri.planner.inputs import (
+    StepClock,
+    executed_argument,
+    forecast_age_problem,
+    forecast_argument,
+    measure,
+    state_argument,
+    terminal_argument,
+    time_argument,
+)
+from casadi_hri.planner.outcome import Outcome
+from casadi_hri.planner.step import Step
 from casadi_hri.planner.task import LoopSettings, Task
 from casadi_hri.safety.filter import SafetyFilter
 
-NOT_FINITE = "prediction_failed: prediction contains NaN or Inf"
-NOT_POSITIVE_DEFINITE = "prediction_failed: prediction has a covariance that is not positive definite"
+NOT_FINITE = "prediction contains NaN or Inf"  # reasons of Outcome.PREDICTION_FAILED
+NOT_POSITIVE_DEFINITE = "prediction has a covariance that is not positive definite"
 RETREAT_TERMS = ("distance", "smoothness")  # the cost terms of a retreat plan (Planner.step(retreat=True))
 NOMINAL_TABLE_KNOTS = 10_000  # a task of at most this many knots (plus N) keeps its nominal line as a table
 TERMINAL_REACH = 0.5  # the terminal phase starts when the joint line to the target needs <= this share of the limits
@@ -197,17 +215,10 @@ class Planner:
         self.robot.check_within_limits(task.start, "start")
 
     def reset(self) -> None:
-        """Forget the pending plan and the warm start: the next step starts the task (its knot 0)."""
-        nq = self.robot.nq
-        self._X = np.zeros((0, nq))
-        self._U = np.zeros((0, nq))
-        # The last plan held at its end (step writes them; read only once a plan exists).
-        self._X_held, self._U_held = self._X, self._U
-        self._planned = 0  # how many knots of _U come from a solved plan (the rest is a deceleration ramp)
-        self._duals: tuple[np.ndarray, np.ndarray] | None = None
-        self._last_command = np.zeros(nq)
-        self._t_prev: float | None = None
-        self._t_start: float | None = None
+        """Forget the held plan (and with it the warm start) and the clock: the next step starts the task (its knot
+        0)."""
+        self.held = HeldPlan(self.robot.nq, self.spec.horizon)
+        self.clock = StepClock(self.spec.dt, self.settings.clock_tolerance)
 
     # --- one step ---------------------------------------------------------------------------------------------
     def nominal(self, q: np.ndarray, knot: int) -> np.ndarray:
@@ -262,32 +273,18 @@ class Planner:
             bad = next(name for name in layout.names if not np.isfinite(self._p[layout.slice(name)]).all())
             raise ParameterError(f"parameter {bad!r} contains NaN or Inf")
 
-    def _check_points(self, forecast: Forecast) -> None:
-        J = forecast.means.shape[1]
-        if J != self.human.size:
-            raise ConfigError(
-                f"the forecast has {J} points per row but the human model {self.human.name!r} has "
-                f"{self.human.size} ({list(self.human.points)})"
-            )
+    def check_forecast(self, forecast: Forecast, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
+        """The forecast at the knot ``times`` [s], and "" or why its data are unusable (NaN or Inf, a covariance that
+        is not positive definite).
 
-    def _forecast_at(self, forecast: Forecast, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
-        """The forecast at ``times``, and "" or why its data are not finite (ConfigError: another human model)."""
-        self._check_points(forecast)
+        Raises:
+            ConfigError: not a Forecast of the human model's points (structural).
+        """
+        forecast_argument(forecast, self.human.size, self.human.name)
         if not (np.isfinite(forecast.means).all() and np.isfinite(forecast.covs).all()):
             return forecast.means, forecast.covs, NOT_FINITE
         means, covs = forecast.at(times)
-        return means, covs, ""
-
-    def check_forecast(self, forecast: Forecast, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, str]:
-        """The forecast at the window's knot times, and "" or why its data are unusable.
-
-        Raises:
-            ConfigError: the forecast holds another number of points than the human model (structural).
-        """
-        means, covs, status = self._forecast_at(forecast, times)
-        if not status and not positive_definite(covs):
-            status = NOT_POSITIVE_DEFINITE
-        return means, covs, status
+        return means, covs, "" if positive_definite(covs) else NOT_POSITIVE_DEFINITE
 
     def step(
         self,
@@ -302,137 +299,177 @@ class Planner:
     ) -> Step:
         """Plan the next window from the measured state at time t and return the plan to execute.
 
+        The step runs forecast -> parameters -> solve -> choose -> filter; a stage that fails hands the fallback
+        chain what it has (see the module's degraded mode). Its :class:`~casadi_hri.planner.outcome.Outcome` says
+        what happened.
+
         Args:
-            q_measured: measured joint positions (nq,) [rad] (clamped into the limits).
-            t: the current time [s]; knot k of the plan is at t + k dt.
-            forecast: the human forecast (any times; interpolated at the knots), or None when there is none.
+            q_measured: measured joint positions (nq,) [rad]. Outside the limits: planned from it clamped into them
+                (``outside_limits``); far from the held plan's path: ``state_jump``; NaN, Inf or beyond
+                ``MAX_JOINT_POSITION``: ``invalid_measurement``, no solve.
+            t: the current time [s]; knot k of the plan is at t + k dt. Earlier than the previous step's by up to
+                ``clock_tolerance`` is accepted (jitter).
+            forecast: the human forecast (any times; interpolated at the knots), or None when there is none. Its first
+                row is the time it was made: further than ``forecast_age`` from t, it is not used (``stale_forecast``).
             executed: knots of the previous plan executed since the previous step; default: the elapsed time over
                 dt, rounded.
             x_terminal: fix the plan's last knot to these joint positions [rad] (a terminal constraint).
-            missing_reason: why ``forecast`` is None, for the status.
+            missing_reason: why ``forecast`` is None, for the reason.
             retreat: plan a retreat: pass True while the speed-and-separation monitor holds the arm in a protective
                 stop. The window then weighs only :data:`RETREAT_TERMS` (the distance weight at least 1), starts
                 from holding still and has no terminal knot, so that the plan moves the arm away from the
                 predicted person, the motion the monitor allows; the next step plans toward the goal again.
 
         Returns:
-            The :class:`Step`; its plan satisfies the joint limits whatever the solver or the forecast did.
+            The :class:`Step`; its plan satisfies the joint limits whatever the solver, the forecast or the
+            measurement did.
 
         Raises:
-            ConfigError: a structural mismatch (wrong state size, forecast of another human model).
+            ConfigError: misuse, before the planner's state changes: an argument of the wrong type or shape, a
+                non-finite t, a t before the previous step's (beyond ``clock_tolerance``), a negative ``executed``, a
+                forecast of another human model or of one row, an ``x_terminal`` outside the limits.
         """
         t0 = time.perf_counter()
-        s, spec, robot = self.settings, self.spec, self.robot
-        dt, N, nq = spec.dt, spec.horizon, robot.nq
-        q = np.asarray(q_measured, dtype=float)
-        if q.shape != (nq,):
-            raise ConfigError(f"q_measured has shape {q.shape}; robot {robot.name!r} has {nq} joints")
-        if not math.isfinite(q.sum()):  # NaN or Inf (or entries beyond ~1e306, far outside any limits)
-            raise CasadiHriError(f"q_measured is not finite: {q.tolist()}")
-        t = float(t)
-        if self._t_prev is None:
-            self._t_start, executed = t, 0
-        elif executed is None:
-            if t < self._t_prev - 1e-9:
-                raise ConfigError(f"time went backwards: step at t = {t} s after a step at t = {self._t_prev} s")
-            executed = int(round((t - self._t_prev) / dt))
-        executed = min(max(int(executed), 0), len(self._U))
-        if executed:
-            self._last_command = self._U[executed - 1]
-        pending, planned = self._U[executed:], max(self._planned - executed, 0)
-        knot = int(round((t - self._t_start) / dt))
-        times = t + self._knot_offsets
+        robot, s, N = self.robot, self.settings, self.spec.horizon
+        q = state_argument(q_measured, robot)
+        t, executed = time_argument(t), executed_argument(executed)
+        forecast = forecast_argument(forecast, self.human.size, self.human.name)
+        x_terminal = terminal_argument(x_terminal, robot)
+        if not isinstance(missing_reason, str) or not isinstance(retreat, bool | np.bool_):
+            raise ConfigError(f"missing_reason must be a str and retreat a bool, got {missing_reason!r}, {retreat!r}")
+        self.clock.check(t)
+        executed, knot = self.clock.advance(t, executed)
+        self.held.shift(executed)
+        measured = measure(q, robot, self.held, self.task.start, s)
+        q, times = measured.q, t + self._knot_offsets
         if retreat:
             x_terminal = None
         elif x_terminal is None and self._terminal_phase(q, knot):
             x_terminal = self.task.target
 
-        means = covs = plan = p = None
-        status = f"prediction_failed: {missing_reason}"
-        t_pack = t_solve = 0.0
-        if forecast is not None:
-            if self._all_rows and forecast.is_at(times):  # the window function sees all of it: it checks it
-                self._check_points(forecast)
-                means, covs, status = forecast.means, forecast.covs, ""
-            else:
-                means, covs, status = self._forecast_at(forecast, times)
-        start = time.perf_counter()
-        # The finite and positive-definite tests of the spec's points come with the parameters (other points: NumPy).
-        if not status:
-            status = self._write_window(q, knot, means, covs)
-            if not (status or self._all_rows or positive_definite(covs)):
-                status = NOT_POSITIVE_DEFINITE
-        if status:
-            means = covs = None
+        # forecast -> parameters
+        failure: tuple[Outcome, str] | None = None
+        if measured.outcome is Outcome.INVALID_MEASUREMENT:
+            window, failure = None, (measured.outcome, measured.reason)
         else:
-            try:
-                if not self._solver_checks:
-                    self._check_finite()
-                p = self._p
-                if retreat:  # the same window, weighed by the retreat terms only
-                    p = p.copy()
-                    p[self.problem.layout.slice("weights")] = self._retreat_weights
-            except ParameterError as e:  # finite data whose precisions overflow (a near-singular covariance)
-                p, status = None, f"solve_failed: ParameterError: {e}"
-            if retreat:
-                guess, self._duals = None, None  # from holding still at q
-            elif s.warm_start == "nominal":
-                guess, self._duals = self._nominal_guess(q, knot), None
-            elif len(self._X):  # the previous plan, shifted by the knots executed since, holding its last state
-                guess = self._X_held[executed : executed + N + 1], self._U_held[executed : executed + N]
-            else:
-                guess = None  # the solver's default: hold still at q
+            window, failure = self._forecast(forecast, times, missing_reason)
+        start = time.perf_counter()
+        if failure is None:  # the finite and positive-definite tests of the spec's points come with the parameters
+            problem = self._write_window(q, knot, *window)
+            if not (problem or self._all_rows or positive_definite(window[1])):
+                problem = NOT_POSITIVE_DEFINITE
+            if problem:
+                window, failure = None, (Outcome.PREDICTION_FAILED, problem)
+        p, plan, t_pack, t_solve = None, None, 0.0, 0.0
+        if failure is None:
+            p, failure = self._parameters(retreat)
+        # solve
+        if failure is None:
+            guess, duals = self._warm_start(q, knot, retreat)
             t_pack = time.perf_counter() - start
-            try:
-                if p is not None:
-                    plan = self.solver.solve(q, p, guess, self._duals, x_terminal)
-                    status = plan.status
-                    if not plan.success and self._solver_checks:  # refused or failed: name a NaN or Inf parameter
-                        self._check_finite()
-            except ParameterError as e:  # finite data whose precisions overflow (a near-singular covariance)
-                plan, status = None, f"solve_failed: ParameterError: {e}"
-            except (RuntimeError, SystemError) as e:  # what casadi raises when a solver call fails
-                if _interrupted(e):
-                    raise KeyboardInterrupt from e
-                plan, status = None, f"solve_failed: {type(e).__name__}: {e}"
+            plan, failure = self._solve(q, p, guess, duals, x_terminal)
             t_solve = time.perf_counter() - start - t_pack
 
+        # choose -> filter
         start = time.perf_counter()
-        if plan is not None and plan.success:
-            U = plan.U
-            fallback, self._planned = "none", N
-            self._duals = (plan.lam_x, plan.lam_g)
+        if failure is None:
+            U, fallback, solved, duals = plan.U, "none", N, (plan.lam_x, plan.lam_g)
+            outcome, reason = Outcome.SOLVED, plan.status
         else:
-            last_v = pending[-1] if len(pending) else self._last_command
-            U = np.vstack([pending, decelerate(last_v, N, s.stop_knots)])[:N]
-            fallback = "shifted_plan" if planned >= s.replan_every else "decelerate"
-            self._planned = planned
-            self._duals = None
-        # The filtered plan followed by N copies of its last state and N zero controls, so that every shifted guess is
-        # a slice: new arrays each step, whose heads the filter writes and the Step keeps.
-        X_held, U_held = np.empty((2 * N + 1, nq)), np.zeros((2 * N, nq))
-        X, U = self.filter.limits(q, U, out=(X_held[: N + 1], U_held[:N]))
-        X_held[N + 1 :] = X[N]
-        self._X, self._U, self._t_prev, self._X_held, self._U_held = X, U, t, X_held, U_held
+            outcome, reason = failure
+            if outcome is Outcome.INVALID_MEASUREMENT:
+                U, solved = self.held.ramp_down(s.stop_knots), 0
+            else:
+                U, solved = self.held.fallback(s.stop_knots), self.held.solved_knots
+            fallback, duals = ("shifted_plan" if solved >= s.replan_every else "decelerate"), None
+        limited = False
+        if measured.jumped:
+            U, limited = self._limit_acceleration(U)
+        X, U = self.filter.limits(q, U)
+        self.held.replace(X, U, solved, duals)
+        if measured.outcome in (Outcome.OUTSIDE_LIMITS, Outcome.STATE_JUMP):
+            reason = measured.reason + ("" if outcome is Outcome.SOLVED else f"; then {outcome.status(reason)}")
+            outcome = measured.outcome
         t_filter = time.perf_counter() - start
-        total = time.perf_counter() - t0
         rows = self._rows
+        means, covs = window if window is not None else (None, None)
         return Step(
             time=t,
             times=times,
             X=X,
             U=U,
             command=U[0].copy(),
-            status=status,
+            outcome=outcome,
+            reason=reason,
             fallback=fallback,
             iterations=plan.iterations if plan is not None else -1,
-            timings={"pack": t_pack, "solve": t_solve, "filter": t_filter, "total": total},
+            timings={"pack": t_pack, "solve": t_solve, "filter": t_filter, "total": time.perf_counter() - t0},
             breakdown=partial(self.solver.cost_breakdown, plan, p.copy()) if fallback == "none" else None,
             human_means=means if means is None or self._all_rows else means[:, rows],
             human_covs=covs if covs is None or self._all_rows else covs[:, rows],
             plan=plan,
-            terminal=x_terminal is not None and fallback == "none",
+            terminal=x_terminal is not None and fallback == "none" and not limited,
         )
+
+    def _forecast(
+        self, forecast: Forecast | None, times: np.ndarray, missing_reason: str
+    ) -> tuple[tuple[np.ndarray, np.ndarray] | None, tuple[Outcome, str] | None]:
+        """The forecast's means and covariances at the knot ``times`` [s], or why there are none."""
+        if forecast is None:
+            return None, (Outcome.PREDICTION_FAILED, missing_reason)
+        stale = forecast_age_problem(forecast, float(times[0]), self.settings.forecast_age)
+        if stale:
+            return None, (Outcome.STALE_FORECAST, stale)
+        if self._all_rows and forecast.is_at(times):  # the window function sees all of it: it checks it
+            return (forecast.means, forecast.covs), None
+        if not (np.isfinite(forecast.means).all() and np.isfinite(forecast.covs).all()):
+            return None, (Outcome.PREDICTION_FAILED, NOT_FINITE)
+        return forecast.at(times), None
+
+    def _parameters(self, retreat: bool) -> tuple[np.ndarray | None, tuple[Outcome, str] | None]:
+        """The window's parameter vector (written by ``_write_window``), weighed by the retreat terms on a retreat."""
+        try:
+            if not self._solver_checks:
+                self._check_finite()
+        except ParameterError as e:  # finite data whose precisions overflow (a near-singular covariance)
+            return None, (Outcome.SOLVE_FAILED, f"ParameterError: {e}")
+        if not retreat:
+            return self._p, None
+        p = self._p.copy()
+        p[self.problem.layout.slice("weights")] = self._retreat_weights
+        return p, None
+
+    def _warm_start(self, q: np.ndarray, knot: int, retreat: bool) -> tuple[tuple | None, tuple | None]:
+        """The initial guess (X, U) and the multipliers of the solve (None: the solver's defaults, holding still)."""
+        if retreat:
+            return None, None  # from holding still at q
+        if self.settings.warm_start == "nominal":
+            return self._nominal_guess(q, knot), None
+        return self.held.guess(), self.held.duals  # the held plan, shifted by the knots executed since
+
+    def _solve(
+        self, q: np.ndarray, p: np.ndarray, guess: tuple | None, duals: tuple | None, x_terminal: np.ndarray | None
+    ) -> tuple[PlanResult | None, tuple[Outcome, str] | None]:
+        """The solver's plan, and None when it converged or why it did not (a Ctrl-C inside it is raised)."""
+        try:
+            plan = self.solver.solve(q, p, guess, duals, x_terminal)
+            if not plan.success and self._solver_checks:  # refused or failed: name a NaN or Inf parameter
+                self._check_finite()
+        except ParameterError as e:  # finite data whose precisions overflow (a near-singular covariance)
+            return None, (Outcome.SOLVE_FAILED, f"ParameterError: {e}")
+        except (RuntimeError, SystemError) as e:  # what casadi raises when a solver call fails
+            if _interrupted(e):
+                raise KeyboardInterrupt from e
+            return None, (Outcome.SOLVE_FAILED, f"{type(e).__name__}: {e}")
+        return plan, None if plan.success else (Outcome.NOT_CONVERGED, plan.status)
+
+    def _limit_acceleration(self, U: np.ndarray) -> tuple[np.ndarray, bool]:
+        """U (N, nq) [rad/s] with its first command clipped to within ``jump_acceleration`` dt of the last command (a
+        new array), and whether that changed it."""
+        last, change = self.held.last_command, self.settings.jump_acceleration * self.spec.dt
+        limited = U.copy()
+        limited[0] = np.clip(U[0], last - change, last + change)
+        return limited, not np.array_equal(limited[0], U[0])
 
     def _terminal_phase(self, q: np.ndarray, knot: int) -> bool:
         """Whether the window starting at ``knot`` from q fixes its last knot to the target (see

@@ -9,6 +9,7 @@ from functools import cached_property
 import numpy as np
 
 from casadi_hri.core.solver import PlanResult
+from casadi_hri.planner.outcome import Outcome
 
 
 @dataclass(frozen=True, eq=False)
@@ -21,7 +22,8 @@ class Step:
         X: the emitted plan's positions (N+1, nq) [rad], X[0] the measured state (clamped into the limits).
         U: the emitted plan's velocities (N, nq) [rad/s]; it satisfies the limits (the safety filter ran).
         command: the velocity to send now, U[0] [rad/s].
-        status: the solver's status, or why no solve ran ("prediction_failed: ...", "solve_failed: ...").
+        outcome: what the step did (:class:`~casadi_hri.planner.outcome.Outcome`).
+        reason: why: the solver's status for a solve that ran, else what went wrong.
         fallback: "none" (the solved plan), "shifted_plan" or "decelerate".
         iterations: solver iterations (-1 when no solve ran).
         timings: wall times [s]: "pack", "solve", "filter" and "total" (from forecast to emitted plan).
@@ -39,7 +41,8 @@ class Step:
     X: np.ndarray
     U: np.ndarray
     command: np.ndarray
-    status: str
+    outcome: Outcome
+    reason: str
     fallback: str
     iterations: int
     timings: dict[str, float]
@@ -52,6 +55,12 @@ class Step:
     @cached_property
     def cost(self) -> dict[str, float]:
         return self.breakdown() if self.breakdown is not None else {}
+
+    @property
+    def status(self) -> str:
+        """The status of a result file, made from the outcome and the reason: the solver's status for a solve that
+        ran ("Solve_Succeeded"), else "<outcome>: <reason>" ("prediction_failed: no forecast")."""
+        return self.outcome.status(self.reason)
 
     @property
     def success(self) -> bool:

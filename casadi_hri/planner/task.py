@@ -108,6 +108,14 @@ class LoopSettings:
         monitor: whether the speed-and-separation monitor acts (``--no-monitor`` sets False; it still observes).
         safety: the monitor's parameters (the scenario's ``[monitor]`` table).
         separation: the numbers of the NLP's chance-constrained separation (used when ``ProblemSpec.separation``).
+        forecast_age: a forecast whose first row (the time it was made) is further than this from the step's t [s],
+            before or after it, is stale: the step does not use it (status ``stale_forecast``).
+        clock_tolerance: a step up to this much earlier than the previous one [s] is clock jitter and accepted;
+            earlier is a ConfigError.
+        jump_tolerance: a measured state further than this [rad] (joint-space distance) from the held plan's path is
+            a state jump (status ``state_jump``): the step replans from it.
+        jump_acceleration: after a state jump, the first command differs from the last one by at most this times dt
+            in each joint [rad/s^2] (a planner setting until the robot declares acceleration limits).
     """
 
     replan_every: int = 2
@@ -124,8 +132,16 @@ class LoopSettings:
     monitor: bool = True
     safety: MonitorSettings = field(default_factory=MonitorSettings)
     separation: SeparationSettings = field(default_factory=SeparationSettings)
+    forecast_age: float = 0.5
+    clock_tolerance: float = 1e-3
+    jump_tolerance: float = 0.1
+    jump_acceleration: float = 5.0
 
     def __post_init__(self) -> None:
+        for name in ("forecast_age", "clock_tolerance", "jump_tolerance", "jump_acceleration"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
         if not isinstance(self.replan_every, int) or self.replan_every < 1:
             raise ConfigError(f"replan_every must be an integer >= 1, got {self.replan_every!r}")
         if self.windows is not None and (not isinstance(self.windows, int) or self.windows < 1):

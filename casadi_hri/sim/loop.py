@@ -119,7 +119,7 @@ class RecedingHorizon:
         forecast = self.forecast(t)
         means, covs, problem = self.planner.check_forecast(forecast, forecast.times)
         if problem:
-            raise CasadiHriError(problem.removeprefix("prediction_failed: "))
+            raise CasadiHriError(problem)
         return means, covs
 
     def run(self, scenario: str = "") -> RunResult:

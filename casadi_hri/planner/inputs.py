@@ -1,0 +1,223 @@
+"""What :meth:`Planner.step` is given, checked like sensor data.
+
+Misuse (a wrong type, shape or a time that goes backwards) raises :class:`~casadi_hri.exceptions.ConfigError`
+naming the argument, its value and what is expected, before the planner's state changes. A measurement that is
+merely bad gets an :class:`~casadi_hri.planner.outcome.Outcome` and a safe behaviour instead (:func:`measure`,
+:func:`forecast_age_problem`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from numbers import Integral, Real
+
+import numpy as np
+
+from casadi_hri.core.robot import Robot
+from casadi_hri.exceptions import ConfigError
+from casadi_hri.limits import MAX_JOINT_POSITION
+from casadi_hri.planner.forecast import Forecast
+from casadi_hri.planner.held_plan import HeldPlan
+from casadi_hri.planner.outcome import Outcome
+from casadi_hri.planner.task import LoopSettings
+
+LIMIT_TOLERANCE = 1e-9  # [rad] a measured state beyond a position limit by at most this is within it (rounding)
+TERMINAL_TOLERANCE = 1e-6  # [rad] an x_terminal beyond a position limit by at most this is within it (a solver's plan)
+
+
+def _vector(value: object, name: str, robot: Robot) -> np.ndarray:
+    """``value`` as a joint vector (nq,) of floats; ConfigError naming ``name`` otherwise."""
+    try:
+        q = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be {robot.nq} numbers [rad], got {value!r}") from None
+    if q.shape != (robot.nq,):
+        raise ConfigError(f"{name} has shape {q.shape}; robot {robot.name!r} has {robot.nq} joints")
+    return q
+
+
+def state_argument(q_measured: object, robot: Robot) -> np.ndarray:
+    """The measured state as a new float vector (nq,) [rad]; its values are checked by :func:`measure`.
+
+    Raises:
+        ConfigError: not numbers, or not one per joint.
+    """
+    return _vector(q_measured, "q_measured", robot).copy()
+
+
+def time_argument(t: object) -> float:
+    """The step's time [s] as a float.
+
+    Raises:
+        ConfigError: not a finite real number.
+    """
+    if isinstance(t, bool) or not isinstance(t, Real) or not math.isfinite(t):
+        raise ConfigError(f"t must be a finite time [s], got {t!r}")
+    return float(t)
+
+
+def executed_argument(executed: object) -> int | None:
+    """The knots executed since the previous step: None (from the elapsed time) or an integer >= 0.
+
+    Raises:
+        ConfigError: anything else (a float, NaN, a negative count).
+    """
+    if executed is None:
+        return None
+    if isinstance(executed, bool) or not isinstance(executed, Integral) or executed < 0:
+        raise ConfigError(f"executed must be None or an integer >= 0 (knots), got {executed!r}")
+    return int(executed)
+
+
+def forecast_argument(forecast: object, points: int, model: str) -> Forecast | None:
+    """The forecast, checked against the human model's structure (its data are checked by the step).
+
+    Args:
+        forecast: a :class:`Forecast` or None.
+        points: the human model's number of points.
+        model: its name, for the message.
+
+    Raises:
+        ConfigError: not a Forecast, fewer than 2 rows, or another number of points than the model has.
+    """
+    if forecast is None:
+        return None
+    if not isinstance(forecast, Forecast):
+        raise ConfigError(f"forecast must be a casadi_hri.Forecast or None, got {type(forecast).__name__}")
+    if len(forecast.times) < 2:
+        raise ConfigError(
+            f"the forecast has {len(forecast.times)} row; at least 2 rows (times) are needed to interpolate it at "
+            "the plan's knots"
+        )
+    J = forecast.means.shape[1]
+    if J != points:
+        raise ConfigError(f"the forecast has {J} points per row but the human model {model!r} has {points}")
+    return forecast
+
+
+def terminal_argument(x_terminal: object, robot: Robot) -> np.ndarray | None:
+    """The terminal state [rad] (nq,), or None.
+
+    Raises:
+        ConfigError: not numbers, the wrong shape, not finite, or outside the joint position limits.
+    """
+    if x_terminal is None:
+        return None
+    x = _vector(x_terminal, "x_terminal", robot)
+    outside = ~(np.abs(x) <= MAX_JOINT_POSITION) | (x < robot.lower - TERMINAL_TOLERANCE)
+    outside |= x > robot.upper + TERMINAL_TOLERANCE
+    if outside.any():
+        j = int(np.argmax(outside))
+        raise ConfigError(
+            f"x_terminal joint {robot.joint_names[j]!r} = {x[j]:g} must be within its limits "
+            f"[{robot.lower[j]:g}, {robot.upper[j]:g}] (and |x| <= MAX_JOINT_POSITION = {MAX_JOINT_POSITION:g})"
+        )
+    return x
+
+
+class StepClock:
+    """The times of the steps since the task started (:meth:`Planner.reset`).
+
+    Args:
+        dt: the knot spacing [s].
+        tolerance: a step this much earlier than the previous one [s] is clock jitter and accepted.
+    """
+
+    def __init__(self, dt: float, tolerance: float) -> None:
+        self.dt, self.tolerance = dt, tolerance
+        self.start: float | None = None  # time of the task's knot 0 [s]
+        self.last: float | None = None  # time of the previous step [s]
+
+    def check(self, t: float) -> None:
+        """Raise ConfigError if t [s] is before the previous step by more than the jitter tolerance."""
+        if self.last is not None and t < self.last - self.tolerance:
+            raise ConfigError(
+                f"time went backwards: step at t = {t} s after a step at t = {self.last} s "
+                f"(clock_tolerance {self.tolerance:g} s)"
+            )
+
+    def advance(self, t: float, executed: int | None) -> tuple[int, int]:
+        """Record a step at t [s] (checked by :meth:`check`); return the knots executed since the previous step
+        (``executed``, default the elapsed time over dt, rounded; 0 at the first step) and the task's knot at t."""
+        if self.start is None:
+            self.start, executed = t, 0
+        elif executed is None:
+            executed = max(round((t - self.last) / self.dt), 0)
+        self.last = t
+        return executed, round((t - self.start) / self.dt)
+
+
+@dataclass(frozen=True, eq=False)
+class Measurement:
+    """The state a step plans from.
+
+    Attributes:
+        q: the state (nq,) [rad]: the measured one clamped into the limits, or for an invalid measurement the state
+            the held plan implies.
+        outcome: None (as measured), or INVALID_MEASUREMENT, OUTSIDE_LIMITS or STATE_JUMP.
+        reason: why, for the status.
+        jumped: whether q is further than ``jump_tolerance`` from the held plan's path (the first command is then
+            acceleration-limited).
+    """
+
+    q: np.ndarray
+    outcome: Outcome | None = None
+    reason: str = ""
+    jumped: bool = False
+
+
+def measure(q: np.ndarray, robot: Robot, held: HeldPlan, start: np.ndarray, settings: LoopSettings) -> Measurement:
+    """Check a measured state (nq,) [rad] against the limits and the held plan.
+
+    Args:
+        q: the measured state (from :func:`state_argument`).
+        robot: the robot (limits, joint names).
+        held: the plan executed since the previous step (shifted by the executed knots).
+        start: the state to assume when the measurement is invalid before any plan (the task's start) [rad].
+        settings: ``jump_tolerance``.
+    """
+    names = robot.joint_names
+    absurd = ~(np.abs(q) <= MAX_JOINT_POSITION)  # NaN, Inf and beyond
+    if absurd.any():
+        j = int(np.argmax(absurd))
+        state = held.state if not held.empty else start
+        return Measurement(
+            state.copy(),
+            Outcome.INVALID_MEASUREMENT,
+            f"q_measured joint {names[j]!r} = {q[j]:g} is not a finite value within +-{MAX_JOINT_POSITION:g} "
+            "(MAX_JOINT_POSITION); decelerating on the held plan",
+        )
+    clamped = np.clip(q, robot.lower, robot.upper)
+    outcome, reason = None, ""
+    beyond = np.abs(q - clamped)
+    if beyond.max() > LIMIT_TOLERANCE:
+        j = int(np.argmax(beyond))
+        side, limit = ("below its lower", robot.lower[j]) if q[j] < clamped[j] else ("above its upper", robot.upper[j])
+        others = int(np.count_nonzero(beyond > LIMIT_TOLERANCE)) - 1
+        reason = f"q_measured joint {names[j]!r} = {q[j]:.6g} is {beyond[j]:.3g} {side} limit {limit:.6g}"
+        reason += f" (and {others} more joint(s))" if others else ""
+        outcome, reason = Outcome.OUTSIDE_LIMITS, reason + "; planned from the state clamped into the limits"
+    jumped = False
+    expected = held.state
+    if expected is not None and float(np.linalg.norm(clamped - expected)) > settings.jump_tolerance:
+        distance = held.path_distance(clamped)  # slowed or stopped by the monitor, the arm is still on this path
+        jumped = distance > settings.jump_tolerance
+        if jumped and outcome is None:
+            outcome = Outcome.STATE_JUMP
+            reason = (
+                f"q_measured is {distance:.3g} rad from the held plan's path (jump_tolerance "
+                f"{settings.jump_tolerance:g} rad); replanned from it, the first command within jump_acceleration "
+                f"{settings.jump_acceleration:g} rad/s^2 of the last"
+            )
+    return Measurement(clamped, outcome, reason, jumped)
+
+
+def forecast_age_problem(forecast: Forecast, t: float, max_age: float) -> str:
+    """ "" or why a forecast whose first row is at ``forecast.times[0]`` (the time it was made) is unusable at t [s]:
+    further than ``max_age`` [s] in the past (stale) or in the future."""
+    age = t - float(forecast.times[0])
+    if abs(age) <= max_age:
+        return ""
+    when = f"{age:g} s before" if age > 0 else f"{-age:g} s after"
+    return f"the forecast starts at {forecast.times[0]:g} s, {when} t = {t:g} s (forecast_age {max_age:g} s)"
