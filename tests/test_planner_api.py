@@ -13,6 +13,7 @@ from casadi_hri import (
     ConfigError,
     Forecast,
     HumanModel,
+    Outcome,
     Planner,
     ProblemSpec,
     Task,
@@ -58,7 +59,8 @@ def test_a_four_point_model_plans_with_every_step_converged(robot, solver):
     q, t, executed = START.copy(), 0.0, [START.copy()]
     for _ in range(12):
         step = planner.step(q, t, _forecast(t))
-        assert step.status == "Solve_Succeeded" and step.fallback == "none" and step.success
+        assert step.outcome is Outcome.SOLVED and step.reason == step.status == "Solve_Succeeded"
+        assert step.fallback == "none" and step.success
         assert np.array_equal(step.command, step.U[0])
         assert step.times[0] == t and len(step.X) == SPEC.knots
         assert set(step.cost) == set(WEIGHTS)
@@ -116,10 +118,12 @@ def test_unusable_forecasts_degrade_with_a_status(robot, solver):
     bad = _forecast(0.5)
     bad.means[2, 1, 0] = np.nan
     step = planner.step(first.X[2], 0.5, bad)
+    assert step.outcome is Outcome.PREDICTION_FAILED and step.reason == "prediction contains NaN or Inf"
     assert step.status == "prediction_failed: prediction contains NaN or Inf"
     assert step.fallback == "shifted_plan" and step.human_means is None
     np.testing.assert_allclose(step.X[:-2], first.X[2:], atol=1e-12)  # the previous plan, shifted by 2 knots
     missing = planner.step(step.X[2], 1.0, None, missing_reason="tracker lost the person")
+    assert missing.outcome is Outcome.PREDICTION_FAILED and missing.reason == "tracker lost the person"
     assert missing.status == "prediction_failed: tracker lost the person"
     assert missing.fallback == "decelerate"
     for s in (step, missing):
@@ -149,6 +153,7 @@ def test_overflowing_precisions_are_named_with_a_window_solver_and_with_a_stand_
         bad = _forecast(0.5)
         bad.covs[3, 2] = np.diag([1.0, 1.0, 1e-309])
         step = planner.step(first.X[2], 0.5, bad)
+        assert step.outcome is Outcome.SOLVE_FAILED
         assert step.status == "solve_failed: ParameterError: parameter 'human_precisions' contains NaN or Inf"
         assert step.fallback == "shifted_plan" and step.plan is None
 

@@ -171,6 +171,9 @@ def test_a_backwards_time_with_executed_is_rejected_and_changes_nothing(robot, s
         ({"t": np.nan}, r"t must be a finite time \[s\], got nan"),
         ({"t": np.inf}, r"t must be a finite time \[s\], got inf"),
         ({"t": "0.5"}, r"t must be a finite time \[s\], got '0.5'"),
+        ({"t": 10**400}, r"t must be a finite time \[s\], got 1000"),
+        ({"q_measured": [10**400] * 7}, r"q_measured must be 7 numbers \[rad\], got \[1000"),
+        ({"t": 10**5000}, r"t must be a finite time \[s\], got <int too large to show>"),
         ({"executed": np.nan}, r"executed must be None or an integer >= 0 \(knots\), got nan"),
         ({"executed": -1}, r"executed must be None or an integer >= 0 \(knots\), got -1"),
         ({"executed": 2.0}, r"executed must be None or an integer >= 0 \(knots\), got 2.0"),
@@ -195,9 +198,19 @@ def test_misuse_is_a_config_error_that_leaves_the_planner_as_it_was(robot, solve
 
 
 def test_a_one_row_forecast_is_a_clear_error(robot, solver):
-    planner = _planner(robot, solver)
-    with pytest.raises(ConfigError, match="row"):
-        planner.step(START, 0.0, Forecast(np.zeros(1), _forecast(0.0).means[:1], _forecast(0.0).covs[:1]))
+    planner, first = _started(robot, solver)
+    with pytest.raises(ConfigError, match="row"):  # (Forecast itself may refuse it)
+        planner.step(first.X[2], 0.5, Forecast(np.full(1, 0.5), _forecast(0.5).means[:1], _forecast(0.5).covs[:1]))
+    _next_is_safe(robot, planner, first, 0.0)
+
+
+def test_forecast_times_that_do_not_increase_are_refused_before_the_step_changes_anything(robot, solver):
+    planner, first = _started(robot, solver)
+    backwards = _forecast(0.5)
+    backwards.times[:] = backwards.times[::-1]
+    with pytest.raises(ConfigError, match="forecast times must increase"):
+        planner.step(first.X[2], 0.5, backwards)
+    _next_is_safe(robot, planner, first, 0.0)
 
 
 def test_a_huge_state_never_reaches_the_solver(robot, solver):

@@ -26,12 +26,20 @@ LIMIT_TOLERANCE = 1e-9  # [rad] a measured state beyond a position limit by at m
 TERMINAL_TOLERANCE = 1e-6  # [rad] an x_terminal beyond a position limit by at most this is within it (a solver's plan)
 
 
+def _shown(value: object) -> str:
+    """A value for a message: its repr, at most 200 characters (an integer of thousands of digits has none)."""
+    try:
+        return repr(value)[:200]
+    except ValueError:
+        return f"<{type(value).__name__} too large to show>"
+
+
 def _vector(value: object, name: str, robot: Robot) -> np.ndarray:
     """``value`` as a joint vector (nq,) of floats; ConfigError naming ``name`` otherwise."""
     try:
         q = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} must be {robot.nq} numbers [rad], got {value!r}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise ConfigError(f"{name} must be {robot.nq} numbers [rad], got {_shown(value)}") from None
     if q.shape != (robot.nq,):
         raise ConfigError(f"{name} has shape {q.shape}; robot {robot.name!r} has {robot.nq} joints")
     return q
@@ -52,8 +60,12 @@ def time_argument(t: object) -> float:
     Raises:
         ConfigError: not a finite real number.
     """
-    if isinstance(t, bool) or not isinstance(t, Real) or not math.isfinite(t):
-        raise ConfigError(f"t must be a finite time [s], got {t!r}")
+    try:
+        finite = not isinstance(t, bool) and isinstance(t, Real) and math.isfinite(t)
+    except OverflowError:  # an integer beyond the floats
+        finite = False
+    if not finite:
+        raise ConfigError(f"t must be a finite time [s], got {_shown(t)}")
     return float(t)
 
 
@@ -66,7 +78,7 @@ def executed_argument(executed: object) -> int | None:
     if executed is None:
         return None
     if isinstance(executed, bool) or not isinstance(executed, Integral) or executed < 0:
-        raise ConfigError(f"executed must be None or an integer >= 0 (knots), got {executed!r}")
+        raise ConfigError(f"executed must be None or an integer >= 0 (knots), got {_shown(executed)}")
     return int(executed)
 
 
@@ -79,7 +91,8 @@ def forecast_argument(forecast: object, points: int, model: str) -> Forecast | N
         model: its name, for the message.
 
     Raises:
-        ConfigError: not a Forecast, fewer than 2 rows, or another number of points than the model has.
+        ConfigError: not a Forecast, fewer than 2 rows, times that do not increase, or another number of points
+            than the model has.
     """
     if forecast is None:
         return None
@@ -90,6 +103,8 @@ def forecast_argument(forecast: object, points: int, model: str) -> Forecast | N
             f"the forecast has {len(forecast.times)} row; at least 2 rows (times) are needed to interpolate it at "
             "the plan's knots"
         )
+    if not (forecast.times[1:] > forecast.times[:-1]).all():
+        raise ConfigError(f"forecast times must increase, got {_shown(forecast.times.tolist())}")
     J = forecast.means.shape[1]
     if J != points:
         raise ConfigError(f"the forecast has {J} points per row but the human model {model!r} has {points}")
@@ -114,6 +129,14 @@ def terminal_argument(x_terminal: object, robot: Robot) -> np.ndarray | None:
             f"[{robot.lower[j]:g}, {robot.upper[j]:g}] (and |x| <= MAX_JOINT_POSITION = {MAX_JOINT_POSITION:g})"
         )
     return x
+
+
+def check_flags(missing_reason: object, retreat: object) -> None:
+    """Raise ConfigError unless ``missing_reason`` is a str and ``retreat`` a bool."""
+    if not isinstance(missing_reason, str) or not isinstance(retreat, bool | np.bool_):
+        raise ConfigError(
+            f"missing_reason must be a str and retreat a bool, got {_shown(missing_reason)}, {_shown(retreat)}"
+        )
 
 
 class StepClock:
@@ -166,6 +189,11 @@ class Measurement:
     reason: str = ""
     jumped: bool = False
 
+    @property
+    def invalid(self) -> bool:
+        """Whether there is no usable measurement (no solve runs)."""
+        return self.outcome is Outcome.INVALID_MEASUREMENT
+
 
 def measure(q: np.ndarray, robot: Robot, held: HeldPlan, start: np.ndarray, settings: LoopSettings) -> Measurement:
     """Check a measured state (nq,) [rad] against the limits and the held plan.
@@ -178,9 +206,9 @@ def measure(q: np.ndarray, robot: Robot, held: HeldPlan, start: np.ndarray, sett
         settings: ``jump_tolerance``.
     """
     names = robot.joint_names
-    absurd = ~(np.abs(q) <= MAX_JOINT_POSITION)  # NaN, Inf and beyond
-    if absurd.any():
-        j = int(np.argmax(absurd))
+    magnitude = np.abs(q)
+    if not magnitude.max() <= MAX_JOINT_POSITION:  # NaN, Inf and beyond
+        j = int(np.argmax(~(magnitude <= MAX_JOINT_POSITION)))
         state = held.state if not held.empty else start
         return Measurement(
             state.copy(),
@@ -188,7 +216,7 @@ def measure(q: np.ndarray, robot: Robot, held: HeldPlan, start: np.ndarray, sett
             f"q_measured joint {names[j]!r} = {q[j]:g} is not a finite value within +-{MAX_JOINT_POSITION:g} "
             "(MAX_JOINT_POSITION); decelerating on the held plan",
         )
-    clamped = np.clip(q, robot.lower, robot.upper)
+    clamped = np.minimum(np.maximum(q, robot.lower), robot.upper)  # np.clip without its Python overhead
     outcome, reason = None, ""
     beyond = np.abs(q - clamped)
     if beyond.max() > LIMIT_TOLERANCE:
@@ -200,7 +228,8 @@ def measure(q: np.ndarray, robot: Robot, held: HeldPlan, start: np.ndarray, sett
         outcome, reason = Outcome.OUTSIDE_LIMITS, reason + "; planned from the state clamped into the limits"
     jumped = False
     expected = held.state
-    if expected is not None and float(np.linalg.norm(clamped - expected)) > settings.jump_tolerance:
+    off = clamped - expected if expected is not None else None
+    if off is not None and math.sqrt(off @ off) > settings.jump_tolerance:
         distance = held.path_distance(clamped)  # slowed or stopped by the monitor, the arm is still on this path
         jumped = distance > settings.jump_tolerance
         if jumped and outcome is None:

@@ -54,6 +54,7 @@ from casadi_hri.planner.forecast import Forecast, positive_definite
 from casadi_hri.planner.held_plan import HeldPlan
 from casadi_hri.planner.inputs import (
     StepClock,
+    check_flags,
     executed_argument,
     forecast_age_problem,
     forecast_argument,
@@ -330,64 +331,45 @@ class Planner:
                 forecast of another human model or of one row, an ``x_terminal`` outside the limits.
         """
         t0 = time.perf_counter()
-        robot, s, N = self.robot, self.settings, self.spec.horizon
+        robot = self.robot
         q = state_argument(q_measured, robot)
         t, executed = time_argument(t), executed_argument(executed)
         forecast = forecast_argument(forecast, self.human.size, self.human.name)
         x_terminal = terminal_argument(x_terminal, robot)
-        if not isinstance(missing_reason, str) or not isinstance(retreat, bool | np.bool_):
-            raise ConfigError(f"missing_reason must be a str and retreat a bool, got {missing_reason!r}, {retreat!r}")
+        check_flags(missing_reason, retreat)
         self.clock.check(t)
         executed, knot = self.clock.advance(t, executed)
         self.held.shift(executed)
-        measured = measure(q, robot, self.held, self.task.start, s)
+        measured = measure(q, robot, self.held, self.task.start, self.settings)
         q, times = measured.q, t + self._knot_offsets
         if retreat:
             x_terminal = None
         elif x_terminal is None and self._terminal_phase(q, knot):
             x_terminal = self.task.target
 
-        # forecast -> parameters
-        failure: tuple[Outcome, str] | None = None
-        if measured.outcome is Outcome.INVALID_MEASUREMENT:
-            window, failure = None, (measured.outcome, measured.reason)
-        else:
+        # forecast -> parameters -> solve (a stage that fails says why and skips the rest)
+        window, failure = None, (measured.outcome, measured.reason) if measured.invalid else None
+        if failure is None:
             window, failure = self._forecast(forecast, times, missing_reason)
         start = time.perf_counter()
-        if failure is None:  # the finite and positive-definite tests of the spec's points come with the parameters
-            problem = self._write_window(q, knot, *window)
-            if not (problem or self._all_rows or positive_definite(window[1])):
-                problem = NOT_POSITIVE_DEFINITE
-            if problem:
-                window, failure = None, (Outcome.PREDICTION_FAILED, problem)
         p, plan, t_pack, t_solve = None, None, 0.0, 0.0
         if failure is None:
-            p, failure = self._parameters(retreat)
-        # solve
+            window, p, failure = self._parameters(q, knot, window, retreat)
         if failure is None:
             guess, duals = self._warm_start(q, knot, retreat)
             t_pack = time.perf_counter() - start
             plan, failure = self._solve(q, p, guess, duals, x_terminal)
             t_solve = time.perf_counter() - start - t_pack
-
         # choose -> filter
         start = time.perf_counter()
-        if failure is None:
-            U, fallback, solved, duals = plan.U, "none", N, (plan.lam_x, plan.lam_g)
-            outcome, reason = Outcome.SOLVED, plan.status
-        else:
-            outcome, reason = failure
-            if outcome is Outcome.INVALID_MEASUREMENT:
-                U, solved = self.held.ramp_down(s.stop_knots), 0
-            else:
-                U, solved = self.held.fallback(s.stop_knots), self.held.solved_knots
-            fallback, duals = ("shifted_plan" if solved >= s.replan_every else "decelerate"), None
+        U, fallback, solved, duals = self._choose(plan, failure)
+        outcome, reason = failure or (Outcome.SOLVED, plan.status)
         limited = False
         if measured.jumped:
             U, limited = self._limit_acceleration(U)
         X, U = self.filter.limits(q, U)
         self.held.replace(X, U, solved, duals)
-        if measured.outcome in (Outcome.OUTSIDE_LIMITS, Outcome.STATE_JUMP):
+        if measured.outcome in (Outcome.OUTSIDE_LIMITS, Outcome.STATE_JUMP):  # the step's outcome, the rest its reason
             reason = measured.reason + ("" if outcome is Outcome.SOLVED else f"; then {outcome.status(reason)}")
             outcome = measured.outcome
         t_filter = time.perf_counter() - start
@@ -426,18 +408,27 @@ class Planner:
             return None, (Outcome.PREDICTION_FAILED, NOT_FINITE)
         return forecast.at(times), None
 
-    def _parameters(self, retreat: bool) -> tuple[np.ndarray | None, tuple[Outcome, str] | None]:
-        """The window's parameter vector (written by ``_write_window``), weighed by the retreat terms on a retreat."""
+    def _parameters(
+        self, q: np.ndarray, knot: int, window: tuple[np.ndarray, np.ndarray], retreat: bool
+    ) -> tuple[tuple[np.ndarray, np.ndarray] | None, np.ndarray | None, tuple[Outcome, str] | None]:
+        """The forecast used (None when its data are unusable), the window's parameter vector (weighed by the retreat
+        terms on a retreat) and why there is none. The finite and positive-definite tests of the spec's points come
+        with the parameters (the model's other points: NumPy)."""
+        problem = self._write_window(q, knot, *window)
+        if not (problem or self._all_rows or positive_definite(window[1])):
+            problem = NOT_POSITIVE_DEFINITE
+        if problem:
+            return None, None, (Outcome.PREDICTION_FAILED, problem)
         try:
             if not self._solver_checks:
                 self._check_finite()
         except ParameterError as e:  # finite data whose precisions overflow (a near-singular covariance)
-            return None, (Outcome.SOLVE_FAILED, f"ParameterError: {e}")
+            return window, None, (Outcome.SOLVE_FAILED, f"ParameterError: {e}")
         if not retreat:
-            return self._p, None
+            return window, self._p, None
         p = self._p.copy()
         p[self.problem.layout.slice("weights")] = self._retreat_weights
-        return p, None
+        return window, p, None
 
     def _warm_start(self, q: np.ndarray, knot: int, retreat: bool) -> tuple[tuple | None, tuple | None]:
         """The initial guess (X, U) and the multipliers of the solve (None: the solver's defaults, holding still)."""
@@ -462,6 +453,21 @@ class Planner:
                 raise KeyboardInterrupt from e
             return None, (Outcome.SOLVE_FAILED, f"{type(e).__name__}: {e}")
         return plan, None if plan.success else (Outcome.NOT_CONVERGED, plan.status)
+
+    def _choose(
+        self, plan: PlanResult | None, failure: tuple[Outcome, str] | None
+    ) -> tuple[np.ndarray, str, int, tuple | None]:
+        """The controls to emit, the fallback's name, how many of them come from a solved plan and their multipliers:
+        the solved plan; else the held plan shifted, then ramped to rest (``shifted_plan`` while it holds
+        ``replan_every`` solved knots, else ``decelerate``); after an invalid measurement, the held plan ramped down."""
+        s = self.settings
+        if failure is None:
+            return plan.U, "none", self.spec.horizon, (plan.lam_x, plan.lam_g)
+        if failure[0] is Outcome.INVALID_MEASUREMENT:
+            return self.held.ramp_down(s.stop_knots), "decelerate", 0, None
+        solved = self.held.solved_knots
+        fallback = "shifted_plan" if solved >= s.replan_every else "decelerate"
+        return self.held.fallback(s.stop_knots), fallback, solved, None
 
     def _limit_acceleration(self, U: np.ndarray) -> tuple[np.ndarray, bool]:
         """U (N, nq) [rad/s] with its first command clipped to within ``jump_acceleration`` dt of the last command (a

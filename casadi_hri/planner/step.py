@@ -19,7 +19,8 @@ class Step:
     Attributes:
         time: the step's time t [s] (the plan's first knot).
         times: the plan's knot times (N+1,) [s].
-        X: the emitted plan's positions (N+1, nq) [rad], X[0] the measured state (clamped into the limits).
+        X: the emitted plan's positions (N+1, nq) [rad], X[0] the measured state clamped into the limits (for an
+            invalid measurement, the state the held plan implies).
         U: the emitted plan's velocities (N, nq) [rad/s]; it satisfies the limits (the safety filter ran).
         command: the velocity to send now, U[0] [rad/s].
         outcome: what the step did (:class:`~casadi_hri.planner.outcome.Outcome`).
