@@ -3,7 +3,10 @@ that leaves the planner as it was), and the next command still satisfies the saf
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -95,7 +98,7 @@ def test_an_arm_held_back_on_its_path_is_no_jump(robot, solver):
     _safe(robot, step)
 
 
-@pytest.mark.parametrize("value", [np.nan, np.inf, -1e160])
+@pytest.mark.parametrize("value", [np.nan, np.inf, -1e4])
 def test_an_invalid_measurement_decelerates_on_the_held_plan(robot, solver, value):
     planner, first = _started(robot, solver)
     q = first.X[2].copy()
@@ -138,9 +141,10 @@ def test_a_state_outside_the_limits_says_so_and_plans_from_it_clamped(robot, sol
 def test_a_measurement_note_keeps_a_later_failure_in_its_reason(robot, solver):
     planner, first = _started(robot, solver)
     q = first.X[2].copy()
-    q[3] = robot.upper[3] + 0.5
+    q[3], q[5] = robot.upper[3] + 0.5, robot.lower[5] - 0.1
     step = planner.step(q, 0.5, None, missing_reason="tracker lost the person")
     assert step.outcome is Outcome.OUTSIDE_LIMITS and step.fallback == "shifted_plan"
+    assert "'panda_joint4' = 0.4302 is 0.5 above its upper limit -0.0698 (and 1 more joint(s))" in step.reason
     assert step.reason.endswith("; then prediction_failed: tracker lost the person")
     _safe(robot, step)
 
@@ -181,7 +185,6 @@ def test_a_backwards_time_with_executed_is_rejected_and_changes_nothing(robot, s
         ({"q_measured": np.zeros(6)}, r"q_measured has shape \(6,\); robot 'panda' has 7 joints"),
         ({"forecast": {"times": [0.0]}}, r"forecast must be a casadi_hri.Forecast or None, got dict"),
         ({"x_terminal": np.zeros(3)}, r"x_terminal has shape \(3,\); robot 'panda' has 7 joints"),
-        ({"x_terminal": TARGET + 1e160 * np.eye(7)[2]}, r"x_terminal joint 'panda_joint3' = 1e\+160 must be within"),
         ({"x_terminal": TARGET + np.nan}, r"x_terminal joint 'panda_joint1' = nan must be within its limits"),
         ({"x_terminal": TARGET + 4.0 * np.eye(7)[0]}, r"x_terminal joint 'panda_joint1' = 3.6586 must be within"),
         ({"retreat": "yes"}, r"missing_reason must be a str and retreat a bool, got 'no forecast', 'yes'"),
@@ -213,16 +216,44 @@ def test_forecast_times_that_do_not_increase_are_refused_before_the_step_changes
     _next_is_safe(robot, planner, first, 0.0)
 
 
-def test_a_huge_state_never_reaches_the_solver(robot, solver):
-    """The solver refuses a state beyond MAX_STATE itself (fatrop never returned from 1e160), at once."""
-    q = START.copy()
-    q[2] = 1e160
-    p = _planner(robot, solver).pack(START, 0, _forecast(0.0).means, _forecast(0.0).covs)
+HANG_BOUND = 300.0  # [s] the subprocess below builds an interpreted solver; a step that never returns fails here
+
+
+def test_values_of_1e160_return_within_the_budget():
+    """A measured q or a terminal state of 1e160 kept fatrop running for ever (and deaf to Ctrl-C): the step refuses
+    or degrades at once, and the solver refuses such a state itself. In a subprocess, so that a hang fails."""
+    code = f"""
+import time, numpy as np
+from casadi_hri import ConfigError, Outcome, Planner, Task, load_robot, ARM4
+from tests.test_planner_api import SPEC, START, TARGET, WEIGHTS, _forecast
+robot = load_robot("panda")
+planner = Planner(robot, ARM4, SPEC, Task.between(robot, START, TARGET), WEIGHTS, codegen=False)
+first = planner.step(START, 0.0, _forecast(0.0))
+huge = first.X[2].copy()
+huge[2] = 1e160
+start = time.perf_counter()
+step = planner.step(huge, 0.5, _forecast(0.5))
+assert time.perf_counter() - start < {BUDGET} and step.outcome is Outcome.INVALID_MEASUREMENT, step.status
+start = time.perf_counter()
+try:
+    planner.step(step.X[2], 1.0, _forecast(1.0), x_terminal=TARGET + 1e160 * np.eye(7)[2])
+    raise AssertionError("x_terminal of 1e160 accepted")
+except ConfigError as e:
+    assert "x_terminal joint 'panda_joint3' = 1e+160 must be within" in str(e), e
+assert time.perf_counter() - start < {BUDGET}
+p = planner.pack(START, 0, _forecast(0.0).means, _forecast(0.0).covs)
+for q, x_terminal in ((huge, None), (START, huge)):
     start = time.perf_counter()
-    plan = solver.solve(q, p)
-    assert time.perf_counter() - start < BUDGET
-    assert plan.status == "invalid_input: state or initial guess beyond +-1e+12" and not plan.success
-    assert solver.solve(START, p, x_terminal=q).status == plan.status
+    plan = planner.solver.solve(q, p, x_terminal=x_terminal)
+    assert time.perf_counter() - start < {BUDGET}
+    assert plan.status == "invalid_input: state or initial guess beyond +-1e+12" and not plan.success, plan.status
+print("ok")
+"""
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=HANG_BOUND, check=False, cwd=root
+    )
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
 
 
 def test_new_settings_are_checked():
@@ -258,6 +289,9 @@ def test_the_held_plan_shifts_and_is_replaced():
     held.shift(5)  # beyond its end: at the end
     np.testing.assert_array_equal(held.state, X[3])
     assert not len(held.pending) and held.solved_knots == 0
+    still = HeldPlan(nq=2, horizon=3)
+    still.replace(np.zeros((4, 2)), np.zeros((3, 2)), solved=3, duals=None)  # held still: segments of length 0
+    assert still.path_distance(np.array([0.3, 0.4])) == pytest.approx(0.5)
     X[0] = 9.0  # the held plan is a copy
     held.replace(X, U, solved=0, duals=None)
     assert held.state[0] == 9.0 and held.solved_knots == 0
