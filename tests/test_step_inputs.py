@@ -286,6 +286,9 @@ def test_the_held_plan_shifts_and_is_replaced():
     assert held.solved_knots == 1
     np.testing.assert_allclose(held.fallback(stop_knots=2), [U[2], 0.5 * U[2], [0.0, 0.0]])
     assert held.path_distance(np.array([2.5, 0.3])) == pytest.approx(0.3)
+    limited, changed = held.limit_first(np.array([[0.0, 0.0], [9.0, 9.0], [9.0, 9.0]]), change=1.0)
+    np.testing.assert_array_equal(limited, [[3.0, 0.0], [9.0, 9.0], [9.0, 9.0]])  # within 1 of the last, U[1]
+    assert changed and not held.limit_first(limited, change=1.0)[1]
     held.shift(5)  # beyond its end: at the end
     np.testing.assert_array_equal(held.state, X[3])
     assert not len(held.pending) and held.solved_knots == 0

@@ -90,6 +90,13 @@ class HeldPlan:
         controls = np.vstack([pending, np.tile(last, (N, 1))])[:N]
         return decelerate(np.ones(1), N, stop_knots) * controls
 
+    def limit_first(self, U: np.ndarray, change: float) -> tuple[np.ndarray, bool]:
+        """U (N, nq) [rad/s] with its first command within ``change`` [rad/s] of the last command in each joint (a
+        new array), and whether that changed it."""
+        limited = U.copy()
+        limited[0] = np.clip(U[0], self.last_command - change, self.last_command + change)
+        return limited, not np.array_equal(limited[0], U[0])
+
     def path_distance(self, q: np.ndarray) -> float:
         """The distance [rad] of q (nq,) from the held plan's path, the polyline through its knots (inf before the
         first plan)."""

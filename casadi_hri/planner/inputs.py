@@ -23,6 +23,8 @@ from casadi_hri.planner.outcome import Outcome
 from casadi_hri.planner.task import LoopSettings
 
 LIMIT_TOLERANCE = 1e-9  # [rad] a measured state beyond a position limit by at most this is within it (rounding)
+NOT_FINITE = "prediction contains NaN or Inf"  # reasons of Outcome.PREDICTION_FAILED
+NOT_POSITIVE_DEFINITE = "prediction has a covariance that is not positive definite"
 TERMINAL_TOLERANCE = 1e-6  # [rad] an x_terminal beyond a position limit by at most this is within it (a solver's plan)
 
 
@@ -240,6 +242,33 @@ def measure(q: np.ndarray, robot: Robot, held: HeldPlan, start: np.ndarray, sett
                 f"{settings.jump_acceleration:g} rad/s^2 of the last"
             )
     return Measurement(clamped, outcome, reason, jumped)
+
+
+def forecast_window(
+    forecast: Forecast | None, times: np.ndarray, max_age: float, whole: bool, missing_reason: str = "no forecast"
+) -> tuple[tuple[np.ndarray, np.ndarray] | None, tuple[Outcome, str] | None]:
+    """A forecast's means and covariances at the knot ``times`` [s], or why there are none.
+
+    Args:
+        forecast: the forecast, or None (then ``missing_reason`` says why).
+        times: the window's knot times [s]; ``times[0]`` is the step's t.
+        max_age: the largest distance of its first row from t [s] (``LoopSettings.forecast_age``).
+        whole: whether the window uses all of its points: then, at the knot times already, it is returned as it is
+            and the window's parameter function checks its values.
+
+    Returns:
+        (means, covs) or None, and None or (PREDICTION_FAILED or STALE_FORECAST, the reason).
+    """
+    if forecast is None:
+        return None, (Outcome.PREDICTION_FAILED, missing_reason)
+    stale = forecast_age_problem(forecast, float(times[0]), max_age)
+    if stale:
+        return None, (Outcome.STALE_FORECAST, stale)
+    if whole and forecast.is_at(times):
+        return (forecast.means, forecast.covs), None
+    if not (np.isfinite(forecast.means).all() and np.isfinite(forecast.covs).all()):
+        return None, (Outcome.PREDICTION_FAILED, NOT_FINITE)
+    return forecast.at(times), None
 
 
 def forecast_age_problem(forecast: Forecast, t: float, max_age: float) -> str:

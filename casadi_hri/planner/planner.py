@@ -1,7 +1,7 @@
 """The planner as a library: ``Planner.step(q_measured, t, forecast) -> Step``, called by a robot's own loop.
 
-Over 400 lines because :class:`Planner` holds, beside its one sequence ``step``, the checks at construction and the
-parameter packing that the step's stages share.
+Over 400 lines because, beside its one sequence ``step``, :class:`Planner` holds the checks at construction and
+the parameter packing that the step's stages share.
 
 A :class:`Planner` owns everything between a measured joint state plus a human forecast and the command sent to
 the robot. ``step`` runs one sequence, forecast -> parameters -> solve -> choose -> filter, on two pieces of runtime
@@ -37,6 +37,7 @@ Interrupts (Ctrl-C) are never turned into a status.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping
 from functools import partial
@@ -53,11 +54,13 @@ from casadi_hri.human.model import HumanModel
 from casadi_hri.planner.forecast import Forecast, positive_definite
 from casadi_hri.planner.held_plan import HeldPlan
 from casadi_hri.planner.inputs import (
+    NOT_FINITE,
+    NOT_POSITIVE_DEFINITE,
     StepClock,
     check_flags,
     executed_argument,
-    forecast_age_problem,
     forecast_argument,
+    forecast_window,
     measure,
     state_argument,
     terminal_argument,
@@ -68,8 +71,6 @@ from casadi_hri.planner.step import Step
 from casadi_hri.planner.task import LoopSettings, Task
 from casadi_hri.safety.filter import SafetyFilter
 
-NOT_FINITE = "prediction contains NaN or Inf"  # reasons of Outcome.PREDICTION_FAILED
-NOT_POSITIVE_DEFINITE = "prediction has a covariance that is not positive definite"
 RETREAT_TERMS = ("distance", "smoothness")  # the cost terms of a retreat plan (Planner.step(retreat=True))
 NOMINAL_TABLE_KNOTS = 10_000  # a task of at most this many knots (plus N) keeps its nominal line as a table
 TERMINAL_REACH = 0.5  # the terminal phase starts when the joint line to the target needs <= this share of the limits
@@ -95,6 +96,10 @@ class Planner:
             (compiled and cached, or interpreted with ``codegen=False``).
         options: solver options when ``solver`` is None.
         codegen: compile the solver when ``solver`` is None.
+
+    Attributes:
+        held: the plan the robot executes since the last step (:class:`HeldPlan`; read it, ``step`` writes it).
+        clock: the times of the steps since the task started (:class:`StepClock`).
 
     Raises:
         ConfigError, LimitError: the parts do not fit together (the message names both sides).
@@ -282,10 +287,10 @@ class Planner:
             ConfigError: not a Forecast of the human model's points (structural).
         """
         forecast_argument(forecast, self.human.size, self.human.name)
-        if not (np.isfinite(forecast.means).all() and np.isfinite(forecast.covs).all()):
-            return forecast.means, forecast.covs, NOT_FINITE
-        means, covs = forecast.at(times)
-        return means, covs, "" if positive_definite(covs) else NOT_POSITIVE_DEFINITE
+        window, failure = forecast_window(forecast, times, math.inf, whole=False)
+        if failure is not None:
+            return forecast.means, forecast.covs, failure[1]
+        return *window, "" if positive_definite(window[1]) else NOT_POSITIVE_DEFINITE
 
     def step(
         self,
@@ -350,7 +355,8 @@ class Planner:
         # forecast -> parameters -> solve (a stage that fails says why and skips the rest)
         window, failure = None, (measured.outcome, measured.reason) if measured.invalid else None
         if failure is None:
-            window, failure = self._forecast(forecast, times, missing_reason)
+            age = self.settings.forecast_age
+            window, failure = forecast_window(forecast, times, age, self._all_rows, missing_reason)
         start = time.perf_counter()
         p, plan, t_pack, t_solve = None, None, 0.0, 0.0
         if failure is None:
@@ -366,7 +372,7 @@ class Planner:
         outcome, reason = failure or (Outcome.SOLVED, plan.status)
         limited = False
         if measured.jumped:
-            U, limited = self._limit_acceleration(U)
+            U, limited = self.held.limit_first(U, self.settings.jump_acceleration * self.spec.dt)
         X, U = self.filter.limits(q, U)
         self.held.replace(X, U, solved, duals)
         if measured.outcome in (Outcome.OUTSIDE_LIMITS, Outcome.STATE_JUMP):  # the step's outcome, the rest its reason
@@ -392,21 +398,6 @@ class Planner:
             plan=plan,
             terminal=x_terminal is not None and fallback == "none" and not limited,
         )
-
-    def _forecast(
-        self, forecast: Forecast | None, times: np.ndarray, missing_reason: str
-    ) -> tuple[tuple[np.ndarray, np.ndarray] | None, tuple[Outcome, str] | None]:
-        """The forecast's means and covariances at the knot ``times`` [s], or why there are none."""
-        if forecast is None:
-            return None, (Outcome.PREDICTION_FAILED, missing_reason)
-        stale = forecast_age_problem(forecast, float(times[0]), self.settings.forecast_age)
-        if stale:
-            return None, (Outcome.STALE_FORECAST, stale)
-        if self._all_rows and forecast.is_at(times):  # the window function sees all of it: it checks it
-            return (forecast.means, forecast.covs), None
-        if not (np.isfinite(forecast.means).all() and np.isfinite(forecast.covs).all()):
-            return None, (Outcome.PREDICTION_FAILED, NOT_FINITE)
-        return forecast.at(times), None
 
     def _parameters(
         self, q: np.ndarray, knot: int, window: tuple[np.ndarray, np.ndarray], retreat: bool
@@ -468,14 +459,6 @@ class Planner:
         solved = self.held.solved_knots
         fallback = "shifted_plan" if solved >= s.replan_every else "decelerate"
         return self.held.fallback(s.stop_knots), fallback, solved, None
-
-    def _limit_acceleration(self, U: np.ndarray) -> tuple[np.ndarray, bool]:
-        """U (N, nq) [rad/s] with its first command clipped to within ``jump_acceleration`` dt of the last command (a
-        new array), and whether that changed it."""
-        last, change = self.held.last_command, self.settings.jump_acceleration * self.spec.dt
-        limited = U.copy()
-        limited[0] = np.clip(U[0], last - change, last + change)
-        return limited, not np.array_equal(limited[0], U[0])
 
     def _terminal_phase(self, q: np.ndarray, knot: int) -> bool:
         """Whether the window starting at ``knot`` from q fixes its last knot to the target (see

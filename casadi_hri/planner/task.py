@@ -138,10 +138,6 @@ class LoopSettings:
     jump_acceleration: float = 5.0
 
     def __post_init__(self) -> None:
-        for name in ("forecast_age", "clock_tolerance", "jump_tolerance", "jump_acceleration"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
         if not isinstance(self.replan_every, int) or self.replan_every < 1:
             raise ConfigError(f"replan_every must be an integer >= 1, got {self.replan_every!r}")
         if self.windows is not None and (not isinstance(self.windows, int) or self.windows < 1):
@@ -158,6 +154,10 @@ class LoopSettings:
             raise ConfigError(f"nominal must be one of {list(NOMINAL_MODES)}, got {self.nominal!r}")
         if not isinstance(self.stop_knots, int) or self.stop_knots < 1:
             raise ConfigError(f"stop_knots must be an integer >= 1, got {self.stop_knots!r}")
+        for name in ("forecast_age", "clock_tolerance", "jump_tolerance", "jump_acceleration"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
 
     def check_horizon(self, horizon: int) -> None:
         """Raise ConfigError unless a window of ``horizon`` intervals holds the ``replan_every`` knots it executes."""
