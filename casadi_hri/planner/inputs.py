@@ -3,7 +3,7 @@
 Misuse (a wrong type, shape or a time that goes backwards) raises :class:`~casadi_hri.exceptions.ConfigError`
 naming the argument, its value and what is expected, before the planner's state changes. A measurement that is
 merely bad gets an :class:`~casadi_hri.planner.outcome.Outcome` and a safe behaviour instead (:func:`measure`,
-:func:`forecast_age_problem`).
+:func:`forecast_window`). :class:`StepClock` keeps the steps' times.
 """
 
 from __future__ import annotations
@@ -48,12 +48,12 @@ def _vector(value: object, name: str, robot: Robot) -> np.ndarray:
 
 
 def state_argument(q_measured: object, robot: Robot) -> np.ndarray:
-    """The measured state as a new float vector (nq,) [rad]; its values are checked by :func:`measure`.
+    """The measured state as a float vector (nq,) [rad] (not copied); its values are checked by :func:`measure`.
 
     Raises:
         ConfigError: not numbers, or not one per joint.
     """
-    return _vector(q_measured, "q_measured", robot).copy()
+    return _vector(q_measured, "q_measured", robot)
 
 
 def time_argument(t: object) -> float:
@@ -63,7 +63,8 @@ def time_argument(t: object) -> float:
         ConfigError: not a finite real number.
     """
     try:
-        finite = not isinstance(t, bool) and isinstance(t, Real) and math.isfinite(t)
+        finite = type(t) is float or (not isinstance(t, bool) and isinstance(t, Real))
+        finite = finite and math.isfinite(t)
     except OverflowError:  # an integer beyond the floats
         finite = False
     if not finite:
@@ -77,8 +78,8 @@ def executed_argument(executed: object) -> int | None:
     Raises:
         ConfigError: anything else (a float, NaN, a negative count).
     """
-    if executed is None:
-        return None
+    if executed is None or (type(executed) is int and executed >= 0):
+        return executed
     if isinstance(executed, bool) or not isinstance(executed, Integral) or executed < 0:
         raise ConfigError(f"executed must be None or an integer >= 0 (knots), got {_shown(executed)}")
     return int(executed)
@@ -135,7 +136,7 @@ def terminal_argument(x_terminal: object, robot: Robot) -> np.ndarray | None:
 
 def check_flags(missing_reason: object, retreat: object) -> None:
     """Raise ConfigError unless ``missing_reason`` is a str and ``retreat`` a bool."""
-    if not isinstance(missing_reason, str) or not isinstance(retreat, bool | np.bool_):
+    if not isinstance(missing_reason, str) or not isinstance(retreat, (bool, np.bool_)):
         raise ConfigError(
             f"missing_reason must be a str and retreat a bool, got {_shown(missing_reason)}, {_shown(retreat)}"
         )
