@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -54,25 +54,14 @@ ARM = np.array([[0.25, 1.0, 0.5], [0.3, 0.8, 0.35], [0.4, 0.6, 0.25], [0.45, 0.5
 WEIGHTS = {"distance": 1.5, "nominal": 20.0, "smoothness": 0.1, "goal": 5.0}
 SPEC = ProblemSpec(horizon=2, human_joints=ARM4.points, head=None, n_goals=1, terms=tuple(WEIGHTS), z_floor=None)
 
-OTHERS = "the rest of issue 28 item 3, from another helper"
-NEEDS_H_TERMS = pytest.mark.xfail(
-    strict=False, reason=f"{OTHERS}: h-terms (ProblemSpec and weight validation: dt=True, string weights)"
-)
-NEEDS_H_STEP = pytest.mark.xfail(
-    strict=False, reason=f"{OTHERS}: h-step (Planner.step's arguments: t = NaN, string q, 1e160 bounded in time)"
-)
 
-
-def fuzz(examples: int, *, shrink: bool = True) -> Any:
-    """Hypothesis settings: ``examples`` derandomized examples, no deadline (:func:`call` times each call itself);
-    without ``shrink`` for the tests that wait on another helper's work (an expected failure need not be minimal)."""
-    phases = (Phase.explicit, Phase.generate, Phase.shrink) if shrink else (Phase.explicit, Phase.generate)
+def fuzz(examples: int) -> Any:
+    """Hypothesis settings: ``examples`` derandomized examples, no deadline (:func:`call` times each call itself)."""
     return settings(
         max_examples=examples,
         deadline=None,
         derandomize=True,
         database=None,
-        phases=phases,
         suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much],
     )
 
@@ -340,8 +329,7 @@ VALID_SPEC = {
 }
 
 
-@NEEDS_H_TERMS
-@fuzz(EXAMPLES["problem_spec"], shrink=False)
+@fuzz(EXAMPLES["problem_spec"])
 @given(arguments=mutated(VALID_SPEC, SPEC_FIELDS))
 def test_problem_spec(arguments):
     spec = call("constructor", ProblemSpec, **arguments)
@@ -349,8 +337,7 @@ def test_problem_spec(arguments):
         call("constructor", spec.weights_vector, {term: 1.0 for term in spec.terms})
 
 
-@NEEDS_H_TERMS
-@fuzz(EXAMPLES["set_weights"], shrink=False)
+@fuzz(EXAMPLES["set_weights"])
 @given(
     weights=st.one_of(
         st.dictionaries(st.sampled_from([*WEIGHTS, "legibility", "x"]), st.one_of(ANY_FLOAT, HUGE, JUNK), max_size=5),
@@ -378,8 +365,7 @@ def step_arguments(draw: st.DrawFn) -> dict[str, Any]:
     return draw(mutated(valid, others))
 
 
-@NEEDS_H_STEP
-@fuzz(EXAMPLES["step"], shrink=False)
+@fuzz(EXAMPLES["step"])
 @given(arguments=step_arguments())
 def test_step(planner, arguments):
     if isinstance(arguments["forecast"], Arguments):
