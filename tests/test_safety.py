@@ -37,8 +37,8 @@ from casadi_hri.safety.monitor import (
     SLOWED,
     STOPPED,
     Assessment,
-    Monitor,
     MonitorSettings,
+    SeparationRule,
     permitted_speed,
 )
 
@@ -97,8 +97,9 @@ def test_permitted_speed_pressure_based() -> None:
 
 
 def test_monitor_uses_the_contact_area() -> None:
-    force_only = Monitor(MonitorSettings(), 0.15)
-    pressure = Monitor(MonitorSettings(), 0.15, 1.0)
+    regions = UOLA_SKELETON.sphere_regions()
+    force_only = SeparationRule(MonitorSettings(), 0.15, regions)
+    pressure = SeparationRule(MonitorSettings(), 0.15, regions, 1.0)
     assert np.all(pressure.permitted <= force_only.permitted)
     assert np.min(pressure.permitted[pressure.permitted > 0]) == pytest.approx(0.459565, abs=1e-6)  # the chest
 
@@ -129,7 +130,7 @@ def _one_pair(sep: float, v_r: float, v_h: float = 0.0, permitted: float = 0.5) 
 
 
 def test_scale_states() -> None:
-    monitor = Monitor(MonitorSettings(), 0.15)
+    monitor = SeparationRule(MonitorSettings(), 0.15, UOLA_SKELETON.sphere_regions())
     assert monitor.scale(_one_pair(2.0, 1.0)) == (1.0, NORMAL)  # far: full speed
     assert monitor.scale(_one_pair(0.0, -1.0)) == (1.0, NORMAL)  # moving away
     sdot, state = monitor.scale(_one_pair(0.3, 1.0))
@@ -209,7 +210,7 @@ def _line_robot(x: float) -> np.ndarray:
 def test_monitor_metrics_hand_computed() -> None:
     """A vertical bar at x approaching a still person at x = 1 m, 0.1 m per 10 ms step (10 m/s): every step inside
     S_p and faster than any permitted speed is a violation; contact where the spheres overlap."""
-    monitor = Monitor(MonitorSettings(), 0.15)
+    monitor = SeparationRule(MonitorSettings(), 0.15, UOLA_SKELETON.sphere_regions())
     xs = np.array([0.0, 0.1, 0.2, 0.3, 0.3, 0.3])
     origins = np.stack([_line_robot(x) for x in xs])
     person = np.tile(np.array([1.0, 0.0, 0.5]), (11, 1))

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from casadi_hri.exceptions import ConfigError
+from casadi_hri.human.regions import BODY_REGIONS, DEFAULT_REGION
 
 
 @dataclass(frozen=True)
@@ -30,6 +31,10 @@ class HumanModel:
         segments: the sphere body model, ``(from, to, n_spheres, radius [m])`` per segment; the centres sit at
             ``from + i (to - from) / n`` for ``i = 0..n-1``. Empty: one sphere per point, with ``radii``.
         head: the point the visibility term and the gaze metrics use as the head, or None.
+        regions: the ISO/TS 15066 Annex A body region (a key of :data:`~casadi_hri.human.regions.BODY_REGIONS`) of
+            each segment, or of each point for a model without segments; it sets the part's permitted contact
+            speed in the monitor. Empty: every part counts as :data:`~casadi_hri.human.regions.DEFAULT_REGION`
+            (the face: no contact permitted).
     """
 
     name: str
@@ -37,6 +42,7 @@ class HumanModel:
     radii: tuple[float, ...]
     segments: tuple[tuple[str, str, int, float], ...] = ()
     head: str | None = None
+    regions: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "points", tuple(self.points))
@@ -60,6 +66,22 @@ class HumanModel:
                 raise ConfigError(f"human model {self.name!r}: segment {segment!r} needs n >= 1 and a radius >= 0")
         if self.head is not None:
             self.index(self.head)
+        self._check_regions()
+
+    def _check_regions(self) -> None:
+        object.__setattr__(self, "regions", tuple(self.regions))
+        parts = len(self.segments) or len(self.points)
+        if self.regions and len(self.regions) != parts:
+            what = "segments" if self.segments else "points"
+            raise ConfigError(
+                f"human model {self.name!r} has {parts} {what} but {len(self.regions)} regions; expected one per "
+                f"{what[:-1]} (or none)"
+            )
+        unknown = [r for r in self.regions if r not in BODY_REGIONS]
+        if unknown:
+            raise ConfigError(
+                f"human model {self.name!r}: unknown body region(s) {unknown}; expected one of {sorted(BODY_REGIONS)}"
+            )
 
     @property
     def size(self) -> int:
@@ -81,6 +103,19 @@ class HumanModel:
         if not self.segments:
             return np.asarray(self.radii)
         return np.concatenate([np.full(n, radius) for _, _, n, radius in self.segments])
+
+    def parts(self) -> tuple[str, ...]:
+        """The body part of each sphere, (S,): ``"from-to"`` of its segment, or its point's name."""
+        if not self.segments:
+            return self.points
+        return tuple(f"{a}-{b}" for a, b, n, _ in self.segments for _ in range(n))
+
+    def sphere_regions(self) -> tuple[str, ...]:
+        """The Annex A body region of each sphere, (S,) (see ``regions``)."""
+        regions = self.regions or (DEFAULT_REGION,) * (len(self.segments) or len(self.points))
+        if not self.segments:
+            return regions
+        return tuple(region for (_, _, n, _), region in zip(self.segments, regions, strict=True) for _ in range(n))
 
     def spheres(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The sphere body model of poses ``points`` (..., J, 3) [m]: centres (..., S, 3) [m] and radii (S,) [m]."""
@@ -131,6 +166,19 @@ UOLA_SKELETON = HumanModel(
         ("left_wrist", "left_palm", 10, _LIMB_RADIUS),
     ),
     head="head",
+    # Annex A regions of the segments; neck-head counts as the head, shoulder-neck as the back and shoulders.
+    regions=(
+        "upper_arm_elbow",
+        "lower_arm_wrist",
+        "hand_finger",
+        "back_shoulders",
+        "skull_forehead",
+        "chest",
+        "back_shoulders",
+        "upper_arm_elbow",
+        "lower_arm_wrist",
+        "hand_finger",
+    ),
 )
 
 ARM4 = HumanModel(
@@ -142,6 +190,7 @@ ARM4 = HumanModel(
         ("right_elbow", "right_wrist", 20, _LIMB_RADIUS),
         ("right_wrist", "right_palm", 10, _LIMB_RADIUS),
     ),
+    regions=("upper_arm_elbow", "lower_arm_wrist", "hand_finger"),
 )
 
 PRESETS: dict[str, HumanModel] = {m.name: m for m in (UOLA_SKELETON, ARM4)}

@@ -7,10 +7,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from casadi_hri.human.motion import human_spheres
+from casadi_hri.human.model import UOLA_SKELETON, HumanModel
 from casadi_hri.metrics.checks import as_points, same_length
 from casadi_hri.metrics.paper import separation
-from casadi_hri.safety.monitor import SLOWED, STOPPED, Monitor
+from casadi_hri.safety.monitor import SLOWED, STOPPED, SeparationRule
 
 
 def _runs(flags: np.ndarray) -> int:
@@ -25,7 +25,8 @@ def monitor_metrics(
     human_velocity: np.ndarray,
     states: Sequence[str],
     dt_control: float,
-    monitor: Monitor,
+    monitor: SeparationRule,
+    human_model: HumanModel = UOLA_SKELETON,
 ) -> dict[str, float]:
     """The speed-and-separation metrics of a control-rate trace (PROTOCOL.md, "Monitor").
 
@@ -35,11 +36,12 @@ def monitor_metrics(
 
     Args:
         origins: Robot link origins at the n + 1 frames [m], shape (n + 1, m, 3).
-        human: Measured 11-joint skeletons at the first n frames [m], shape (n, 11, 3).
-        human_velocity: Their velocities [m/s], shape (n, 11, 3).
+        human: The measured points of ``human_model`` at the first n frames [m], shape (n, J, 3).
+        human_velocity: Their velocities [m/s], shape (n, J, 3).
         states: The monitor state of each step ("normal", "slowed", "stopped"), n entries.
         dt_control: Control period [s].
-        monitor: The monitor whose S_p and permitted speeds define a violation.
+        monitor: The rule whose S_p and permitted speeds define a violation (``Monitor.rule``).
+        human_model: The body model of ``human`` (its spheres; its regions are the rule's).
 
     Returns:
         ``min_separation_control`` (PROTOCOL spheres, at the control frames) [m], ``contact_frames`` (separation
@@ -51,8 +53,8 @@ def monitor_metrics(
     human_velocity = as_points(human_velocity, "human_velocity", leading=2)
     n = len(states)
     same_length(human=human, human_velocity=human_velocity, steps=np.empty(n), frames=origins[:-1])
-    centres, radii = human_spheres(human)
-    centre_velocity, _ = human_spheres(human_velocity)
+    centres, radii = human_model.spheres(human)
+    centre_velocity, _ = human_model.spheres(human_velocity)
     violations = sum(
         monitor.assess(
             origins[i], (origins[i + 1] - origins[i]) / dt_control, centres[i], radii, centre_velocity[i]

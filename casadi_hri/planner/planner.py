@@ -133,7 +133,7 @@ class Planner:
         self._knot_offsets = spec.dt * np.arange(spec.knots)
         s = self.settings
         self.filter = SafetyFilter(
-            robot, self.problem.fk, spec.dt, spec.z_floor, s.safety, s.monitor, helpers["plan_filter"]
+            robot, self.problem.fk, spec.dt, spec.z_floor, s.safety, s.monitor, helpers["plan_filter"], human
         )
         if spec.separation:
             self._p[layout.slice("human_radii")] = np.asarray(human.radii)[self._rows]

@@ -28,9 +28,9 @@ from casadi_hri.core.bound_function import BoundFunction
 from casadi_hri.core.plan_filter import RATE_TOLERANCE, plan_filter_function
 from casadi_hri.core.robot import Robot
 from casadi_hri.exceptions import ConfigError
-from casadi_hri.human.model import UOLA_SKELETON
-from casadi_hri.human.motion import human_spheres
-from casadi_hri.safety.monitor import NORMAL, SLOWED, STOPPED, Monitor, MonitorSettings
+from casadi_hri.human.model import UOLA_SKELETON, HumanModel
+from casadi_hri.safety.monitor import NORMAL, SLOWED, STOPPED, MonitorSettings
+from casadi_hri.safety.tick import Monitor
 
 MAX_HALVINGS = 4
 
@@ -73,6 +73,7 @@ class SafetyFilter:
         plan_filter: a ready :func:`~casadi_hri.core.plan_filter.plan_filter_function` of this robot, dt and
             z_floor (e.g. the compiled one of ``WindowSolver.helpers``) for plans of its length; plans of other
             lengths get one built on first use.
+        human: the human body model the executor's ``observe`` measures (default the UOLA skeleton).
     """
 
     def __init__(
@@ -84,17 +85,15 @@ class SafetyFilter:
         monitor: MonitorSettings,
         enabled: bool = True,
         plan_filter: ca.Function | None = None,
+        human: HumanModel = UOLA_SKELETON,
     ) -> None:
         self.robot, self.fk, self.dt, self.z_floor, self.enabled = robot, fk, float(dt), z_floor, enabled
-        self.monitor = Monitor(monitor, robot.body_radius, robot.contact_area)
+        self.monitor = Monitor(robot, human, monitor, fk)
         self.rate = monitor.rate
         steps = self.dt * self.rate
         if abs(steps - round(steps)) > RATE_TOLERANCE or round(steps) < 1:
             raise ConfigError(f"the knot spacing {dt} s must be a whole number of control steps at {self.rate} Hz")
         self.steps_per_knot = round(steps)
-        q = ca.SX.sym("q", robot.nq)
-        self._points = BoundFunction(ca.Function("points", [q], [fk(q)[0]], ["q"], ["points"]))
-        self._radii = UOLA_SKELETON.sphere_radii()
         self._filters: dict[int, BoundFunction] = {}  # the limit and table rules, by plan length
         self._filter_views: dict[int, tuple[np.ndarray, ...]] = {}  # its x0, U inputs and X, U_safe outputs, 2-D
         if plan_filter is not None:
@@ -116,9 +115,7 @@ class SafetyFilter:
 
     def origins(self, q: np.ndarray) -> np.ndarray:
         """Distance-point positions (m, 3) [m] of configuration q."""
-        self._points.inputs["q"][:] = q
-        self._points()
-        return self._points.outputs["points"].reshape(-1, 3).copy()
+        return self.monitor.origins(q)
 
     def _table_ok(self, new: np.ndarray, old: np.ndarray) -> bool:
         """No distance point below the table, or lower than it already was."""
@@ -159,7 +156,8 @@ class SafetyFilter:
             X: the filtered plan (from :meth:`limits`).
             t0: time of X[0] [s].
             n_steps: control steps to execute.
-            observe: the measured person at a time: 11-joint skeleton (11, 3) [m].
+            observe: the measured person at a time: the points of the human model (J, 3) [m]; their velocity is the
+                finite difference over one control step.
         """
         dtc, N = 1.0 / self.rate, len(X) - 1
         ds = dtc / self.dt  # path parameter advance of one full-speed step [knots]
@@ -168,16 +166,15 @@ class SafetyFilter:
         times = t0 + dtc * np.arange(n_steps)
         out_q, sdots, states = np.empty((n_steps, len(q))), np.empty(n_steps), []
         separation, protective = np.empty(n_steps), np.empty(n_steps)
-        previous = observe(t0 - dtc)
+        previous = np.asarray(observe(t0 - dtc), dtype=float)
         for i, t in enumerate(times):
-            current = observe(t)
-            centres, _ = human_spheres(current)
-            velocity = (centres - human_spheres(previous)[0]) / dtc
+            current = np.asarray(observe(t), dtype=float)
+            velocity = (current - previous) / dtc
             previous = current
-            full = self.origins(self._at(X, min(s + ds, N)))
-            assessment = self.monitor.assess(points, (full - points) / dtc, centres, self._radii, velocity)
-            separation[i], protective[i] = assessment.closest()
-            sdot, state = self.monitor.scale(assessment) if self.enabled else (1.0, NORMAL)
+            full = self._at(X, min(s + ds, N))
+            verdict = self.monitor.check(q, (full - q) / dtc, current, velocity)
+            separation[i], protective[i] = verdict.separation, verdict.protective
+            sdot, state = (verdict.scale, verdict.state) if self.enabled else (1.0, NORMAL)
             for _ in range(MAX_HALVINGS + 1):
                 if sdot == 0.0 or s >= N:
                     break
@@ -185,8 +182,7 @@ class SafetyFilter:
                 new_points = self.origins(q_new)
                 ok = self._table_ok(new_points, points)
                 if ok and self.enabled:
-                    step = self.monitor.assess(points, (new_points - points) / dtc, centres, self._radii, velocity)
-                    ok = not step.violated
+                    ok = not self.monitor.check(q, (q_new - q) / dtc, current, velocity).violation
                 if ok:
                     break
                 sdot, state = 0.5 * sdot, SLOWED

@@ -20,32 +20,18 @@ faster than v_perm. Each control step re-evaluates this, so the arm resumes as s
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
 
 from casadi_hri.exceptions import ConfigError
-from casadi_hri.human.motion import SEGMENTS, SPHERES_PER_SEGMENT
+from casadi_hri.human.regions import BODY_REGIONS, NO_CONTACT_REGIONS
 from casadi_hri.safety.geometry import capsule_separation
 
 NORMAL, SLOWED, STOPPED = "normal", "slowed", "stopped"
 STATES = (NORMAL, SLOWED, STOPPED)
-# ISO/TS 15066:2016 Annex A, Table A.2 (maximum permissible quasi-static force F [N]) and Table A.3 (effective
-# spring constant k [N/mm], effective mass m_H [kg]) per body region. Transient contact allows twice the
-# quasi-static force (Table A.2, note to the transient column). Contact with the skull, forehead or face is not
-# permitted in transient contact: its permitted speed is 0.
-BODY_REGIONS: dict[str, tuple[float, float, float]] = {
-    "skull_forehead": (130.0, 150.0, 4.4),
-    "neck": (150.0, 50.0, 1.2),
-    "back_shoulders": (210.0, 35.0, 40.0),
-    "chest": (140.0, 25.0, 40.0),
-    "upper_arm_elbow": (150.0, 30.0, 3.0),
-    "lower_arm_wrist": (160.0, 40.0, 2.0),
-    "hand_finger": (140.0, 75.0, 0.6),
-}
-NO_CONTACT_REGIONS = ("skull_forehead",)
 TRANSIENT_FACTOR = 2.0  # Annex A: transient contact limit = 2 x the quasi-static force (and pressure)
 # ISO/TS 15066:2016 Annex A, Table A.2: maximum permissible quasi-static pressure p [N/cm^2] per body region, the
 # lowest of the region's body locations (skull: temple 110; neck: neck muscle 140; back/shoulders: shoulder joint 160;
@@ -59,19 +45,6 @@ BODY_PRESSURES: dict[str, float] = {
     "upper_arm_elbow": 190.0,
     "lower_arm_wrist": 180.0,
     "hand_finger": 190.0,
-}
-# Body region of each PROTOCOL human segment (casadi_hri.human.motion.SEGMENTS order); neck-head counts as the head.
-SEGMENT_REGIONS: dict[tuple[str, str], str] = {
-    ("right_shoulder", "right_elbow"): "upper_arm_elbow",
-    ("right_elbow", "right_wrist"): "lower_arm_wrist",
-    ("right_wrist", "right_palm"): "hand_finger",
-    ("right_shoulder", "neck"): "back_shoulders",
-    ("neck", "head"): "skull_forehead",
-    ("neck", "torso"): "chest",
-    ("neck", "left_shoulder"): "back_shoulders",
-    ("left_shoulder", "left_elbow"): "upper_arm_elbow",
-    ("left_elbow", "left_wrist"): "lower_arm_wrist",
-    ("left_wrist", "left_palm"): "hand_finger",
 }
 ISO_13855_SPEED = 1.6  # [m/s] ISO 13855 walking speed (the documented constant alternative to the measured speed)
 SPEED_TOLERANCE = 1e-9  # [m/s] slack of the violation test, for rounding
@@ -228,22 +201,30 @@ class Assessment:
         return float(self.separation[index]), float(self.protective[index])
 
 
-class Monitor:
-    """Speed-and-separation monitor for one robot body and the PROTOCOL human sphere model.
+class SeparationRule:
+    """The speed-and-separation rule for one robot body and one human sphere model (the per-tick
+    :class:`~casadi_hri.safety.tick.Monitor` applies it to a configuration and a measured person).
 
     Args:
         settings: the parameters.
         body_radius: robot capsule radius [m].
+        regions: the Annex A body region of each human sphere (S,) (``HumanModel.sphere_regions()``).
         contact_area: the robot's Annex A contact area A [cm^2] (robot TOML ``contact_area``), or None for the
             force-based permitted speeds only.
     """
 
-    def __init__(self, settings: MonitorSettings, body_radius: float, contact_area: float | None = None) -> None:
+    def __init__(
+        self,
+        settings: MonitorSettings,
+        body_radius: float,
+        regions: Sequence[str],
+        contact_area: float | None = None,
+    ) -> None:
         self.settings = settings
         self.body_radius = float(body_radius)
         self.contact_area = contact_area
-        per_segment = [permitted_speed(SEGMENT_REGIONS[seg], settings.robot_mass, contact_area) for seg in SEGMENTS]
-        self.permitted = np.repeat(per_segment, SPHERES_PER_SEGMENT)  # (S,) in human_spheres order
+        speeds = {r: permitted_speed(r, settings.robot_mass, contact_area) for r in set(regions)}
+        self.permitted = np.array([speeds[r] for r in regions])  # (S,) in the sphere order of the human model
 
     def assess(
         self,
@@ -270,7 +251,8 @@ class Monitor:
             v_h = -np.einsum("si,msi->ms", centre_velocity, normal)
         else:
             v_h = np.full(sep.shape, self.settings.human_speed)
-        permitted = np.broadcast_to(self.permitted[None, :], sep.shape)
+        people = sep.shape[1] // len(self.permitted)  # several people: their spheres one after the other
+        permitted = np.broadcast_to(np.tile(self.permitted, people)[None, :], sep.shape)
         return Assessment(sep, v_r, v_h, self.settings.protective_distance(v_r, v_h), permitted)
 
     def scale(self, assessment: Assessment) -> tuple[float, str]:

@@ -25,7 +25,7 @@ from casadi_hri.core.kinematics import positions
 from casadi_hri.core.solver import WindowSolver
 from casadi_hri.exceptions import CasadiHriError
 from casadi_hri.human.model import UOLA_SKELETON, HumanModel
-from casadi_hri.human.motion import N_JOINTS, HumanMotion
+from casadi_hri.human.motion import HumanMotion
 from casadi_hri.human.prediction import Predictor
 from casadi_hri.interpolation import interp_rows
 from casadi_hri.metrics.continuous import task_time
@@ -284,10 +284,11 @@ def trace_metrics(
     errors = np.array([goal_errors(qi) for qi in q])
     t_task = task_time(times, errors[:, 0], errors[:, 1], settings.goal_tolerance, settings.rot_tolerance)
     dtc = 1.0 / safety.rate
-    human_now = np.array([human.measure(t) for t in times[:-1]]).reshape(-1, N_JOINTS, 3)
+    human_now = np.array([human.measure(t) for t in times[:-1]]).reshape(-1, safety.monitor.human.size, 3)
     before = np.array([human.measure(t - dtc) for t in times[:-1]]).reshape(human_now.shape)
     origins, _ = positions(safety.fk, q)
     states = trace["state"][: len(times) - 1]  # per step; the last instant starts none
-    monitored = monitor_metrics(origins, human_now, (human_now - before) / dtc, states, dtc, safety.monitor)
+    velocity = (human_now - before) / dtc
+    monitored = monitor_metrics(origins, human_now, velocity, states, dtc, safety.monitor.rule, safety.monitor.human)
     success = bool(t_task <= settings.time_limit)  # False when NaN (never reached)
     return {"task_time": finite_or_none(t_task), "success": success, **monitored}
