@@ -155,8 +155,10 @@ def test_filter_slows_and_stops_for_a_person(panda_filter) -> None:
     X, _ = filt.limits(q0, np.tile(0.5 * robot.velocity_limit, (5, 1)))
     far = np.array([10.0, 0.0, 1.0])
     tip = filt.origins(q0)[-1]
+    filt.reset()
     free = filt.execute(X, 0.0, 50, lambda t: np.tile(far, (11, 1)))
     assert set(free.states) == {NORMAL} and free.s_end == pytest.approx(2.0)
+    filt.reset()
     near = filt.execute(X, 0.0, 50, lambda t: np.tile(tip + np.array([0.0, 0.0, 0.3]), (11, 1)))
     assert STOPPED in near.states and near.s_end < 2.0
     np.testing.assert_array_equal(near.sdot[np.array(near.states) == STOPPED], 0.0)
@@ -169,8 +171,10 @@ def test_filter_lets_an_overlapped_arm_move_away_and_stops_it_moving_in(panda_fi
     q0 = np.clip(np.zeros(robot.nq), robot.lower, robot.upper)
     X, _ = filt.limits(q0, np.tile(0.5 * robot.velocity_limit, (2, 1)))
     person = np.tile(filt.origins(X[-1])[-1] + np.array([0.0, 0.0, 0.05]), (11, 1))
+    filt.reset()
     away = filt.execute(X[::-1].copy(), 0.0, 50, lambda t: person)
     assert away.separation[0] < 0.0 and set(away.states) == {NORMAL} and away.s_end == pytest.approx(2.0)
+    filt.reset()
     toward = filt.execute(X, 0.0, 50, lambda t: person)
     assert STOPPED in toward.states and toward.s_end < 1.0
 

@@ -1,5 +1,7 @@
 """Loading a robot arm: reduced pinocchio model, planned joints, limits, end effector and distance points.
 
+Over 400 lines because the loader's checks of a robot file stay beside the :class:`Robot` they build.
+
 A robot is described by a TOML file (``models/robots/<name>.toml`` for the known robots, or any path)::
 
     [robot]
@@ -13,6 +15,7 @@ A robot is described by a TOML file (``models/robots/<name>.toml`` for the known
     point_frames = ["panda_link2", "panda_link3"]   # distance points, base -> tip
     locked_joints = ["panda_finger_joint1"]         # optional, locked at their neutral position
     velocity_limit = [2.0, 2.0]                     # optional [rad/s]/[m/s], overrides the URDF
+    acceleration_limit = [10.0, 10.0]               # optional [rad/s^2]/[m/s^2] (default ACCELERATION_LIMIT)
     mesh_dirs = ["meshes"]                          # optional: folders searched for the URDF's meshes
     body_radius = 0.15                              # optional [m]: capsule radius between the distance points
     contact_area = 1.0                              # optional [cm^2]: ISO/TS 15066 Annex A contact area
@@ -70,6 +73,9 @@ BODY_RADIUS = 0.15  # [m] default body capsule radius: the PROTOCOL metric's rob
 # calculator at safety.stimba.sk/en/pfl: "k is calibrated for ~1 cm^2; larger A is non-conservative"). A rounded
 # link touches over more, an edge or a tool tip over less: measure it for the real tool.
 CONTACT_AREA = 1.0
+# [rad/s^2] default joint acceleration limit when the TOML has no acceleration_limit (URDFs carry none): an assumption
+# of the order published for the Franka Panda, 7.5-20 rad/s^2 (FCI docs, "Limits for Panda"). Use the datasheet's.
+ACCELERATION_LIMIT = 10.0
 
 
 def _frame_names(model: pin.Model) -> list[str]:
@@ -117,6 +123,8 @@ class Robot:
         body_radius: Radius [m] of the body capsules between consecutive distance points (safety.geometry).
         contact_area: Annex A contact area [cm^2] of the pressure-based permitted contact speed (safety.monitor;
             default :data:`CONTACT_AREA`).
+        acceleration_limit: Acceleration limits [rad/s^2]/[m/s^2], > 0, shape (nq,) (TOML ``acceleration_limit``,
+            default :data:`ACCELERATION_LIMIT`), kept by every command of the safety filter.
     """
 
     name: str
@@ -137,6 +145,7 @@ class Robot:
     packages: tuple[tuple[str, Path], ...] = ()
     body_radius: float = BODY_RADIUS
     contact_area: float = CONTACT_AREA
+    acceleration_limit: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         _check_joints(self.model, f"robot {self.name!r}")
@@ -149,7 +158,9 @@ class Robot:
             raise ConfigError(f"point_frames of robot {self.name!r} is empty; expected at least one frame")
         for frame in self.point_frames:
             _check_frame(self.model, frame, "point frame")
-        for field in ("lower", "upper", "velocity_limit", "continuous"):
+        if self.acceleration_limit is None:
+            object.__setattr__(self, "acceleration_limit", np.full(self.nq, ACCELERATION_LIMIT))
+        for field in ("lower", "upper", "velocity_limit", "continuous", "acceleration_limit"):
             value = np.array(getattr(self, field), dtype=bool if field == "continuous" else float)
             if value.shape != (self.nq,):
                 raise ConfigError(f"{field} of robot {self.name!r} has shape {value.shape}; expected ({self.nq},)")
@@ -169,10 +180,10 @@ class Robot:
             raise ConfigError(f"contact_area of robot {self.name!r} is {area!r}; expected a number > 0 [cm^2]")
         if np.any(self.lower > self.upper):
             raise ConfigError(f"lower limits {self.lower} exceed upper limits {self.upper} for robot {self.name!r}")
-        if not np.all(np.isfinite(self.velocity_limit) & (self.velocity_limit > 0)):
-            raise ConfigError(
-                f"velocity_limit {self.velocity_limit} of robot {self.name!r}; expected finite values > 0"
-            )
+        for field in ("velocity_limit", "acceleration_limit"):
+            value = getattr(self, field)
+            if not np.all(np.isfinite(value) & (value > 0)):
+                raise ConfigError(f"{field} {value} of robot {self.name!r}; expected finite values > 0")
 
     @property
     def nq(self) -> int:
@@ -275,7 +286,7 @@ class Robot:
         return np.clip(self._vector(q, self.nq, "q"), self.lower, self.upper)
 
 
-def _numbers(values: Sequence[float], size: int, what: str, where: str, *, positive: bool = False) -> np.ndarray:
+def _numbers(values: Sequence[float], size: int, what: str, where: str, positive: bool = False) -> np.ndarray:
     """``values`` as a float array of shape (size,), or ConfigError naming ``what`` and ``where``."""
     array = np.asarray(values, dtype=float)
     if array.shape != (size,):
@@ -370,6 +381,8 @@ def load_robot(
                 f"set robot.velocity_limit in {where}"
             )
 
+    acceleration = config.get("acceleration_limit")  # None: the default
+    acceleration = None if acceleration is None else _numbers(acceleration, nq, "robot.acceleration_limit", where, True)
     return Robot(
         name=config["name"],
         model=model,
@@ -389,6 +402,7 @@ def load_robot(
         packages=packages,
         body_radius=float(config.get("body_radius", BODY_RADIUS)),
         contact_area=float(config.get("contact_area", CONTACT_AREA)),
+        acceleration_limit=acceleration,
     )
 
 

@@ -38,6 +38,7 @@ _ROBOT_KEYS = {
     "point_frames": "list of strings",
     "locked_joints": "list of strings",
     "velocity_limit": "list of numbers",
+    "acceleration_limit": "list of numbers",
     "body_radius": "number",
     "contact_area": "number",
     "position_limits": "table",
@@ -62,6 +63,9 @@ def config_path(name_or_config: str | Path) -> Path:
     if path.suffix == ".toml":
         if os.path.isfile(path):  # False, not an error, for a name too long for the file system
             return path
+        shipped = MODELS_DIR / Path(*path.parts[1:]) if path.parts[:1] == ("models",) else None
+        if shipped is not None and os.path.isfile(shipped):  # "models/robots/ur5.toml" from any folder
+            return shipped
         raise RobotNotFound(f"robot config file {path} not found; known robots: {', '.join(known)}")
     raise RobotNotFound(
         f"unknown robot {str(name_or_config)!r}; expected one of {', '.join(known)} or a path to a .toml file"

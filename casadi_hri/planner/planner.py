@@ -45,9 +45,11 @@ from casadi_hri.core.solver import SolverOptions, WindowSolver, helper_functions
 from casadi_hri.exceptions import CasadiHriError, ConfigError, ParameterError
 from casadi_hri.human.model import HumanModel
 from casadi_hri.planner.forecast import Forecast, positive_definite
-from casadi_hri.planner.step import Step, decelerate
+from casadi_hri.planner.step import Step, Tracking, decelerate
 from casadi_hri.planner.task import LoopSettings, Task
 from casadi_hri.safety.filter import SafetyFilter
+from casadi_hri.safety.governor import Command
+from casadi_hri.safety.monitor import STOPPED
 
 NOT_FINITE = "prediction_failed: prediction contains NaN or Inf"
 NOT_POSITIVE_DEFINITE = "prediction_failed: prediction has a covariance that is not positive definite"
@@ -208,6 +210,8 @@ class Planner:
         self._last_command = np.zeros(nq)
         self._t_prev: float | None = None
         self._t_start: float | None = None
+        self._commanded = False  # whether the user's loop runs command(): then it knows what was executed
+        self.filter.reset()
 
     # --- one step ---------------------------------------------------------------------------------------------
     def nominal(self, q: np.ndarray, knot: int) -> np.ndarray:
@@ -335,13 +339,15 @@ class Planner:
         elif executed is None:
             if t < self._t_prev - 1e-9:
                 raise ConfigError(f"time went backwards: step at t = {t} s after a step at t = {self._t_prev} s")
-            executed = int(round((t - self._t_prev) / dt))
+            governor = self.filter.governor  # the ticks of command() say how far the plan got
+            executed = int(governor.knots_done + 1e-9) if self._commanded else int(round((t - self._t_prev) / dt))
         executed = min(max(int(executed), 0), len(self._U))
         if executed:
             self._last_command = self._U[executed - 1]
         pending, planned = self._U[executed:], max(self._planned - executed, 0)
         knot = int(round((t - self._t_start) / dt))
         times = t + self._knot_offsets
+        retreat = retreat or (self._commanded and s.monitor and self.filter.governor.state == STOPPED)
         if retreat:
             x_terminal = None
         elif x_terminal is None and self._terminal_phase(q, knot):
@@ -414,6 +420,8 @@ class Planner:
         X, U = self.filter.limits(q, U, out=(X_held[: N + 1], U_held[:N]))
         X_held[N + 1 :] = X[N]
         self._X, self._U, self._t_prev, self._X_held, self._U_held = X, U, t, X_held, U_held
+        tracking = Tracking(self.filter.limits_of_joints, self.filter.rate, self.filter.governor.v.copy())
+        self.filter.governor.start(X)  # command() follows this plan from now on
         t_filter = time.perf_counter() - start
         total = time.perf_counter() - t0
         rows = self._rows
@@ -432,7 +440,26 @@ class Planner:
             human_covs=covs if covs is None or self._all_rows else covs[:, rows],
             plan=plan,
             terminal=x_terminal is not None and fallback == "none",
+            tracking=tracking,
         )
+
+    def command(self, person_points: np.ndarray, person_velocities: np.ndarray) -> Command:
+        """The command of the next control tick (once per ``1 / settings.safety.rate`` s) along the last step's plan:
+        the speed-and-separation monitor applied to the measured person, within the position, velocity and
+        acceleration limits (:class:`~casadi_hri.safety.governor.Governor`; ``settings.monitor=False``: observe only).
+        Once it is called, the next :meth:`step` knows what was executed and plans a retreat after a protective stop.
+
+        Args:
+            person_points: the measured points of the human model (J, 3) [m], or of several people (P, J, 3).
+            person_velocities: their velocities, the same shape [m/s].
+
+        Raises:
+            ConfigError: no step yet, or a wrong shape.
+        """
+        if not self.filter.governor.active:
+            raise ConfigError("Planner.command() follows a plan: call Planner.step() first")
+        self._commanded = True
+        return self.filter.governor.tick(person_points, person_velocities)
 
     def _terminal_phase(self, q: np.ndarray, knot: int) -> bool:
         """Whether the window starting at ``knot`` from q fixes its last knot to the target (see

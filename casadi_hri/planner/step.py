@@ -9,6 +9,41 @@ from functools import cached_property
 import numpy as np
 
 from casadi_hri.core.solver import PlanResult
+from casadi_hri.exceptions import ConfigError
+from casadi_hri.safety.governor import path_at
+from casadi_hri.safety.tracker import JointLimits, track
+
+TIME_TOLERANCE = 1e-9  # [s] of a sample time at the ends of the horizon
+
+
+@dataclass(frozen=True, eq=False)
+class Tracking:
+    """What :meth:`Step.sample` needs beyond the plan: the limits, the control rate and the velocity at the start.
+
+    Attributes:
+        limits: the joint limits the reference keeps.
+        rate: the control rate [Hz] of the acceleration-limited reference.
+        velocity: the commanded joint velocity when the step starts [rad/s] (nq,).
+    """
+
+    limits: JointLimits
+    rate: float
+    velocity: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """A step's reference at a control rate, the shape of a ROS ``trajectory_msgs/JointTrajectory``.
+
+    Attributes:
+        time_from_start: sample times from the step's time (n,) [s].
+        positions: (n, nq) [rad]. velocities: (n, nq) [rad/s]. accelerations: (n, nq) [rad/s^2].
+    """
+
+    time_from_start: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    accelerations: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -32,6 +67,7 @@ class Step:
         plan: the solver's raw result, or None.
         terminal: whether the plan's last knot was fixed to the joint target (``x_terminal`` or the terminal phase).
         breakdown: what computes ``cost`` (the solver's per-term breakdown of this plan), or None.
+        tracking: the limits, rate and start velocity of :meth:`sample` (set by the planner), or None.
     """
 
     time: float
@@ -48,10 +84,64 @@ class Step:
     plan: PlanResult | None = field(default=None, repr=False)
     terminal: bool = False
     breakdown: Callable[[], dict[str, float]] | None = field(default=None, repr=False)
+    tracking: Tracking | None = field(default=None, repr=False)
 
     @cached_property
     def cost(self) -> dict[str, float]:
         return self.breakdown() if self.breakdown is not None else {}
+
+    @cached_property
+    def _ticks(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The acceleration-limited reference at the control rate: positions and velocities at the tick starts
+        (n + 1, nq) and the accelerations over the ticks (n, nq)."""
+        if self.tracking is None:
+            raise ConfigError("this Step has no tracking limits (it was not made by Planner.step)")
+        tracking, dt = self.tracking, float(self.times[1] - self.times[0])
+        period, n = 1.0 / tracking.rate, round((self.times[-1] - self.time) * tracking.rate)
+        q, v = np.empty((n + 1, self.X.shape[1])), np.empty((n + 1, self.X.shape[1]))
+        a = np.empty((n, self.X.shape[1]))
+        q[0], v[0] = self.X[0], tracking.velocity
+        for i in range(n):
+            reference, velocity = path_at(self.X, dt, i * period)
+            q[i + 1], v[i + 1], a[i] = track(q[i], v[i], reference, velocity, tracking.limits, period)
+        return q, v, a
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The plan as an acceleration-limited reference at time t [s] inside the horizon [time, times[-1]].
+
+        The reference is what the per-tick governor (``Planner.command``) commands at full speed: the tracker of
+        :mod:`casadi_hri.safety.tracker` following the plan's joint path at the control rate (``tracking.rate``),
+        from the velocity commanded when the step started, at constant acceleration within each tick. It keeps the
+        position, velocity and acceleration limits. The monitor's scale is applied per tick by ``Planner.command``.
+
+        Returns:
+            q [rad], qd [rad/s], qdd [rad/s^2], each (nq,).
+
+        Raises:
+            ConfigError: t outside the horizon or not finite, or a Step without ``tracking``.
+        """
+        inside = self.time - TIME_TOLERANCE <= t <= self.times[-1] + TIME_TOLERANCE
+        if not (isinstance(t, int | float | np.floating) and inside):
+            raise ConfigError(f"t = {t!r} s is outside the step's horizon [{self.time}, {self.times[-1]}] s")
+        q, v, a = self._ticks
+        rate = self.tracking.rate
+        i = min(max(int(np.floor((t - self.time) * rate)), 0), len(a) - 1)
+        tau = min(max(t - self.time - i / rate, 0.0), 1.0 / rate)
+        return q[i] + v[i] * tau + 0.5 * a[i] * tau * tau, v[i] + a[i] * tau, a[i].copy()
+
+    def trajectory(self, rate: float) -> Trajectory:
+        """The reference of :meth:`sample` at ``rate`` [Hz] over the horizon (a JointTrajectory's points).
+
+        Raises:
+            ConfigError: a rate that is not a finite number in [1, 10000] Hz.
+        """
+        if not (isinstance(rate, int | float) and not isinstance(rate, bool) and 1.0 <= rate <= 10_000.0):
+            raise ConfigError(f"rate = {rate!r}; expected a number of Hz in [1, 10000]")
+        span = float(self.times[-1] - self.time)
+        offsets = np.arange(int(np.floor(span * rate + 1e-9)) + 1) / rate
+        samples = [self.sample(self.time + dt) for dt in offsets]
+        q, qd, qdd = (np.array(part) for part in zip(*samples, strict=True))
+        return Trajectory(offsets, q, qd, qdd)
 
     @property
     def success(self) -> bool:

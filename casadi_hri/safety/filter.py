@@ -4,15 +4,14 @@
    and the workspace: a plan whose knot would put a distance point below the table plane ``z_floor`` (lower than it
    already is) is held at the knot before. Both in one call of :func:`casadi_hri.core.plan_filter.plan_filter_function`
    (compiled with the NLP library when the solver is).
-2. :meth:`SafetyFilter.execute`: the plan is executed at the control rate (``MonitorSettings.rate``, 100 Hz) along its
-   path, the piecewise-linear joint path through its knots, with a path parameter s advancing at sdot in [0, 1]
-   times the planned speed. At every control step the speed-and-separation monitor chooses sdot from the *measured*
-   person (the latest observation and its finite-difference velocity); the step taken is checked again, as executed
-   (the chord from q to the next path point), against the monitor and the table; a step that fails either is halved,
-   and after :data:`MAX_HALVINGS` halvings the arm holds (sdot = 0). Positions stay on the plan's path, so they stay
-   within the position limits, and every chord is no faster than the plan's own velocities.
+2. :meth:`SafetyFilter.execute`: the plan is executed at the control rate (``MonitorSettings.rate``, 100 Hz) by the
+   per-tick :class:`~casadi_hri.safety.governor.Governor` (``SafetyFilter.governor``), the same one a robot's own loop
+   runs: it follows the plan's piecewise-linear joint path at the scale that the speed-and-separation monitor chooses
+   from the *measured* person (the latest observation and its finite-difference velocity), re-checks the tick as
+   executed against the monitor and the table (halving the scale, then braking), and keeps the joint position,
+   velocity and acceleration limits (``robot.acceleration_limit``) on every tick.
 
-With ``enabled=False`` (``--no-monitor``) the same executor runs with sdot = 1 and only the table check; it still
+With ``enabled=False`` (``--no-monitor``) the same executor runs at scale 1 with only the table check; it still
 records what the monitor sees (separation, S_p), so that an unmonitored run can be scored for violations.
 """
 
@@ -29,10 +28,10 @@ from casadi_hri.core.plan_filter import RATE_TOLERANCE, plan_filter_function
 from casadi_hri.core.robot import Robot
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.human.model import UOLA_SKELETON, HumanModel
-from casadi_hri.safety.monitor import NORMAL, SLOWED, STOPPED, MonitorSettings
+from casadi_hri.safety.governor import Governor
+from casadi_hri.safety.monitor import MonitorSettings
 from casadi_hri.safety.tick import Monitor
-
-MAX_HALVINGS = 4
+from casadi_hri.safety.tracker import JointLimits
 
 
 @dataclass(frozen=True, eq=False)
@@ -94,6 +93,9 @@ class SafetyFilter:
         if abs(steps - round(steps)) > RATE_TOLERANCE or round(steps) < 1:
             raise ConfigError(f"the knot spacing {dt} s must be a whole number of control steps at {self.rate} Hz")
         self.steps_per_knot = round(steps)
+        self.limits_of_joints = JointLimits(robot.lower, robot.upper, robot.velocity_limit, robot.acceleration_limit)
+        guard = None if z_floor is None else lambda q0, q1: self._table_ok(self.origins(q1), self.origins(q0))
+        self.governor = Governor(self.monitor, self.limits_of_joints, self.dt, enabled, guard)
         self._filters: dict[int, BoundFunction] = {}  # the limit and table rules, by plan length
         self._filter_views: dict[int, tuple[np.ndarray, ...]] = {}  # its x0, U inputs and X, U_safe outputs, 2-D
         if plan_filter is not None:
@@ -150,7 +152,9 @@ class SafetyFilter:
         return out
 
     def execute(self, X: np.ndarray, t0: float, n_steps: int, observe: Callable[[float], np.ndarray]) -> Execution:
-        """Execute plan knots X (N+1, nq) from X[0] for n_steps control steps, from time t0 [s].
+        """Execute plan knots X (N+1, nq) from X[0] for n_steps control steps, from time t0 [s], one
+        :meth:`~casadi_hri.safety.governor.Governor.tick` per step (the velocity carries over from the previous
+        execution; :meth:`reset` starts at rest).
 
         Args:
             X: the filtered plan (from :meth:`limits`).
@@ -159,46 +163,23 @@ class SafetyFilter:
             observe: the measured person at a time: the points of the human model (J, 3) [m]; their velocity is the
                 finite difference over one control step.
         """
-        dtc, N = 1.0 / self.rate, len(X) - 1
-        ds = dtc / self.dt  # path parameter advance of one full-speed step [knots]
-        q, s = X[0].copy(), 0.0
-        points = self.origins(q)
+        dtc, governor = 1.0 / self.rate, self.governor
+        governor.start(X)
         times = t0 + dtc * np.arange(n_steps)
-        out_q, sdots, states = np.empty((n_steps, len(q))), np.empty(n_steps), []
+        out_q, sdots, states = np.empty((n_steps, X.shape[1])), np.empty(n_steps), []
         separation, protective = np.empty(n_steps), np.empty(n_steps)
         previous = np.asarray(observe(t0 - dtc), dtype=float)
         for i, t in enumerate(times):
             current = np.asarray(observe(t), dtype=float)
-            velocity = (current - previous) / dtc
+            out_q[i] = governor.q
+            command = governor.tick(current, (current - previous) / dtc)
             previous = current
-            full = self._at(X, min(s + ds, N))
-            verdict = self.monitor.check(q, (full - q) / dtc, current, velocity)
-            separation[i], protective[i] = verdict.separation, verdict.protective
-            sdot, state = (verdict.scale, verdict.state) if self.enabled else (1.0, NORMAL)
-            for _ in range(MAX_HALVINGS + 1):
-                if sdot == 0.0 or s >= N:
-                    break
-                q_new = self._at(X, min(s + sdot * ds, N))
-                new_points = self.origins(q_new)
-                ok = self._table_ok(new_points, points)
-                if ok and self.enabled:
-                    ok = not self.monitor.check(q, (q_new - q) / dtc, current, velocity).violation
-                if ok:
-                    break
-                sdot, state = 0.5 * sdot, SLOWED
-            else:
-                sdot = 0.0
-            if sdot == 0.0 or s >= N:
-                sdot, state = 0.0, (STOPPED if s < N else state)
-                q_new, new_points = q, points
-            out_q[i], sdots[i] = q, sdot
-            states.append(state)
-            s = min(s + sdot * ds, N)
-            q, points = q_new, new_points
-        return Execution(times, out_q, sdots, tuple(states), separation, protective, q, s)
+            separation[i], protective[i] = command.verdict.separation, command.verdict.protective
+            sdots[i] = command.scale
+            states.append(command.state)
+        q_end, s_end = governor.q.copy(), governor.knots_done
+        return Execution(times, out_q, sdots, tuple(states), separation, protective, q_end, s_end)
 
-    @staticmethod
-    def _at(X: np.ndarray, s: float) -> np.ndarray:
-        """The plan's piecewise-linear joint path at path parameter s in [0, N] [knots]."""
-        k = min(int(np.floor(s)), len(X) - 2)
-        return X[k] + (s - k) * (X[k + 1] - X[k])
+    def reset(self) -> None:
+        """The arm at rest, no plan (the start of a run)."""
+        self.governor.reset()

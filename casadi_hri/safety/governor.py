@@ -1,0 +1,141 @@
+"""The per-tick command: the plan followed along its path at the monitor's scale, within the acceleration limits.
+
+One :meth:`Governor.tick` per control period (``MonitorSettings.rate``):
+
+1. the reference is the plan's piecewise-linear joint path at the path time tau (its knots at tau = k dt);
+2. the acceleration-limited tracker (:func:`casadi_hri.safety.tracker.track`) gives the full-speed command, and the
+   monitor (:meth:`casadi_hri.safety.tick.Monitor.check`) its scale from the measured person;
+3. the scaled command is checked again, as it will be executed (the chord of the tick), against the monitor and the
+   workspace guard; a command that fails either has its scale halved, and after :data:`MAX_HALVINGS` halvings the arm
+   brakes at its acceleration limits (scale 0, a protective stop);
+4. tau advances by scale x the tick.
+
+The simulator's executor (:meth:`casadi_hri.safety.filter.SafetyFilter.execute`) and a robot's own loop
+(``Planner.command``) run this same tick, so every command, solved, fallback or retreat, keeps the position,
+velocity and acceleration limits: a plan never starts with a velocity jump beyond a_max x one control period.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from casadi_hri.safety.monitor import NORMAL, SLOWED, STOPPED
+from casadi_hri.safety.tick import Monitor, Verdict
+from casadi_hri.safety.tracker import JointLimits, track
+
+MAX_HALVINGS = 4
+
+
+@dataclass(frozen=True, eq=False)
+class Command:
+    """The command of one control tick.
+
+    Attributes:
+        q: the joint positions to reach at the end of the tick [rad] (nq,).
+        qd: the joint velocities there [rad/s] (nq,).
+        qdd: the constant acceleration over the tick [rad/s^2] (nq,).
+        scale: the path-speed scale applied, in [0, 1].
+        state: "normal", "slowed" or "stopped".
+        verdict: the monitor's verdict on the full-speed command.
+    """
+
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    scale: float
+    state: str
+    verdict: Verdict
+
+
+def path_at(X: np.ndarray, dt: float, tau: float) -> tuple[np.ndarray, np.ndarray]:
+    """The piecewise-linear joint path through knots X (N+1, nq) spaced dt [s] at path time tau [s]: position [rad]
+    and velocity [rad/s] (the last knot held, at rest, from tau = N dt on)."""
+    N = len(X) - 1
+    s = min(max(tau / dt, 0.0), float(N))
+    if s >= N:
+        return X[N].copy(), np.zeros(X.shape[1])
+    k = min(int(np.floor(s)), N - 1)
+    return X[k] + (s - k) * (X[k + 1] - X[k]), (X[k + 1] - X[k]) / dt
+
+
+class Governor:
+    """Follows one plan at a time, tick by tick (see the module docstring).
+
+    Args:
+        monitor: the per-tick monitor (its rate is the tick).
+        limits: the joint limits every command keeps.
+        dt: the plans' knot spacing [s].
+        enabled: whether the monitor acts (False: scale 1; the verdict is still computed).
+        guard: optional workspace check of a tick, (q_from, q_to) -> ok (e.g. the table plane).
+    """
+
+    def __init__(
+        self,
+        monitor: Monitor,
+        limits: JointLimits,
+        dt: float,
+        enabled: bool = True,
+        guard: Callable[[np.ndarray, np.ndarray], bool] | None = None,
+    ) -> None:
+        self.monitor, self.limits, self.dt, self.enabled, self.guard = monitor, limits, float(dt), enabled, guard
+        self.period = monitor.period
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the plan; the arm is at rest."""
+        nq = self.monitor.robot.nq
+        self.X = np.zeros((0, nq))
+        self.q, self.v = np.zeros(nq), np.zeros(nq)
+        self.tau, self.state = 0.0, NORMAL
+
+    @property
+    def active(self) -> bool:
+        """Whether a plan is being followed."""
+        return len(self.X) > 0
+
+    @property
+    def knots_done(self) -> float:
+        """How far along the current plan the reference is, in knots."""
+        return self.tau / self.dt
+
+    def start(self, X: np.ndarray, velocity: np.ndarray | None = None) -> None:
+        """Follow plan knots X (N+1, nq) from X[0] (the measured state), keeping the commanded velocity (or
+        ``velocity`` [rad/s])."""
+        self.X = np.asarray(X, dtype=float)
+        self.q = self.X[0].copy()
+        if velocity is not None:
+            self.v = np.asarray(velocity, dtype=float).copy()
+        self.tau = 0.0
+
+    def _candidate(self, scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        reference, velocity = path_at(self.X, self.dt, self.tau)
+        return track(self.q, self.v, reference, velocity, self.limits, self.period, scale)
+
+    def tick(self, person_points: np.ndarray, person_velocities: np.ndarray) -> Command:
+        """The command of the next tick, from the person measured now (the monitor's ``check`` arguments)."""
+        check = self.monitor.check
+        full = self._candidate(1.0)
+        verdict = check(self.q, (full[0] - self.q) / self.period, person_points, person_velocities)
+        scale, state = (verdict.scale, verdict.state) if self.enabled else (1.0, NORMAL)
+        for _ in range(MAX_HALVINGS + 1):
+            if scale == 0.0:
+                break
+            q_new, v_new, a = candidate = full if scale == 1.0 else self._candidate(scale)
+            ok = self.guard is None or self.guard(self.q, q_new)
+            if ok and self.enabled:
+                ok = not check(self.q, (q_new - self.q) / self.period, person_points, person_velocities).violation
+            if ok:
+                break
+            scale, state = 0.5 * scale, SLOWED
+        else:
+            scale = 0.0
+        if scale == 0.0:
+            state = STOPPED
+            candidate = self._candidate(0.0)
+        q_new, v_new, a = candidate
+        self.q, self.v, self.state = q_new, v_new, state
+        self.tau = min(self.tau + scale * self.period, (len(self.X) - 1) * self.dt)
+        return Command(q_new, v_new, a, scale, state, verdict)
