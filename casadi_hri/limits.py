@@ -24,6 +24,20 @@ MAX_RUN_KNOTS = MAX_WINDOWS * MAX_HORIZON + 1  # executed knots of a result
 MAX_RESULT_TIME = 1e6  # [s] |time| in a result (a run starts after the observed history)
 MAX_SEED = 2**32 - 1  # training seed (what NumPy's legacy and scikit-learn's random states accept)
 
+# The speed-and-separation monitor (scenario [monitor], MonitorSettings) and the loop (LoopSettings)
+MAX_REACTION_TIME = 10.0  # [s] T_r: a monitor that reacts later protects no one (S_h = v_h (T_r + T_s) grows with it)
+MIN_DECELERATION = 0.01  # [m/s^2] a: the stop takes v / a (1 cm/s^2: a 1 m/s stop would take 100 s)
+MAX_DECELERATION = 1000.0  # [m/s^2] ~100 g, beyond any arm's brakes
+MAX_HUMAN_SPEED = 10.0  # [m/s] v_h: above a sprint (ISO 13855 uses 1.6 and 2.0 m/s)
+MAX_MONITOR_DISTANCE = 10.0  # [m] C, Z_d, Z_r: beyond the size of a robot cell
+MAX_ROBOT_MASS = 10_000.0  # [kg] m_R of Annex A, beyond any collaborative arm
+MIN_CONTROL_RATE = 1.0  # [Hz] the monitor's rate (one tick per control period)
+MAX_CONTROL_RATE = 1000.0  # [Hz] what robot drivers run (e.g. 1 kHz); the ticks of a run grow with it
+MAX_GOAL_TOLERANCE = 1.0  # [m] goal_tolerance
+MAX_ROT_TOLERANCE = math.pi  # [rad] rot_tolerance (any orientation is within pi)
+MAX_REST_TOLERANCE = 10.0  # [rad/s] rest_tolerance, above every joint's velocity limit
+MAX_STOP_KNOTS = 100  # stop_knots of the decelerate fallback (as MAX_HORIZON)
+
 # Files
 MAX_CONFIG_BYTES = 1_000_000  # a scenario or robot TOML, a cache metadata JSON
 MAX_URDF_BYTES = 20_000_000

@@ -27,6 +27,7 @@ def monitor_metrics(
     dt_control: float,
     monitor: SeparationRule,
     human_model: HumanModel = UOLA_SKELETON,
+    stop_times: np.ndarray | None = None,
 ) -> dict[str, float]:
     """The speed-and-separation metrics of a control-rate trace (PROTOCOL.md, "Monitor").
 
@@ -42,6 +43,8 @@ def monitor_metrics(
         dt_control: Control period [s].
         monitor: The rule whose S_p and permitted speeds define a violation (``Monitor.rule``).
         human_model: The body model of ``human`` (its spheres; its regions are the rule's).
+        stop_times: T_s of each step's stop at the joint acceleration limits [s] (``Monitor.stop_time``), shape
+            (n,), or None for the rule's ``max_deceleration``.
 
     Returns:
         ``min_separation_control`` (PROTOCOL spheres, at the control frames) [m], ``contact_frames`` (separation
@@ -57,7 +60,12 @@ def monitor_metrics(
     centre_velocity, _ = human_model.spheres(human_velocity)
     violations = sum(
         monitor.assess(
-            origins[i], (origins[i + 1] - origins[i]) / dt_control, centres[i], radii, centre_velocity[i]
+            origins[i],
+            (origins[i + 1] - origins[i]) / dt_control,
+            centres[i],
+            radii,
+            centre_velocity[i],
+            None if stop_times is None else float(stop_times[i]),
         ).violated
         for i in range(n)
     )

@@ -120,8 +120,8 @@ class Step:
         Raises:
             ConfigError: t outside the horizon or not finite, or a Step without ``tracking``.
         """
-        inside = self.time - TIME_TOLERANCE <= t <= self.times[-1] + TIME_TOLERANCE
-        if not (isinstance(t, int | float | np.floating) and inside):
+        number = isinstance(t, int | float | np.floating) and not isinstance(t, bool)
+        if not (number and self.time - TIME_TOLERANCE <= t <= self.times[-1] + TIME_TOLERANCE):
             raise ConfigError(f"t = {t!r} s is outside the step's horizon [{self.time}, {self.times[-1]}] s")
         q, v, a = self._ticks
         rate = self.tracking.rate

@@ -11,9 +11,18 @@ import numpy as np
 from casadi_hri.core.robot import Robot
 from casadi_hri.core.separation import SeparationSettings
 from casadi_hri.exceptions import ConfigError
+from casadi_hri.limits import check_at_most
 from casadi_hri.safety.monitor import MonitorSettings
 
 NOMINAL_MODES = ("task", "window")
+_LIMITS = {
+    "replan_every": "MAX_HORIZON",
+    "stop_knots": "MAX_STOP_KNOTS",
+    "goal_tolerance": "MAX_GOAL_TOLERANCE",
+    "rot_tolerance": "MAX_ROT_TOLERANCE",
+    "rest_tolerance": "MAX_REST_TOLERANCE",
+    "time_limit": "MAX_RUN_TIME",
+}
 WARM_STARTS = ("shifted", "nominal")
 
 
@@ -142,6 +151,8 @@ class LoopSettings:
             raise ConfigError(f"nominal must be one of {list(NOMINAL_MODES)}, got {self.nominal!r}")
         if not isinstance(self.stop_knots, int) or self.stop_knots < 1:
             raise ConfigError(f"stop_knots must be an integer >= 1, got {self.stop_knots!r}")
+        for name, limit in _LIMITS.items():  # the bounds of casadi_hri/limits.py
+            check_at_most(getattr(self, name), limit, name)
 
     def check_horizon(self, horizon: int) -> None:
         """Raise ConfigError unless a window of ``horizon`` intervals holds the ``replan_every`` knots it executes."""

@@ -6,8 +6,9 @@ One :meth:`Governor.tick` per control period (``MonitorSettings.rate``):
 2. the acceleration-limited tracker (:func:`casadi_hri.safety.tracker.track`) gives the full-speed command, and the
    monitor (:meth:`casadi_hri.safety.tick.Monitor.check`) its scale from the measured person;
 3. the scaled command is checked again, as it will be executed (the chord of the tick), against the monitor and the
-   workspace guard; a command that fails either has its scale halved, and after :data:`MAX_HALVINGS` halvings the arm
-   brakes at its acceleration limits (scale 0, a protective stop);
+   workspace guard, and so is the braking tick that would follow it (against the person moved on by one tick at its
+   measured velocity), so that a protective stop stays possible; a command that fails has its scale halved, and after
+   :data:`MAX_HALVINGS` halvings the arm brakes at its acceleration limits (scale 0, a protective stop);
 4. tau advances by scale x the tick.
 
 The simulator's executor (:meth:`casadi_hri.safety.filter.SafetyFilter.execute`) and a robot's own loop
@@ -114,6 +115,9 @@ class Governor:
         reference, velocity = path_at(self.X, self.dt, self.tau)
         return track(self.q, self.v, reference, velocity, self.limits, self.period, scale)
 
+    def _violates(self, q0: np.ndarray, q1: np.ndarray, points: np.ndarray, velocities: np.ndarray) -> bool:
+        return self.monitor.check(q0, (q1 - q0) / self.period, points, velocities).violation
+
     def tick(self, person_points: np.ndarray, person_velocities: np.ndarray) -> Command:
         """The command of the next tick, from the person measured now (the monitor's ``check`` arguments)."""
         check = self.monitor.check
@@ -126,7 +130,11 @@ class Governor:
             q_new, v_new, a = candidate = full if scale == 1.0 else self._candidate(scale)
             ok = self.guard is None or self.guard(self.q, q_new)
             if ok and self.enabled:
-                ok = not check(self.q, (q_new - self.q) / self.period, person_points, person_velocities).violation
+                ok = not self._violates(self.q, q_new, person_points, person_velocities)
+            if ok and self.enabled:  # and the tick after it can still brake without a violation (the person moved on)
+                brake = track(q_new, v_new, q_new, np.zeros_like(q_new), self.limits, self.period, 0.0)[0]
+                ahead = np.asarray(person_points) + self.period * np.asarray(person_velocities)
+                ok = not self._violates(q_new, brake, ahead, person_velocities)
             if ok:
                 break
             scale, state = 0.5 * scale, SLOWED

@@ -28,6 +28,7 @@ import numpy as np
 
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.human.regions import BODY_REGIONS, NO_CONTACT_REGIONS
+from casadi_hri.limits import check_at_least, check_at_most
 from casadi_hri.safety.geometry import capsule_separation
 
 NORMAL, SLOWED, STOPPED = "normal", "slowed", "stopped"
@@ -83,6 +84,19 @@ def permitted_speed(region: str, robot_mass: float, contact_area: float | None =
     return TRANSIENT_FACTOR * force / math.sqrt(mu * k_n_per_mm * 1000.0)
 
 
+# The limits of casadi_hri/limits.py that bound each setting (lower, upper).
+_BOUNDS = {
+    "reaction_time": (None, "MAX_REACTION_TIME"),
+    "max_deceleration": ("MIN_DECELERATION", "MAX_DECELERATION"),
+    "human_speed": (None, "MAX_HUMAN_SPEED"),
+    "intrusion": (None, "MAX_MONITOR_DISTANCE"),
+    "human_uncertainty": (None, "MAX_MONITOR_DISTANCE"),
+    "robot_uncertainty": (None, "MAX_MONITOR_DISTANCE"),
+    "robot_mass": (None, "MAX_ROBOT_MASS"),
+    "rate": ("MIN_CONTROL_RATE", "MAX_CONTROL_RATE"),
+}
+
+
 @dataclass(frozen=True)
 class MonitorSettings:
     """Parameters of the monitor (scenario TOML table ``[monitor]``, same key names).
@@ -128,6 +142,10 @@ class MonitorSettings:
             positive = f.name in ("max_deceleration", "robot_mass", "rate")
             if value < 0 or (positive and value == 0):
                 raise ConfigError(f"monitor.{f.name} = {value!r}; expected a number {'>' if positive else '>='} 0")
+            low, high = _BOUNDS[f.name]
+            if low is not None:
+                check_at_least(value, low, f"monitor.{f.name}")
+            check_at_most(value, high, f"monitor.{f.name}")
             object.__setattr__(self, f.name, float(value))
 
     @classmethod
@@ -144,27 +162,30 @@ class MonitorSettings:
         """C + Z_d + Z_r [m]."""
         return self.intrusion + self.human_uncertainty + self.robot_uncertainty
 
-    def protective_distance(self, v_r: np.ndarray, v_h: np.ndarray) -> np.ndarray:
+    def protective_distance(self, v_r: np.ndarray, v_h: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
         """S_p [m] for robot speeds toward the person v_r and the person's speeds toward the robot v_h [m/s].
 
-        Negative speeds (moving apart) count as 0.
+        Negative speeds (moving apart) count as 0. ``a``: the stop's deceleration of each pair [m/s^2] (default
+        ``max_deceleration``).
         """
         v_r, v_h = np.maximum(v_r, 0.0), np.maximum(v_h, 0.0)
-        a, t_r = self.max_deceleration, self.reaction_time
+        a, t_r = self.max_deceleration if a is None else a, self.reaction_time
         return v_h * (t_r + v_r / a) + v_r * t_r + v_r**2 / (2.0 * a) + self.margin
 
-    def allowed_speed(self, separation: np.ndarray, v_h: np.ndarray) -> np.ndarray:
+    def allowed_speed(self, separation: np.ndarray, v_h: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
         """The largest v_r >= 0 with S_p(v_r) <= S [m/s]; NaN where even S_p(0) > S.
 
-        Solves v_r^2 / (2a) + (T_r + v_h / a) v_r + (v_h T_r + C + Z_d + Z_r - S) = 0 for its positive root.
+        Solves v_r^2 / (2a) + (T_r + v_h / a) v_r + (v_h T_r + C + Z_d + Z_r - S) = 0 for its positive root (the
+        discriminant is >= b^2 >= 0 where the room is >= 0; elsewhere no root is taken).
         """
         v_h = np.maximum(v_h, 0.0)
-        a = self.max_deceleration
+        a = self.max_deceleration if a is None else a
         b = self.reaction_time + v_h / a
         room = separation - v_h * self.reaction_time - self.margin
-        with np.errstate(invalid="ignore"):
-            root = a * (-b + np.sqrt(b**2 + 2.0 * room / a))
-        return np.where(room >= 0, np.maximum(root, 0.0), np.nan)
+        room_ = np.maximum(room, 0.0)
+        # a (-b + sqrt(b^2 + 2 room / a)), written without the cancellation of a large b
+        root = 2.0 * room_ / np.maximum(b + np.sqrt(b**2 + 2.0 * room_ / a), 1e-300)
+        return np.where(room >= 0, root, np.nan)
 
 
 @dataclass(frozen=True)
@@ -177,6 +198,7 @@ class Assessment:
         v_h: the person's speed toward the robot [m/s] (measured, or the constant of the settings).
         protective: S_p(v_r, v_h) [m].
         permitted: Annex A permitted speed of each pair's body region [m/s].
+        deceleration: the stop's deceleration of each pair [m/s^2], or None for ``max_deceleration``.
     """
 
     separation: np.ndarray
@@ -184,6 +206,7 @@ class Assessment:
     v_h: np.ndarray
     protective: np.ndarray
     permitted: np.ndarray
+    deceleration: np.ndarray | None = None
 
     @property
     def violations(self) -> np.ndarray:
@@ -233,6 +256,7 @@ class SeparationRule:
         centres: np.ndarray,
         radii: np.ndarray,
         centre_velocity: np.ndarray,
+        stop_time: float | None = None,
     ) -> Assessment:
         """Assess one instant.
 
@@ -242,6 +266,9 @@ class SeparationRule:
             centres: human sphere centres (S, 3) [m] (the measured person).
             radii: human sphere radii (S,) [m].
             centre_velocity: the measured sphere velocities (S, 3) [m/s].
+            stop_time: T_s [s] of the robot's stop from this motion at its joint acceleration limits, or None. Each
+                pair's deceleration is then v_r / T_s (a stop that keeps the path decelerates every point in the same
+                time), at most ``max_deceleration``; None: ``max_deceleration``.
         """
         sep, normal, t = capsule_separation(origins, self.body_radius, centres, radii)
         v_a, v_b = origin_velocity[:-1], origin_velocity[1:]
@@ -253,7 +280,12 @@ class SeparationRule:
             v_h = np.full(sep.shape, self.settings.human_speed)
         people = sep.shape[1] // len(self.permitted)  # several people: their spheres one after the other
         permitted = np.broadcast_to(np.tile(self.permitted, people)[None, :], sep.shape)
-        return Assessment(sep, v_r, v_h, self.settings.protective_distance(v_r, v_h), permitted)
+        a = None
+        if stop_time is not None:
+            cap = self.settings.max_deceleration
+            a = np.where(v_r * cap > 0.0, np.minimum(cap, np.maximum(v_r, 0.0) / max(stop_time, 1e-12)), cap)
+            a = np.where(a > 0.0, a, cap)
+        return Assessment(sep, v_r, v_h, self.settings.protective_distance(v_r, v_h, a), permitted, a)
 
     def scale(self, assessment: Assessment) -> tuple[float, str]:
         """The path-speed scale sdot in [0, 1] and the state for an assessment made at full path speed."""
@@ -261,7 +293,7 @@ class SeparationRule:
         approaching = v_r > SPEED_TOLERANCE
         if not np.any(approaching):
             return 1.0, NORMAL
-        allowed = self.settings.allowed_speed(assessment.separation, assessment.v_h)
+        allowed = self.settings.allowed_speed(assessment.separation, assessment.v_h, assessment.deceleration)
         # Within reach of S_p: the SSM speed, or the permitted contact speed if larger. Inside S_p(0): the path may
         # go on only if it approaches no faster than permitted; otherwise a protective stop.
         limit = np.where(np.isnan(allowed), np.where(v_r <= assessment.permitted, np.inf, 0.0), allowed)

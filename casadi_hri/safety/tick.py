@@ -7,7 +7,10 @@ binding robot-capsule/person pair with its body region. The simulator's executor
 (:meth:`casadi_hri.safety.filter.SafetyFilter.execute`) and the evaluation call the same ``check``.
 
 The robot's capsule velocities are those of the command over one control period: the chord from the distance points
-at q to those at q + qd / rate, divided by the period (what the arm moves in one tick at that command).
+at q to those at q + qd / rate, divided by the period (what the arm moves in one tick at that command). The stopping
+model uses the joints' acceleration limits: the stop of the command takes T_s = max_j |qd_j| / a_max_j (all joints
+slowed together, so the arm stays on its path), and each pair's deceleration is v_r / T_s, at most
+``settings.max_deceleration``.
 """
 
 from __future__ import annotations
@@ -140,7 +143,13 @@ class Monitor:
             centres.reshape(-1, 3),
             np.tile(self._radii, people),
             centre_velocity.reshape(-1, 3),
+            self.stop_time(qd),
         )
+
+    def stop_time(self, qd: np.ndarray) -> float:
+        """T_s [s] of a stop from joint velocity qd [rad/s] that keeps the path: every joint decelerates in the time
+        the slowest one needs at its acceleration limit (``robot.acceleration_limit``), as the tracker brakes."""
+        return float(np.max(np.abs(qd) / self.robot.acceleration_limit))
 
     def check(
         self, q: np.ndarray, qd_command: np.ndarray, person_points: np.ndarray, person_velocities: np.ndarray

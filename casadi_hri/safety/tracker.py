@@ -4,7 +4,8 @@ Each tick moves every joint at constant acceleration a = (v_new - v) / dt over t
 q + (v + v_new) dt / 2), with the new velocity v_new chosen as the reference velocity plus a correction toward the
 reference position (the time-optimal sqrt law, sign(e) min(|e| / dt, sqrt(a_max |e|))), then clipped to:
 
-- the acceleration limits: |v_new - v| <= a_max dt;
+- the acceleration limits: |v_new - v| <= a_max dt, the change of all joints shrunk by one factor, so that the arm
+  keeps its direction (a stop brakes along the path: every joint reaches rest at the same time);
 - the velocity limits: |v_new| <= v_max;
 - what can still stop before the position limits at a_max: q_new + v_new^2 / (2 a_max) + a_max dt^2 / 8 <= upper
   (and the mirror image at the lower limit; a_max dt^2 / 8 bounds the discrete stop's extra distance).
@@ -87,5 +88,8 @@ def track(
     desired = scale * (reference_velocity + correction)
     high = np.minimum(limits.velocity, _stop_bound(limits.upper - q, v, a, dt))
     low = np.maximum(-limits.velocity, -_stop_bound(q - limits.lower, -v, a, dt))
+    change = desired - v  # scaled as a whole so that the arm keeps its direction (and brakes along its path)
+    ratio = np.abs(change) / (a * dt)
+    desired = v + change / max(1.0, float(np.max(ratio)))
     v_new = np.clip(np.clip(desired, low, np.maximum(low, high)), v - a * dt, v + a * dt)
     return q + 0.5 * (v + v_new) * dt, v_new, (v_new - v) / dt

@@ -288,7 +288,8 @@ def trace_metrics(
     before = np.array([human.measure(t - dtc) for t in times[:-1]]).reshape(human_now.shape)
     origins, _ = positions(safety.fk, q)
     states = trace["state"][: len(times) - 1]  # per step; the last instant starts none
-    velocity = (human_now - before) / dtc
-    monitored = monitor_metrics(origins, human_now, velocity, states, dtc, safety.monitor.rule, safety.monitor.human)
+    velocity, monitor = (human_now - before) / dtc, safety.monitor
+    stops = [monitor.stop_time(qd) for qd in np.diff(q, axis=0) / dtc]
+    monitored = monitor_metrics(origins, human_now, velocity, states, dtc, monitor.rule, monitor.human, stops)
     success = bool(t_task <= settings.time_limit)  # False when NaN (never reached)
     return {"task_time": finite_or_none(t_task), "success": success, **monitored}
