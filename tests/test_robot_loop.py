@@ -79,8 +79,10 @@ def test_no_monitor_violation_and_the_monitor_acted(scene, loop) -> None:
 
 
 def test_the_goal_is_reached_once_the_person_left(scene, loop) -> None:
+    """Held within the goal tolerances over the last second, nearly at rest (the replans still trim the pose)."""
     planner, log = loop
-    _, ee, rot = planner.problem.fk(log["q"][-1])
-    assert np.linalg.norm(np.asarray(ee).ravel() - planner.goal_pos) <= planner.settings.goal_tolerance
-    assert orientation_error(np.asarray(rot), planner.goal_rot) <= planner.settings.rot_tolerance
-    assert np.max(np.abs(log["v"][-1])) <= planner.settings.rest_tolerance
+    for q in log["q"][-100:]:
+        _, ee, rot = planner.problem.fk(q)
+        assert np.linalg.norm(np.asarray(ee).ravel() - planner.goal_pos) <= planner.settings.goal_tolerance
+        assert orientation_error(np.asarray(rot), planner.goal_rot) <= planner.settings.rot_tolerance
+    assert np.max(np.abs(log["v"][-100:])) <= 0.01  # [rad/s]

@@ -6,8 +6,9 @@ One :meth:`Governor.tick` per control period (``MonitorSettings.rate``):
 2. the acceleration-limited tracker (:func:`casadi_hri.safety.tracker.track`) gives the full-speed command, and the
    monitor (:meth:`casadi_hri.safety.tick.Monitor.check`) its scale from the measured person;
 3. the scaled command is checked again, as it will be executed (the chord of the tick), against the monitor and the
-   workspace guard, and so is the braking tick that would follow it (against the person moved on by one tick at its
-   measured velocity), so that a protective stop stays possible; a command that fails has its scale halved, and after
+   workspace guard, and near the person (:data:`LOOK_AHEAD_MARGIN`) so is the stop that could follow it (braking to
+   rest at the acceleration limits, against the person moving on at their measured velocity), so that a protective
+   stop stays possible; a command that fails has its scale halved, and after
    :data:`MAX_HALVINGS` halvings the arm brakes at its acceleration limits (scale 0, a protective stop);
 4. tau advances by scale x the tick.
 
@@ -28,6 +29,10 @@ from casadi_hri.safety.tick import Monitor, Verdict
 from casadi_hri.safety.tracker import JointLimits, track
 
 MAX_HALVINGS = 4
+# [m] below this S - S_p of the full-speed command (or when the monitor slows it), a command is taken only if the arm
+# can still brake to rest from it without breaking the rule: the rule's S_p assumes a straight stop, the arm's path
+# curves. Above it, S_p's own stopping distance covers the stop.
+LOOK_AHEAD_MARGIN = 0.1
 
 
 @dataclass(frozen=True, eq=False)
@@ -115,6 +120,20 @@ class Governor:
         reference, velocity = path_at(self.X, self.dt, self.tau)
         return track(self.q, self.v, reference, velocity, self.limits, self.period, scale)
 
+    def _can_stop(self, q: np.ndarray, v: np.ndarray, points: np.ndarray, velocities: np.ndarray) -> bool:
+        """Whether braking from (q, v) to rest keeps the rule, against the person moving on at their measured
+        velocity (checked at the ticks 1, 2, 3, 4, 6, 8, 12, 16, ... of the stop and its last)."""
+        points, velocities = np.asarray(points, dtype=float), np.asarray(velocities, dtype=float)
+        ticks = int(np.ceil(np.max(np.abs(v) / (self.limits.acceleration * self.period)) + 1e-9))
+        checked = {1, 2, 3, ticks} | {k for n in range(2, 12) for k in (2**n, 3 * 2 ** (n - 1))}
+        zero = np.zeros_like(q)
+        for k in range(1, ticks + 1):
+            q_next, v, _ = track(q, v, q, zero, self.limits, self.period, 0.0)
+            if k in checked and self._violates(q, q_next, points + k * self.period * velocities, velocities):
+                return False
+            q = q_next
+        return True
+
     def _violates(self, q0: np.ndarray, q1: np.ndarray, points: np.ndarray, velocities: np.ndarray) -> bool:
         return self.monitor.check(q0, (q1 - q0) / self.period, points, velocities).violation
 
@@ -131,10 +150,8 @@ class Governor:
             ok = self.guard is None or self.guard(self.q, q_new)
             if ok and self.enabled:
                 ok = not self._violates(self.q, q_new, person_points, person_velocities)
-            if ok and self.enabled:  # and the tick after it can still brake without a violation (the person moved on)
-                brake = track(q_new, v_new, q_new, np.zeros_like(q_new), self.limits, self.period, 0.0)[0]
-                ahead = np.asarray(person_points) + self.period * np.asarray(person_velocities)
-                ok = not self._violates(q_new, brake, ahead, person_velocities)
+            if ok and self.enabled and (scale < 1.0 or verdict.margin < LOOK_AHEAD_MARGIN):
+                ok = self._can_stop(q_new, v_new, person_points, person_velocities)
             if ok:
                 break
             scale, state = 0.5 * scale, SLOWED
