@@ -234,7 +234,7 @@ def test_monitor_settings_are_bounded(key, value, limit) -> None:
     [
         ("goal_tolerance", 1e9, "MAX_GOAL_TOLERANCE"),
         ("stop_knots", 10**6, "MAX_STOP_KNOTS"),
-        ("time_limit", 1e9, "MAX_RUN_TIME"),
+        ("rest_tolerance", 1e9, "MAX_REST_TOLERANCE"),
     ],
 )
 def test_loop_settings_are_bounded(key, value, limit) -> None:

@@ -21,7 +21,6 @@ _LIMITS = {
     "goal_tolerance": "MAX_GOAL_TOLERANCE",
     "rot_tolerance": "MAX_ROT_TOLERANCE",
     "rest_tolerance": "MAX_REST_TOLERANCE",
-    "time_limit": "MAX_RUN_TIME",
 }
 WARM_STARTS = ("shifted", "nominal")
 

@@ -33,6 +33,9 @@ MAX_HALVINGS = 4
 # can still brake to rest from it without breaking the rule: the rule's S_p assumes a straight stop, the arm's path
 # curves. Above it, S_p's own stopping distance covers the stop.
 LOOK_AHEAD_MARGIN = 0.1
+# [m] the stop looked ahead keeps S >= S_p + this wherever it approaches faster than permitted: the person's measured
+# velocity changes from tick to tick (a recorded person's does by ~1 cm/s), which moves S_p by a few mm.
+LOOK_AHEAD_SLACK = 0.02
 
 
 @dataclass(frozen=True, eq=False)
@@ -129,13 +132,16 @@ class Governor:
         zero = np.zeros_like(q)
         for k in range(1, ticks + 1):
             q_next, v, _ = track(q, v, q, zero, self.limits, self.period, 0.0)
-            if k in checked and self._violates(q, q_next, points + k * self.period * velocities, velocities):
+            ahead = points + k * self.period * velocities
+            if k in checked and self._violates(q, q_next, ahead, velocities, LOOK_AHEAD_SLACK):
                 return False
             q = q_next
         return True
 
-    def _violates(self, q0: np.ndarray, q1: np.ndarray, points: np.ndarray, velocities: np.ndarray) -> bool:
-        return self.monitor.check(q0, (q1 - q0) / self.period, points, velocities).violation
+    def _violates(
+        self, q0: np.ndarray, q1: np.ndarray, points: np.ndarray, velocities: np.ndarray, margin: float = 0.0
+    ) -> bool:
+        return self.monitor.check(q0, (q1 - q0) / self.period, points, velocities, margin).violation
 
     def tick(self, person_points: np.ndarray, person_velocities: np.ndarray) -> Command:
         """The command of the next tick, from the person measured now (the monitor's ``check`` arguments)."""

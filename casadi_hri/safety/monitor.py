@@ -211,7 +211,11 @@ class Assessment:
     @property
     def violations(self) -> np.ndarray:
         """Pairs inside S_p that approach faster than permitted (bool)."""
-        inside = self.separation < self.protective - DISTANCE_TOLERANCE
+        return self.violations_within(0.0)
+
+    def violations_within(self, margin: float) -> np.ndarray:
+        """Pairs inside S_p + margin [m] that approach faster than permitted (bool)."""
+        inside = self.separation < self.protective + margin - DISTANCE_TOLERANCE
         return inside & (self.v_r > self.permitted + SPEED_TOLERANCE)
 
     @property

@@ -152,7 +152,12 @@ class Monitor:
         return float(np.max(np.abs(qd) / self.robot.acceleration_limit))
 
     def check(
-        self, q: np.ndarray, qd_command: np.ndarray, person_points: np.ndarray, person_velocities: np.ndarray
+        self,
+        q: np.ndarray,
+        qd_command: np.ndarray,
+        person_points: np.ndarray,
+        person_velocities: np.ndarray,
+        margin: float = 0.0,
     ) -> Verdict:
         """Check one tick: the robot at q [rad] about to move at qd_command [rad/s], the person measured now.
 
@@ -162,6 +167,8 @@ class Monitor:
             person_points: the measured points of the human model (J, 3) [m], or of several people (P, J, 3), in
                 the robot's base frame.
             person_velocities: their velocities, the same shape [m/s] (e.g. finite differences of the points).
+            margin: a pair inside S_p + margin [m] that approaches faster than permitted counts as a ``violation``
+                (the scale is the rule's, without it).
 
         Returns:
             The :class:`Verdict`. A measurement that is not finite (q, command or person) gives a protective stop:
@@ -195,5 +202,5 @@ class Monitor:
             part=self._parts[sphere],
             region=self._regions[sphere],
             person=person,
-            violation=assessment.violated,
+            violation=bool(np.any(assessment.violations_within(margin))),
         )
