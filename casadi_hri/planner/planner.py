@@ -20,8 +20,8 @@ Degraded mode (the safety invariant of DESIGN.md):
    to what keeps the next knot inside the position limits, then integrate from the measured state, and a plan that
    would take a distance point below the table plane is held before it (one generated call, compiled with the
    solver's library: :mod:`casadi_hri.core.plan_filter`). Between steps, the robot's control loop runs the
-   speed-and-separation monitor on the emitted plan at the control rate (``Planner.filter.execute``; the simulated
-   loop does), from the measured person.
+   speed-and-separation monitor on the emitted plan at the control rate, from the measured person, within the
+   acceleration limits (:meth:`Planner.command` each tick; the simulated loop runs the same governor).
 
 Structural mistakes (a forecast of the wrong number of points, a goal set of the wrong size, unknown weights, a
 start outside the limits) can never succeed: they raise :class:`~casadi_hri.exceptions.ConfigError` at once.
