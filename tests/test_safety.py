@@ -176,7 +176,7 @@ def test_filter_lets_an_overlapped_arm_move_away_and_stops_it_moving_in(panda_fi
     assert away.separation[0] < 0.0 and set(away.states) == {NORMAL} and away.s_end == pytest.approx(2.0)
     filt.reset()
     toward = filt.execute(X, 0.0, 100, lambda t: person)  # from rest, at the acceleration limits
-    assert STOPPED in toward.states and toward.s_end < 2.0
+    assert STOPPED in toward.states and np.max(np.abs(toward.q_end - X[-1])) > 1e-3  # held short of the plan's end
 
 
 def test_filter_holds_the_plan_above_the_table(panda_filter) -> None:

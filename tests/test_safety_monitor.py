@@ -119,16 +119,22 @@ def test_tracker_keeps_every_limit_against_a_reference_beyond_them() -> None:
     q, v, dt = np.array([0.0]), np.array([0.0]), 0.01
     qs, vs, accs = [], [], []
     for i in range(200):
-        q, v, a = track(q, v, np.array([4.0 * i * dt]), np.array([4.0]), LIMITS, dt)
+        q, v, a = track(q, v, np.array([4.0 * (i + 1) * dt]), np.array([4.0]), LIMITS, dt)
         qs.append(q[0]), vs.append(v[0]), accs.append(a[0])
     assert max(qs) <= 1.0 + 1e-12 and max(qs) > 0.99
     assert max(np.abs(vs)) <= 2.0 + 1e-12 and max(np.abs(accs)) <= 10.0 + 1e-9
 
 
+def test_tracker_is_exact_on_the_path_where_no_limit_binds() -> None:
+    q, v = np.array([0.1]), np.array([0.5])
+    q_new, v_new, _ = track(q, v, np.array([0.105]), np.array([0.5]), LIMITS, 0.01)
+    assert q_new[0] == pytest.approx(0.105, abs=1e-15) and v_new[0] == pytest.approx(0.5)
+
+
 def test_tracker_brakes_along_its_direction() -> None:
     limits = JointLimits(-np.ones(2) * np.inf, np.ones(2) * np.inf, np.ones(2) * 3, np.array([10.0, 5.0]))
     v = np.array([1.0, 1.0])
-    _, v_new, _ = track(np.zeros(2), v, np.zeros(2), np.zeros(2), limits, 0.01, scale=0.0)
+    _, v_new, _ = track(np.zeros(2), v, np.zeros(2), np.zeros(2), limits, 0.01, brake=True)
     np.testing.assert_allclose(v_new, [0.95, 0.95])  # the slower joint sets the shared deceleration
 
 
@@ -162,16 +168,16 @@ def test_step_sample_and_trajectory(panda) -> None:
     step = _step(panda, X)
     q, qd, qdd = step.sample(1.0)
     np.testing.assert_allclose(q, X[0])
-    np.testing.assert_allclose(qd, 0.0)
+    np.testing.assert_allclose(qd, qdd * 0.01)  # the first tick's velocity, one acceleration step from rest
     traj = step.trajectory(100.0)
     assert traj.positions.shape == (126, panda.nq) and traj.time_from_start[-1] == pytest.approx(1.25)
     assert np.all(np.abs(traj.accelerations) <= panda.acceleration_limit + 1e-9)
     assert np.all(np.abs(traj.velocities) <= panda.velocity_limit + 1e-9)
     jumps = np.abs(np.diff(traj.velocities, axis=0))
     assert np.all(jumps <= panda.acceleration_limit * 0.01 + 1e-9)  # no jump beyond a_max in one control step
-    mid = step.sample(1.013)  # inside a tick: constant acceleration
-    q_a, qd_a, a = step.sample(1.01)
-    np.testing.assert_allclose(mid[0], q_a + qd_a * 0.003 + 0.5 * a * 0.003**2)
+    mid = step.sample(1.013)  # inside a tick: the tick's velocity
+    q_a, qd_a, _ = step.sample(1.01)
+    np.testing.assert_allclose(mid[0], q_a + qd_a * 0.003)
     assert np.max(np.abs(step.sample(2.25)[0] - X[-1])) < 0.05  # it follows the plan
 
 

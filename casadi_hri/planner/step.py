@@ -92,8 +92,8 @@ class Step:
 
     @cached_property
     def _ticks(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The acceleration-limited reference at the control rate: positions and velocities at the tick starts
-        (n + 1, nq) and the accelerations over the ticks (n, nq)."""
+        """The acceleration-limited reference at the control rate: positions at the tick starts (n + 1, nq), the
+        velocity of each tick (n + 1, nq; row 0 the start velocity) and the acceleration at its start (n, nq)."""
         if self.tracking is None:
             raise ConfigError("this Step has no tracking limits (it was not made by Planner.step)")
         tracking, dt = self.tracking, float(self.times[1] - self.times[0])
@@ -102,8 +102,8 @@ class Step:
         a = np.empty((n, self.X.shape[1]))
         q[0], v[0] = self.X[0], tracking.velocity
         for i in range(n):
-            reference, velocity = path_at(self.X, dt, i * period)
-            q[i + 1], v[i + 1], a[i] = track(q[i], v[i], reference, velocity, tracking.limits, period)
+            now, target = path_at(self.X, dt, i * period)[0], path_at(self.X, dt, (i + 1) * period)[0]
+            q[i + 1], v[i + 1], a[i] = track(q[i], v[i], target, (target - now) / period, tracking.limits, period)
         return q, v, a
 
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -111,8 +111,9 @@ class Step:
 
         The reference is what the per-tick governor (``Planner.command``) commands at full speed: the tracker of
         :mod:`casadi_hri.safety.tracker` following the plan's joint path at the control rate (``tracking.rate``),
-        from the velocity commanded when the step started, at constant acceleration within each tick. It keeps the
-        position, velocity and acceleration limits. The monitor's scale is applied per tick by ``Planner.command``.
+        from the velocity commanded when the step started: one velocity per tick, which changes at the tick's start
+        by at most a_max / rate (``qdd`` is that change over the tick). It keeps the position, velocity and
+        acceleration limits. The monitor's scale is applied per tick by ``Planner.command``.
 
         Returns:
             q [rad], qd [rad/s], qdd [rad/s^2], each (nq,).
@@ -125,9 +126,9 @@ class Step:
             raise ConfigError(f"t = {t!r} s is outside the step's horizon [{self.time}, {self.times[-1]}] s")
         q, v, a = self._ticks
         rate = self.tracking.rate
-        i = min(max(int(np.floor((t - self.time) * rate)), 0), len(a) - 1)
+        i = min(max(int(np.floor((t - self.time) * rate + 1e-6)), 0), len(a) - 1)  # a tick's start is in it
         tau = min(max(t - self.time - i / rate, 0.0), 1.0 / rate)
-        return q[i] + v[i] * tau + 0.5 * a[i] * tau * tau, v[i] + a[i] * tau, a[i].copy()
+        return q[i] + v[i + 1] * tau, v[i + 1].copy(), a[i].copy()
 
     def trajectory(self, rate: float) -> Trajectory:
         """The reference of :meth:`sample` at ``rate`` [Hz] over the horizon (a JointTrajectory's points).

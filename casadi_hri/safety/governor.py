@@ -64,6 +64,8 @@ def path_at(X: np.ndarray, dt: float, tau: float) -> tuple[np.ndarray, np.ndarra
     and velocity [rad/s] (the last knot held, at rest, from tau = N dt on)."""
     N = len(X) - 1
     s = min(max(tau / dt, 0.0), float(N))
+    if abs(s - round(s)) < 1e-9:  # on a knot (ticks divide the knot spacing): exactly it
+        s = float(round(s))
     if s >= N:
         return X[N].copy(), np.zeros(X.shape[1])
     k = min(int(np.floor(s)), N - 1)
@@ -120,8 +122,12 @@ class Governor:
         self.tau = 0.0
 
     def _candidate(self, scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        reference, velocity = path_at(self.X, self.dt, self.tau)
-        return track(self.q, self.v, reference, velocity, self.limits, self.period, scale)
+        """The tick at path-speed scale ``scale`` (0: brake to rest)."""
+        if scale == 0.0:
+            return track(self.q, self.v, self.q, self.v, self.limits, self.period, brake=True)
+        now = path_at(self.X, self.dt, self.tau)[0]
+        target = path_at(self.X, self.dt, self.tau + scale * self.period)[0]
+        return track(self.q, self.v, target, (target - now) / self.period, self.limits, self.period)
 
     def _can_stop(self, q: np.ndarray, v: np.ndarray, points: np.ndarray, velocities: np.ndarray) -> bool:
         """Whether braking from (q, v) to rest keeps the rule, against the person moving on at their measured
@@ -129,9 +135,8 @@ class Governor:
         points, velocities = np.asarray(points, dtype=float), np.asarray(velocities, dtype=float)
         ticks = int(np.ceil(np.max(np.abs(v) / (self.limits.acceleration * self.period)) + 1e-9))
         checked = {1, 2, 3, ticks} | {k for n in range(2, 12) for k in (2**n, 3 * 2 ** (n - 1))}
-        zero = np.zeros_like(q)
         for k in range(1, ticks + 1):
-            q_next, v, _ = track(q, v, q, zero, self.limits, self.period, 0.0)
+            q_next, v, _ = track(q, v, q, v, self.limits, self.period, brake=True)
             ahead = points + k * self.period * velocities
             if k in checked and self._violates(q, q_next, ahead, velocities, LOOK_AHEAD_SLACK):
                 return False
@@ -145,28 +150,37 @@ class Governor:
 
     def tick(self, person_points: np.ndarray, person_velocities: np.ndarray) -> Command:
         """The command of the next tick, from the person measured now (the monitor's ``check`` arguments)."""
-        check = self.monitor.check
         full = self._candidate(1.0)
-        verdict = check(self.q, (full[0] - self.q) / self.period, person_points, person_velocities)
+        verdict = self.monitor.check(self.q, (full[0] - self.q) / self.period, person_points, person_velocities)
         scale, state = (verdict.scale, verdict.state) if self.enabled else (1.0, NORMAL)
+        candidate = None
         for _ in range(MAX_HALVINGS + 1):
             if scale == 0.0:
                 break
-            q_new, v_new, a = candidate = full if scale == 1.0 else self._candidate(scale)
-            ok = self.guard is None or self.guard(self.q, q_new)
-            if ok and self.enabled:
-                ok = not self._violates(self.q, q_new, person_points, person_velocities)
-            if ok and self.enabled and (scale < 1.0 or verdict.margin < LOOK_AHEAD_MARGIN):
-                ok = self._can_stop(q_new, v_new, person_points, person_velocities)
-            if ok:
+            candidate = full if scale == 1.0 else self._candidate(scale)
+            if self._admissible(candidate, scale, verdict, person_points, person_velocities):
                 break
-            scale, state = 0.5 * scale, SLOWED
-        else:
-            scale = 0.0
-        if scale == 0.0:
-            state = STOPPED
-            candidate = self._candidate(0.0)
+            candidate, scale, state = None, 0.5 * scale, SLOWED
+        if candidate is None:
+            scale, state, candidate = 0.0, STOPPED, self._candidate(0.0)
         q_new, v_new, a = candidate
+        end = (len(self.X) - 1) * self.dt
+        scale = scale if self.tau < end else 0.0  # past its end the path does not advance (the arm holds there)
         self.q, self.v, self.state = q_new, v_new, state
-        self.tau = min(self.tau + scale * self.period, (len(self.X) - 1) * self.dt)
+        self.tau = min(self.tau + scale * self.period, end)
         return Command(q_new, v_new, a, scale, state, verdict)
+
+    def _admissible(
+        self, candidate: tuple, scale: float, verdict: Verdict, points: np.ndarray, velocities: np.ndarray
+    ) -> bool:
+        """The workspace guard, the rule on the tick as executed, and (near the person) a possible stop after it."""
+        q_new, v_new, _ = candidate
+        if self.guard is not None and not self.guard(self.q, q_new):
+            return False
+        if not self.enabled:
+            return True
+        if self._violates(self.q, q_new, points, velocities):
+            return False
+        if scale < 1.0 or verdict.margin < LOOK_AHEAD_MARGIN:
+            return self._can_stop(q_new, v_new, points, velocities)
+        return True

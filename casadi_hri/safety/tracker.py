@@ -1,14 +1,16 @@
 """An acceleration-limited tracker: the joint command of one control tick that follows a reference path.
 
-Each tick moves every joint at constant acceleration a = (v_new - v) / dt over the tick (position
-q + (v + v_new) dt / 2), with the new velocity v_new chosen as the reference velocity plus a correction toward the
-reference position (the time-optimal sqrt law, sign(e) min(|e| / dt, sqrt(a_max |e|))), then clipped to:
+Each tick moves every joint at one velocity v_new over the tick (q_new = q + v_new dt; the acceleration of the tick
+is (v_new - v) / dt), chosen to reach the reference's next point: v_new = v_ref + e / dt for the residual
+e = r_next - q - v_ref dt, or, for a large residual, v_ref + sign(e) sqrt(a_max |e|) (the time-optimal sqrt law, so
+that catching up does not overshoot). Where no limit binds, the arm is exactly on the reference path at every tick.
+Then v_new is clipped to:
 
 - the acceleration limits: |v_new - v| <= a_max dt, the change of all joints shrunk by one factor, so that the arm
   keeps its direction (a stop brakes along the path: every joint reaches rest at the same time);
 - the velocity limits: |v_new| <= v_max;
-- what can still stop before the position limits at a_max: q_new + v_new^2 / (2 a_max) + a_max dt^2 / 8 <= upper
-  (and the mirror image at the lower limit; a_max dt^2 / 8 bounds the discrete stop's extra distance).
+- what can still stop before the position limits at a_max: q + v_new dt + v_new^2 / (2 a_max) <= upper (and the
+  mirror image at the lower limit).
 
 Braking at a_max keeps the last condition true, so a tracker started inside it never leaves the position limits,
 and its acceleration and velocity never exceed their limits. The acceleration clip wins when the state started
@@ -51,45 +53,46 @@ class JointLimits:
             raise ConfigError(f"acceleration limits {self.acceleration.tolist()}; expected finite values > 0")
 
 
-def _stop_bound(room: np.ndarray, v: np.ndarray, a: np.ndarray, dt: float) -> np.ndarray:
-    """The largest v_new with q_new + v_new^2 / (2a) + a dt^2 / 8 <= limit, for room = limit - q >= or < 0."""
-    slack = room - 0.5 * v * dt - a * dt * dt / 8.0
-    inside = slack >= 0.0
-    root = a * (-0.5 * dt + np.sqrt(0.25 * dt * dt + 2.0 * np.where(inside, slack, 0.0) / a))
-    # No positive velocity stops in time: at most what keeps q_new at the limit, and not positive.
-    back = np.minimum(2.0 * room / dt - v, 0.0)
-    return np.where(inside, root, back)
+def _stop_bound(room: np.ndarray, a: np.ndarray, dt: float) -> np.ndarray:
+    """The largest v_new with q + v_new dt + v_new^2 / (2a) <= limit, for room = limit - q (room < 0: back inside)."""
+    inside = room >= 0.0
+    root = a * (-dt + np.sqrt(dt * dt + 2.0 * np.where(inside, room, 0.0) / a))
+    return np.where(inside, root, room / dt)
 
 
 def track(
     q: np.ndarray,
     v: np.ndarray,
-    reference: np.ndarray,
+    target: np.ndarray,
     reference_velocity: np.ndarray,
     limits: JointLimits,
     dt: float,
-    scale: float = 1.0,
+    brake: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One tick of the tracker.
 
     Args:
         q, v: the joints' position [rad] and velocity [rad/s] now (nq,).
-        reference, reference_velocity: the reference position [rad] and velocity [rad/s] now (nq,).
+        target: the reference position at the end of the tick [rad] (nq,).
+        reference_velocity: the reference velocity over the tick [rad/s] (nq,).
         limits: the joint limits.
         dt: the tick [s].
-        scale: the monitor's speed scale in [0, 1]; it scales the whole desired velocity (0: brake to rest).
+        brake: brake to rest along the current direction instead (a protective stop).
 
     Returns:
         q_new, v_new after the tick and the tick's acceleration [rad/s^2].
     """
     a = limits.acceleration
-    error = reference - q
-    correction = np.sign(error) * np.minimum(np.abs(error) / dt, np.sqrt(a * np.abs(error)))
-    desired = scale * (reference_velocity + correction)
-    high = np.minimum(limits.velocity, _stop_bound(limits.upper - q, v, a, dt))
-    low = np.maximum(-limits.velocity, -_stop_bound(q - limits.lower, -v, a, dt))
+    if brake:
+        desired = np.zeros_like(v)
+    else:
+        error = target - q - reference_velocity * dt
+        desired = reference_velocity + np.sign(error) * np.minimum(np.abs(error) / dt, np.sqrt(a * np.abs(error)))
     change = desired - v  # scaled as a whole so that the arm keeps its direction (and brakes along its path)
-    ratio = np.abs(change) / (a * dt)
-    desired = v + change / max(1.0, float(np.max(ratio)))
+    ratio = float(np.max(np.abs(change) / (a * dt)))
+    if ratio > 1.0:
+        desired = v + change / ratio
+    high = np.minimum(limits.velocity, _stop_bound(limits.upper - q, a, dt))
+    low = np.maximum(-limits.velocity, -_stop_bound(q - limits.lower, a, dt))
     v_new = np.clip(np.clip(desired, low, np.maximum(low, high)), v - a * dt, v + a * dt)
-    return q + 0.5 * (v + v_new) * dt, v_new, (v_new - v) / dt
+    return q + v_new * dt, v_new, (v_new - v) / dt
