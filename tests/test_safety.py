@@ -37,8 +37,8 @@ from casadi_hri.safety.monitor import (
     SLOWED,
     STOPPED,
     Assessment,
-    Monitor,
     MonitorSettings,
+    SeparationRule,
     permitted_speed,
 )
 
@@ -97,8 +97,9 @@ def test_permitted_speed_pressure_based() -> None:
 
 
 def test_monitor_uses_the_contact_area() -> None:
-    force_only = Monitor(MonitorSettings(), 0.15)
-    pressure = Monitor(MonitorSettings(), 0.15, 1.0)
+    regions = UOLA_SKELETON.sphere_regions()
+    force_only = SeparationRule(MonitorSettings(), 0.15, regions)
+    pressure = SeparationRule(MonitorSettings(), 0.15, regions, 1.0)
     assert np.all(pressure.permitted <= force_only.permitted)
     assert np.min(pressure.permitted[pressure.permitted > 0]) == pytest.approx(0.459565, abs=1e-6)  # the chest
 
@@ -129,7 +130,7 @@ def _one_pair(sep: float, v_r: float, v_h: float = 0.0, permitted: float = 0.5) 
 
 
 def test_scale_states() -> None:
-    monitor = Monitor(MonitorSettings(), 0.15)
+    monitor = SeparationRule(MonitorSettings(), 0.15, UOLA_SKELETON.sphere_regions())
     assert monitor.scale(_one_pair(2.0, 1.0)) == (1.0, NORMAL)  # far: full speed
     assert monitor.scale(_one_pair(0.0, -1.0)) == (1.0, NORMAL)  # moving away
     sdot, state = monitor.scale(_one_pair(0.3, 1.0))
@@ -154,8 +155,10 @@ def test_filter_slows_and_stops_for_a_person(panda_filter) -> None:
     X, _ = filt.limits(q0, np.tile(0.5 * robot.velocity_limit, (5, 1)))
     far = np.array([10.0, 0.0, 1.0])
     tip = filt.origins(q0)[-1]
+    filt.reset()
     free = filt.execute(X, 0.0, 50, lambda t: np.tile(far, (11, 1)))
     assert set(free.states) == {NORMAL} and free.s_end == pytest.approx(2.0)
+    filt.reset()
     near = filt.execute(X, 0.0, 50, lambda t: np.tile(tip + np.array([0.0, 0.0, 0.3]), (11, 1)))
     assert STOPPED in near.states and near.s_end < 2.0
     np.testing.assert_array_equal(near.sdot[np.array(near.states) == STOPPED], 0.0)
@@ -168,10 +171,12 @@ def test_filter_lets_an_overlapped_arm_move_away_and_stops_it_moving_in(panda_fi
     q0 = np.clip(np.zeros(robot.nq), robot.lower, robot.upper)
     X, _ = filt.limits(q0, np.tile(0.5 * robot.velocity_limit, (2, 1)))
     person = np.tile(filt.origins(X[-1])[-1] + np.array([0.0, 0.0, 0.05]), (11, 1))
+    filt.reset()
     away = filt.execute(X[::-1].copy(), 0.0, 50, lambda t: person)
     assert away.separation[0] < 0.0 and set(away.states) == {NORMAL} and away.s_end == pytest.approx(2.0)
-    toward = filt.execute(X, 0.0, 50, lambda t: person)
-    assert STOPPED in toward.states and toward.s_end < 1.0
+    filt.reset()
+    toward = filt.execute(X, 0.0, 100, lambda t: person)  # from rest, at the acceleration limits
+    assert STOPPED in toward.states and np.max(np.abs(toward.q_end - X[-1])) > 1e-3  # held short of the plan's end
 
 
 def test_filter_holds_the_plan_above_the_table(panda_filter) -> None:
@@ -209,7 +214,7 @@ def _line_robot(x: float) -> np.ndarray:
 def test_monitor_metrics_hand_computed() -> None:
     """A vertical bar at x approaching a still person at x = 1 m, 0.1 m per 10 ms step (10 m/s): every step inside
     S_p and faster than any permitted speed is a violation; contact where the spheres overlap."""
-    monitor = Monitor(MonitorSettings(), 0.15)
+    monitor = SeparationRule(MonitorSettings(), 0.15, UOLA_SKELETON.sphere_regions())
     xs = np.array([0.0, 0.1, 0.2, 0.3, 0.3, 0.3])
     origins = np.stack([_line_robot(x) for x in xs])
     person = np.tile(np.array([1.0, 0.0, 0.5]), (11, 1))

@@ -1,5 +1,7 @@
 """Loading a robot arm: reduced pinocchio model, planned joints, limits, end effector and distance points.
 
+Over 400 lines because the loader's checks of a robot file stay beside the :class:`Robot` they build.
+
 A robot is described by a TOML file (``models/robots/<name>.toml`` for the known robots, or any path)::
 
     [robot]
@@ -13,6 +15,7 @@ A robot is described by a TOML file (``models/robots/<name>.toml`` for the known
     point_frames = ["panda_link2", "panda_link3"]   # distance points, base -> tip
     locked_joints = ["panda_finger_joint1"]         # optional, locked at their neutral position
     velocity_limit = [2.0, 2.0]                     # optional [rad/s]/[m/s], overrides the URDF
+    acceleration_limit = [10.0, 10.0]               # optional [rad/s^2]/[m/s^2] (default ACCELERATION_LIMIT)
     mesh_dirs = ["meshes"]                          # optional: folders searched for the URDF's meshes
     body_radius = 0.15                              # optional [m]: capsule radius between the distance points
     contact_area = 1.0                              # optional [cm^2]: ISO/TS 15066 Annex A contact area
@@ -86,6 +89,9 @@ BODY_RADIUS = 0.15  # [m] default body capsule radius: the PROTOCOL metric's rob
 # calculator at safety.stimba.sk/en/pfl: "k is calibrated for ~1 cm^2; larger A is non-conservative"). A rounded
 # link touches over more, an edge or a tool tip over less: measure it for the real tool.
 CONTACT_AREA = 1.0
+# [rad/s^2] default joint acceleration limit when the TOML has no acceleration_limit (URDFs carry none): an assumption
+# of the order published for the Franka Panda, 7.5-20 rad/s^2 (FCI docs, "Limits for Panda"). Use the datasheet's.
+ACCELERATION_LIMIT = 10.0
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -114,6 +120,8 @@ class Robot:
             default :data:`CONTACT_AREA`).
         base_pose: The base's pose in the world frame, a homogeneous transform (4, 4) [m]; ``model`` already holds it
             (``load_robot`` applies it with :func:`placed_at`), this records it for cache keys and the replay.
+        acceleration_limit: Acceleration limits [rad/s^2]/[m/s^2], > 0, shape (nq,) (TOML ``acceleration_limit``,
+            default :data:`ACCELERATION_LIMIT`), kept by every command of the safety filter.
     """
 
     name: str
@@ -135,6 +143,7 @@ class Robot:
     body_radius: float = BODY_RADIUS
     contact_area: float = CONTACT_AREA
     base_pose: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))
+    acceleration_limit: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         check_joints(self.model, f"robot {self.name!r}")
@@ -147,7 +156,9 @@ class Robot:
             raise ConfigError(f"point_frames of robot {self.name!r} is empty; expected at least one frame")
         for frame in self.point_frames:
             check_frame(self.model, frame, "point frame")
-        for field in ("lower", "upper", "velocity_limit", "continuous"):
+        if self.acceleration_limit is None:
+            object.__setattr__(self, "acceleration_limit", np.full(self.nq, ACCELERATION_LIMIT))
+        for field in ("lower", "upper", "velocity_limit", "continuous", "acceleration_limit"):
             value = np.array(getattr(self, field), dtype=bool if field == "continuous" else float)
             if value.shape != (self.nq,):
                 raise ConfigError(f"{field} of robot {self.name!r} has shape {value.shape}; expected ({self.nq},)")
@@ -168,10 +179,10 @@ class Robot:
         if np.any(self.lower > self.upper):
             raise ConfigError(f"lower limits {self.lower} exceed upper limits {self.upper} for robot {self.name!r}")
         object.__setattr__(self, "base_pose", rigid_transform(self.base_pose, f"base_pose of robot {self.name!r}"))
-        if not np.all(np.isfinite(self.velocity_limit) & (self.velocity_limit > 0)):
-            raise ConfigError(
-                f"velocity_limit {self.velocity_limit} of robot {self.name!r}; expected finite values > 0"
-            )
+        for field in ("velocity_limit", "acceleration_limit"):
+            value = getattr(self, field)
+            if not np.all(np.isfinite(value) & (value > 0)):
+                raise ConfigError(f"{field} {value} of robot {self.name!r}; expected finite values > 0")
 
     def __repr__(self) -> str:  # not the dataclass's: that one prints the whole URDF
         return f"Robot(name={self.name!r}, nq={self.nq}, config={self.config!r})"
@@ -283,6 +294,16 @@ class Robot:
         return np.clip(self._vector(q, self.nq, "q"), self.lower, self.upper)
 
 
+def _numbers(values: Sequence[float], size: int, what: str, where: str, positive: bool = False) -> np.ndarray:
+    """``values`` as a float array of shape (size,), or ConfigError naming ``what`` and ``where``."""
+    array = np.asarray(values, dtype=float)
+    if array.shape != (size,):
+        raise ConfigError(f"{what} {list(values)} in {where} has {array.size} values; expected {size}")
+    if positive and not np.all(np.isfinite(array) & (array > 0)):
+        raise ConfigError(f"{what} {array.tolist()} in {where}; expected finite values > 0")
+    return array
+
+
 def load_robot(
     name_or_config: str | Path,
     data_dir: Path | None = None,
@@ -370,6 +391,8 @@ def load_robot(
                 f"set robot.velocity_limit in {where}"
             )
 
+    acceleration = config.get("acceleration_limit")  # None: the default
+    acceleration = None if acceleration is None else _numbers(acceleration, nq, "robot.acceleration_limit", where, True)
     return Robot(
         name=config["name"],
         model=model,
@@ -390,6 +413,7 @@ def load_robot(
         body_radius=float(config.get("body_radius", BODY_RADIUS)),
         contact_area=float(config.get("contact_area", CONTACT_AREA)),
         base_pose=base_pose,
+        acceleration_limit=acceleration,
     )
 
 

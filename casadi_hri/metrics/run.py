@@ -9,7 +9,6 @@ from collections.abc import Callable
 import numpy as np
 
 from casadi_hri.core.kinematics import positions
-from casadi_hri.human.motion import N_JOINTS
 from casadi_hri.interpolation import interp_rows
 from casadi_hri.metrics.continuous import task_time
 from casadi_hri.metrics.paper import CLEARANCE_DEFINITION, SEPARATION_DEFINITION, separation
@@ -68,7 +67,7 @@ def trace_metrics(
 
     Args:
         trace: the trace (``times``, ``q``, ``state``).
-        measure: the measured person at a time [s]: (11, 3) [m].
+        measure: the measured person at a time [s]: (J, 3) [m], the points of the monitor's human model.
         safety: the safety filter that executed the run (control rate, FK, monitor).
         goal_errors: the EE errors of a configuration to the goal pose.
         tolerances: the goal's position [m] and orientation [rad] tolerances.
@@ -78,10 +77,13 @@ def trace_metrics(
     errors = np.array([goal_errors(qi) for qi in q])
     t_task = task_time(times, errors[:, 0], errors[:, 1], *tolerances)
     dtc = 1.0 / safety.rate
-    human_now = np.array([measure(t) for t in times[:-1]]).reshape(-1, N_JOINTS, 3)
+    monitor = safety.monitor
+    human_now = np.array([measure(t) for t in times[:-1]]).reshape(-1, monitor.human.size, 3)
     before = np.array([measure(t - dtc) for t in times[:-1]]).reshape(human_now.shape)
     origins, _ = positions(safety.fk, q)
     states = trace["state"][: len(times) - 1]  # per step; the last instant starts none
-    monitored = monitor_metrics(origins, human_now, (human_now - before) / dtc, states, dtc, safety.monitor)
+    stops = [monitor.stop_time(qd) for qd in np.diff(q, axis=0) / dtc]
+    velocity = (human_now - before) / dtc
+    monitored = monitor_metrics(origins, human_now, velocity, states, dtc, monitor.rule, monitor.human, stops)
     success = bool(t_task <= time_limit)  # False when NaN (never reached)
     return {"task_time": float(t_task) if math.isfinite(t_task) else None, "success": success, **monitored}

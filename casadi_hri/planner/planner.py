@@ -27,8 +27,8 @@ Degraded mode (the safety invariant of DESIGN.md):
    to what keeps the next knot inside the position limits, then integrate from the measured state, and a plan that
    would take a distance point below the table plane is held before it (one generated call, compiled with the
    solver's library: :mod:`casadi_hri.core.plan_filter`). Between steps, the robot's control loop runs the
-   speed-and-separation monitor on the emitted plan at the control rate (``Planner.filter.execute``; the simulated
-   loop does), from the measured person.
+   speed-and-separation monitor on the emitted plan at the control rate, from the measured person, within the
+   acceleration limits (:meth:`Planner.command` each tick; the simulated loop runs the same governor).
 
 Structural mistakes (a forecast of the wrong number of points, a goal set of the wrong size, unknown weights, a
 start outside the limits) can never succeed: they raise :class:`~casadi_hri.exceptions.ConfigError` at once.
@@ -67,9 +67,11 @@ from casadi_hri.planner.inputs import (
     time_argument,
 )
 from casadi_hri.planner.outcome import Outcome
-from casadi_hri.planner.step import Step
+from casadi_hri.planner.step import Step, Tracking
 from casadi_hri.planner.task import PlannerSettings, Task
 from casadi_hri.safety.filter import SafetyFilter
+from casadi_hri.safety.governor import Command
+from casadi_hri.safety.monitor import STOPPED
 
 RETREAT_TERMS = ("distance", "smoothness")  # the cost terms of a retreat plan (Planner.step(retreat=True))
 NOMINAL_TABLE_KNOTS = 10_000  # a task of at most this many knots (plus N) keeps its nominal line as a table
@@ -173,7 +175,7 @@ class Planner:
         self._knot_offsets = spec.dt * np.arange(spec.knots)
         s = self.settings
         self.filter = SafetyFilter(
-            robot, self.problem.fk, spec.dt, spec.z_floor, s.safety, s.monitor, helpers["plan_filter"]
+            robot, self.problem.fk, spec.dt, spec.z_floor, s.safety, s.monitor, helpers["plan_filter"], human
         )
         if spec.separation:
             self._p[layout.slice("human_radii")] = np.asarray(human.radii)[self._rows]
@@ -236,6 +238,8 @@ class Planner:
         0)."""
         self.held = HeldPlan(self.robot.nq, self.spec.horizon)
         self.clock = StepClock(self.spec.dt, self.settings.clock_tolerance)
+        self._commanded = False  # whether the user's loop runs command(): then it knows what was executed
+        self.filter.reset()
 
     # --- one step ---------------------------------------------------------------------------------------------
     def nominal(self, q: np.ndarray, knot: int) -> np.ndarray:
@@ -354,6 +358,10 @@ class Planner:
         x_terminal = terminal_argument(x_terminal, robot)
         check_flags(missing_reason, retreat)
         self.clock.check(t)
+        if executed is None and self._commanded:  # the ticks of command() say how far the plan got
+            executed = int(self.filter.governor.knots_done + 1e-9)
+        s = self.settings
+        retreat = retreat or (self._commanded and s.monitor and self.filter.governor.state == STOPPED)
         executed, knot = self.clock.advance(t, executed)
         self.held.shift(executed)
         measured = measure(q, robot, self.held, self.task.start, self.settings)
@@ -386,6 +394,8 @@ class Planner:
             U, limited = self.held.limit_first(U, self.settings.jump_acceleration * self.spec.dt)
         X, U = self.filter.limits(q, U)
         self.held.replace(X, U, solved, duals)
+        tracking = Tracking(self.filter.limits_of_joints, self.filter.rate, self.filter.governor.v.copy())
+        self.filter.governor.start(X)  # command() follows this plan from now on
         if measured.outcome in (Outcome.OUTSIDE_LIMITS, Outcome.STATE_JUMP):  # the step's outcome, the rest its reason
             reason = measured.reason + ("" if outcome is Outcome.SOLVED else f"; then {outcome.status(reason)}")
             outcome = measured.outcome
@@ -408,6 +418,7 @@ class Planner:
             human_covs=covs if covs is None or self._all_rows else covs[:, rows],
             plan=plan,
             terminal=x_terminal is not None and fallback == "none" and not limited,
+            tracking=tracking,
         )
 
     def _parameters(
@@ -470,6 +481,24 @@ class Planner:
         solved = self.held.solved_knots
         fallback = "shifted_plan" if solved >= s.replan_every else "decelerate"
         return self.held.fallback(s.stop_knots), fallback, solved, None
+
+    def command(self, person_points: np.ndarray, person_velocities: np.ndarray) -> Command:
+        """The command of the next control tick (once per ``1 / settings.safety.rate`` s) along the last step's plan:
+        the speed-and-separation monitor applied to the measured person, within the position, velocity and
+        acceleration limits (:class:`~casadi_hri.safety.governor.Governor`; ``settings.monitor=False``: observe only).
+        Once it is called, the next :meth:`step` knows what was executed and plans a retreat after a protective stop.
+
+        Args:
+            person_points: the measured points of the human model (J, 3) [m], or of several people (P, J, 3).
+            person_velocities: their velocities, the same shape [m/s].
+
+        Raises:
+            ConfigError: no step yet, or a wrong shape.
+        """
+        if not self.filter.governor.active:
+            raise ConfigError("Planner.command() follows a plan: call Planner.step() first")
+        self._commanded = True
+        return self.filter.governor.tick(person_points, person_velocities)
 
     def _terminal_phase(self, q: np.ndarray, knot: int) -> bool:
         """Whether the window starting at ``knot`` from q fixes its last knot to the target (see

@@ -16,6 +16,10 @@ from casadi_hri.limits import MAX_TASK_KNOTS, check_at_most
 from casadi_hri.safety.monitor import MonitorSettings
 
 NOMINAL_MODES = ("task", "window")
+_LIMITS = {
+    "replan_every": "MAX_HORIZON",
+    "stop_knots": "MAX_STOP_KNOTS",
+}
 WARM_STARTS = ("shifted", "nominal")
 
 
@@ -156,6 +160,8 @@ class PlannerSettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
+        for name, limit in _LIMITS.items():  # the bounds of casadi_hri/limits.py
+            check_at_most(getattr(self, name), limit, name)
 
     def check_horizon(self, horizon: int) -> None:
         """Raise ConfigError unless a window of ``horizon`` intervals holds the ``replan_every`` knots it executes."""

@@ -20,32 +20,19 @@ faster than v_perm. Each control step re-evaluates this, so the arm resumes as s
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
 
 from casadi_hri.exceptions import ConfigError
-from casadi_hri.human.motion import SEGMENTS, SPHERES_PER_SEGMENT
+from casadi_hri.human.regions import BODY_REGIONS, NO_CONTACT_REGIONS
+from casadi_hri.limits import check_at_least, check_at_most
 from casadi_hri.safety.geometry import capsule_separation
 
 NORMAL, SLOWED, STOPPED = "normal", "slowed", "stopped"
 STATES = (NORMAL, SLOWED, STOPPED)
-# ISO/TS 15066:2016 Annex A, Table A.2 (maximum permissible quasi-static force F [N]) and Table A.3 (effective
-# spring constant k [N/mm], effective mass m_H [kg]) per body region. Transient contact allows twice the
-# quasi-static force (Table A.2, note to the transient column). Contact with the skull, forehead or face is not
-# permitted in transient contact: its permitted speed is 0.
-BODY_REGIONS: dict[str, tuple[float, float, float]] = {
-    "skull_forehead": (130.0, 150.0, 4.4),
-    "neck": (150.0, 50.0, 1.2),
-    "back_shoulders": (210.0, 35.0, 40.0),
-    "chest": (140.0, 25.0, 40.0),
-    "upper_arm_elbow": (150.0, 30.0, 3.0),
-    "lower_arm_wrist": (160.0, 40.0, 2.0),
-    "hand_finger": (140.0, 75.0, 0.6),
-}
-NO_CONTACT_REGIONS = ("skull_forehead",)
 TRANSIENT_FACTOR = 2.0  # Annex A: transient contact limit = 2 x the quasi-static force (and pressure)
 # ISO/TS 15066:2016 Annex A, Table A.2: maximum permissible quasi-static pressure p [N/cm^2] per body region, the
 # lowest of the region's body locations (skull: temple 110; neck: neck muscle 140; back/shoulders: shoulder joint 160;
@@ -59,19 +46,6 @@ BODY_PRESSURES: dict[str, float] = {
     "upper_arm_elbow": 190.0,
     "lower_arm_wrist": 180.0,
     "hand_finger": 190.0,
-}
-# Body region of each PROTOCOL human segment (casadi_hri.human.motion.SEGMENTS order); neck-head counts as the head.
-SEGMENT_REGIONS: dict[tuple[str, str], str] = {
-    ("right_shoulder", "right_elbow"): "upper_arm_elbow",
-    ("right_elbow", "right_wrist"): "lower_arm_wrist",
-    ("right_wrist", "right_palm"): "hand_finger",
-    ("right_shoulder", "neck"): "back_shoulders",
-    ("neck", "head"): "skull_forehead",
-    ("neck", "torso"): "chest",
-    ("neck", "left_shoulder"): "back_shoulders",
-    ("left_shoulder", "left_elbow"): "upper_arm_elbow",
-    ("left_elbow", "left_wrist"): "lower_arm_wrist",
-    ("left_wrist", "left_palm"): "hand_finger",
 }
 ISO_13855_SPEED = 1.6  # [m/s] ISO 13855 walking speed (the documented constant alternative to the measured speed)
 SPEED_TOLERANCE = 1e-9  # [m/s] slack of the violation test, for rounding
@@ -108,6 +82,19 @@ def permitted_speed(region: str, robot_mass: float, contact_area: float | None =
         force = min(force, BODY_PRESSURES[region] * contact_area)  # [N]: p [N/cm^2] x A [cm^2]
     mu = 1.0 / (1.0 / human_mass + 1.0 / robot_mass)
     return TRANSIENT_FACTOR * force / math.sqrt(mu * k_n_per_mm * 1000.0)
+
+
+# The limits of casadi_hri/limits.py that bound each setting (lower, upper).
+_BOUNDS = {
+    "reaction_time": (None, "MAX_REACTION_TIME"),
+    "max_deceleration": ("MIN_DECELERATION", "MAX_DECELERATION"),
+    "human_speed": (None, "MAX_HUMAN_SPEED"),
+    "intrusion": (None, "MAX_MONITOR_DISTANCE"),
+    "human_uncertainty": (None, "MAX_MONITOR_DISTANCE"),
+    "robot_uncertainty": (None, "MAX_MONITOR_DISTANCE"),
+    "robot_mass": (None, "MAX_ROBOT_MASS"),
+    "rate": ("MIN_CONTROL_RATE", "MAX_CONTROL_RATE"),
+}
 
 
 @dataclass(frozen=True)
@@ -155,6 +142,10 @@ class MonitorSettings:
             positive = f.name in ("max_deceleration", "robot_mass", "rate")
             if value < 0 or (positive and value == 0):
                 raise ConfigError(f"monitor.{f.name} = {value!r}; expected a number {'>' if positive else '>='} 0")
+            low, high = _BOUNDS[f.name]
+            if low is not None:
+                check_at_least(value, low, f"monitor.{f.name}")
+            check_at_most(value, high, f"monitor.{f.name}")
             object.__setattr__(self, f.name, float(value))
 
     @classmethod
@@ -171,27 +162,30 @@ class MonitorSettings:
         """C + Z_d + Z_r [m]."""
         return self.intrusion + self.human_uncertainty + self.robot_uncertainty
 
-    def protective_distance(self, v_r: np.ndarray, v_h: np.ndarray) -> np.ndarray:
+    def protective_distance(self, v_r: np.ndarray, v_h: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
         """S_p [m] for robot speeds toward the person v_r and the person's speeds toward the robot v_h [m/s].
 
-        Negative speeds (moving apart) count as 0.
+        Negative speeds (moving apart) count as 0. ``a``: the stop's deceleration of each pair [m/s^2] (default
+        ``max_deceleration``).
         """
         v_r, v_h = np.maximum(v_r, 0.0), np.maximum(v_h, 0.0)
-        a, t_r = self.max_deceleration, self.reaction_time
+        a, t_r = self.max_deceleration if a is None else a, self.reaction_time
         return v_h * (t_r + v_r / a) + v_r * t_r + v_r**2 / (2.0 * a) + self.margin
 
-    def allowed_speed(self, separation: np.ndarray, v_h: np.ndarray) -> np.ndarray:
+    def allowed_speed(self, separation: np.ndarray, v_h: np.ndarray, a: np.ndarray | None = None) -> np.ndarray:
         """The largest v_r >= 0 with S_p(v_r) <= S [m/s]; NaN where even S_p(0) > S.
 
-        Solves v_r^2 / (2a) + (T_r + v_h / a) v_r + (v_h T_r + C + Z_d + Z_r - S) = 0 for its positive root.
+        Solves v_r^2 / (2a) + (T_r + v_h / a) v_r + (v_h T_r + C + Z_d + Z_r - S) = 0 for its positive root (the
+        discriminant is >= b^2 >= 0 where the room is >= 0; elsewhere no root is taken).
         """
         v_h = np.maximum(v_h, 0.0)
-        a = self.max_deceleration
+        a = self.max_deceleration if a is None else a
         b = self.reaction_time + v_h / a
         room = separation - v_h * self.reaction_time - self.margin
-        with np.errstate(invalid="ignore"):
-            root = a * (-b + np.sqrt(b**2 + 2.0 * room / a))
-        return np.where(room >= 0, np.maximum(root, 0.0), np.nan)
+        room_ = np.maximum(room, 0.0)
+        # a (-b + sqrt(b^2 + 2 room / a)), written without the cancellation of a large b
+        root = 2.0 * room_ / np.maximum(b + np.sqrt(b**2 + 2.0 * room_ / a), 1e-300)
+        return np.where(room >= 0, root, np.nan)
 
 
 @dataclass(frozen=True)
@@ -204,6 +198,7 @@ class Assessment:
         v_h: the person's speed toward the robot [m/s] (measured, or the constant of the settings).
         protective: S_p(v_r, v_h) [m].
         permitted: Annex A permitted speed of each pair's body region [m/s].
+        deceleration: the stop's deceleration of each pair [m/s^2], or None for ``max_deceleration``.
     """
 
     separation: np.ndarray
@@ -211,11 +206,16 @@ class Assessment:
     v_h: np.ndarray
     protective: np.ndarray
     permitted: np.ndarray
+    deceleration: np.ndarray | None = None
 
     @property
     def violations(self) -> np.ndarray:
         """Pairs inside S_p that approach faster than permitted (bool)."""
-        inside = self.separation < self.protective - DISTANCE_TOLERANCE
+        return self.violations_within(0.0)
+
+    def violations_within(self, margin: float) -> np.ndarray:
+        """Pairs inside S_p + margin [m] that approach faster than permitted (bool)."""
+        inside = self.separation < self.protective + margin - DISTANCE_TOLERANCE
         return inside & (self.v_r > self.permitted + SPEED_TOLERANCE)
 
     @property
@@ -228,22 +228,30 @@ class Assessment:
         return float(self.separation[index]), float(self.protective[index])
 
 
-class Monitor:
-    """Speed-and-separation monitor for one robot body and the PROTOCOL human sphere model.
+class SeparationRule:
+    """The speed-and-separation rule for one robot body and one human sphere model (the per-tick
+    :class:`~casadi_hri.safety.tick.Monitor` applies it to a configuration and a measured person).
 
     Args:
         settings: the parameters.
         body_radius: robot capsule radius [m].
+        regions: the Annex A body region of each human sphere (S,) (``HumanModel.sphere_regions()``).
         contact_area: the robot's Annex A contact area A [cm^2] (robot TOML ``contact_area``), or None for the
             force-based permitted speeds only.
     """
 
-    def __init__(self, settings: MonitorSettings, body_radius: float, contact_area: float | None = None) -> None:
+    def __init__(
+        self,
+        settings: MonitorSettings,
+        body_radius: float,
+        regions: Sequence[str],
+        contact_area: float | None = None,
+    ) -> None:
         self.settings = settings
         self.body_radius = float(body_radius)
         self.contact_area = contact_area
-        per_segment = [permitted_speed(SEGMENT_REGIONS[seg], settings.robot_mass, contact_area) for seg in SEGMENTS]
-        self.permitted = np.repeat(per_segment, SPHERES_PER_SEGMENT)  # (S,) in human_spheres order
+        speeds = {r: permitted_speed(r, settings.robot_mass, contact_area) for r in set(regions)}
+        self.permitted = np.array([speeds[r] for r in regions])  # (S,) in the sphere order of the human model
 
     def assess(
         self,
@@ -252,6 +260,7 @@ class Monitor:
         centres: np.ndarray,
         radii: np.ndarray,
         centre_velocity: np.ndarray,
+        stop_time: float | None = None,
     ) -> Assessment:
         """Assess one instant.
 
@@ -261,6 +270,9 @@ class Monitor:
             centres: human sphere centres (S, 3) [m] (the measured person).
             radii: human sphere radii (S,) [m].
             centre_velocity: the measured sphere velocities (S, 3) [m/s].
+            stop_time: T_s [s] of the robot's stop from this motion at its joint acceleration limits, or None. Each
+                pair's deceleration is then v_r / T_s (a stop that keeps the path decelerates every point in the same
+                time), at most ``max_deceleration``; None: ``max_deceleration``.
         """
         sep, normal, t = capsule_separation(origins, self.body_radius, centres, radii)
         v_a, v_b = origin_velocity[:-1], origin_velocity[1:]
@@ -270,8 +282,14 @@ class Monitor:
             v_h = -np.einsum("si,msi->ms", centre_velocity, normal)
         else:
             v_h = np.full(sep.shape, self.settings.human_speed)
-        permitted = np.broadcast_to(self.permitted[None, :], sep.shape)
-        return Assessment(sep, v_r, v_h, self.settings.protective_distance(v_r, v_h), permitted)
+        people = sep.shape[1] // len(self.permitted)  # several people: their spheres one after the other
+        permitted = np.broadcast_to(np.tile(self.permitted, people)[None, :], sep.shape)
+        a = None
+        if stop_time is not None:
+            cap = self.settings.max_deceleration
+            a = np.where(v_r * cap > 0.0, np.minimum(cap, np.maximum(v_r, 0.0) / max(stop_time, 1e-12)), cap)
+            a = np.where(a > 0.0, a, cap)
+        return Assessment(sep, v_r, v_h, self.settings.protective_distance(v_r, v_h, a), permitted, a)
 
     def scale(self, assessment: Assessment) -> tuple[float, str]:
         """The path-speed scale sdot in [0, 1] and the state for an assessment made at full path speed."""
@@ -279,7 +297,7 @@ class Monitor:
         approaching = v_r > SPEED_TOLERANCE
         if not np.any(approaching):
             return 1.0, NORMAL
-        allowed = self.settings.allowed_speed(assessment.separation, assessment.v_h)
+        allowed = self.settings.allowed_speed(assessment.separation, assessment.v_h, assessment.deceleration)
         # Within reach of S_p: the SSM speed, or the permitted contact speed if larger. Inside S_p(0): the path may
         # go on only if it approaches no faster than permitted; otherwise a protective stop.
         limit = np.where(np.isnan(allowed), np.where(v_r <= assessment.permitted, np.inf, 0.0), allowed)

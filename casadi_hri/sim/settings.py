@@ -6,6 +6,9 @@ import math
 from dataclasses import dataclass
 
 from casadi_hri.exceptions import ConfigError
+from casadi_hri.limits import check_at_most
+
+_LIMITS = {"goal_tolerance": "MAX_GOAL_TOLERANCE", "rot_tolerance": "MAX_ROT_TOLERANCE", "rest_tolerance": "MAX_REST_TOLERANCE"}
 
 
 @dataclass(frozen=True)
@@ -38,5 +41,6 @@ class SimSettings:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
+            check_at_most(value, _LIMITS[name], name)
         if not self.time_limit > 0:
             raise ConfigError(f"time_limit must be > 0 s, got {self.time_limit!r}")
