@@ -19,9 +19,9 @@ from casadi_hri.core.robot import ACCELERATION_LIMIT
 from casadi_hri.exceptions import ConfigError, LimitError
 from casadi_hri.planner.step import Step, Tracking
 from casadi_hri.planner.task import PlannerSettings
-from casadi_hri.sim.settings import SimSettings
 from casadi_hri.safety.monitor import NORMAL, STOPPED
 from casadi_hri.safety.tracker import JointLimits, track
+from casadi_hri.sim.settings import SimSettings
 
 ROOT = Path(__file__).resolve().parents[1]
 

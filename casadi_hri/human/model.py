@@ -17,8 +17,8 @@ import numpy as np
 
 from casadi_hri.arguments import integer, numbers, real, show
 from casadi_hri.exceptions import ConfigError
-from casadi_hri.limits import check_at_most
 from casadi_hri.human.regions import BODY_REGIONS, DEFAULT_REGION
+from casadi_hri.limits import check_at_most
 
 
 @dataclass(frozen=True)

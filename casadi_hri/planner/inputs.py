@@ -280,3 +280,11 @@ def forecast_age_problem(forecast: Forecast, t: float, max_age: float) -> str:
         return ""
     when = f"{age:g} s before" if age > 0 else f"{-age:g} s after"
     return f"the forecast starts at {forecast.times[0]:g} s, {when} t = {t:g} s (forecast_age {max_age:g} s)"
+
+
+def check_parts(**parts: tuple[object, type, str]) -> None:
+    """ConfigError naming the first part of a Planner (argument name -> (value, type, what is expected)) of another
+    type."""
+    for name, (value, expected, wanted) in parts.items():
+        if not isinstance(value, expected):
+            raise ConfigError(f"Planner {name} = {value!r:.200} is a {type(value).__name__}; expected {wanted}")

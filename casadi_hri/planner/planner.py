@@ -3,36 +3,27 @@
 Over 400 lines because, beside its one sequence ``step``, :class:`Planner` holds the checks at construction and
 the parameter packing that the step's stages share.
 
-A :class:`Planner` owns everything between a measured joint state plus a human forecast and the command sent to
-the robot. ``step`` runs one sequence, forecast -> parameters -> solve -> choose -> filter, on two pieces of runtime
-state: the :class:`~casadi_hri.planner.held_plan.HeldPlan` (the plan being executed: the warm start and the fallback)
-and the :class:`~casadi_hri.planner.inputs.StepClock`. What happened is an
-:class:`~casadi_hri.planner.outcome.Outcome` with a reason. The simulated loop (:mod:`casadi_hri.sim.loop`) calls
-the same ``step``.
-
-Inputs are checked like sensor data (:mod:`casadi_hri.planner.inputs`): misuse raises ConfigError before the state
-changes; a measured state outside the limits is planned from clamped (``outside_limits``), one far from the held
-plan's path is replanned from with an acceleration-limited first command (``state_jump``), a NaN in it decelerates
-on the held plan (``invalid_measurement``), a forecast too old or from the future is not used (``stale_forecast``).
+``step`` runs forecast -> parameters -> solve -> choose -> filter on two pieces of runtime state, the
+:class:`~casadi_hri.planner.held_plan.HeldPlan` (the plan being executed: warm start and fallback) and the
+:class:`~casadi_hri.planner.inputs.StepClock`; what happened is an :class:`~casadi_hri.planner.outcome.Outcome`
+with a reason. Inputs are checked like sensor data (:mod:`casadi_hri.planner.inputs`): misuse raises ConfigError
+before the state changes; a measured state outside the limits is planned from clamped (``outside_limits``), one far
+from the held plan's path is replanned from with an acceleration-limited first command (``state_jump``), a NaN
+decelerates on the held plan (``invalid_measurement``), a forecast too old or from the future is unused
+(``stale_forecast``). The simulated loop (:mod:`casadi_hri.sim.loop`) calls the same ``step``.
 
 Degraded mode (the safety invariant of DESIGN.md):
 
-1. A step whose forecast is missing or unusable (NaN, a covariance that is not positive definite: outcome
-   ``PREDICTION_FAILED``; or stale) or whose solve fails (``NOT_CONVERGED``, or ``SOLVE_FAILED`` when the solver
-   call raises) reuses the previous solved plan, shifted by the knots executed since (fallback ``shifted_plan``).
-2. When that plan runs out, the arm decelerates: its velocity falls linearly to zero over ``stop_knots`` knots,
-   then holds at rest (fallback ``decelerate``).
-3. Every plan, solved or fallback, passes the safety filter (:class:`~casadi_hri.safety.filter.SafetyFilter`,
-   ``Planner.filter``): the rules of ``safety.limits.enforce_limits`` clip each velocity to the velocity limits and
-   to what keeps the next knot inside the position limits, then integrate from the measured state, and a plan that
-   would take a distance point below the table plane is held before it (one generated call, compiled with the
-   solver's library: :mod:`casadi_hri.core.plan_filter`). Between steps, the robot's control loop runs the
-   speed-and-separation monitor on the emitted plan at the control rate, from the measured person, within the
-   acceleration limits (:meth:`Planner.command` each tick; the simulated loop runs the same governor).
+1. A step whose forecast is missing or unusable (``PREDICTION_FAILED``, ``STALE_FORECAST``) or whose solve fails
+   (``NOT_CONVERGED``, ``SOLVE_FAILED``) reuses the previous solved plan, shifted (fallback ``shifted_plan``).
+2. When that plan runs out, the velocity falls linearly to zero over ``stop_knots`` knots (``decelerate``).
+3. Every plan, solved or fallback, passes the safety filter (``Planner.filter``): velocity and position limits, and
+   the table plane (one generated call: :mod:`casadi_hri.core.plan_filter`). Between steps, :meth:`Planner.command`
+   runs each control tick the speed-and-separation monitor on the measured person, within the acceleration limits
+   (the simulated loop runs the same governor).
 
-Structural mistakes (a forecast of the wrong number of points, a goal set of the wrong size, unknown weights, a
-start outside the limits) can never succeed: they raise :class:`~casadi_hri.exceptions.ConfigError` at once.
-Interrupts (Ctrl-C) are never turned into a status.
+Structural mistakes (a forecast of another human model, a goal set of the wrong size, unknown weights, a start
+outside the limits) raise :class:`~casadi_hri.exceptions.ConfigError` at once. Ctrl-C is never turned into a status.
 """
 
 from __future__ import annotations
@@ -58,6 +49,7 @@ from casadi_hri.planner.inputs import (
     NOT_POSITIVE_DEFINITE,
     StepClock,
     check_flags,
+    check_parts,
     executed_argument,
     forecast_argument,
     forecast_window,
@@ -76,13 +68,6 @@ from casadi_hri.safety.monitor import STOPPED
 RETREAT_TERMS = ("distance", "smoothness")  # the cost terms of a retreat plan (Planner.step(retreat=True))
 NOMINAL_TABLE_KNOTS = 10_000  # a task of at most this many knots (plus N) keeps its nominal line as a table
 TERMINAL_REACH = 0.5  # the terminal phase starts when the joint line to the target needs <= this share of the limits
-
-
-def _check_parts(**parts: tuple[object, type, str]) -> None:
-    """ConfigError naming the first part (argument name -> (value, type, what is expected)) of another type."""
-    for name, (value, expected, wanted) in parts.items():
-        if not isinstance(value, expected):
-            raise ConfigError(f"Planner {name} = {value!r:.200} is a {type(value).__name__}; expected {wanted}")
 
 
 def _interrupted(error: BaseException) -> bool:
@@ -128,7 +113,7 @@ class Planner:
         options: SolverOptions | None = None,
         codegen: bool = True,
     ) -> None:
-        _check_parts(
+        check_parts(
             robot=(robot, Robot, "a Robot (load_robot)"),
             human=(human, HumanModel, "a HumanModel"),
             spec=(spec, ProblemSpec, "a ProblemSpec"),
@@ -186,7 +171,7 @@ class Planner:
     # --- configuration ----------------------------------------------------------------------------------------
     def set_weights(self, weights: Mapping[str, float]) -> None:
         """Replace the cost weights (by term name); takes effect at the next step, no recompilation."""
-        _check_parts(weights=(weights, Mapping, "a mapping of term names to weights"))
+        check_parts(weights=(weights, Mapping, "a mapping of term names to weights"))
         self._weights = self.spec.weights_vector(weights)
         self.weights = dict(weights)
         self._p[self.problem.layout.slice("weights")] = self._weights
@@ -219,7 +204,7 @@ class Planner:
         self.reset()
 
     def _check_task(self, task: Task) -> None:
-        _check_parts(task=(task, Task, "a Task"))
+        check_parts(task=(task, Task, "a Task"))
         nq = self.robot.nq
         for name in ("start", "target"):
             if getattr(task, name).shape != (nq,):

@@ -9,10 +9,8 @@ from functools import cached_property
 import numpy as np
 
 from casadi_hri.core.solver import PlanResult
-<<<<<<< HEAD
-from casadi_hri.planner.outcome import Outcome
-=======
 from casadi_hri.exceptions import ConfigError
+from casadi_hri.planner.outcome import Outcome
 from casadi_hri.safety.governor import path_at
 from casadi_hri.safety.tracker import JointLimits, track
 
@@ -47,7 +45,6 @@ class Trajectory:
     positions: np.ndarray
     velocities: np.ndarray
     accelerations: np.ndarray
->>>>>>> h-monitor
 
 
 @dataclass(frozen=True, eq=False)

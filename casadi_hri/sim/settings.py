@@ -8,7 +8,11 @@ from dataclasses import dataclass
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.limits import check_at_most
 
-_LIMITS = {"goal_tolerance": "MAX_GOAL_TOLERANCE", "rot_tolerance": "MAX_ROT_TOLERANCE", "rest_tolerance": "MAX_REST_TOLERANCE"}
+_LIMITS = {
+    "goal_tolerance": "MAX_GOAL_TOLERANCE",
+    "rot_tolerance": "MAX_ROT_TOLERANCE",
+    "rest_tolerance": "MAX_REST_TOLERANCE",
+}
 
 
 @dataclass(frozen=True)
