@@ -1,22 +1,20 @@
 """The planner as a library: ``Planner.step(q_measured, t, forecast) -> Step``, called by a robot's own loop.
 
 Over 400 lines because, beside its one sequence ``step``, :class:`Planner` holds the checks at construction and
-the parameter packing that the step's stages share.
-
-``step`` runs forecast -> parameters -> solve -> choose -> filter on two pieces of runtime state, the
-:class:`~casadi_hri.planner.held_plan.HeldPlan` (the plan being executed: warm start and fallback) and the
-:class:`~casadi_hri.planner.inputs.StepClock`; what happened is an :class:`~casadi_hri.planner.outcome.Outcome`
-with a reason. Inputs are checked like sensor data (:mod:`casadi_hri.planner.inputs`): misuse raises ConfigError
-before the state changes; a measured state outside the limits is planned from clamped (``outside_limits``), one far
-from the held plan's path is replanned from with an acceleration-limited first command (``state_jump``), a NaN
-decelerates on the held plan (``invalid_measurement``), a forecast too old or from the future is unused
-(``stale_forecast``). The simulated loop (:mod:`casadi_hri.sim.loop`) calls the same ``step``.
+the parameter packing that the step's stages share. ``step`` runs forecast -> parameters -> solve -> choose ->
+filter on two pieces of runtime state, the :class:`~casadi_hri.planner.held_plan.HeldPlan` (the plan being
+executed: warm start and fallback) and the :class:`~casadi_hri.planner.inputs.StepClock`; what happened is an
+:class:`~casadi_hri.planner.outcome.Outcome` with a reason. Inputs are checked like sensor data
+(:mod:`casadi_hri.planner.inputs`): misuse raises ConfigError before the state changes; a measured state outside the
+limits is planned from clamped (``outside_limits``), one far from the held plan's path is replanned from with an
+acceleration-limited first command (``state_jump``), a NaN decelerates on the held plan (``invalid_measurement``), a
+forecast too old or from the future is unused (``stale_forecast``). The simulated loop (:mod:`casadi_hri.sim.loop`) calls the same ``step``.
 
 Degraded mode (the safety invariant of DESIGN.md):
 
 1. A step whose forecast is missing or unusable (``PREDICTION_FAILED``, ``STALE_FORECAST``) or whose solve fails
    (``NOT_CONVERGED``, ``SOLVE_FAILED``) reuses the previous solved plan, shifted (fallback ``shifted_plan``).
-2. When that plan runs out, the velocity falls linearly to zero over ``stop_knots`` knots (``decelerate``).
+2. When it runs out, the velocity falls linearly to zero over ``stop_knots`` knots (``decelerate``).
 3. Every plan, solved or fallback, passes the safety filter (``Planner.filter``): velocity and position limits, and
    the table plane (one generated call: :mod:`casadi_hri.core.plan_filter`). Between steps, :meth:`Planner.command`
    runs each control tick the speed-and-separation monitor on the measured person, within the acceleration limits
