@@ -8,7 +8,8 @@ executed: warm start and fallback) and the :class:`~casadi_hri.planner.inputs.St
 (:mod:`casadi_hri.planner.inputs`): misuse raises ConfigError before the state changes; a measured state outside the
 limits is planned from clamped (``outside_limits``), one far from the held plan's path is replanned from with an
 acceleration-limited first command (``state_jump``), a NaN decelerates on the held plan (``invalid_measurement``), a
-forecast too old or from the future is unused (``stale_forecast``). The simulated loop (:mod:`casadi_hri.sim.loop`) calls the same ``step``.
+forecast too old or from the future is unused
+(``stale_forecast``). The simulated loop (:mod:`casadi_hri.sim.loop`) calls the same ``step``.
 
 Degraded mode (the safety invariant of DESIGN.md):
 
