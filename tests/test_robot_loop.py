@@ -32,7 +32,7 @@ def scene():
 def run_user_loop(scene, seconds: float = 14.0):
     """The user's loop (under 40 lines): plan every 0.5 s, command every 10 ms, integrate the plant."""
     robot, spec, template = scene.robot, scene.spec, scene.human.truth.joints[0]
-    planner = Planner(robot, UOLA_SKELETON, spec, scene.task, scene.weights, scene.loop)
+    planner = Planner(robot, UOLA_SKELETON, spec, scene.task, scene.weights, scene.planning)
     rate = planner.settings.safety.rate  # 100 Hz
     period, replan = 1.0 / rate, round(planner.settings.replan_every * spec.dt * rate)
     q, v = scene.task.start.astype(float), np.zeros(robot.nq)  # the plant's state
@@ -83,6 +83,6 @@ def test_the_goal_is_reached_once_the_person_left(scene, loop) -> None:
     planner, log = loop
     for q in log["q"][-100:]:
         _, ee, rot = planner.problem.fk(q)
-        assert np.linalg.norm(np.asarray(ee).ravel() - planner.goal_pos) <= planner.settings.goal_tolerance
-        assert orientation_error(np.asarray(rot), planner.goal_rot) <= planner.settings.rot_tolerance
+        assert np.linalg.norm(np.asarray(ee).ravel() - planner.goal_pos) <= scene.sim.goal_tolerance
+        assert orientation_error(np.asarray(rot), planner.goal_rot) <= scene.sim.rot_tolerance
     assert np.max(np.abs(log["v"][-100:])) <= 0.01  # [rad/s]

@@ -17,6 +17,7 @@ from casadi_hri import ARM4, UOLA_SKELETON, HumanModel, Monitor, MonitorSettings
 from casadi_hri.cli import main
 from casadi_hri.core.robot import ACCELERATION_LIMIT
 from casadi_hri.exceptions import ConfigError, LimitError
+from casadi_hri.planner.outcome import Outcome
 from casadi_hri.planner.step import Step, Tracking
 from casadi_hri.planner.task import PlannerSettings
 from casadi_hri.safety.monitor import NORMAL, STOPPED
@@ -155,7 +156,8 @@ def _step(panda, X, velocity=None):
         X=X,
         U=U,
         command=U[0],
-        status="Solve_Succeeded",
+        outcome=Outcome.SOLVED,
+        reason="Solve_Succeeded",
         fallback="none",
         iterations=1,
         timings={},

@@ -198,7 +198,14 @@ class Measurement:
         return self.outcome is Outcome.INVALID_MEASUREMENT
 
 
-def measure(q: np.ndarray, robot: Robot, held: HeldPlan, start: np.ndarray, settings: PlannerSettings) -> Measurement:
+def measure(
+    q: np.ndarray,
+    robot: Robot,
+    held: HeldPlan,
+    start: np.ndarray,
+    settings: PlannerSettings,
+    implied: np.ndarray | None = None,
+) -> Measurement:
     """Check a measured state (nq,) [rad] against the limits and the held plan.
 
     Args:
@@ -207,6 +214,8 @@ def measure(q: np.ndarray, robot: Robot, held: HeldPlan, start: np.ndarray, sett
         held: the plan executed since the previous step (shifted by the executed knots).
         start: the state to assume when the measurement is invalid before any plan (the task's start) [rad].
         settings: ``jump_tolerance``.
+        implied: the state the last command implies [rad] (the governor's, once a control loop ticked along the
+            held plan: :meth:`Planner.command` or the simulator), or None: then a state off the held plan's path.
     """
     names = robot.joint_names
     magnitude = np.abs(q)
@@ -229,16 +238,17 @@ def measure(q: np.ndarray, robot: Robot, held: HeldPlan, start: np.ndarray, sett
         reason = f"q_measured joint {names[j]!r} = {q[j]:.6g} is {beyond[j]:.3g} {side} limit {limit:.6g}"
         reason += f" (and {others} more joint(s))" if others else ""
         outcome, reason = Outcome.OUTSIDE_LIMITS, reason + "; planned from the state clamped into the limits"
-    jumped = False
-    expected = held.state
+    jumped, expected = False, held.state if implied is None else implied
     off = clamped - expected if expected is not None else None
     if off is not None and math.sqrt(off @ off) > settings.jump_tolerance:
-        distance = held.path_distance(clamped)  # slowed or stopped by the monitor, the arm is still on this path
+        # Without ticks, the arm may have been slowed or stopped by a monitor: it is still on the held plan's path.
+        distance = held.path_distance(clamped) if implied is None else math.sqrt(off @ off)
         jumped = distance > settings.jump_tolerance
         if jumped and outcome is None:
             outcome = Outcome.STATE_JUMP
+            where = "the held plan's path" if implied is None else "the state the last command implies"
             reason = (
-                f"q_measured is {distance:.3g} rad from the held plan's path (jump_tolerance "
+                f"q_measured is {distance:.3g} rad from {where} (jump_tolerance "
                 f"{settings.jump_tolerance:g} rad); replanned from it, the first command within jump_acceleration "
                 f"{settings.jump_acceleration:g} rad/s^2 of the last"
             )

@@ -342,13 +342,14 @@ class Planner:
         x_terminal = terminal_argument(x_terminal, robot)
         check_flags(missing_reason, retreat)
         self.clock.check(t)
-        if executed is None and self._commanded:  # the ticks of command() say how far the plan got
-            executed = int(self.filter.governor.knots_done + 1e-9)
-        s = self.settings
-        retreat = retreat or (self._commanded and s.monitor and self.filter.governor.state == STOPPED)
+        governor = self.filter.governor  # once command() ticks, it says how far the plan got and where the arm is
+        if executed is None and self._commanded:
+            executed = int(governor.knots_done + 1e-9)
+        retreat = retreat or (self._commanded and self.settings.monitor and governor.state == STOPPED)
         executed, knot = self.clock.advance(t, executed)
         self.held.shift(executed)
-        measured = measure(q, robot, self.held, self.task.start, self.settings)
+        implied = governor.q if governor.ticks else None
+        measured = measure(q, robot, self.held, self.task.start, self.settings, implied)
         q, times = measured.q, t + self._knot_offsets
         if retreat:
             x_terminal = None
@@ -469,13 +470,12 @@ class Planner:
     def command(self, person_points: np.ndarray, person_velocities: np.ndarray) -> Command:
         """The command of the next control tick (once per ``1 / settings.safety.rate`` s) along the last step's plan:
         the speed-and-separation monitor applied to the measured person, within the position, velocity and
-        acceleration limits (:class:`~casadi_hri.safety.governor.Governor`; ``settings.monitor=False``: observe only).
-        Once it is called, the next :meth:`step` knows what was executed and plans a retreat after a protective stop.
+        acceleration limits (:class:`~casadi_hri.safety.governor.Governor`; ``settings.monitor=False``: observe only);
+        the next :meth:`step` then knows what was executed, where the arm is, and retreats after a protective stop.
 
         Args:
             person_points: the measured points of the human model (J, 3) [m], or of several people (P, J, 3).
             person_velocities: their velocities, the same shape [m/s].
-
         Raises:
             ConfigError: no step yet, or a wrong shape.
         """

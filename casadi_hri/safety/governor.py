@@ -101,6 +101,7 @@ class Governor:
         self.X = np.zeros((0, nq))
         self.q, self.v = np.zeros(nq), np.zeros(nq)
         self.tau, self.state = 0.0, NORMAL
+        self.ticks = 0  # ticks since the plan started: with any, ``q`` is the state the last command implies
 
     @property
     def active(self) -> bool:
@@ -119,7 +120,7 @@ class Governor:
         self.q = self.X[0].copy()
         if velocity is not None:
             self.v = np.asarray(velocity, dtype=float).copy()
-        self.tau = 0.0
+        self.tau, self.ticks = 0.0, 0
 
     def _candidate(self, scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The tick at path-speed scale ``scale`` (0: brake to rest)."""
@@ -168,6 +169,7 @@ class Governor:
         scale = scale if self.tau < end else 0.0  # past its end the path does not advance (the arm holds there)
         self.q, self.v, self.state = q_new, v_new, state
         self.tau = min(self.tau + scale * self.period, end)
+        self.ticks += 1
         return Command(q_new, v_new, a, scale, state, verdict)
 
     def _admissible(
