@@ -16,11 +16,12 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from casadi_hri.commands import printable
 from casadi_hri.commands import stderr_line as _log
 from casadi_hri.commands.results import cmd_export, cmd_replay
 from casadi_hri.commands.run import cmd_codegen, cmd_run
 from casadi_hri.commands.studies import cmd_bench, cmd_calibrate, cmd_train_predictor, cmd_tune
-from casadi_hri.exceptions import CasadiHriError
+from casadi_hri.exceptions import CasadiHriError, ConfigError
 from casadi_hri.version import __version__
 
 log = logging.getLogger("casadi_hri")
@@ -34,6 +35,8 @@ HOST_HELP = "address the viewer's web server listens on (default: 127.0.0.1, thi
 SOLVER_CHOICES = ("ipopt", "fatrop", "rti")
 DEFAULT_SOLVER = "fatrop"
 SOLVER_HELP = "NLP solver (default: fatrop; ipopt for the reference; rti: --rti-steps SQP steps per window)"
+# Options that name a command's inputs: no file the command writes may replace one or land inside one (a folder).
+INPUT_OPTIONS = ("result", "scenario", "robot", "data_dir")
 
 
 # --- validators for numeric and structured options -----------------------------------------------------------
@@ -88,6 +91,14 @@ def _names(text: str) -> tuple[str, ...]:
     return names
 
 
+def _scene_numbers(text: str) -> tuple[int, ...]:
+    """Comma-separated scene numbers, e.g. ``120,303`` (each checked against the scene set later)."""
+    items = [item.strip() for item in text.split(",") if item.strip()]
+    if not items or not all(re.fullmatch(r"[0-9]{1,9}", item) for item in items):
+        raise argparse.ArgumentTypeError(f"expected comma-separated scene numbers such as 120,303; got {text!r}")
+    return tuple(dict.fromkeys(int(item) for item in items))
+
+
 def _flags(text: str) -> tuple[str, ...]:
     """Compiler flags separated by spaces; each must start with '-'."""
     flags = tuple(text.split())
@@ -116,8 +127,14 @@ class _Parser(argparse.ArgumentParser):
 def _cmd_eval(args: argparse.Namespace) -> int:
     """``eval``: read the stored weight sets (never fit) and run the paper table or a scene set."""
     from casadi_hri.core.solver import SolverOptions
+    from casadi_hri.sim.scenario import PAPER_SCENES
+    from casadi_hri.storage import check_outputs
     from casadi_hri.studies.evaluation import load_weight_sets, paper_table, uola_dev
+    from casadi_hri.studies.report import UOLA_FILES, paper_files
 
+    if args.paper and args.only is not None:
+        raise ConfigError("--only selects UOLA dev scenes: use it with --scenes uola-dev, not --paper")
+    check_outputs(args.out_dir, paper_files(PAPER_SCENES) if args.paper else UOLA_FILES)  # before the runs
     weight_sets = load_weight_sets(args.weights_set)
     options = SolverOptions(backend=args.solver)
     common = {
@@ -137,6 +154,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
             options,
             engine=args.engine,
             address=args.address,
+            scenes=args.only,
             **common,
         )
     return 0
@@ -226,6 +244,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--data-dir", type=_existing_dir, required=True, help="the shared data folder")
     evaluate.add_argument("--predictor", choices=("gmr", "cv", "recorded"), default="gmr", help="for --scenes")
     evaluate.add_argument("--jobs", type=_positive_int, default=1, help="scenes in parallel processes (--scenes)")
+    evaluate.add_argument(
+        "--only", type=_scene_numbers, help="with --scenes: run only these scene numbers, e.g. --only 120,303"
+    )
     evaluate.add_argument("--out-dir", type=Path, default=Path("results"), help="output folder (default: results)")
     evaluate.add_argument("--interpreted", action="store_true", help="do not use the compiled solver")
     evaluate.add_argument(
@@ -271,7 +292,7 @@ class _WarningLine(logging.Handler):
     """Writes each warning of the ``casadi_hri`` logger as one line on the current stderr."""
 
     def emit(self, record: logging.LogRecord) -> None:
-        sys.stderr.write(f"casadi-hri: warning: {record.getMessage()}\n")
+        sys.stderr.write(f"casadi-hri: warning: {printable(record.getMessage())}\n")
 
 
 def join_option_values(argv: Sequence[str], options: Sequence[str] = ("--flags",)) -> list[str]:
@@ -310,14 +331,17 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _dispatch(argv: list[str]) -> int:
     """Parse and run one command; user mistakes become one line on stderr and exit status 2."""
     from casadi_hri.progress import set_quiet
+    from casadi_hri.storage import command_inputs
 
     args = build_parser().parse_args(argv)
     set_quiet(args.quiet)
     func: Callable[[argparse.Namespace], int] = args.func
+    inputs = [getattr(args, name, None) for name in INPUT_OPTIONS]
     try:
-        return func(args)
+        with command_inputs(path for path in inputs if isinstance(path, str | Path)):
+            return func(args)
     except CasadiHriError as e:
-        sys.stderr.write(f"casadi-hri: error: {e}\n")
+        sys.stderr.write(f"casadi-hri: error: {printable(str(e))}\n")
         return 2
     except KeyboardInterrupt:
         sys.stderr.write("casadi-hri: interrupted\n")

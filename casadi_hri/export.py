@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -21,7 +22,7 @@ import numpy as np
 
 from casadi_hri.exceptions import DataFileError
 from casadi_hri.sim.result import RunResult
-from casadi_hri.storage import atomic_write
+from casadi_hri.storage import atomic_write, check_outputs, make_folder
 
 FILES = ("q.csv", "u.csv", "ee.csv", "human.csv", "replans.csv")
 
@@ -102,14 +103,11 @@ def export_csv(result: RunResult, folder: Path) -> list[Path]:
         DataFileError: the folder is a file, or a file cannot be written.
     """
     folder = Path(folder)
-    if folder.exists() and not folder.is_dir():
+    if os.path.lexists(folder) and not folder.is_dir():
         raise DataFileError(f"--csv {folder} is a file; expected a folder (created when missing)")
-    written = []
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        for name, text in tables(result).items():
-            atomic_write(folder / name, text)
-            written.append(folder / name)
-    except OSError as e:
-        raise DataFileError(f"cannot write the CSV files into {folder}: {e.strerror or e}") from None
-    return written
+    texts = tables(result)
+    check_outputs(folder, texts)  # every file before the first is written
+    make_folder(folder)
+    for name, text in texts.items():
+        atomic_write(folder / name, text)
+    return [folder / name for name in texts]

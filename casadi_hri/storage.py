@@ -1,11 +1,20 @@
-"""Files casadi_hri reads and writes: the cache folder, bounded reads of regular files, atomic writes."""
+"""Files casadi_hri reads and writes: the cache folder, bounded reads of regular files, and the one writer.
+
+Every file a command writes goes through :func:`atomic_write`: it never follows a symbolic link nor writes into a
+FIFO or device, never replaces one of the running command's inputs (:func:`command_inputs`), and replaces the file
+atomically (a temporary file in the same folder, then a rename), with mode 0666 minus the umask (0644 usually).
+"""
 
 from __future__ import annotations
 
+import io
 import os
 import stat
 import sys
 import tempfile
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from pathlib import Path
 from typing import Any
 
@@ -76,18 +85,65 @@ def read_toml(path: Path, what: str) -> dict[str, Any]:
         raise ConfigError(f"{path}: malformed TOML (nested too deeply)") from None
 
 
-def check_target(path: Path) -> None:
-    """Raise DataFileError unless ``path`` can be written: its folder exists and takes a new file, and the path is
-    absent or a regular file (never a FIFO, device or folder). Creates and removes one empty temporary file."""
-    path = Path(path)
+# The running command's inputs: no write may replace one of these files or land inside one of these folders.
+_INPUTS: ContextVar[tuple[tuple[str, bool], ...]] = ContextVar("casadi_hri_inputs", default=())
+
+
+@contextmanager
+def command_inputs(paths: Iterable[Path | str]) -> Iterator[None]:
+    """Within the block, :func:`atomic_write` refuses to replace one of ``paths`` (an existing file: by its real path
+    or a hard link to it) or to write inside one (an existing folder, e.g. the data folder). Paths that do not exist
+    are ignored."""
+    entries = tuple((os.path.realpath(p), os.path.isdir(p)) for p in map(str, paths) if os.path.exists(p))
+    token = _INPUTS.set(_INPUTS.get() + entries)
     try:
-        mode = os.stat(path).st_mode
+        yield
+    finally:
+        _INPUTS.reset(token)
+
+
+def _input_of(path: Path, info: os.stat_result | None) -> str | None:
+    """The input of the running command that writing ``path`` would replace or write into, or None."""
+    real = os.path.realpath(path)
+    for entry, folder in _INPUTS.get():
+        if real == entry or (folder and real.startswith(entry.rstrip(os.sep) + os.sep)):
+            return entry
+        if info is not None and not folder:
+            try:
+                if os.path.samestat(info, os.stat(entry)):  # a hard link to the input
+                    return entry
+            except OSError:
+                continue
+    return None
+
+
+def _check_entry(path: Path) -> None:
+    """Raise DataFileError unless ``path`` is absent or a regular file (never a symbolic link, FIFO, device or
+    folder) that is not an input of the running command (:func:`command_inputs`)."""
+    try:
+        info: os.stat_result | None = os.lstat(path)
     except FileNotFoundError:
-        mode = None
+        info = None
     except OSError as e:
         raise DataFileError(f"cannot write {str(path)[:200]}: {e.strerror}") from None
-    if mode is not None and not stat.S_ISREG(mode):
-        raise DataFileError(f"cannot write {path}: it is {_kind(mode)}; expected a regular file or a new name")
+    if info is not None and stat.S_ISLNK(info.st_mode):
+        raise DataFileError(
+            f"cannot write {path}: it is a symbolic link (to {os.readlink(path)[:200]}); remove it or choose another "
+            "name (a link is never written through)"
+        )
+    if info is not None and not stat.S_ISREG(info.st_mode):
+        raise DataFileError(f"cannot write {path}: it is {_kind(info.st_mode)}; expected a regular file or a new name")
+    source = _input_of(path, info)
+    if source is not None:
+        raise DataFileError(f"cannot write {path}: it would replace or write into {source}, an input of this command")
+
+
+def check_target(path: Path) -> None:
+    """Raise DataFileError unless ``path`` can be written: its folder exists and takes a new file, and the path is
+    absent or a regular file (never a symbolic link, FIFO, device or folder) that is not one of the command's inputs.
+    Creates and removes one empty temporary file."""
+    path = Path(path)
+    _check_entry(path)
     parent = path.parent
     if not os.path.isdir(parent):
         raise DataFileError(f"cannot write {path}: folder {parent} does not exist (create it first)")
@@ -97,6 +153,45 @@ def check_target(path: Path) -> None:
         raise DataFileError(f"cannot write {path}: folder {parent}: {e.strerror}") from None
     os.close(fd)
     os.unlink(tmp)
+
+
+def check_outputs(folder: Path, names: Iterable[str]) -> None:
+    """Before a long study: raise DataFileError unless ``folder`` (created later when missing) is or can become a
+    folder and each of its files ``names`` can be written (see :func:`check_target`)."""
+    folder = Path(folder)
+    if os.path.lexists(folder) and not os.path.isdir(folder):
+        raise DataFileError(f"cannot write into {folder}: it is not a folder")
+    for name in names:
+        if os.path.isdir(folder):
+            check_target(folder / name)
+        else:
+            _check_entry(folder / name)
+
+
+def make_folder(folder: Path) -> Path:
+    """Create ``folder`` and its parents when missing (an output folder of a study); DataFileError in one line."""
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise DataFileError(f"cannot write into {folder}: it is not a folder") from None
+    except OSError as e:
+        raise DataFileError(f"cannot create the folder {str(folder)[:200]}: {e.strerror}") from None
+    return folder
+
+
+def save_figure(fig: Any, path: Path, **options: Any) -> None:
+    """Render a Matplotlib figure into memory, then :func:`atomic_write` it to ``path`` (its format from the suffix).
+
+    Args:
+        fig: the figure.
+        path: the image file; its folder is created when missing.
+        options: passed to ``fig.savefig`` (dpi, metadata...).
+    """
+    path = Path(path)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format=path.suffix.lstrip(".") or "png", **options)
+    atomic_write(make_folder(path.parent) / path.name, buffer.getvalue())
 
 
 def _umask() -> int:

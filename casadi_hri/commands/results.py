@@ -7,12 +7,13 @@ import argparse
 
 def cmd_replay(args: argparse.Namespace) -> int:
     from casadi_hri.sim.result import load_result
+    from casadi_hri.storage import check_target
     from casadi_hri.viz.live import serve
-    from casadi_hri.viz.page import check_output_file, check_result_file, write_html
+    from casadi_hri.viz.page import check_result_file, write_html
     from casadi_hri.viz.replay import build_scene
 
     if args.html is not None:
-        check_output_file(args.html)
+        check_target(args.html)  # before the scene is built
     scene = build_scene(load_result(check_result_file(args.result)), args.data_dir, args.speed)
     for note in scene.notes:
         print(f"note: {note}")

@@ -11,6 +11,7 @@ import logging
 
 import numpy as np
 
+from casadi_hri.commands import printable
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.progress import activity, write
 
@@ -55,9 +56,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         clamp_start=args.clamp_start or None,
         monitor=not args.no_monitor,
     )
-    print(f"scenario {scenario.name}: {scenario.description}")
+    chosen = " (--robot)" if args.robot else ""
+    print(printable(f"scenario {scenario.name}, robot {scenario.robot.name}{chosen}: {scenario.description}"))
     print(
-        f"robot {scenario.robot.name} ({scenario.robot.nq} joints), N={scenario.spec.horizon}, "
+        f"robot {printable(scenario.robot.name)} ({scenario.robot.nq} joints), N={scenario.spec.horizon}, "
         f"dt={scenario.spec.dt} s, replan every {scenario.loop.replan_every} knots"
     )
     solver = _window_solver(args, scenario)

@@ -8,13 +8,17 @@ from pathlib import Path
 
 from casadi_hri.commands import stderr_line
 from casadi_hri.exceptions import ConfigError
+from casadi_hri.storage import check_outputs
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     """Calibrate the weights on uola/train; write the table of scales and weights and the weight set ``calibrated``."""
     from casadi_hri.studies.calibration import calibrate
     from casadi_hri.studies.calibration_report import markdown, write_calibration
+    from casadi_hri.studies.weight_sets import CALIBRATED, WEIGHTS_DIR
 
+    check_outputs(args.out.parent, (args.out.name, args.out.with_suffix(".json").name))  # before the calibration
+    check_outputs(WEIGHTS_DIR, (f"{CALIBRATED}.toml",))
     calibration = calibrate(args.data_dir, log=print)
     weight_set = write_calibration(calibration, args.out, data_dir=args.data_dir)
     print(markdown(calibration))
@@ -24,8 +28,11 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 def cmd_tune(args: argparse.Namespace) -> int:
     """``tune``: the NSGA-II weight sweep on uola/train scenes (studies.tuning); stores the weight set ``tuned``."""
-    from casadi_hri.studies.tuning import SweepSettings, tune, tuning_scenes
+    from casadi_hri.studies.tuning import STUDY_FILE, SweepSettings, tune, tuning_scenes
+    from casadi_hri.studies.weight_sets import TUNED, WEIGHTS_DIR
 
+    check_outputs(args.out_dir, ("tune_front.json", "tune_pareto.png", "tune.md", STUDY_FILE))  # before the sweep
+    check_outputs(WEIGHTS_DIR, (f"{TUNED}.toml",))
     command = (
         f"casadi-hri tune --data-dir {args.data_dir} --trials {args.trials} --scenes {args.scenes} "
         f"--workers {args.workers} --engine {args.engine} --population {args.population} --seed {args.seed} "
@@ -72,8 +79,10 @@ def _bench_predict(args: argparse.Namespace) -> int:
 
     if args.data_dir is None:
         raise ConfigError("bench predict needs --data-dir (the shared data folder); got none")
+    out = args.out or Path("results/prediction.md")
+    check_outputs(out.parent, (out.name,))  # before the benchmark
     horizons = (0.25, 0.5, 1.0, 1.25)
-    result = run_prediction_bench(args.data_dir, args.out or Path("results/prediction.md"), horizons, args.seed)
+    result = run_prediction_bench(args.data_dir, out, horizons, args.seed)
     print(format_markdown(result, horizons), end="")
     return 0
 
@@ -82,6 +91,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     """``bench [solver|predict]``: the solver benchmark (bench.py) or the prediction benchmark."""
     if args.what == "predict":
         return _bench_predict(args)
-    from casadi_hri.studies.bench_report import solver_bench
+    from casadi_hri.studies.bench_report import BENCH_FILES, solver_bench
 
+    if not args.quick:  # --quick prints and writes nothing
+        check_outputs(args.out_dir, BENCH_FILES)  # before the benchmark
     return solver_bench(args.data_dir, args.out_dir, args.repeats, args.flags, args.windows, args.quick)

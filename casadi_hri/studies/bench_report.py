@@ -12,6 +12,7 @@ import numpy as np
 from casadi_hri.core import codegen
 from casadi_hri.core.problem import Problem
 from casadi_hri.provenance import command_line, provenance
+from casadi_hri.storage import atomic_write, make_folder
 from casadi_hri.studies.bench import (
     DEFAULT_SOLVER,
     QUICK_SOLVERS,
@@ -25,6 +26,8 @@ from casadi_hri.studies.bench import (
 from casadi_hri.studies.planner_overhead import planner_overhead
 from casadi_hri.studies.separation_bench import separation_latency
 from casadi_hri.tables import pipe_table
+
+BENCH_FILES = ("bench.md", "bench.json")  # what ``casadi-hri bench`` writes into its --out-dir
 
 
 def separation_markdown(report: dict) -> list[str]:
@@ -218,8 +221,8 @@ def format_markdown(report: dict, command: str, previous: dict | None = None) ->
 def write_report(report: dict, out_dir: Path, command: str) -> tuple[Path, Path]:
     """Write ``bench.md`` and ``bench.json`` into ``out_dir``; returns their paths."""
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    md, js = out_dir / "bench.md", out_dir / "bench.json"
+    make_folder(out_dir)
+    md, js = (out_dir / name for name in BENCH_FILES)
     previous = None
     try:
         old = json.loads(js.read_text())
@@ -227,9 +230,9 @@ def write_report(report: dict, out_dir: Path, command: str) -> tuple[Path, Path]
             previous = old
     except (OSError, ValueError):
         pass  # no previous report (or not one of ours): nothing to put beside the new numbers
-    md.write_text(format_markdown(report, command, previous))
+    atomic_write(md, format_markdown(report, command, previous))
     record = provenance(report.get("data_dir"))
-    js.write_text(json.dumps({"command": command, "provenance": record, **report}, indent=1) + "\n")
+    atomic_write(js, json.dumps({"command": command, "provenance": record, **report}, indent=1) + "\n")
     return md, js
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from casadi_hri.core.costs import TERM_NAMES
 from casadi_hri.provenance import command_line, machine_description, provenance, version
+from casadi_hri.storage import atomic_write, make_folder
 from casadi_hri.studies.calibration import Calibration
 from casadi_hri.studies.weight_sets import CALIBRATED, WEIGHTS_DIR, WeightSet, write_weight_set
 from casadi_hri.tables import pipe_table
@@ -100,8 +101,7 @@ def write_calibration(
         The weight set's path.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(markdown(calibration, command))
+    atomic_write(make_folder(path.parent) / path.name, markdown(calibration, command))
     command = command or command_line()
     payload = {
         "schema": SCHEMA,
@@ -110,7 +110,7 @@ def write_calibration(
         "data_dir": None if data_dir is None else str(data_dir),
         **calibration.to_dict(),
     }
-    path.with_suffix(".json").write_text(json.dumps(payload, indent=1) + "\n")
+    atomic_write(path.with_suffix(".json"), json.dumps(payload, indent=1) + "\n")
     weight_set = WeightSet(
         name=CALIBRATED,
         weights=calibration.weights,

@@ -9,6 +9,7 @@ import numpy as np
 
 from casadi_hri.metrics.paper import SEPARATION_THRESHOLD
 from casadi_hri.provenance import machine_description, version
+from casadi_hri.storage import save_figure
 from casadi_hri.studies.scoring import (
     LAT_MEDIAN,
     LOWER_IS_BETTER,
@@ -59,10 +60,11 @@ def _pyplot():
 
 
 def _save(fig, path: Path, command: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
     description = f"Made by: {command}; casadi_hri {version()}; {machine_description()}"
-    fig.savefig(path, dpi=110, metadata={"Description": description, "Software": "casadi_hri"})
-    _pyplot().close(fig)
+    try:
+        save_figure(fig, path, dpi=110, metadata={"Description": description, "Software": "casadi_hri"})
+    finally:
+        _pyplot().close(fig)
 
 
 def plot_spider(

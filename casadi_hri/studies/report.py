@@ -14,7 +14,7 @@ from pathlib import Path
 from casadi_hri.core.solver import SolverOptions
 from casadi_hri.metrics.paper import latency_stats
 from casadi_hri.provenance import machine_description, provenance, version
-from casadi_hri.storage import atomic_write
+from casadi_hri.storage import atomic_write, make_folder
 from casadi_hri.studies.diagnostics import (
     diagnostic_notes,
     diagnostics_json,
@@ -48,6 +48,13 @@ from casadi_hri.tables import pipe_table
 
 PAPER_LATENCY_MS = 318.25  # [ms] the mean of paper-latencies-ms.txt, the paper's "318 ms"
 SCHEMA = "casadi_hri.eval/1"
+UOLA_FILES = ("uola_dev.md", "uola_dev_diagnostics.md", "uola_dev.json", "uola_dev.png")  # eval --scenes uola-dev
+
+
+def paper_files(scenes: Sequence[int]) -> tuple[str, ...]:
+    """The files that ``eval --paper`` writes into its output folder, for the paper scene numbers ``scenes``."""
+    pages = ("paper_table.md", "paper_table_diagnostics.md", "paper_table.json", "paper_spider.png")
+    return (*pages, *(f"paper_{number}.png" for number in scenes))
 
 
 def format_cell(row: str, cell: Cell) -> str:
@@ -366,7 +373,7 @@ def write_uola(scenes: Sequence[SceneEvaluation], table: Table, run: UolaRun, ou
             "",
         ]
     )
-    out_dir.mkdir(parents=True, exist_ok=True)
+    make_folder(out_dir)
     atomic_write(out_dir / "uola_dev.md", text)
     title = f"UOLA dev scenes, online ({run.predictor} predictor)"
     atomic_write(out_dir / "uola_dev_diagnostics.md", diagnostics_page(run.command, run.data_dir, title, notes))
@@ -450,7 +457,7 @@ def write_paper_table(
             *monitored_lines,
         ]
     )
-    out_dir.mkdir(parents=True, exist_ok=True)
+    make_folder(out_dir)
     title = "Paper Table I, remade"
     page = diagnostics_page(command, str(data_dir), title, notes)
     atomic_write(out_dir / "paper_table_diagnostics.md", page)

@@ -48,7 +48,7 @@ from casadi_hri.core.costs import TERM_NAMES
 from casadi_hri.core.solver import SolverOptions
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.provenance import machine_description
-from casadi_hri.storage import atomic_write
+from casadi_hri.storage import atomic_write, save_figure
 from casadi_hri.studies.calibration import calibration_scenes
 from casadi_hri.studies.engine import Engine
 from casadi_hri.studies.tuning_objectives import (
@@ -278,8 +278,7 @@ def plot_front(records: Sequence[dict], front: Sequence[int], chosen: int, path:
     fig.legend(handles, labels, loc="upper right", fontsize=8)
     fig.suptitle(f"Weight sweep on uola/train scenes: pairwise trade-offs ({command})", fontsize=9)
     fig.tight_layout(rect=(0, 0, 0.95, 0.96))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100, metadata={"Description": f"Made by: {command}", "Software": "casadi_hri"})
+    save_figure(fig, path, dpi=100, metadata={"Description": f"Made by: {command}", "Software": "casadi_hri"})
     plt.close(fig)
 
 
