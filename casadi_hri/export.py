@@ -8,6 +8,10 @@
 - ``human.csv``: ``t [s]`` and ``<joint>_x``, ``_y``, ``_z`` [m] of the ground-truth person (when the result has it);
 - ``replans.csv``: per replan its time, knot, latency, solver and predictor time [ms], iterations, status,
   fallback, predictor and the weighted cost of each term.
+
+Numbers are written as numbers (the shortest float that reads back exactly, so ``-0.25`` stays a negative number);
+text cells (headers, status, fallback, predictor) are quoted, and one that a spreadsheet would read as a formula gets
+a leading apostrophe (:func:`_text_cell`).
 """
 
 from __future__ import annotations
@@ -27,18 +31,23 @@ from casadi_hri.storage import atomic_write, check_outputs, make_folder
 FILES = ("q.csv", "u.csv", "ee.csv", "human.csv", "replans.csv")
 
 
+FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")  # a spreadsheet reads a text cell that starts so as a formula
+
+
 def _text_cell(value: object) -> str:
-    """A text cell that a spreadsheet does not read as a formula (a leading = + - @ gets a quote)."""
+    """A text cell (a name, a status) that a spreadsheet reads as text: one that starts with a character of
+    :data:`FORMULA_STARTS` gets a leading apostrophe (``=1+1`` -> ``'=1+1``). Number cells are never text cells:
+    they are written as numbers (``-0.25`` stays a number)."""
     text = str(value)
-    return "'" + text if text[:1] in ("=", "+", "-", "@") else text
+    return "'" + text if text.startswith(FORMULA_STARTS) else text
 
 
 def _csv(header: Sequence[str], rows: Iterable[Sequence[object]]) -> str:
     out = io.StringIO()
-    writer = csv.writer(out, lineterminator="\n")
+    writer = csv.writer(out, lineterminator="\n", quoting=csv.QUOTE_NONNUMERIC)  # text quoted, numbers bare
     writer.writerow([_text_cell(h) for h in header])
     for row in rows:
-        writer.writerow([repr(float(v)) if isinstance(v, float | np.floating) else v for v in row])
+        writer.writerow([float(v) if isinstance(v, float | np.floating) else v for v in row])
     return out.getvalue()
 
 

@@ -22,6 +22,8 @@ MIN_TASK_KNOTS = 1
 MAX_TASK_KNOTS = 10_000  # task.task_knots, the knot at which the nominal path reaches the target
 MAX_RUN_KNOTS = MAX_WINDOWS * MAX_HORIZON + 1  # executed knots of a result
 MAX_RESULT_TIME = 1e6  # [s] |time| in a result (a run starts after the observed history)
+MAX_MONITOR_INSTANTS = 1_000_000  # instants of a result's monitor trace (MAX_RUN_TIME of control steps at 1 kHz)
+MAX_JSON_INT_DIGITS = 20  # digits of an integer in a result file (2**64 has 20; Python's int() refuses 4,300)
 MAX_SEED = 2**32 - 1  # training seed (what NumPy's legacy and scikit-learn's random states accept)
 
 # Files

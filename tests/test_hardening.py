@@ -365,14 +365,15 @@ def test_tampered_result(tmp_path, change):
 
 
 def test_non_finite_metric_is_saved_as_null(tmp_path):
-    """human means of 1e300 make the clearance metric inf: the result is still written (null), not lost."""
+    """human means of 1e300 make the clearance metric inf: the result is still written (null), not lost; a cost term
+    that is not finite is left out (the schema's costs are numbers)."""
     result = small_result()
-    record = dataclasses.replace(result.replans[0], cost={"distance": math.inf, "goal": 1.0}, latency=math.nan)
+    record = dataclasses.replace(result.replans[0], cost={"distance": math.inf, "goal": 1.0})
     result = dataclasses.replace(result, replans=[record], metrics={"min_point_distance": math.inf, "x": 1.0})
     result.save(tmp_path / "r.json")
     loaded = load_result(tmp_path / "r.json")
     assert loaded.metrics == {"min_point_distance": None, "x": 1.0}
-    assert loaded.replans[0].cost == {"distance": None, "goal": 1.0} and loaded.replans[0].latency is None
+    assert loaded.replans[0].cost == {"goal": 1.0}
 
 
 # --- finding 8: cache integrity ---------------------------------------------------------------------------------

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from casadi_hri.commands import printable
+
 
 def cmd_replay(args: argparse.Namespace) -> int:
     from casadi_hri.sim.result import load_result
@@ -16,7 +18,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         check_target(args.html)  # before the scene is built
     scene = build_scene(load_result(check_result_file(args.result)), args.data_dir, args.speed)
     for note in scene.notes:
-        print(f"note: {note}")
+        print(printable(f"note: {note}"))
     if args.html:
         size = write_html(scene, args.html)
         print(f"wrote {args.html} ({size / 1e6:.1f} MB, {scene.frames} frames, {scene.duration:.2f} s)")

@@ -9,6 +9,8 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import asdict, dataclass, field
+from functools import cache
+from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +18,15 @@ import numpy as np
 
 from casadi_hri.exceptions import DataFileError
 from casadi_hri.human.motion import N_JOINTS
-from casadi_hri.limits import MAX_DT, MAX_HORIZON, MAX_RESULT_TIME, MAX_RUN_TIME, check_at_least, check_at_most
+from casadi_hri.limits import (
+    MAX_DT,
+    MAX_HORIZON,
+    MAX_JSON_INT_DIGITS,
+    MAX_RESULT_TIME,
+    MAX_RUN_TIME,
+    check_at_least,
+    check_at_most,
+)
 from casadi_hri.storage import atomic_write, read_limited
 
 SCHEMA = "casadi_hri.result/1"
@@ -141,8 +151,11 @@ class RunResult:
     __hash__ = None  # type: ignore[assignment]  # mutable dicts inside (settings, task, metrics)
 
     def to_dict(self) -> dict[str, Any]:
-        """A JSON-ready dict with the schema version."""
-        return {"schema": SCHEMA, **_plain(asdict(self))}
+        """A JSON-ready dict with the schema version; a cost term that is not finite (an overflow) is left out."""
+        data = _plain(asdict(self))
+        for record in data["replans"]:
+            record["cost"] = {term: value for term, value in record["cost"].items() if value is not None}
+        return {"schema": SCHEMA, **data}
 
     def save(self, path: Path) -> None:
         """Write the JSON atomically (temporary file, then rename); non-finite numbers are written as null.
@@ -179,8 +192,8 @@ _OPTIONAL = ("human_truth", "metrics", "robot_config", "data_dir", "monitor")
 _REQUIRED = {f for f in RunResult.__dataclass_fields__ if f not in _OPTIONAL}
 _RECORD_FIELDS = {name: f.type for name, f in ReplanRecord.__dataclass_fields__.items()}
 _RECORD_REQUIRED = set(_RECORD_FIELDS) - {"human_covs"}
-# Kinds of the record fields (a float may be null: non-finite values are written as null).
-_RECORD_KINDS = {"float": (int, float, type(None)), "int": (int,), "str": (str,), "dict[str, float]": (dict,)}
+# Kinds of the record fields.
+_RECORD_KINDS = {"float": (int, float), "int": (int,), "str": (str,), "dict[str, float]": (dict,)}
 _SETTINGS_NUMBERS = {"dt": ("MIN_DT", "MAX_DT"), "horizon": ("MIN_HORIZON", "MAX_HORIZON")}
 
 
@@ -236,7 +249,7 @@ def _check_record(record: Any, index: int, knots: int, nq: int) -> ReplanRecord:
             _kind(record[name], _RECORD_KINDS[kind], f"{where}.{name}")
     if not 0 <= record["knot"] < knots:
         raise _Malformed(f"{where}.knot = {record['knot']} is not a knot of the run (0..{knots - 1})")
-    if not all(isinstance(k, str) and isinstance(v, int | float | None) for k, v in record["cost"].items()):
+    if not all(isinstance(k, str) and isinstance(v, int | float) for k, v in record["cost"].items()):
         raise _Malformed(f"{where}.cost must map term names to numbers")
     _numbers(record["plan_q"], f"{where}.plan_q", (None, nq))
     for name, dims in (("human_means", 3), ("human_covs", 4)):
@@ -248,6 +261,15 @@ def _check_record(record: Any, index: int, knots: int, nq: int) -> ReplanRecord:
 def _check_mapping(value: Any, what: str) -> dict:
     _kind(value, (dict,), what)
     return value
+
+
+def _check_monitor(monitor: dict, nq: int) -> None:
+    """The monitor trace: strictly increasing times and, per instant, q (nq,) and the other fields (one entry)."""
+    times = _times(monitor["times"], "monitor.times", "MAX_MONITOR_INSTANTS")
+    _numbers(monitor["q"], "monitor.q", (len(times), nq))
+    for name in ("sdot", "state", "separation", "protective_distance"):
+        if name in monitor and len(monitor[name]) != len(times):
+            raise _Malformed(f"'monitor.{name}' has {len(monitor[name])} entries; expected one per time ({len(times)})")
 
 
 def _check(data: dict) -> RunResult:
@@ -297,6 +319,8 @@ def _check(data: dict) -> RunResult:
         truth_times = _times(truth.get("times"), "human_truth.times", "MAX_RECORDING_ROWS")
         _numbers(truth.get("joints"), "human_truth.joints", (len(truth_times), N_JOINTS, 3))
     _check_mapping(data.get("metrics", {}), "metrics")
+    if data.get("monitor") is not None:
+        _check_monitor(data["monitor"], nq)
     fields = {k: data[k] for k in RunResult.__dataclass_fields__ if k in data}
     return RunResult(**{**fields, **arrays, "replans": replans})
 
@@ -312,22 +336,54 @@ def load_result(path: Path) -> RunResult:
     path = Path(path)
     text = read_limited(path, "MAX_RESULT_BYTES", "result file")
     try:
-        data = json.loads(text)
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise DataFileError(f"{path}: not a valid JSON result file ({e})") from None
+        data = json.loads(text, parse_int=_json_int, parse_float=_json_float, parse_constant=_json_constant)
+    except (ValueError, UnicodeDecodeError) as e:  # JSONDecodeError, or a number refused above
+        raise DataFileError(f"{path}: not a valid JSON result file ({str(e)[:200]})") from None
     except RecursionError:
         raise DataFileError(f"{path}: not a valid JSON result file (nested too deeply)") from None
     if not isinstance(data, dict) or "schema" not in data:
         raise DataFileError(f"{path}: no 'schema' field; expected a casadi_hri result of schema {SCHEMA!r}")
     if data["schema"] != SCHEMA:
-        raise DataFileError(f"{path}: result schema {data['schema']!r} is not supported; expected {SCHEMA!r}")
+        raise DataFileError(f"{path}: result schema {str(data['schema'])[:80]!r} is not supported; expected {SCHEMA!r}")
     missing = sorted(_REQUIRED - set(data))
     if missing:
         raise DataFileError(f"{path}: result is missing field(s) {missing}")
+    error = next(iter(_schema_validator().iter_errors(data)), None)
+    if error is not None:
+        where = "/".join(map(str, error.instance_path)) or "(top level)"
+        raise DataFileError(f"{path}: does not match result.schema.json at {where}: {error.message[:200]}")
     try:
         return _check(data)
     except _Malformed as e:
         raise DataFileError(f"{path}: malformed result: {e}") from None
+
+
+def _json_int(text: str) -> int:
+    """An integer of a result file: at most MAX_JSON_INT_DIGITS digits (Python refuses 4,300 with a ValueError)."""
+    digits = len(text.lstrip("-"))
+    if digits > MAX_JSON_INT_DIGITS:
+        raise ValueError(f"an integer of {digits} digits; the limit is MAX_JSON_INT_DIGITS = {MAX_JSON_INT_DIGITS}")
+    return int(text)
+
+
+def _json_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):  # 1e999: the writer never makes one (non-finite numbers are written as null)
+        raise ValueError(f"number {text[:40]} is beyond the range of a float")
+    return value
+
+
+def _json_constant(text: str) -> float:
+    raise ValueError(f"{text} is not JSON (the writer writes a non-finite number as null)")
+
+
+@cache
+def _schema_validator() -> Any:
+    """The validator of casadi_hri/result.schema.json (draft 2020-12; jsonschema-rs: milliseconds per result)."""
+    import jsonschema_rs
+
+    schema = json.loads(files("casadi_hri").joinpath("result.schema.json").read_text())
+    return jsonschema_rs.validator_for(schema)
 
 
 def finite_or_none(x: float) -> float | None:
