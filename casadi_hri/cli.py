@@ -12,7 +12,9 @@ import logging
 import math
 import os
 import re
+import signal
 import sys
+import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -59,6 +61,25 @@ _positive_int = _integer_at_least(1, "positive")
 _non_negative_int = _integer_at_least(0, "non-negative")
 
 
+def _at_most(parse: Callable[[str], float], limit: str) -> Callable[[str], float]:
+    """An argparse type: ``parse`` (e.g. :func:`_positive_int`), then at most ``limit`` (a casadi_hri.limits name)."""
+
+    def parse_bounded(text: str) -> float:
+        from casadi_hri import limits
+
+        value = parse(text)
+        if value > getattr(limits, limit):
+            raise argparse.ArgumentTypeError(
+                f"{text} is beyond the limit {limit} = {getattr(limits, limit)} (casadi_hri/limits.py)"
+            )
+        return value
+
+    return parse_bounded
+
+
+_seed = _at_most(_non_negative_int, "MAX_SEED")
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -97,6 +118,16 @@ def _scene_numbers(text: str) -> tuple[int, ...]:
     if not items or not all(re.fullmatch(r"[0-9]{1,9}", item) for item in items):
         raise argparse.ArgumentTypeError(f"expected comma-separated scene numbers such as 120,303; got {text!r}")
     return tuple(dict.fromkeys(int(item) for item in items))
+
+
+def _ray_address(text: str) -> str:
+    """A Ray cluster address (studies.engine.check_address), checked while parsing: before Ray starts."""
+    from casadi_hri.studies.engine import check_address
+
+    try:
+        return check_address(text)
+    except CasadiHriError as e:
+        raise argparse.ArgumentTypeError(str(e).removeprefix("--address ")) from None
 
 
 def _flags(text: str) -> tuple[str, ...]:
@@ -205,19 +236,23 @@ def build_parser() -> argparse.ArgumentParser:
     train = sub.add_parser("train-predictor", help="train a learned human predictor on uola/train (cached)")
     train.add_argument("--data-dir", type=_existing_dir, required=True, help="the shared data folder")
     train.add_argument("--kind", choices=("gmr", "cv", "zero"), default="gmr", help="predictor (default: gmr)")
-    train.add_argument("--seed", type=_non_negative_int, default=0, help="training seed (default: 0)")
+    train.add_argument("--seed", type=_seed, default=0, help="training seed (default: 0)")
     train.set_defaults(func=cmd_train_predictor)
     bench = sub.add_parser("bench", help="benchmarks: solver latency (default) or human prediction (predict)")
     bench.add_argument("what", nargs="?", choices=("solver", "predict"), default="solver", help="what to benchmark")
     bench.add_argument("--data-dir", type=_existing_dir, help="the shared data folder (needed by predict)")
-    bench.add_argument("--seed", type=_non_negative_int, default=0, help="predict: training seed")
+    bench.add_argument("--seed", type=_seed, default=0, help="predict: training seed")
     bench.add_argument("--out", type=Path, help="predict: markdown output (default: results/prediction.md)")
     bench.set_defaults(func=cmd_bench)
     # bench solver options (bench.py)
     bench.add_argument("--out-dir", type=Path, default=Path("results"), help="solver: output folder (default: results)")
     bench.add_argument("--repeats", type=_positive_int, default=3, help="solver: runs of each scenario (default: 3)")
     bench.add_argument("--flags", type=_flags, help="solver: " + FLAGS_HELP)
-    bench.add_argument("--windows", type=_positive_int, help="solver: plan only this many windows per scenario")
+    bench.add_argument(
+        "--windows",
+        type=_at_most(_positive_int, "MAX_BENCH_WINDOWS"),
+        help="solver: plan only this many windows per scenario (at most 100)",
+    )
     bench.add_argument(
         "--quick", action="store_true", help="solver: compiled Ipopt and fatrop from the cache, one repeat (~10 s)"
     )
@@ -261,7 +296,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument(
         "--engine", choices=("processes", "ray"), default="processes", help="where --jobs > 1 scenes run"
     )
-    evaluate.add_argument("--address", help="with --engine ray: a Ray cluster address (default: Ray on this machine)")
+    evaluate.add_argument(
+        "--address", type=_ray_address, help="with --engine ray: a Ray cluster address (default: Ray on this machine)"
+    )
     evaluate.add_argument(
         "--no-monitored", action="store_true", help="skip the columns under the speed-and-separation monitor"
     )
@@ -280,9 +317,9 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--scenes", type=_positive_int, default=8, help="uola/train scenes per trial (default: 8)")
     tune.add_argument("--workers", type=_positive_int, default=2, help="trials in parallel (default: 2)")
     tune.add_argument("--engine", choices=("ray", "processes"), default="ray", help="where trials run (default: ray)")
-    tune.add_argument("--address", help="a Ray cluster address (default: Ray on this machine)")
+    tune.add_argument("--address", type=_ray_address, help="a Ray cluster address (default: Ray on this machine)")
     tune.add_argument("--population", type=_positive_int, default=20, help="NSGA-II population (default: 20)")
-    tune.add_argument("--seed", type=_non_negative_int, default=0, help="sampler seed (default: 0)")
+    tune.add_argument("--seed", type=_seed, default=0, help="sampler seed (default: 0)")
     tune.add_argument("--out-dir", type=Path, default=Path("results"), help="output folder (default: results)")
     tune.set_defaults(func=cmd_tune)
     return parser
@@ -321,11 +358,22 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     argv = join_option_values(sys.argv[1:] if argv is None else list(argv))
     previous = set_command(["casadi-hri", *argv])
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    handler = signal.signal(signal.SIGTERM, _terminated) if in_main_thread else None
     try:
         return _dispatch(argv)
     finally:
+        if in_main_thread:
+            signal.signal(signal.SIGTERM, handler)
         set_command(previous)
         set_quiet(False)
+
+
+def _terminated(signum: int, _frame: object) -> None:
+    """SIGTERM: leave like an exception (status 143), so that cleanups run: a viewer server and process workers
+    are ended, a temporary file is removed."""
+    sys.stderr.write("casadi-hri: terminated\n")
+    raise SystemExit(128 + signum)
 
 
 def _dispatch(argv: list[str]) -> int:

@@ -24,7 +24,11 @@ MAX_RUN_KNOTS = MAX_WINDOWS * MAX_HORIZON + 1  # executed knots of a result
 MAX_RESULT_TIME = 1e6  # [s] |time| in a result (a run starts after the observed history)
 MAX_MONITOR_INSTANTS = 1_000_000  # instants of a result's monitor trace (MAX_RUN_TIME of control steps at 1 kHz)
 MAX_JSON_INT_DIGITS = 20  # digits of an integer in a result file (2**64 has 20; Python's int() refuses 4,300)
-MAX_SEED = 2**32 - 1  # training seed (what NumPy's legacy and scikit-learn's random states accept)
+MAX_SEED = 2**32 - 1  # training and sampler seeds (what NumPy's legacy and scikit-learn's random states accept)
+# Commands
+MAX_BENCH_WINDOWS = 100  # bench --windows: windows per scenario; 100 give stable medians, more only lengthen the run
+MIN_REPLAY_SPEED = 0.01  # replay --speed: the clip plays at FRAME_RATE x speed frames/s; slower is a still picture
+MAX_REPLAY_SPEED = 100.0  # faster skips most frames (the longest run, MAX_RUN_TIME, plays in 6 s); 1e308 overflows
 
 # Files
 MAX_CONFIG_BYTES = 1_000_000  # a scenario or robot TOML, a cache metadata JSON

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -46,3 +47,76 @@ def test_sigint_stops_a_run_and_writes_no_partial_result(tmp_path):
     assert stderr.strip().splitlines()[-1] == "casadi-hri: interrupted"
     assert "Traceback" not in stderr
     assert not out.exists()
+
+
+# --- issue 28, item 1: Ctrl-C ends a command with a process pool within 2 s --------------------------------------
+INTERRUPT_BUDGET = 2.0  # [s] from SIGINT to the process group to the command's exit, its workers ended too
+MAIN = (
+    "import signal, sys\n"
+    "signal.signal(signal.SIGINT, signal.default_int_handler)\n"  # as a terminal's casadi-hri has (see above)
+    "from casadi_hri.cli import main\n"
+    "sys.exit(main(sys.argv[1:]))\n"
+)
+
+
+def _workers(proc: subprocess.Popen) -> list:
+    import psutil
+
+    try:
+        children = psutil.Process(proc.pid).children(recursive=True)
+    except psutil.NoSuchProcess:
+        return []
+    return [c for c in children if "spawn_main" in " ".join(_cmdline(c))]
+
+
+def _cmdline(process) -> list[str]:
+    import psutil
+
+    try:
+        return process.cmdline()
+    except psutil.Error:
+        return []
+
+
+def _gone(process) -> bool:
+    import psutil
+
+    try:
+        return process.status() == psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return True
+
+
+def test_sigint_ends_eval_with_two_jobs_and_its_workers(tmp_path, data_dir):
+    argv = ["eval", "--scenes", "uola-dev", "--only", "120,303", "--jobs", "2", "--predictor", "cv"]
+    argv += ["--data-dir", str(data_dir), "--out-dir", str(tmp_path / "results"), "--no-monitored"]
+    proc = subprocess.Popen(
+        [sys.executable, "-c", MAIN, *argv],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group, as a terminal gives a command
+    )
+    try:
+        deadline = time.monotonic() + 120.0
+        while len(_workers(proc)) < 2 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        workers = _workers(proc)
+        assert len(workers) == 2, proc.communicate(timeout=5)
+        time.sleep(3.0)  # inside their scenes
+        start = time.monotonic()
+        os.killpg(proc.pid, signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+        elapsed = time.monotonic() - start
+        while not all(_gone(w) for w in workers) and time.monotonic() - start < 10.0:
+            time.sleep(0.05)
+        workers_gone = time.monotonic() - start
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, (stdout, stderr)
+    assert stderr.strip().splitlines()[-1] == "casadi-hri: interrupted"
+    assert "Traceback" not in stderr
+    assert elapsed < INTERRUPT_BUDGET, f"{elapsed:.2f} s"
+    assert workers_gone < INTERRUPT_BUDGET, f"workers ended {workers_gone:.2f} s after SIGINT"
+    assert not (tmp_path / "results" / "uola_dev.md").exists()

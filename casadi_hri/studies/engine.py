@@ -2,7 +2,10 @@
 
 One small interface serves the evaluation over scenes and the weight sweep: :meth:`Engine.submit` a keyed task,
 :meth:`Engine.next_done` the first that finishes. A task that raises is returned as a :class:`Done` with its error
-text, not raised: one failing task does not stop the others. Interrupts are never swallowed.
+text, not raised: one failing task does not stop the others. Interrupts are never swallowed: Ctrl-C reaches the
+parent within :data:`WAIT_SLICE`, and leaving the engine on an exception ends the workers at once (process workers
+are terminated, Ray tasks cancelled by force) instead of waiting for their tasks. Process workers ignore SIGINT: a
+terminal's Ctrl-C goes to the whole process group, and the parent, not each worker, decides what stops.
 
 Ray is optional (the ``sweep`` extra); the processes engine needs only the standard library.
 """
@@ -11,6 +14,8 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import re
+import signal
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -21,7 +26,8 @@ from casadi_hri.exceptions import ConfigError
 
 ENGINES: tuple[str, ...] = ("processes", "ray")
 MAX_WORKERS = 1024  # bounded work: more workers than this is a typo
-WAIT_SLICE = 1.0  # [s] longest single wait for a finished task (an interrupt is seen within it)
+WAIT_SLICE = 0.25  # [s] longest single wait for a finished task (Ray sees an interrupt only between waits)
+TERMINATE_GRACE = 0.5  # [s] how long a terminated (SIGTERM) process worker has before it is killed
 
 
 @dataclass(frozen=True)
@@ -66,11 +72,13 @@ class Engine:
             raise ConfigError(f"workers = {workers!r}; expected an integer in 1..{MAX_WORKERS}")
         if address is not None and kind != "ray":
             raise ConfigError(f"--address {address!r} needs the ray engine; got engine {kind!r}")
+        if address is not None:
+            check_address(address)
         self.kind, self.workers, self.address = kind, workers, address
         self._pending: dict[Any, Any] = {}  # handle -> key
         if kind == "processes":
             context = multiprocessing.get_context("spawn")
-            self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
+            self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_ignore_interrupts)
         else:
             try:
                 import ray
@@ -133,9 +141,15 @@ class Engine:
         except Exception as error:  # a failing task is recorded, not fatal (KeyboardInterrupt is not caught)
             return Done(key, None, _error_text(error))
 
-    def close(self) -> None:
-        """Cancel what is still pending and release the workers (shuts down a Ray this engine started)."""
+    def close(self, abort: bool = False) -> None:
+        """Cancel what is still pending and release the workers (shuts down a Ray this engine started).
+
+        Args:
+            abort: end the running tasks at once (process workers terminated) instead of waiting for them.
+        """
         if self.kind == "processes":
+            if abort:
+                _terminate(self._pool)
             self._pool.shutdown(wait=True, cancel_futures=True)
         else:
             for handle in self._pending:
@@ -147,8 +161,45 @@ class Engine:
     def __enter__(self) -> Engine:
         return self
 
-    def __exit__(self, *_: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: type[BaseException] | None, *_: object) -> None:
+        self.close(abort=exc_type is not None)
+
+
+# What ray.init(address=...) takes: "auto", "local", or [ray://]host:port (a host name, IPv4, or [IPv6]).
+_ADDRESS = re.compile(r"(?:ray://)?(?:[A-Za-z0-9](?:[A-Za-z0-9.-]{0,252})|\[[0-9A-Fa-f:.]{2,45}\]):([0-9]{1,5})")
+
+
+def check_address(address: str) -> str:
+    """``address`` when it is a Ray cluster address ("auto", "local" or ``[ray://]host:port``), else ConfigError:
+    checked before Ray starts, whose own error is a traceback."""
+    match = _ADDRESS.fullmatch(address)
+    if address not in ("auto", "local") and not (match and 1 <= int(match.group(1)) <= 65535):
+        raise ConfigError(
+            f"--address {address[:100]!r} is not a Ray cluster address; expected auto, local or host:port "
+            "(e.g. 10.0.0.5:6379 or ray://head:10001)"
+        )
+    return address
+
+
+def _ignore_interrupts() -> None:
+    """The initializer of a process worker: SIGINT ignored (the parent ends its workers)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _terminate(pool: ProcessPoolExecutor) -> None:
+    """End the worker processes of ``pool`` now: SIGTERM, then SIGKILL after :data:`TERMINATE_GRACE`.
+
+    ProcessPoolExecutor has no public way to end running tasks before Python 3.14 (``terminate_workers``): its
+    private ``_processes`` mapping (pid -> process) is the only handle on them.
+    """
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    for process in processes:
+        process.terminate()
+    for process in processes:
+        process.join(TERMINATE_GRACE)
+        if process.is_alive():
+            process.kill()
+            process.join()
 
 
 def _runtime_env(address: str | None) -> dict:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import atexit
+import ipaddress
+import logging
 import subprocess
 import sys
 import time
@@ -28,6 +30,8 @@ from casadi_hri.viz.builder import (
 )
 from casadi_hri.viz.server import LOOPBACK
 
+log = logging.getLogger("casadi_hri")
+
 
 def open_viewer(host: str = LOOPBACK, timeout: float = 30.0) -> Any:
     """Start a Meshcat server (a subprocess, :mod:`casadi_hri.viz.server`) and return its Visualizer.
@@ -40,8 +44,23 @@ def open_viewer(host: str = LOOPBACK, timeout: float = 30.0) -> Any:
         ConfigError: meshcat is missing, or the server did not start (e.g. the address is not local).
     """
     meshcat = _meshcat()
-    command = [sys.executable, "-u", "-m", "casadi_hri.viz.server", "--host", host]
-    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    if not is_loopback(host):
+        log.warning(
+            f"--host {host!r} is not a loopback address: the viewer listens on "
+            f"{'every interface' if host in ('', '0.0.0.0', '::') else host}, where anyone who reaches this machine "
+            "can open it (default: 127.0.0.1, this machine only)"
+        )
+    command = [sys.executable, "-u", "-m", "casadi_hri.viz.server", "--host", host, "--end-with-stdin"]
+    # Its own session (a Ctrl-C in the terminal does not reach it; _stop ends it), and a pipe on its stdin that it
+    # watches: when this process ends, however it ends (SIGTERM, SIGKILL), the pipe closes and the server exits.
+    proc = subprocess.Popen(
+        command,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     urls: dict[str, str] = {}
     deadline = time.monotonic() + timeout
     while len(urls) < 2 and time.monotonic() < deadline:
@@ -60,6 +79,16 @@ def open_viewer(host: str = LOOPBACK, timeout: float = 30.0) -> Any:
     vis = meshcat.Visualizer(zmq_url=urls["zmq_url"])
     vis.window.server_proc = proc
     return vis
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` names this machine only: 127.0.0.0/8, ::1 or localhost (not "" or 0.0.0.0: every interface)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 def _stop(proc: subprocess.Popen) -> None:

@@ -37,6 +37,7 @@ from casadi_hri.core.robot import Robot, load_robot
 from casadi_hri.exceptions import ConfigError, DataFileError
 from casadi_hri.human.motion import JOINT_NAMES, human_spheres
 from casadi_hri.interpolation import interp_rows
+from casadi_hri.limits import check_at_least, check_at_most
 from casadi_hri.safety.geometry import ROBOT_SPHERES_PER_SEGMENT, robot_spheres
 from casadi_hri.sim.result import RunResult
 from casadi_hri.viz.builder import (
@@ -128,12 +129,14 @@ def build_scene(result: RunResult, data_dir: Path | None = None, speed: float = 
         The scene, as Meshcat commands with the animation last, and the page's overlay.
 
     Raises:
-        ConfigError: meshcat is missing, or speed is not a positive number.
+        ConfigError: meshcat is missing, or speed is not a number within MIN_REPLAY_SPEED..MAX_REPLAY_SPEED.
         DataFileError: a field of the result has the wrong shape or size.
         RobotNotFound: the result's robot is unknown.
     """
     if not (isinstance(speed, int | float) and np.isfinite(speed) and speed > 0):
         raise ConfigError(f"speed must be a positive number, got {speed!r}")
+    check_at_least(speed, "MIN_REPLAY_SPEED", "the replay speed (--speed)")
+    check_at_most(speed, "MAX_REPLAY_SPEED", "the replay speed (--speed)")
     robot = load_robot(result.robot_config or result.robot, data_dir or result.data_dir)
     notes: list[str] = []
     times = _array(result.times, (None,), "times")
