@@ -120,3 +120,23 @@ def test_sigint_ends_eval_with_two_jobs_and_its_workers(tmp_path, data_dir):
     assert elapsed < INTERRUPT_BUDGET, f"{elapsed:.2f} s"
     assert workers_gone < INTERRUPT_BUDGET, f"workers ended {workers_gone:.2f} s after SIGINT"
     assert not (tmp_path / "results" / "uola_dev.md").exists()
+
+
+def test_leaving_the_process_engine_on_an_exception_ends_running_tasks():
+    from casadi_hri.studies.engine import Engine
+
+    class Stop(Exception):
+        pass
+
+    start = None
+    try:
+        with Engine("processes", 1) as engine:
+            engine.submit("warm", time.sleep, 0.0)
+            assert engine.next_done().key == "warm"  # the worker runs
+            engine.submit("sleeper", time.sleep, 60.0)  # a task that would hold close() for a minute
+            time.sleep(0.5)
+            start = time.monotonic()
+            raise Stop
+    except Stop:
+        pass
+    assert time.monotonic() - start < INTERRUPT_BUDGET
