@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from casadi_hri import storage
+from casadi_hri.cli import main
 from casadi_hri.exceptions import DataFileError
 from casadi_hri.studies import plots
 from casadi_hri.studies.bench_report import BENCH_FILES
@@ -140,10 +141,10 @@ def test_train_predictor_cache(tmp_path, capsys, victim, data_dir, monkeypatch, 
     path = predictor_cache_path("cv", data_dir)
     _hostile(path.parent, path.name, kind, victim)
     try:
-        status = __import__("casadi_hri.cli").cli.main(["train-predictor", "--data-dir", str(data_dir), "--kind", "cv"])
+        status = main(["train-predictor", "--data-dir", str(data_dir), "--kind", "cv"])
     except SystemExit as exit_:
         status = exit_.code
-    err = capsys.readouterr().err
+    err = capsys.readouterr().err  # the cache's own warning (not a model: retraining it), then the refusal
     assert status == 2 and "Traceback" not in err
     assert err.strip().splitlines()[-1].startswith(f"casadi-hri: error: cannot write {path}")
     _unchanged(path, kind, victim)
