@@ -207,8 +207,9 @@ def atomic_write(path: Path, data: str | bytes) -> None:
     gets mode 0666 minus the umask (0644 with the usual umask 022), like a file that ``open`` creates.
 
     Raises:
-        DataFileError: the folder is missing or not writable, ``path`` is not a regular file (a FIFO, a device, a
-            folder), or the write fails (e.g. the disk is full).
+        DataFileError: the folder is missing or not writable, ``path`` is not a regular file (a symbolic link, a
+            FIFO, a device, a folder), it is one of the running command's inputs (:func:`command_inputs`), or the
+            write fails (e.g. the disk is full).
     """
     path = Path(path)
     check_target(path)
