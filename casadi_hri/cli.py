@@ -37,8 +37,10 @@ HOST_HELP = "address the viewer's web server listens on (default: 127.0.0.1, thi
 SOLVER_CHOICES = ("ipopt", "fatrop", "rti")
 DEFAULT_SOLVER = "fatrop"
 SOLVER_HELP = "NLP solver (default: fatrop; ipopt for the reference; rti: --rti-steps SQP steps per window)"
-# Options that name a command's inputs: no file the command writes may replace one or land inside one (a folder).
-INPUT_OPTIONS = ("result", "scenario", "robot", "data_dir")
+# Options that name a command's input files (no file the command writes may replace one) and input folders (none
+# may land inside one).
+INPUT_FILES = ("result", "scenario", "robot")
+INPUT_FOLDERS = ("data_dir",)
 
 
 # --- validators for numeric and structured options -----------------------------------------------------------
@@ -384,9 +386,11 @@ def _dispatch(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
     set_quiet(args.quiet)
     func: Callable[[argparse.Namespace], int] = args.func
-    inputs = [getattr(args, name, None) for name in INPUT_OPTIONS]
+    files = [getattr(args, name, None) for name in INPUT_FILES]
+    inputs = [p for p in files if isinstance(p, str | Path) and os.path.isfile(p)]
+    inputs += [getattr(args, name) for name in INPUT_FOLDERS if getattr(args, name, None) is not None]
     try:
-        with command_inputs(path for path in inputs if isinstance(path, str | Path)):
+        with command_inputs(inputs):
             return func(args)
     except CasadiHriError as e:
         sys.stderr.write(f"casadi-hri: error: {printable(str(e))}\n")

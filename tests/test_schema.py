@@ -174,7 +174,7 @@ def test_load_result_validates_against_the_schema(saved_default, tmp_path):
     """A field the old hand-written checks did not look at (a metric's type) is refused through the schema."""
     data = {**saved_default, "metrics": {**saved_default["metrics"], "success": "yes"}}
     (tmp_path / "r.json").write_text(json.dumps(data))
-    with pytest.raises(DataFileError, match="does not match result.schema.json at metrics/success"):
+    with pytest.raises(DataFileError, match=r"does not match result.schema.json at metrics.success"):
         load_result(tmp_path / "r.json")
 
 

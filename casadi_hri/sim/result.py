@@ -350,8 +350,10 @@ def load_result(path: Path) -> RunResult:
         raise DataFileError(f"{path}: result is missing field(s) {missing}")
     error = next(iter(_schema_validator().iter_errors(data)), None)
     if error is not None:
-        where = "/".join(map(str, error.instance_path)) or "(top level)"
-        raise DataFileError(f"{path}: does not match result.schema.json at {where}: {error.message[:200]}")
+        where = "".join(f"[{k}]" if isinstance(k, int) else f".{k}" for k in error.instance_path).lstrip(".")
+        raise DataFileError(
+            f"{path}: does not match result.schema.json at {where or 'the top level'}: {error.message[:200]}"
+        )
     try:
         return _check(data)
     except _Malformed as e:
