@@ -2,7 +2,7 @@
 
 User mistakes (a :class:`CasadiHriError`) print one line on stderr and exit with status 2, never a traceback.
 Warnings (the library's ``casadi_hri`` logger, and a degraded run) print one line each, ``casadi-hri: warning: ...``.
-This module holds the parser, the dispatch and ``eval``; the other subcommands live in :mod:`casadi_hri.commands`.
+This module holds the parser and the dispatch; the subcommands live in :mod:`casadi_hri.commands`.
 """
 
 from __future__ import annotations
@@ -19,11 +19,10 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from casadi_hri.commands import printable
-from casadi_hri.commands import stderr_line as _log
 from casadi_hri.commands.results import cmd_export, cmd_replay
 from casadi_hri.commands.run import cmd_codegen, cmd_run
-from casadi_hri.commands.studies import cmd_bench, cmd_calibrate, cmd_train_predictor, cmd_tune
-from casadi_hri.exceptions import CasadiHriError, ConfigError
+from casadi_hri.commands.studies import cmd_bench, cmd_calibrate, cmd_eval, cmd_train_predictor, cmd_tune
+from casadi_hri.exceptions import CasadiHriError
 from casadi_hri.version import __version__
 
 log = logging.getLogger("casadi_hri")
@@ -156,43 +155,6 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(2)
 
 
-# --- eval (the other subcommands: casadi_hri.commands) -----------------------------------------------------------
-def _cmd_eval(args: argparse.Namespace) -> int:
-    """``eval``: read the stored weight sets (never fit) and run the paper table or a scene set."""
-    from casadi_hri.core.solver import SolverOptions
-    from casadi_hri.sim.scenario import PAPER_SCENES
-    from casadi_hri.storage import check_outputs
-    from casadi_hri.studies.evaluation import load_weight_sets, paper_table, uola_dev
-    from casadi_hri.studies.report import UOLA_FILES, paper_files
-
-    if args.paper and args.only is not None:
-        raise ConfigError("--only selects UOLA dev scenes: use it with --scenes uola-dev, not --paper")
-    check_outputs(args.out_dir, paper_files(PAPER_SCENES) if args.paper else UOLA_FILES)  # before the runs
-    weight_sets = load_weight_sets(args.weights_set)
-    options = SolverOptions(backend=args.solver)
-    common = {
-        "compiled": not args.interpreted,
-        "log": _log,
-        "weight_sets": weight_sets,
-        "monitored": not args.no_monitored,
-    }
-    if args.paper:
-        paper_table(args.data_dir, args.out_dir, options, **common)
-    else:
-        uola_dev(
-            args.data_dir,
-            args.out_dir,
-            args.predictor,
-            args.jobs,
-            options,
-            engine=args.engine,
-            address=args.address,
-            scenes=args.only,
-            **common,
-        )
-    return 0
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``casadi-hri``."""
     parser = _Parser(prog="casadi-hri", description="Anticipatory human-aware motion planning (CasADi NMPC).")
@@ -304,7 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument(
         "--no-monitored", action="store_true", help="skip the columns under the speed-and-separation monitor"
     )
-    evaluate.set_defaults(func=_cmd_eval)
+    evaluate.set_defaults(func=cmd_eval)
     # [calibrate subcommand: calibration.py]
     calibrate = sub.add_parser(
         "calibrate", help="calibrate the weights on uola/train -> models/weights/calibrated.toml and results/"

@@ -231,7 +231,7 @@ def test_npz_whose_header_declares_more_than_it_holds(tmp_path):
 # --- finding 7: tracebacks where one line is promised -----------------------------------------------------------
 def test_seed_beyond_the_limit(data_dir, capsys):
     argv = ["train-predictor", "--data-dir", str(data_dir), "--seed", "99999999999999999999999"]
-    assert "seed = 1e+23 is beyond the limit MAX_SEED" in run_cli(argv, capsys)
+    assert "99999999999999999999999 is beyond the limit MAX_SEED" in run_cli(argv, capsys)
 
 
 @pytest.mark.parametrize(("value", "expected"), [("-1", "human.duration = -1.0; expected > 0"), ("0", "= 0.0;")])

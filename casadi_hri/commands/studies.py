@@ -1,5 +1,5 @@
-"""``casadi-hri calibrate``, ``tune``, ``train-predictor`` and ``bench``: the studies behind the stored weights,
-models and result pages."""
+"""``casadi-hri eval``, ``calibrate``, ``tune``, ``train-predictor`` and ``bench``: the studies behind the stored
+weights, models and result pages."""
 
 from __future__ import annotations
 
@@ -9,6 +9,42 @@ from pathlib import Path
 from casadi_hri.commands import stderr_line
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.storage import check_outputs
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    """``eval``: read the stored weight sets (never fit) and run the paper table or a scene set."""
+    from casadi_hri.core.solver import SolverOptions
+    from casadi_hri.sim.scenario import PAPER_SCENES
+    from casadi_hri.storage import check_outputs
+    from casadi_hri.studies.evaluation import load_weight_sets, paper_table, uola_dev
+    from casadi_hri.studies.report import UOLA_FILES, paper_files
+
+    if args.paper and args.only is not None:
+        raise ConfigError("--only selects UOLA dev scenes: use it with --scenes uola-dev, not --paper")
+    check_outputs(args.out_dir, paper_files(PAPER_SCENES) if args.paper else UOLA_FILES)  # before the runs
+    weight_sets = load_weight_sets(args.weights_set)
+    options = SolverOptions(backend=args.solver)
+    common = {
+        "compiled": not args.interpreted,
+        "log": stderr_line,
+        "weight_sets": weight_sets,
+        "monitored": not args.no_monitored,
+    }
+    if args.paper:
+        paper_table(args.data_dir, args.out_dir, options, **common)
+    else:
+        uola_dev(
+            args.data_dir,
+            args.out_dir,
+            args.predictor,
+            args.jobs,
+            options,
+            engine=args.engine,
+            address=args.address,
+            scenes=args.only,
+            **common,
+        )
+    return 0
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
