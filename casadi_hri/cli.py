@@ -2,7 +2,7 @@
 
 User mistakes (a :class:`CasadiHriError`) print one line on stderr and exit with status 2, never a traceback.
 Warnings (the library's ``casadi_hri`` logger, and a degraded run) print one line each, ``casadi-hri: warning: ...``.
-This module holds the parser, the dispatch and ``eval``; the other subcommands live in :mod:`casadi_hri.commands`.
+This module holds the parser and the dispatch; the subcommands live in :mod:`casadi_hri.commands`.
 """
 
 from __future__ import annotations
@@ -12,14 +12,16 @@ import logging
 import math
 import os
 import re
+import signal
 import sys
+import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from casadi_hri.commands import stderr_line as _log
+from casadi_hri.commands import printable
 from casadi_hri.commands.results import cmd_export, cmd_replay
 from casadi_hri.commands.run import cmd_codegen, cmd_run
-from casadi_hri.commands.studies import cmd_bench, cmd_calibrate, cmd_train_predictor, cmd_tune
+from casadi_hri.commands.studies import cmd_bench, cmd_calibrate, cmd_eval, cmd_train_predictor, cmd_tune
 from casadi_hri.exceptions import CasadiHriError
 from casadi_hri.version import __version__
 
@@ -34,6 +36,10 @@ HOST_HELP = "address the viewer's web server listens on (default: 127.0.0.1, thi
 SOLVER_CHOICES = ("ipopt", "fatrop", "rti")
 DEFAULT_SOLVER = "fatrop"
 SOLVER_HELP = "NLP solver (default: fatrop; ipopt for the reference; rti: --rti-steps SQP steps per window)"
+# Options that name a command's input files (no file the command writes may replace one) and input folders (none
+# may land inside one).
+INPUT_FILES = ("result", "scenario", "robot")
+INPUT_FOLDERS = ("data_dir",)
 
 
 # --- validators for numeric and structured options -----------------------------------------------------------
@@ -54,6 +60,25 @@ def _integer_at_least(minimum: int, what: str) -> Callable[[str], int]:
 
 _positive_int = _integer_at_least(1, "positive")
 _non_negative_int = _integer_at_least(0, "non-negative")
+
+
+def _at_most(parse: Callable[[str], float], limit: str) -> Callable[[str], float]:
+    """An argparse type: ``parse`` (e.g. :func:`_positive_int`), then at most ``limit`` (a casadi_hri.limits name)."""
+
+    def parse_bounded(text: str) -> float:
+        from casadi_hri import limits
+
+        value = parse(text)
+        if value > getattr(limits, limit):
+            raise argparse.ArgumentTypeError(
+                f"{text} is beyond the limit {limit} = {getattr(limits, limit)} (casadi_hri/limits.py)"
+            )
+        return value
+
+    return parse_bounded
+
+
+_seed = _at_most(_non_negative_int, "MAX_SEED")
 
 
 def _positive_float(text: str) -> float:
@@ -88,6 +113,24 @@ def _names(text: str) -> tuple[str, ...]:
     return names
 
 
+def _scene_numbers(text: str) -> tuple[int, ...]:
+    """Comma-separated scene numbers, e.g. ``120,303`` (each checked against the scene set later)."""
+    items = [item.strip() for item in text.split(",") if item.strip()]
+    if not items or not all(re.fullmatch(r"[0-9]{1,9}", item) for item in items):
+        raise argparse.ArgumentTypeError(f"expected comma-separated scene numbers such as 120,303; got {text!r}")
+    return tuple(dict.fromkeys(int(item) for item in items))
+
+
+def _ray_address(text: str) -> str:
+    """A Ray cluster address (studies.engine.check_address), checked while parsing: before Ray starts."""
+    from casadi_hri.studies.engine import check_address
+
+    try:
+        return check_address(text)
+    except CasadiHriError as e:
+        raise argparse.ArgumentTypeError(str(e).removeprefix("--address ")) from None
+
+
 def _flags(text: str) -> tuple[str, ...]:
     """Compiler flags separated by spaces; each must start with '-'."""
     flags = tuple(text.split())
@@ -110,36 +153,6 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
         sys.stderr.write(f"casadi-hri: error: {message}\n")
         sys.exit(2)
-
-
-# --- eval (the other subcommands: casadi_hri.commands) -----------------------------------------------------------
-def _cmd_eval(args: argparse.Namespace) -> int:
-    """``eval``: read the stored weight sets (never fit) and run the paper table or a scene set."""
-    from casadi_hri.core.solver import SolverOptions
-    from casadi_hri.studies.evaluation import load_weight_sets, paper_table, uola_dev
-
-    weight_sets = load_weight_sets(args.weights_set)
-    options = SolverOptions(backend=args.solver)
-    common = {
-        "compiled": not args.interpreted,
-        "log": _log,
-        "weight_sets": weight_sets,
-        "monitored": not args.no_monitored,
-    }
-    if args.paper:
-        paper_table(args.data_dir, args.out_dir, options, **common)
-    else:
-        uola_dev(
-            args.data_dir,
-            args.out_dir,
-            args.predictor,
-            args.jobs,
-            options,
-            engine=args.engine,
-            address=args.address,
-            **common,
-        )
-    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -187,19 +200,23 @@ def build_parser() -> argparse.ArgumentParser:
     train = sub.add_parser("train-predictor", help="train a learned human predictor on uola/train (cached)")
     train.add_argument("--data-dir", type=_existing_dir, required=True, help="the shared data folder")
     train.add_argument("--kind", choices=("gmr", "cv", "zero"), default="gmr", help="predictor (default: gmr)")
-    train.add_argument("--seed", type=_non_negative_int, default=0, help="training seed (default: 0)")
+    train.add_argument("--seed", type=_seed, default=0, help="training seed (default: 0)")
     train.set_defaults(func=cmd_train_predictor)
     bench = sub.add_parser("bench", help="benchmarks: solver latency (default) or human prediction (predict)")
     bench.add_argument("what", nargs="?", choices=("solver", "predict"), default="solver", help="what to benchmark")
     bench.add_argument("--data-dir", type=_existing_dir, help="the shared data folder (needed by predict)")
-    bench.add_argument("--seed", type=_non_negative_int, default=0, help="predict: training seed")
+    bench.add_argument("--seed", type=_seed, default=0, help="predict: training seed")
     bench.add_argument("--out", type=Path, help="predict: markdown output (default: results/prediction.md)")
     bench.set_defaults(func=cmd_bench)
     # bench solver options (bench.py)
     bench.add_argument("--out-dir", type=Path, default=Path("results"), help="solver: output folder (default: results)")
     bench.add_argument("--repeats", type=_positive_int, default=3, help="solver: runs of each scenario (default: 3)")
     bench.add_argument("--flags", type=_flags, help="solver: " + FLAGS_HELP)
-    bench.add_argument("--windows", type=_positive_int, help="solver: plan only this many windows per scenario")
+    bench.add_argument(
+        "--windows",
+        type=_at_most(_positive_int, "MAX_BENCH_WINDOWS"),
+        help="solver: plan only this many windows per scenario (at most 100)",
+    )
     bench.add_argument(
         "--quick", action="store_true", help="solver: compiled Ipopt and fatrop from the cache, one repeat (~10 s)"
     )
@@ -226,6 +243,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--data-dir", type=_existing_dir, required=True, help="the shared data folder")
     evaluate.add_argument("--predictor", choices=("gmr", "cv", "recorded"), default="gmr", help="for --scenes")
     evaluate.add_argument("--jobs", type=_positive_int, default=1, help="scenes in parallel processes (--scenes)")
+    evaluate.add_argument(
+        "--only", type=_scene_numbers, help="with --scenes: run only these scene numbers, e.g. --only 120,303"
+    )
     evaluate.add_argument("--out-dir", type=Path, default=Path("results"), help="output folder (default: results)")
     evaluate.add_argument("--interpreted", action="store_true", help="do not use the compiled solver")
     evaluate.add_argument(
@@ -240,11 +260,13 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument(
         "--engine", choices=("processes", "ray"), default="processes", help="where --jobs > 1 scenes run"
     )
-    evaluate.add_argument("--address", help="with --engine ray: a Ray cluster address (default: Ray on this machine)")
+    evaluate.add_argument(
+        "--address", type=_ray_address, help="with --engine ray: a Ray cluster address (default: Ray on this machine)"
+    )
     evaluate.add_argument(
         "--no-monitored", action="store_true", help="skip the columns under the speed-and-separation monitor"
     )
-    evaluate.set_defaults(func=_cmd_eval)
+    evaluate.set_defaults(func=cmd_eval)
     # [calibrate subcommand: calibration.py]
     calibrate = sub.add_parser(
         "calibrate", help="calibrate the weights on uola/train -> models/weights/calibrated.toml and results/"
@@ -259,9 +281,9 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--scenes", type=_positive_int, default=8, help="uola/train scenes per trial (default: 8)")
     tune.add_argument("--workers", type=_positive_int, default=2, help="trials in parallel (default: 2)")
     tune.add_argument("--engine", choices=("ray", "processes"), default="ray", help="where trials run (default: ray)")
-    tune.add_argument("--address", help="a Ray cluster address (default: Ray on this machine)")
+    tune.add_argument("--address", type=_ray_address, help="a Ray cluster address (default: Ray on this machine)")
     tune.add_argument("--population", type=_positive_int, default=20, help="NSGA-II population (default: 20)")
-    tune.add_argument("--seed", type=_non_negative_int, default=0, help="sampler seed (default: 0)")
+    tune.add_argument("--seed", type=_seed, default=0, help="sampler seed (default: 0)")
     tune.add_argument("--out-dir", type=Path, default=Path("results"), help="output folder (default: results)")
     tune.set_defaults(func=cmd_tune)
     return parser
@@ -271,7 +293,7 @@ class _WarningLine(logging.Handler):
     """Writes each warning of the ``casadi_hri`` logger as one line on the current stderr."""
 
     def emit(self, record: logging.LogRecord) -> None:
-        sys.stderr.write(f"casadi-hri: warning: {record.getMessage()}\n")
+        sys.stderr.write(f"casadi-hri: warning: {printable(record.getMessage())}\n")
 
 
 def join_option_values(argv: Sequence[str], options: Sequence[str] = ("--flags",)) -> list[str]:
@@ -300,24 +322,40 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     argv = join_option_values(sys.argv[1:] if argv is None else list(argv))
     previous = set_command(["casadi-hri", *argv])
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    handler = signal.signal(signal.SIGTERM, _terminated) if in_main_thread else None
     try:
         return _dispatch(argv)
     finally:
+        if in_main_thread:
+            signal.signal(signal.SIGTERM, handler)
         set_command(previous)
         set_quiet(False)
+
+
+def _terminated(signum: int, _frame: object) -> None:
+    """SIGTERM: leave like an exception (status 143), so that cleanups run: a viewer server and process workers
+    are ended, a temporary file is removed."""
+    sys.stderr.write("casadi-hri: terminated\n")
+    raise SystemExit(128 + signum)
 
 
 def _dispatch(argv: list[str]) -> int:
     """Parse and run one command; user mistakes become one line on stderr and exit status 2."""
     from casadi_hri.progress import set_quiet
+    from casadi_hri.storage import command_inputs
 
     args = build_parser().parse_args(argv)
     set_quiet(args.quiet)
     func: Callable[[argparse.Namespace], int] = args.func
+    files = [getattr(args, name, None) for name in INPUT_FILES]
+    inputs = [p for p in files if isinstance(p, str | Path) and os.path.isfile(p)]
+    inputs += [getattr(args, name) for name in INPUT_FOLDERS if getattr(args, name, None) is not None]
     try:
-        return func(args)
+        with command_inputs(inputs):
+            return func(args)
     except CasadiHriError as e:
-        sys.stderr.write(f"casadi-hri: error: {e}\n")
+        sys.stderr.write(f"casadi-hri: error: {printable(str(e))}\n")
         return 2
     except KeyboardInterrupt:
         sys.stderr.write("casadi-hri: interrupted\n")

@@ -8,12 +8,17 @@
 - ``human.csv``: ``t [s]`` and ``<joint>_x``, ``_y``, ``_z`` [m] of the ground-truth person (when the result has it);
 - ``replans.csv``: per replan its time, knot, latency, solver and predictor time [ms], iterations, status,
   fallback, predictor and the weighted cost of each term.
+
+Numbers are written as numbers (the shortest float that reads back exactly, so ``-0.25`` stays a negative number);
+text cells (headers, status, fallback, predictor) are quoted, and one that a spreadsheet would read as a formula gets
+a leading apostrophe (:func:`_text_cell`).
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -21,23 +26,28 @@ import numpy as np
 
 from casadi_hri.exceptions import DataFileError
 from casadi_hri.sim.result import RunResult
-from casadi_hri.storage import atomic_write
+from casadi_hri.storage import atomic_write, check_outputs, make_folder
 
 FILES = ("q.csv", "u.csv", "ee.csv", "human.csv", "replans.csv")
 
 
+FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")  # a spreadsheet reads a text cell that starts so as a formula
+
+
 def _text_cell(value: object) -> str:
-    """A text cell that a spreadsheet does not read as a formula (a leading = + - @ gets a quote)."""
+    """A text cell (a name, a status) that a spreadsheet reads as text: one that starts with a character of
+    :data:`FORMULA_STARTS` gets a leading apostrophe (``=1+1`` -> ``'=1+1``). Number cells are never text cells:
+    they are written as numbers (``-0.25`` stays a number)."""
     text = str(value)
-    return "'" + text if text[:1] in ("=", "+", "-", "@") else text
+    return "'" + text if text.startswith(FORMULA_STARTS) else text
 
 
 def _csv(header: Sequence[str], rows: Iterable[Sequence[object]]) -> str:
     out = io.StringIO()
-    writer = csv.writer(out, lineterminator="\n")
+    writer = csv.writer(out, lineterminator="\n", quoting=csv.QUOTE_NONNUMERIC)  # text quoted, numbers bare
     writer.writerow([_text_cell(h) for h in header])
     for row in rows:
-        writer.writerow([repr(float(v)) if isinstance(v, float | np.floating) else v for v in row])
+        writer.writerow([float(v) if isinstance(v, float | np.floating) else v for v in row])
     return out.getvalue()
 
 
@@ -102,14 +112,11 @@ def export_csv(result: RunResult, folder: Path) -> list[Path]:
         DataFileError: the folder is a file, or a file cannot be written.
     """
     folder = Path(folder)
-    if folder.exists() and not folder.is_dir():
+    if os.path.lexists(folder) and not folder.is_dir():
         raise DataFileError(f"--csv {folder} is a file; expected a folder (created when missing)")
-    written = []
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        for name, text in tables(result).items():
-            atomic_write(folder / name, text)
-            written.append(folder / name)
-    except OSError as e:
-        raise DataFileError(f"cannot write the CSV files into {folder}: {e.strerror or e}") from None
-    return written
+    texts = tables(result)
+    check_outputs(folder, texts)  # every file before the first is written
+    make_folder(folder)
+    for name, text in texts.items():
+        atomic_write(folder / name, text)
+    return [folder / name for name in texts]

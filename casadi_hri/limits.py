@@ -26,9 +26,11 @@ MAX_TASK_KNOTS = 10_000  # task.task_knots, the knot at which the nominal path r
 MAX_RUN_KNOTS = MAX_WINDOWS * MAX_HORIZON + 1  # executed knots of a result
 MAX_RESULT_TIME = 1e6  # [s] |time| in a result (a run starts after the observed history)
 MAX_ABS_TIME = 1e10  # [s] |an absolute time| given to the API (forecast times): a Unix clock reads 1.8e9 s
-MAX_SEED = 2**32 - 1  # training seed (what NumPy's legacy and scikit-learn's random states accept)
 MAX_JOINT_POSITION = 1e3  # [rad] or [m] |q| of a measured or terminal state (160 turns; the solver's numbers overflow
 # near 1e154, where fatrop then never returns)
+MAX_MONITOR_INSTANTS = 1_000_000  # instants of a result's monitor trace (MAX_RUN_TIME of control steps at 1 kHz)
+MAX_JSON_INT_DIGITS = 20  # digits of an integer in a result file (2**64 has 20; Python's int() refuses 4,300)
+MAX_SEED = 2**32 - 1  # training and sampler seeds (what NumPy's legacy and scikit-learn's random states accept)
 
 # The speed-and-separation monitor (scenario [monitor], MonitorSettings) and the loop (PlannerSettings, SimSettings)
 MAX_REACTION_TIME = 10.0  # [s] T_r: a monitor that reacts later protects no one (S_h = v_h (T_r + T_s) grows with it)
@@ -43,6 +45,11 @@ MAX_GOAL_TOLERANCE = 1.0  # [m] goal_tolerance
 MAX_ROT_TOLERANCE = math.pi  # [rad] rot_tolerance (any orientation is within pi)
 MAX_REST_TOLERANCE = 10.0  # [rad/s] rest_tolerance, above every joint's velocity limit
 MAX_STOP_KNOTS = 100  # stop_knots of the decelerate fallback (as MAX_HORIZON)
+
+# Commands
+MAX_BENCH_WINDOWS = 100  # bench --windows: windows per scenario; 100 give stable medians, more only lengthen the run
+MIN_REPLAY_SPEED = 0.01  # replay --speed: the clip plays at FRAME_RATE x speed frames/s; slower is a still picture
+MAX_REPLAY_SPEED = 100.0  # faster skips most frames (the longest run, MAX_RUN_TIME, plays in 6 s); 1e308 overflows
 
 # Files
 MAX_CONFIG_BYTES = 1_000_000  # a scenario or robot TOML, a cache metadata JSON

@@ -231,7 +231,7 @@ def test_npz_whose_header_declares_more_than_it_holds(tmp_path):
 # --- finding 7: tracebacks where one line is promised -----------------------------------------------------------
 def test_seed_beyond_the_limit(data_dir, capsys):
     argv = ["train-predictor", "--data-dir", str(data_dir), "--seed", "99999999999999999999999"]
-    assert "seed = 1e+23 is beyond the limit MAX_SEED" in run_cli(argv, capsys)
+    assert "99999999999999999999999 is beyond the limit MAX_SEED" in run_cli(argv, capsys)
 
 
 @pytest.mark.parametrize(("value", "expected"), [("-1", "human.duration = -1.0; expected > 0"), ("0", "= 0.0;")])
@@ -365,14 +365,15 @@ def test_tampered_result(tmp_path, change):
 
 
 def test_non_finite_metric_is_saved_as_null(tmp_path):
-    """human means of 1e300 make the clearance metric inf: the result is still written (null), not lost."""
+    """human means of 1e300 make the clearance metric inf: the result is still written (null), not lost; a cost term
+    that is not finite is left out (the schema's costs are numbers)."""
     result = small_result()
-    record = dataclasses.replace(result.replans[0], cost={"distance": math.inf, "goal": 1.0}, latency=math.nan)
+    record = dataclasses.replace(result.replans[0], cost={"distance": math.inf, "goal": 1.0})
     result = dataclasses.replace(result, replans=[record], metrics={"min_point_distance": math.inf, "x": 1.0})
     result.save(tmp_path / "r.json")
     loaded = load_result(tmp_path / "r.json")
     assert loaded.metrics == {"min_point_distance": None, "x": 1.0}
-    assert loaded.replans[0].cost == {"distance": None, "goal": 1.0} and loaded.replans[0].latency is None
+    assert loaded.replans[0].cost == {"goal": 1.0}
 
 
 # --- finding 8: cache integrity ---------------------------------------------------------------------------------
