@@ -214,9 +214,10 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("--speed", type=_positive_float, default=1.0, help="playback speed (default: 1, real time)")
     replay.add_argument("--data-dir", type=_existing_dir, help="the shared data folder (for the iiwa14)")
     replay.set_defaults(func=cmd_replay)
-    export = sub.add_parser("export", help="write a result JSON's trajectories and replans as CSV files")
+    export = sub.add_parser("export", help="write a result JSON as CSV files (--csv) or a ROS 2 bag (--bag)")
     export.add_argument("result", type=Path, help="the result JSON (casadi-hri run --out)")
-    export.add_argument("--csv", type=Path, required=True, help="output folder (created when missing)")
+    export.add_argument("--csv", type=Path, help="output folder (created when missing)")
+    export.add_argument("--bag", type=Path, help="a new folder for a ROS 2 bag of the node's topics (extra .[bag])")
     export.set_defaults(func=cmd_export)
     # [eval subcommand: evaluation.py]
     evaluate = sub.add_parser("eval", help="NMPC vs full-horizon vs nominal: the paper table or the UOLA dev scenes")

@@ -26,6 +26,7 @@ LAYERS = {
     "casadi_hri.studies": 6,
     "casadi_hri.viz": 7,
     "casadi_hri.export": 7,
+    "casadi_hri.ros2": 7,  # the ROS 2 node (its rclpy glue imported only by commands.ros2) and the bag export
     "casadi_hri.commands": 7.5,  # the subcommands; cli parses and dispatches to them
     "casadi_hri.cli": 8,
     "casadi_hri": 9,  # the package's __init__: the public API

@@ -28,11 +28,21 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    """Write a result's trajectories and replans as CSV files with headers."""
+    """Write a result's trajectories and replans as CSV files with headers, or as a ROS 2 bag."""
+    from casadi_hri.exceptions import ConfigError
     from casadi_hri.export import export_csv
     from casadi_hri.sim.result import load_result
     from casadi_hri.viz.page import check_result_file
 
-    for path in export_csv(load_result(check_result_file(args.result)), args.csv):
-        print(f"wrote {path}")
+    if args.csv is None and args.bag is None:
+        raise ConfigError("export: give --csv DIR, --bag DIR or both")
+    result = load_result(check_result_file(args.result))
+    if args.csv is not None:
+        for path in export_csv(result, args.csv):
+            print(f"wrote {path}")
+    if args.bag is not None:
+        from casadi_hri.ros2.bag import export_bag
+
+        counts = export_bag(result, args.bag)
+        print(f"wrote the bag {args.bag}: " + ", ".join(f"{topic} {n}" for topic, n in counts.items()))
     return 0
