@@ -18,6 +18,7 @@ from pathlib import Path
 
 from casadi_hri.commands import stderr_line as _log
 from casadi_hri.commands.results import cmd_export, cmd_replay
+from casadi_hri.commands.ros2 import cmd_ros2
 from casadi_hri.commands.run import cmd_codegen, cmd_run
 from casadi_hri.commands.studies import cmd_bench, cmd_calibrate, cmd_train_predictor, cmd_tune
 from casadi_hri.exceptions import CasadiHriError
@@ -219,6 +220,15 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--csv", type=Path, help="output folder (created when missing)")
     export.add_argument("--bag", type=Path, help="a new folder for a ROS 2 bag of the node's topics (extra .[bag])")
     export.set_defaults(func=cmd_export)
+    ros2 = sub.add_parser("ros2", help="the ROS 2 node: /joint_states, /human/points in; plan, command, monitor out")
+    ros2.add_argument(
+        "--ros-args",
+        dest="ros_args",
+        nargs=argparse.REMAINDER,
+        default=[],
+        help="e.g. --ros-args -p scenario:=uola-120",
+    )
+    ros2.set_defaults(func=cmd_ros2)
     # [eval subcommand: evaluation.py]
     evaluate = sub.add_parser("eval", help="NMPC vs full-horizon vs nominal: the paper table or the UOLA dev scenes")
     which = evaluate.add_mutually_exclusive_group(required=True)
