@@ -14,6 +14,7 @@ import json
 import math
 import os
 import subprocess
+from collections import Counter
 from dataclasses import replace
 from pathlib import Path
 
@@ -32,7 +33,13 @@ from casadi_hri.safety.tick import Monitor
 
 ROOT = Path(__file__).resolve().parents[1]
 ROS2_PYTHON = os.environ.get("CASADI_HRI_ROS2_PYTHON", "")
-SCENE = "uola-120"
+SCENE = "uola-6012"  # a scene whose person slows the arm, then leaves (results/monitor_table.md)
+# The node in the background of `sh -c`: a non-interactive shell starts it with SIGINT ignored; restore Ctrl-C.
+NODE = (
+    "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+    'from casadi_hri.cli import main; sys.exit(main(["ros2", *sys.argv[1:]]))'
+)
+MAX_AGE = 0.2  # [s] the inputs' max_age: a shared, loaded CI machine delivers messages up to ~0.15 s late
 
 
 @pytest.fixture(scope="module")
@@ -259,12 +266,15 @@ def _violations(trace: dict, scenario) -> dict:
 @pytest.mark.skipif(not ROS2_PYTHON, reason="set CASADI_HRI_ROS2_PYTHON to the python of a venv with .[ros2]")
 def test_the_node_drives_a_robot_to_the_goal_through_a_recorded_scene(data_dir: Path, tmp_path: Path) -> None:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    params = f"-p scenario:={SCENE} -p data_dir:={data_dir} -p duration:=240.0 -p summary:={tmp_path / 'node.json'}"
+    params = (
+        f"-p scenario:={SCENE} -p data_dir:={data_dir} -p max_age:={MAX_AGE} -p duration:=300.0 "
+        f"-p summary:={tmp_path / 'node.json'}"
+    )
     script = (
         "ip link set lo up && "
-        f"{ROS2_PYTHON} -m casadi_hri.cli ros2 --ros-args {params} > {tmp_path / 'node.log'} 2>&1 & node=$!; "
+        f"{ROS2_PYTHON} -c '{NODE}' --ros-args {params} > {tmp_path / 'node.log'} 2>&1 & node=$!; "
         f"{ROS2_PYTHON} -m casadi_hri.ros2.player --scenario {SCENE} --data-dir {data_dir} "
-        f"--out {tmp_path / 'trace.json'} --timeout 240 > {tmp_path / 'player.log'} 2>&1; player=$?; "
+        f"--out {tmp_path / 'trace.json'} --timeout 90 > {tmp_path / 'player.log'} 2>&1; player=$?; "
         'kill -INT $node; wait $node; node_status=$?; echo "player $player node $node_status"'
     )
     done = subprocess.run(["unshare", "-n", "sh", "-c", script], env=env, capture_output=True, text=True, timeout=600)
@@ -281,10 +291,10 @@ def test_the_node_drives_a_robot_to_the_goal_through_a_recorded_scene(data_dir: 
     print(
         f"ros2 end to end ({SCENE}): {len(trace['q'])} commands, EE {1e3 * position:.1f} mm / {rotation:.3f} rad "
         f"from the goal, {metrics['violations']} violations, min separation {metrics['min_separation_control']:.3f} m, "
-        f"states {dict(zip(*np.unique(states, return_counts=True), strict=True))}; /joint_states -> command latency "
+        f"monitor states {dict(Counter(states))}; /joint_states -> command latency "
         f"median {latency['median']:.2f} ms, p99 {latency['p99']:.2f} ms ({summary['latency_samples']} samples); "
         f"command transport median {np.median(transport):.2f} ms, p99 {np.percentile(transport, 99):.2f} ms"
     )
     assert position <= scenario.loop.goal_tolerance and rotation <= scenario.loop.rot_tolerance, logs
     assert metrics["violations"] == 0
-    assert summary["counts"]["plans"] > 10 and summary["counts"]["commands"] == len(trace["q"])
+    assert summary["counts"]["plans"] > 5 and summary["counts"]["commands"] >= len(trace["q"])  # it ran on after

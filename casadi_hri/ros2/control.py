@@ -10,7 +10,9 @@ its start time from the ROS clock and from the message stamps).
   previous message (``late_*``). A rejected message is dropped; the status stays until a good one arrives.
 - **Steps.** :meth:`Controller.replan` calls :meth:`Planner.step` from the commanded position (or from the measured
   one when they differ by more than ``track_tolerance``: ``state_jump``), with a forecast of the online predictor
-  fed by the points received; no fresh joint state: no step, the held plan goes on.
+  fed by the points received; no fresh joint state: no step, the held plan goes on. As in the simulator, a plan
+  whose last knot is the target runs to its end (no step meanwhile, unless the monitor stopped the arm, which
+  then plans a retreat, or the state jumped).
 - **Ticks.** :meth:`Controller.tick` advances along the plan's piecewise-linear joint path (the path of
   :meth:`SafetyFilter.execute`), at a path speed in [0, 1]: the monitor's scale (``Monitor.check`` of the
   full-speed step from the commanded position, against the person extrapolated to now), capped by a ramp that falls
@@ -235,8 +237,12 @@ class Controller:
         if self._q is None or self._rejected[JOINT_STATE] or now - self._q_stamp > self.settings.max_age:
             return None
         q = self._q
-        self.jumped = self._q_cmd is not None and bool(np.max(np.abs(q - self._q_cmd)) > self.settings.track_tolerance)
-        start = q if self._q_cmd is None or self.jumped else self._q_cmd
+        jumped = self._q_cmd is not None and bool(np.max(np.abs(q - self._q_cmd)) > self.settings.track_tolerance)
+        plan = self._plan
+        if plan is not None and plan.terminal and self._tau < self._end() and not (jumped or self._stopped):
+            return None  # a plan that ends at the target runs to its end, as in the simulator
+        self.jumped = jumped
+        start = q if self._q_cmd is None or jumped else self._q_cmd
         forecast, reason = self._forecast(now)
         executed = (
             None if self._plan is None else min(int(self._tau / self.planner.spec.dt + 1e-9), self.planner.spec.horizon)
@@ -248,6 +254,10 @@ class Controller:
         return step
 
     # --- ticks --------------------------------------------------------------------------------------------------
+    def _end(self) -> float:
+        """The duration of the current plan [s]."""
+        return self.planner.spec.dt * (len(self._plan.X) - 1)
+
     def _path(self, tau: float) -> np.ndarray:
         """The plan's piecewise-linear joint path at time tau [s] along it."""
         X, dt = self._plan.X, self.planner.spec.dt
@@ -270,7 +280,7 @@ class Controller:
             held = q0 if q0 is not None else self._q
             return Command(now, held, np.zeros(nq), STOPPED, 0.0, math.nan, math.nan, status or "waiting: no plan yet")
         points, velocities = person
-        period, end = self.period, self.planner.spec.dt * (len(self._plan.X) - 1)
+        period, end = self.period, self._end()
         verdict = self.monitor.check(q0, (self._path(self._tau + period) - q0) / period, points, velocities)
         self._stopped = verdict.state == STOPPED
         sdot = min(verdict.scale, self._cap)

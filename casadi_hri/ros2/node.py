@@ -32,7 +32,8 @@ from casadi_hri.ros2.parameters import NodeParameters, build_controller
 from casadi_hri.ros2.topics import LEVELS, MONITOR_NAME, monitor_values
 from casadi_hri.storage import atomic_write
 
-QUEUE = 10  # the depth of every publisher and subscription (reliable, volatile: the ROS defaults)
+QUEUE = 10  # the depth of every publisher (reliable, volatile: the ROS defaults)
+LATEST = 1  # the depth of the subscriptions: a node that falls behind reads the newest message, not a queued old one
 
 
 class PlannerNode(Node):
@@ -53,8 +54,8 @@ class PlannerNode(Node):
         self.counts: Counter[str] = Counter()
         self.statuses: Counter[str] = Counter()
         p = self.params
-        self.create_subscription(JointState, p.joint_states_topic, self._on_joint_state, QUEUE)
-        self.create_subscription(PoseArray, p.points_topic, self._on_points, QUEUE)
+        self.create_subscription(JointState, p.joint_states_topic, self._on_joint_state, LATEST)
+        self.create_subscription(PoseArray, p.points_topic, self._on_points, LATEST)
         self.trajectory = self.create_publisher(JointTrajectory, p.trajectory_topic, QUEUE)
         self.command = self.create_publisher(JointState, p.command_topic, QUEUE)
         self.monitor = self.create_publisher(DiagnosticArray, p.monitor_topic, QUEUE)
