@@ -65,7 +65,7 @@ def _run(c: Controller, t0: float, ticks: int, person=FAR, joint_states: bool = 
     commands = []
     for i in range(ticks):
         t = t0 + i * PERIOD
-        q = c._q_cmd if c._q_cmd is not None else c.planner.task.start
+        q = c.governor.q if c._plan is not None else c.planner.task.start
         if joint_states:
             assert c.joint_state(t, t, c.robot.joint_names, q) == ""
         if points:
@@ -87,15 +87,14 @@ def test_the_arm_waits_for_both_inputs_then_moves_within_its_limits(controller: 
     held = c.tick(0.0)
     np.testing.assert_array_equal(held.position, start)
     commands = _run(c, 0.01, 150)
-    speeds = np.array([cmd.velocity for cmd in commands])
-    assert np.all(np.abs(speeds) <= c.robot.velocity_limit + 1e-9)
+    robot = c.robot
+    speeds = np.array([start * 0, *(cmd.velocity for cmd in commands)])
+    assert np.all(np.abs(speeds) <= robot.velocity_limit + 1e-9)
+    assert np.all(np.abs(np.diff(speeds, axis=0)) <= robot.acceleration_limit * PERIOD + 1e-9)
     path = np.array([cmd.position for cmd in commands])
-    assert np.all(path >= c.robot.lower - 1e-9) and np.all(path <= c.robot.upper + 1e-9)
+    assert np.all(path >= robot.lower - 1e-9) and np.all(path <= robot.upper + 1e-9)
     assert commands[-1].state == NORMAL and commands[-1].scale == 1.0 and commands[-1].status == ""
     assert np.linalg.norm(path[-1] - start) > 0.1
-    # The ramp: full speed after stop_time, not at once.
-    scales = [cmd.scale for cmd in commands]
-    assert scales[0] < 0.1 and scales[int(c.settings.stop_time / PERIOD) + 1] == 1.0
 
 
 @pytest.mark.parametrize("missing", ["joint_states", "points"])
@@ -107,12 +106,10 @@ def test_inputs_that_stop_arriving_decelerate_the_arm_to_a_hold(controller: Cont
     kind = "joint_state" if missing == "joint_states" else "points"
     age = int(c.settings.max_age / PERIOD)
     assert commands[age - 2].status == "" and commands[age + 2].status.startswith(f"stale_{kind}")
-    scales = np.array([cmd.scale for cmd in commands])
-    assert np.all(np.diff(scales[age:]) <= 1e-12)  # decelerates, never speeds up
-    stop = age + int(c.settings.stop_time / PERIOD) + 2
-    assert np.all(scales[stop:] == 0.0)
-    assert all(np.all(cmd.velocity == 0.0) for cmd in commands[stop:])
-    assert commands[-1].state == STOPPED
+    speeds = np.array([np.max(np.abs(cmd.velocity)) for cmd in commands])
+    assert np.all(np.diff(speeds[age:]) <= 1e-12)  # brakes, never speeds up
+    assert all(cmd.scale == 0.0 for cmd in commands[age + 2 :])
+    assert np.all(speeds[-10:] == 0.0) and commands[-1].state == STOPPED
     if missing == "joint_states":
         assert c.replan(1.6) is None  # no step without a fresh joint state: the held plan goes on
     resumed = _run(c, 1.6, 40)
@@ -135,7 +132,7 @@ def test_a_malformed_or_late_joint_state_is_refused_and_the_arm_decelerates(cont
     c = controller
     _run(c, 0.0, 101)  # the last joint state is stamped 1.0 s
     names = message.get("names", c.robot.joint_names)
-    problem = c.joint_state(1.01, message.get("stamp", 1.01), names, message.get("positions", c._q_cmd))
+    problem = c.joint_state(1.01, message.get("stamp", 1.01), names, message.get("positions", c.governor.q))
     assert problem.startswith(status), problem
     assert c.points(1.01, 1.01, "base", FAR) == ""
     for i in range(1, 40):
@@ -157,45 +154,34 @@ def test_malformed_points_are_refused_and_the_arm_decelerates(controller, points
     c = controller
     _run(c, 0.0, 100)
     assert c.points(1.0, 1.0, frame, points) == status
-    assert c.joint_state(1.0, 1.0, c.robot.joint_names, c._q_cmd) == ""
+    assert c.joint_state(1.0, 1.0, c.robot.joint_names, c.governor.q) == ""
     assert c.status(1.0) == status
-    scales = [c.tick(1.0 + i * PERIOD).scale for i in range(40)]
-    assert scales[-1] == 0.0 and np.all(np.diff(scales) <= 1e-12)
-    assert c.points(1.4, 1.4, "base", FAR) == "" and c.joint_state(1.4, 1.4, c.robot.joint_names, c._q_cmd) == ""
+    commands = [c.tick(1.0 + i * PERIOD) for i in range(40)]
+    speeds = [np.max(np.abs(cmd.velocity)) for cmd in commands]
+    assert commands[-1].scale == 0.0 and speeds[-1] == 0.0 and np.all(np.diff(speeds) <= 1e-12)
+    assert c.points(1.4, 1.4, "base", FAR) == "" and c.joint_state(1.4, 1.4, c.robot.joint_names, c.governor.q) == ""
     assert c.status(1.4) == ""  # a good message clears it
 
 
 def test_a_person_walking_into_the_arm_stops_it_and_no_command_violates_the_rule(controller) -> None:
     c = controller
     commands = _run(c, 0.0, 50)
-    before, tip = (c.monitor.origins(q)[-1] for q in (commands[-2].position, c._q_cmd))
+    before, tip = (c.monitor.origins(q)[-1] for q in (commands[-2].position, c.governor.q))
     ahead = (tip - before) / np.linalg.norm(tip - before)  # where the hand is going
     body = tip + 0.5 * ahead + np.linspace(-0.3, 0.3, 11)[:, None] * np.array([0.0, 0.0, 1.0])
     velocity = np.tile(-1.0 * ahead, (11, 1))  # walking at the hand at 1 m/s
-    states, acted = [], 0
+    states = []
     for i in range(60):
         t = 0.5 + i * PERIOD
         person = body + (t - 0.5) * velocity
-        assert c.joint_state(t, t, c.robot.joint_names, c._q_cmd) == "" and c.points(t, t, "base", person) == ""
+        assert c.joint_state(t, t, c.robot.joint_names, c.governor.q) == "" and c.points(t, t, "base", person) == ""
         if i % 50 == 0:
             c.replan(t)
-        q0 = c._q_cmd
-        acted += c.monitor.check(q0, (c._path(c._tau + PERIOD) - q0) / PERIOD, person, velocity).violation
+        q0 = c.governor.q
         command = c.tick(t)
-        assert not c.monitor.check(q0, command.velocity, person, velocity).violation
+        assert not c.monitor.check(q0, (command.position - q0) / PERIOD, person, velocity).violation
         states.append(command.state)
-    assert acted > 10  # the planned motion would have broken the rule: the monitor had to act
     assert states[0] == NORMAL and "slowed" in states and STOPPED in states
-
-
-def test_a_measured_state_far_from_the_command_replans_from_it(controller) -> None:
-    c = controller
-    _run(c, 0.0, 60)
-    jumped = c._q_cmd + 0.2
-    assert c.joint_state(0.6, 0.6, c.robot.joint_names, jumped) == "" and c.points(0.6, 0.6, "base", FAR) == ""
-    step = c.replan(0.6)
-    assert c.jumped
-    np.testing.assert_allclose(step.X[0], c.robot.clamp(jumped))
 
 
 def test_the_predictor_failing_degrades_to_the_planner_fallback(controller, monkeypatch) -> None:

@@ -8,18 +8,15 @@ its start time from the ROS clock and from the message stamps).
   return "" or why it was rejected: the wrong joints or number of points, a value that is not finite, another frame,
   a stamp further than ``max_lead`` ahead of the clock (``invalid_*``), older than ``max_age`` or older than the
   previous message (``late_*``). A rejected message is dropped; the status stays until a good one arrives.
-- **Steps.** :meth:`Controller.replan` calls :meth:`Planner.step` from the commanded position (or from the measured
-  one when they differ by more than ``track_tolerance``: ``state_jump``), with a forecast of the online predictor
-  fed by the points received; no fresh joint state: no step, the held plan goes on. As in the simulator, a plan
-  whose last knot is the target runs to its end (no step meanwhile, unless the monitor stopped the arm, which
-  then plans a retreat, or the state jumped).
-- **Ticks.** :meth:`Controller.tick` advances along the plan's piecewise-linear joint path (the path of
-  :meth:`SafetyFilter.execute`), at a path speed in [0, 1]: the monitor's scale (``Monitor.check`` of the
-  full-speed step from the commanded position, against the person extrapolated to now), capped by a ramp that falls
-  to 0 over ``stop_time`` while an input is missing, stale or rejected and rises back over ``stop_time`` once all
-  are good (hold and decelerate, along the held plan). The step as taken is checked again (monitor and table) and
-  halved until it passes, as in the simulator. Positions stay on the filtered plan's path, so the command keeps the
-  joint limits and the monitor's rule whatever the inputs do.
+- **Steps.** :meth:`Controller.replan` calls :meth:`Planner.step` from the measured state, with a forecast of the
+  online predictor fed by the points received; no fresh joint state: no step, the held plan goes on. As in the
+  simulator, a plan whose last knot is the target runs to its end (no step meanwhile, unless the monitor stopped
+  the arm: the next step then plans a retreat).
+- **Ticks.** :meth:`Controller.tick` is :meth:`Planner.command` (the per-tick governor: the plan followed along its
+  path at the monitor's scale, ``Monitor.check`` against the person extrapolated to now, within the position,
+  velocity and acceleration limits) while both inputs are good. While an input is missing, stale or rejected the
+  arm brakes at its acceleration limits toward the held plan's path and holds (the governor's own protective stop,
+  scale 0), with the input's status; it resumes along the plan, acceleration-limited, once both are good again.
 """
 
 from __future__ import annotations
@@ -36,13 +33,13 @@ from casadi_hri.human.prediction import Predictor
 from casadi_hri.planner.forecast import Forecast
 from casadi_hri.planner.planner import Planner
 from casadi_hri.planner.step import Step
-from casadi_hri.safety.filter import MAX_HALVINGS
-from casadi_hri.safety.monitor import NORMAL, SLOWED, STOPPED
+from casadi_hri.safety.governor import path_at
+from casadi_hri.safety.monitor import STOPPED
 from casadi_hri.safety.tick import Monitor
+from casadi_hri.safety.tracker import track
 
 JOINT_STATE, POINTS = "joint_state", "points"
 MAX_HISTORY_ROWS = 1000  # person observations kept for the predictor, at most
-TABLE_TOLERANCE = 1e-9  # [m]
 
 
 @dataclass(frozen=True)
@@ -52,17 +49,12 @@ class InputSettings:
     Attributes:
         max_age: a message stamped longer ago than this is late, and the latest one goes stale after it [s].
         max_lead: a message stamped further ahead of the node's clock than this is refused [s].
-        stop_time: the path speed falls from 1 to 0 over this time while an input is bad, and rises back over it [s].
-        track_tolerance: a step plans from the commanded position unless the measured one is further than this
-            from it in some joint [rad] (then from the measured one: ``state_jump``).
         history: person observations kept for the predictor [s].
         frame: the frame_id the person's points must have.
     """
 
     max_age: float = 0.1
     max_lead: float = 0.05
-    stop_time: float = 0.25
-    track_tolerance: float = 0.05
     history: float = 1.0
     frame: str = "base"
 
@@ -88,7 +80,7 @@ class Command:
         position: the position to reach by the next tick (nq,) [rad], or None before the first joint state.
         velocity: the velocity of that step (nq,) [rad/s].
         state: "normal" (full path speed), "slowed" or "stopped" (held).
-        scale: the path speed applied [-].
+        scale: the path-speed scale applied [-] (0 while braking for a bad input).
         separation: S of the binding pair [m] (NaN without a person).
         protective: S_p of that pair [m] (NaN without a person).
         status: "" when every input is good, else why the arm decelerates or holds.
@@ -122,12 +114,8 @@ class Controller:
         self._q_stamp = -math.inf
         self._history: deque[tuple[float, np.ndarray]] = deque(maxlen=MAX_HISTORY_ROWS)
         self._rejected = {JOINT_STATE: "", POINTS: ""}
+        self.governor = planner.filter.governor  # Planner.command's: it follows the last step's plan
         self._plan: Step | None = None
-        self._tau = 0.0  # time along the plan's path [s]
-        self._q_cmd: np.ndarray | None = None
-        self._cap = 0.0  # the input ramp's path-speed cap
-        self._stopped = False  # the monitor stopped the arm at the last tick: the next step plans a retreat
-        self.jumped = False  # the last step planned from the measured state (state_jump)
 
     # --- inputs -------------------------------------------------------------------------------------------------
     def _stamp_problem(self, kind: str, now: float, stamp: float, previous: float) -> str:
@@ -233,73 +221,47 @@ class Controller:
         return Forecast(times, means, covs), ""
 
     def replan(self, now: float) -> Step | None:
-        """A planner step at ``now`` from the commanded (or measured) state; None without a good joint state."""
+        """A planner step at ``now`` from the measured state; None without a good joint state, or while a plan that
+        ends at the target runs to its end."""
         if self._q is None or self._rejected[JOINT_STATE] or now - self._q_stamp > self.settings.max_age:
             return None
-        q = self._q
-        jumped = self._q_cmd is not None and bool(np.max(np.abs(q - self._q_cmd)) > self.settings.track_tolerance)
-        plan = self._plan
-        if plan is not None and plan.terminal and self._tau < self._end() and not (jumped or self._stopped):
+        g, plan = self.governor, self._plan
+        if plan is not None and plan.terminal and g.knots_done < len(plan.X) - 1 and g.state != STOPPED:
             return None  # a plan that ends at the target runs to its end, as in the simulator
-        self.jumped = jumped
-        start = q if self._q_cmd is None or jumped else self._q_cmd
         forecast, reason = self._forecast(now)
-        executed = (
-            None if self._plan is None else min(int(self._tau / self.planner.spec.dt + 1e-9), self.planner.spec.horizon)
-        )
-        step = self.planner.step(start, now, forecast, executed=executed, missing_reason=reason, retreat=self._stopped)
-        self._plan, self._tau = step, 0.0
-        if self._q_cmd is None or self.jumped:
-            self._q_cmd = step.X[0].copy()
-        return step
+        self._plan = self.planner.step(self._q, now, forecast, missing_reason=reason)
+        return self._plan
 
     # --- ticks --------------------------------------------------------------------------------------------------
-    def _end(self) -> float:
-        """The duration of the current plan [s]."""
-        return self.planner.spec.dt * (len(self._plan.X) - 1)
-
-    def _path(self, tau: float) -> np.ndarray:
-        """The plan's piecewise-linear joint path at time tau [s] along it."""
-        X, dt = self._plan.X, self.planner.spec.dt
-        s = min(max(tau / dt, 0.0), len(X) - 1)
-        k = min(int(s), len(X) - 2)
-        return X[k] + (s - k) * (X[k + 1] - X[k])
-
-    def _table_ok(self, new: np.ndarray, old: np.ndarray) -> bool:
-        z_floor = self.planner.spec.z_floor
-        return z_floor is None or bool(np.min(new[:, 2]) >= min(z_floor, np.min(old[:, 2])) - TABLE_TOLERANCE)
+    def _brake(self, points: np.ndarray, velocities: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """One tick of braking at the acceleration limits toward the held plan's path (the governor's scale 0)."""
+        g = self.governor
+        reference, velocity = path_at(g.X, g.dt, g.tau)
+        q_new, v_new, _ = track(g.q, g.v, reference, velocity, g.limits, g.period, 0.0)
+        verdict = self.monitor.check(g.q, (q_new - g.q) / g.period, points, velocities)
+        g.q, g.v, g.state = q_new, v_new, STOPPED
+        return q_new, v_new, verdict.separation, verdict.protective
 
     def tick(self, now: float) -> Command:
         """The command of the tick at ``now`` (one control period)."""
         status = self.status(now)
-        ramp = self.period / self.settings.stop_time
-        self._cap = max(self._cap - ramp, 0.0) if status else min(self._cap + ramp, 1.0)
         person = self._person(now)
-        q0, nq = self._q_cmd, self.robot.nq
-        if self._plan is None or q0 is None or person is None:
-            held = q0 if q0 is not None else self._q
+        if self._plan is None or person is None:
+            held = self._q if self._plan is None else self.governor.q
+            nq = self.robot.nq
             return Command(now, held, np.zeros(nq), STOPPED, 0.0, math.nan, math.nan, status or "waiting: no plan yet")
-        points, velocities = person
-        period, end = self.period, self._end()
-        verdict = self.monitor.check(q0, (self._path(self._tau + period) - q0) / period, points, velocities)
-        self._stopped = verdict.state == STOPPED
-        sdot = min(verdict.scale, self._cap)
-        old = self.monitor.origins(q0)
-        q_new = q0
-        for _ in range(MAX_HALVINGS + 1):
-            if sdot == 0.0 or self._tau >= end:
-                break
-            q_new = self._path(self._tau + sdot * period)
-            step_ok = not self.monitor.check(q0, (q_new - q0) / period, points, velocities).violation
-            if step_ok and self._table_ok(self.monitor.origins(q_new), old):
-                break
-            sdot *= 0.5
-        else:
-            sdot = 0.0
-        if sdot == 0.0 or self._tau >= end:
-            sdot, q_new = 0.0, q0
-        state = NORMAL if sdot == 1.0 or self._tau >= end else SLOWED if sdot > 0.0 else STOPPED
-        self._tau = min(self._tau + sdot * period, end)
-        self._q_cmd = q_new
-        velocity = (q_new - q0) / period
-        return Command(now, q_new.copy(), velocity, state, sdot, verdict.separation, verdict.protective, status)
+        if status:
+            q, v, separation, protective = self._brake(*person)
+            return Command(now, q.copy(), v.copy(), STOPPED, 0.0, separation, protective, status)
+        command = self.planner.command(*person)
+        verdict = command.verdict
+        return Command(
+            now,
+            command.q.copy(),
+            command.qd.copy(),
+            command.state,
+            command.scale,
+            verdict.separation,
+            verdict.protective,
+            "",
+        )

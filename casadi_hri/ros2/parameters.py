@@ -42,7 +42,7 @@ class NodeParameters:
         codegen: compile the solver (cached) rather than interpret it.
         control_rate: ticks per second [Hz] (0: the scenario's monitor rate).
         replan_period: time between planner steps [s] (0: replan_every knots of dt).
-        max_age, max_lead, stop_time, track_tolerance, history: see :class:`~.control.InputSettings` [s], [rad].
+        max_age, max_lead, history: see :class:`~.control.InputSettings` [s].
         frame: the frame_id of the points and of the published plans.
         joint_states_topic, points_topic, trajectory_topic, command_topic, monitor_topic: the topic names.
         duration: stop after this long [s] (0: until Ctrl-C).
@@ -60,8 +60,6 @@ class NodeParameters:
     replan_period: float = 0.0
     max_age: float = InputSettings.max_age
     max_lead: float = InputSettings.max_lead
-    stop_time: float = InputSettings.stop_time
-    track_tolerance: float = InputSettings.track_tolerance
     history: float = InputSettings.history
     frame: str = topics.BASE_FRAME
     joint_states_topic: str = topics.JOINT_STATES

@@ -3,10 +3,10 @@
 The other side of ``casadi-hri ros2``, for a demonstration or a test without a robot: it plays the scenario's
 recorded person on ``/human/points`` (the UOLA skeleton in the robot's base frame, stamped, in real time from the
 node's first ``/casadi_hri/monitor`` message), integrates a kinematic robot from the node's ``/casadi_hri/command``
-velocities (one control period per command, from the task's start) and publishes its ``/joint_states`` at the
-control rate. It stops once the end effector has held the goal pose for ``--hold`` seconds, or after ``--timeout``,
-and writes a trace (``--out``): every command's stamp and the robot's positions, the monitor's states and the
-command transport times.
+velocities (each one reached over one control period at constant acceleration, from the task's start at rest) and
+publishes its ``/joint_states`` at the control rate. It stops once the end effector has held the goal pose for
+``--hold`` seconds, or after ``--timeout``, and writes a trace (``--out``): every command's stamp and the robot's
+positions, the monitor's states and the command transport times.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ class Player(Node):
         self.scenario, self.period = scenario, 1.0 / rate
         self.robot = scenario.robot
         self.q = np.asarray(scenario.task.start, dtype=float).copy()
-        self.q0 = self.q.copy()
+        self.q0, self.v = self.q.copy(), np.zeros_like(self.q)
         self.truth = scenario.human.truth
         self.goal = self.robot.frame_pose(scenario.task.target, self.robot.ee_frame)
         self.begin: float | None = None  # when the scene started [s, ROS clock]
@@ -68,7 +68,8 @@ class Player(Node):
         stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
         self.transport.append(self.now() - stamp)
         index = [list(msg.name).index(j) for j in self.robot.joint_names]
-        self.q = self.q + self.period * np.asarray(msg.velocity)[index]
+        velocity = np.asarray(msg.velocity)[index]  # reached at the end of the tick, at constant acceleration
+        self.q, self.v = self.q + 0.5 * self.period * (self.v + velocity), velocity
         self.stamps.append(stamp)
         self.positions.append(self.q.tolist())
 
