@@ -223,6 +223,7 @@ def test_the_node_scenario_plans_until_the_goal_with_the_monitor_on() -> None:
     scenario = node_scenario(NodeParameters(control_rate=50.0, weights="distance=2"))
     assert scenario.loop.windows is None and scenario.loop.monitor and scenario.loop.safety.rate == 50.0
     assert scenario.weights["distance"] == 2.0
+    assert scenario.loop.safety.human_uncertainty == pytest.approx(0.02 + 1.6 * InputSettings().max_age)
     assert InputSettings().frame == NodeParameters().frame
 
 

@@ -2,8 +2,9 @@
 
 The scenario gives the robot, the task, the weights, the problem structure and the loop and monitor settings, as in
 ``casadi-hri run``; the node plans until the goal (no fixed window count), always with the monitor on, against the
-person it receives (the scenario's own person is not used). ``predictor = "cv"`` is the constant-velocity filter
-with the noise fitted on uola/train (built in, as the default scenario's); ``"zero"`` and ``"gmr"`` are trained on
+person it receives (the scenario's own person is not used). The monitor's Z_d grows by 1.6 m/s x ``max_age``: the
+person it measures over the network is up to that old. ``predictor = "cv"`` is the constant-velocity filter with
+the noise fitted on uola/train (built in, as the default scenario's); ``"zero"`` and ``"gmr"`` are trained on
 ``<data_dir>/uola/train`` on first use and cached (minutes).
 """
 
@@ -21,6 +22,7 @@ from casadi_hri.human.prediction import ConstantVelocityPredictor, make_predicto
 from casadi_hri.planner.planner import Planner
 from casadi_hri.ros2 import topics
 from casadi_hri.ros2.control import Controller, InputSettings
+from casadi_hri.safety.monitor import ISO_13855_SPEED
 from casadi_hri.safety.tick import Monitor
 from casadi_hri.sim.scenario import BUILTIN_CV, Scenario, load_scenario
 
@@ -116,6 +118,9 @@ def node_scenario(params: NodeParameters) -> Scenario:
     )
     loop = scenario.loop
     safety = replace(loop.safety, rate=params.control_rate) if params.control_rate else loop.safety
+    # The person measured over a network is up to max_age old when a command is made: Z_d grows by the distance a
+    # person walks in that time (ISO 13855's 1.6 m/s).
+    safety = replace(safety, human_uncertainty=safety.human_uncertainty + ISO_13855_SPEED * params.max_age)
     loop = replace(loop, windows=None, target_in_last_window=False, monitor=True, safety=safety)
     return replace(scenario, loop=loop)
 
