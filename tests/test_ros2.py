@@ -168,10 +168,11 @@ def test_a_person_walking_into_the_arm_stops_it_and_no_command_violates_the_rule
     commands = _run(c, 0.0, 50)
     before, tip = (c.monitor.origins(q)[-1] for q in (commands[-2].position, c.governor.q))
     ahead = (tip - before) / np.linalg.norm(tip - before)  # where the hand is going
-    body = tip + 0.5 * ahead + np.linspace(-0.3, 0.3, 11)[:, None] * np.array([0.0, 0.0, 1.0])
+    body = tip + 1.0 * ahead + np.linspace(-0.3, 0.3, 11)[:, None] * np.array([0.0, 0.0, 1.0])
     velocity = np.tile(-1.0 * ahead, (11, 1))  # walking at the hand at 1 m/s
     states = []
-    for i in range(60):
+    assert c.points(0.495, 0.495, "base", body - 0.005 * velocity) == ""  # measured walking already
+    for i in range(100):  # it appears 1 m ahead of the hand: time to brake at the acceleration limits
         t = 0.5 + i * PERIOD
         person = body + (t - 0.5) * velocity
         assert c.joint_state(t, t, c.robot.joint_names, c.governor.q) == "" and c.points(t, t, "base", person) == ""
