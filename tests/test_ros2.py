@@ -262,7 +262,7 @@ def test_the_node_drives_a_robot_to_the_goal_through_a_recorded_scene(data_dir: 
         "ip link set lo up && "
         f"{ROS2_PYTHON} -c '{NODE}' --ros-args {params} > {tmp_path / 'node.log'} 2>&1 & node=$!; "
         f"{ROS2_PYTHON} -m casadi_hri.ros2.player --scenario {SCENE} --data-dir {data_dir} "
-        f"--out {tmp_path / 'trace.json'} --timeout 90 > {tmp_path / 'player.log'} 2>&1; player=$?; "
+        f"--out {tmp_path / 'trace.json'} --timeout 90 --wait 400 > {tmp_path / 'player.log'} 2>&1; player=$?; "
         'kill -INT $node; wait $node; node_status=$?; echo "player $player node $node_status"'
     )
     done = subprocess.run(["unshare", "-n", "sh", "-c", script], env=env, capture_output=True, text=True, timeout=600)

@@ -118,16 +118,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenario", default="uola-120", help="the scenario whose person and robot play (uola-120)")
     parser.add_argument("--data-dir", type=Path, help="the shared data folder")
     parser.add_argument("--out", type=Path, help="write the trace JSON here")
-    parser.add_argument("--timeout", type=float, default=60.0, help="stop after this long [s] (default 60)")
+    parser.add_argument("--timeout", type=float, default=60.0, help="stop this long after the scene starts [s]")
+    parser.add_argument("--wait", type=float, default=600.0, help="wait this long for the node (a first compile) [s]")
     parser.add_argument("--hold", type=float, default=1.0, help="stop once the goal is held this long [s]")
     args = parser.parse_args(argv)
     scenario = load_scenario(args.scenario, args.data_dir, predictor="recorded", clamp_start=True)  # no training
     rclpy.init()
     player = Player(scenario, scenario.loop.safety.rate)
     loop = scenario.loop
-    deadline = time.monotonic() + args.timeout
+    waited, started = time.monotonic(), None
     try:
-        while rclpy.ok() and time.monotonic() < deadline:
+        while rclpy.ok():
+            now = time.monotonic()
+            started = now if started is None and player.begin is not None else started
+            if now - (waited if started is None else started) > (args.wait if started is None else args.timeout):
+                break
             rclpy.spin_once(player, timeout_sec=0.05)
             position, rotation = player.goal_errors()
             at_goal = position <= loop.goal_tolerance and rotation <= loop.rot_tolerance
