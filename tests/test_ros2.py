@@ -14,6 +14,7 @@ import json
 import math
 import os
 import subprocess
+import sys
 from collections import Counter
 from dataclasses import replace
 from pathlib import Path
@@ -233,6 +234,12 @@ def test_without_the_ros2_wheels_the_command_says_which_extra(capsys) -> None:
         pytest.skip("rclpy is importable here")
     assert main(["ros2", "--ros-args", "-p", "duration:=1.0"]) == 2
     assert "pip install 'casadi_hri[ros2]'" in capsys.readouterr().err
+
+
+def test_another_missing_module_is_not_blamed_on_the_ros2_wheels(monkeypatch) -> None:
+    monkeypatch.setitem(sys.modules, "casadi_hri.ros2.node", None)  # its import fails: not a ROS module
+    with pytest.raises(ModuleNotFoundError):
+        main(["ros2"])
 
 
 # --- end to end, in a private network namespace ------------------------------------------------------------------
