@@ -453,3 +453,29 @@ def test_compiled_fatrop_ends_on_overflowing_parameters(fatrop_cache: Path):
     assert [line[0] for line in lines] == ["weights", "weights", "legible_goal", "legible_goal"]
     assert all(int(line[2]) <= 51 for line in lines)
     assert [line[1] for line in lines[:2]] == ["False", "False"]
+
+
+def test_a_first_compile_reports_its_progress_to_the_log_and_the_callback(tmp_path, caplog, monkeypatch) -> None:
+    """Planner() is not silent while it compiles: each line goes to the logger and to ``progress``."""
+    import logging
+
+    from casadi_hri import ARM4, Planner, ProblemSpec, Task, load_robot
+
+    robot = load_robot("ur5")
+    start, target = np.array([0.6, -1.2, 1.5, -1.8, -1.6, -1.0]), np.array([-1.0, -1.2, 1.5, -1.8, -1.6, -2.5])
+    spec = ProblemSpec(horizon=2, human_joints=ARM4.points, head=None, n_goals=1, terms=("smoothness", "goal"))
+    lines: list[str] = []
+    monkeypatch.setenv("CASADI_HRI_CACHE", str(tmp_path))  # a first compile
+    with caplog.at_level(logging.INFO, logger="casadi_hri.core.codegen"):
+        Planner(
+            robot,
+            ARM4,
+            spec,
+            Task.between(robot, start, target),
+            {"smoothness": 0.1, "goal": 5.0},
+            progress=lines.append,
+        )
+    assert any(line.startswith("building compiled solver") for line in lines), lines
+    assert any("compiled in" in line for line in lines), lines
+    logged = [r.getMessage() for r in caplog.records if r.name == "casadi_hri.core.codegen"]
+    assert logged == [line.strip() for line in lines]

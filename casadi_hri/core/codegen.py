@@ -25,6 +25,7 @@ import fcntl
 import functools
 import hashlib
 import json
+import logging
 import os
 import shutil
 import subprocess
@@ -42,6 +43,8 @@ from casadi_hri.core.nlp_functions import solver_functions
 from casadi_hri.core.problem import Problem
 from casadi_hri.core.solver import SolverOptions, problem_nlpsol_options
 from casadi_hri.exceptions import CasadiHriError, CodegenError
+
+LOG = logging.getLogger(__name__)  # the build's progress at INFO (the callback ``progress`` gets the same lines)
 
 DEFAULT_FLAGS = ("-O3", "-march=native")  # chosen by scripts/codegen_flags.py (results/codegen_flags.md)
 # Bump when the generated functions change in a way the structure key cannot see.
@@ -263,8 +266,7 @@ def _compile(
                 code = proc.wait(timeout=PROGRESS_PERIOD)
                 break
             except subprocess.TimeoutExpired:
-                if progress is not None:
-                    progress(f"  still compiling ({time.perf_counter() - start:.0f} s)...")
+                _report(progress, f"  still compiling ({time.perf_counter() - start:.0f} s)...")
         if code != 0:
             errors.seek(0)
             tail = " | ".join(errors.read().strip().splitlines()[-3:])
@@ -333,8 +335,7 @@ def _build(
     progress: Callable[[str], None] | None,
 ) -> Artifact:
     """Generate and compile the solver of ``key`` into ``folder`` (under its lock) and write its metadata."""
-    if progress is not None:
-        progress(f"building compiled solver ({options.backend}, {compiler} {' '.join(flags)}), key {key[:12]}...")
+    _report(progress, f"building compiled solver ({options.backend}, {compiler} {' '.join(flags)}), key {key[:12]}...")
     with tempfile.TemporaryDirectory(dir=folder, prefix=f"{_BUILD_PREFIX}{key}-") as tmp:
         start = time.perf_counter()
         name = f"hri_{key[:16]}"
@@ -342,8 +343,7 @@ def _build(
         generate_time = time.perf_counter() - start
         with open(c_file) as f:
             c_lines = sum(1 for _ in f)
-        if progress is not None:
-            progress(f"  generated {c_lines} lines of C in {generate_time:.1f} s; compiling...")
+        _report(progress, f"  generated {c_lines} lines of C in {generate_time:.1f} s; compiling...")
         tmp_so = Path(tmp) / f"{name}.so"
         compile_time = _compile(compiler, flags, c_file, tmp_so, progress)
         if not tmp_so.is_file() or not _inspect(tmp_so, key)[1]:
@@ -368,8 +368,7 @@ def _build(
         compile_time=compile_time,
     )
     storage.atomic_write(folder / f"{key}.json", json.dumps(asdict(artifact), indent=1))
-    if progress is not None:
-        progress(f"  compiled in {compile_time:.1f} s: {so} ({artifact.size / 1e6:.2f} MB)")
+    _report(progress, f"  compiled in {compile_time:.1f} s: {so} ({artifact.size / 1e6:.2f} MB)")
     return artifact
 
 
@@ -403,3 +402,10 @@ def compiled_library(problem: Problem, options: SolverOptions, **kw) -> tuple[ca
             raise
     artifact, _ = build_artifact(problem, options, **kw, force=True)
     return load_nlpsol(problem, options, artifact), artifact
+
+
+def _report(progress: Callable[[str], None] | None, message: str) -> None:
+    """One line of a build's progress: to the ``casadi_hri.core.codegen`` logger (INFO) and to ``progress``."""
+    LOG.info(message.strip())
+    if progress is not None:
+        progress(message)

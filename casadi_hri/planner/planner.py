@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from functools import partial
 
 import numpy as np
@@ -88,8 +88,8 @@ class Planner:
             safety filter).
         solver: a ready window solver for ``Problem(robot, spec)``; default: built with
             :func:`~casadi_hri.core.factory.make_solver` (compiled and cached, or interpreted with ``codegen=False``).
-        options: solver options when ``solver`` is None.
-        codegen: compile the solver when ``solver`` is None.
+        options, codegen: solver options, and whether to compile, when ``solver`` is None.
+        progress: called with each line of a first compile (also logged at INFO by ``casadi_hri.core.codegen``).
 
     Attributes:
         held: the plan the robot executes since the last step (:class:`HeldPlan`; read it, ``step`` writes it).
@@ -111,6 +111,7 @@ class Planner:
         *,
         options: SolverOptions | None = None,
         codegen: bool = True,
+        progress: Callable[[str], None] | None = None,
     ) -> None:
         check_parts(
             robot=(robot, Robot, "a Robot (load_robot)"),
@@ -138,10 +139,9 @@ class Planner:
                     f"not for robot {robot.name!r} and {spec}"
                 )
         else:
-            solver = make_solver(Problem(robot, spec), options, codegen=codegen)
+            solver = make_solver(Problem(robot, spec), options, codegen=codegen, progress=progress)
         self.solver = solver
-        # A WindowSolver refuses a NaN or Inf parameter itself (its ranges, before its C call): the planner then
-        # looks for one only after a solve that did not succeed, to name it; for other solvers, before each solve.
+        # A WindowSolver refuses NaN, Inf and out-of-range parameters itself: the planner names one after a failure.
         self._solver_checks = isinstance(solver, WindowSolver)
         self.problem: Problem = solver.problem
         self._rows = human.rows(spec.human_joints)
