@@ -180,17 +180,17 @@ def make_folder(folder: Path) -> Path:
     return folder
 
 
-def save_figure(fig: Any, path: Path, **options: Any) -> None:
+def save_figure(fig: Any, path: Path, **savefig: Any) -> None:
     """Render a Matplotlib figure into memory, then :func:`atomic_write` it to ``path`` (its format from the suffix).
 
     Args:
         fig: the figure.
         path: the image file; its folder is created when missing.
-        options: passed to ``fig.savefig`` (dpi, metadata...).
+        savefig: passed to ``fig.savefig`` (dpi, metadata...).
     """
     path = Path(path)
     buffer = io.BytesIO()
-    fig.savefig(buffer, format=path.suffix.lstrip(".") or "png", **options)
+    fig.savefig(buffer, format=path.suffix.lstrip(".") or "png", **savefig)
     atomic_write(make_folder(path.parent) / path.name, buffer.getvalue())
 
 

@@ -27,7 +27,7 @@ WINDOWS = 3
 @pytest.fixture(scope="module")
 def result_file(tmp_path_factory) -> tuple[RunResult, Path]:
     scenario = load_scenario("default")
-    short = replace(scenario, loop=replace(scenario.loop, windows=WINDOWS))
+    short = replace(scenario, sim=replace(scenario.sim, windows=WINDOWS))
     result = run_scenario(short)
     path = tmp_path_factory.mktemp("bag") / "r.json"
     result.save(path)

@@ -152,6 +152,7 @@ def test_helical_joint_is_unsupported() -> None:
         upper=[1.0],
         velocity_limit=[1.0],
         continuous=[False],
+        acceleration_limit=[10.0],
     )
     with pytest.raises(UnsupportedJoint, match="'screw'.*JointModelHZ"):
         forward_kinematics(helical)

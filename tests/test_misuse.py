@@ -81,7 +81,7 @@ def _header(monkeypatch, capsys, argv: list[str]) -> str:
     def stop(*_):
         raise ConfigError("stopped before the solver")
 
-    monkeypatch.setattr(run_command, "_window_solver", stop)
+    monkeypatch.setattr(run_command, "_planner", stop)
     assert main(["run", *argv]) == 2
     return capsys.readouterr().out
 
@@ -110,7 +110,7 @@ def test_error_lines_escape_control_characters(monkeypatch, capsys):
     def fail(*_):
         raise ConfigError("bad\x1b[31m\nsecond line")
 
-    monkeypatch.setattr(run_command, "_window_solver", fail)
+    monkeypatch.setattr(run_command, "_planner", fail)
     line = run_cli(["run"], capsys)
     assert line.endswith("bad\\x1b[31m\\nsecond line")
 

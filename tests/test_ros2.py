@@ -223,9 +223,9 @@ def test_bad_parameters_are_one_clear_error(values, message) -> None:
 
 def test_the_node_scenario_plans_until_the_goal_with_the_monitor_on() -> None:
     scenario = node_scenario(NodeParameters(control_rate=50.0, weights="distance=2"))
-    assert scenario.loop.windows is None and scenario.loop.monitor and scenario.loop.safety.rate == 50.0
+    assert scenario.sim.windows is None and scenario.planning.monitor and scenario.planning.safety.rate == 50.0
     assert scenario.weights["distance"] == 2.0
-    assert scenario.loop.safety.human_uncertainty == pytest.approx(0.02 + 1.6 * InputSettings().max_age)
+    assert scenario.planning.safety.human_uncertainty == pytest.approx(0.02 + 1.6 * InputSettings().max_age)
     assert InputSettings().frame == NodeParameters().frame
 
 
@@ -253,7 +253,7 @@ def _violations(trace: dict, scenario) -> dict:
     before = interp_rows(times - period, scene.times, scene.joints)
     fk = forward_kinematics(scenario.robot)
     origins, _ = positions(fk, q)
-    monitor = Monitor(scenario.robot, scenario.human_model, scenario.loop.safety, fk)
+    monitor = Monitor(scenario.robot, scenario.human_model, scenario.planning.safety, fk)
     states = [NORMAL] * len(times)
     return monitor_metrics(origins, now, (now - before) / period, states, period, monitor.rule, scenario.human_model)
 
@@ -290,6 +290,6 @@ def test_the_node_drives_a_robot_to_the_goal_through_a_recorded_scene(data_dir: 
         f"median {latency['median']:.2f} ms, p99 {latency['p99']:.2f} ms ({summary['latency_samples']} samples); "
         f"command transport median {np.median(transport):.2f} ms, p99 {np.percentile(transport, 99):.2f} ms"
     )
-    assert position <= scenario.loop.goal_tolerance and rotation <= scenario.loop.rot_tolerance, logs
+    assert position <= scenario.sim.goal_tolerance and rotation <= scenario.sim.rot_tolerance, logs
     assert metrics["violations"] == 0
     assert summary["counts"]["plans"] > 5 and summary["counts"]["commands"] >= len(trace["q"])  # it ran on after

@@ -33,7 +33,6 @@ from casadi_hri.human.prediction import Predictor
 from casadi_hri.planner.forecast import Forecast
 from casadi_hri.planner.planner import Planner
 from casadi_hri.planner.step import Step
-from casadi_hri.safety.governor import path_at
 from casadi_hri.safety.monitor import STOPPED
 from casadi_hri.safety.tick import Monitor
 from casadi_hri.safety.tracker import track
@@ -234,10 +233,9 @@ class Controller:
 
     # --- ticks --------------------------------------------------------------------------------------------------
     def _brake(self, points: np.ndarray, velocities: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
-        """One tick of braking at the acceleration limits toward the held plan's path (the governor's scale 0)."""
+        """One tick of braking to rest at the acceleration limits along the arm's direction (a protective stop)."""
         g = self.governor
-        reference, velocity = path_at(g.X, g.dt, g.tau)
-        q_new, v_new, _ = track(g.q, g.v, reference, velocity, g.limits, g.period, 0.0)
+        q_new, v_new, _ = track(g.q, g.v, g.q, g.v, g.limits, g.period, brake=True)
         verdict = self.monitor.check(g.q, (q_new - g.q) / g.period, points, velocities)
         g.q, g.v, g.state = q_new, v_new, STOPPED
         return q_new, v_new, verdict.separation, verdict.protective

@@ -14,16 +14,14 @@ import math
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
-from casadi_hri.core.codegen import make_solver
-from casadi_hri.core.problem import Problem
 from casadi_hri.core.solver import SolverOptions
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.human.prediction import ConstantVelocityPredictor, make_predictor
-from casadi_hri.planner.planner import Planner
 from casadi_hri.ros2 import topics
 from casadi_hri.ros2.control import Controller, InputSettings
 from casadi_hri.safety.monitor import ISO_13855_SPEED
 from casadi_hri.safety.tick import Monitor
+from casadi_hri.sim.planners import make_planner
 from casadi_hri.sim.scenario import BUILTIN_CV, Scenario, load_scenario
 
 PREDICTORS = ("cv", "zero", "gmr")
@@ -116,13 +114,13 @@ def node_scenario(params: NodeParameters) -> Scenario:
         weights=params.weight_values(),
         clamp_start=True,
     )
-    loop = scenario.loop
-    safety = replace(loop.safety, rate=params.control_rate) if params.control_rate else loop.safety
+    planning = scenario.planning
+    safety = replace(planning.safety, rate=params.control_rate) if params.control_rate else planning.safety
     # The person measured over a network is up to max_age old when a command is made: Z_d grows by the distance a
     # person walks in that time (ISO 13855's 1.6 m/s).
     safety = replace(safety, human_uncertainty=safety.human_uncertainty + ISO_13855_SPEED * params.max_age)
-    loop = replace(loop, windows=None, target_in_last_window=False, monitor=True, safety=safety)
-    return replace(scenario, loop=loop)
+    sim = replace(scenario.sim, windows=None, target_in_last_window=False)
+    return replace(scenario, planning=replace(planning, monitor=True, safety=safety), sim=sim)
 
 
 def build_controller(params: NodeParameters) -> tuple[Controller, Scenario, float]:
@@ -132,13 +130,12 @@ def build_controller(params: NodeParameters) -> tuple[Controller, Scenario, floa
         ConfigError: a bad parameter (and the errors of ``load_scenario`` and of the predictor's training).
     """
     scenario = node_scenario(params)
-    spec, loop = scenario.spec, scenario.loop
-    replan_period = params.replan_period or loop.replan_every * spec.dt
+    spec, planning = scenario.spec, scenario.planning
+    replan_period = params.replan_period or planning.replan_every * spec.dt
     if replan_period > spec.horizon * spec.dt:
         raise ConfigError(f"parameter replan_period = {replan_period} s; the plan covers {spec.horizon * spec.dt} s")
-    solver = make_solver(Problem(scenario.robot, spec), SolverOptions(backend=params.solver), codegen=params.codegen)
-    planner = Planner(scenario.robot, scenario.human_model, spec, scenario.task, scenario.weights, loop, solver)
-    monitor = Monitor(scenario.robot, scenario.human_model, loop.safety, planner.problem.fk)
+    planner = make_planner(scenario, options=SolverOptions(backend=params.solver), codegen=params.codegen)
+    monitor = Monitor(scenario.robot, scenario.human_model, planning.safety, planner.problem.fk)
     if params.predictor == "cv":
         predictor = ConstantVelocityPredictor(**BUILTIN_CV)
     else:

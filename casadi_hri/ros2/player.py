@@ -124,8 +124,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     scenario = load_scenario(args.scenario, args.data_dir, predictor="recorded", clamp_start=True)  # no training
     rclpy.init()
-    player = Player(scenario, scenario.loop.safety.rate)
-    loop = scenario.loop
+    player = Player(scenario, scenario.planning.safety.rate)
+    sim = scenario.sim
     waited, started = time.monotonic(), None
     try:
         while rclpy.ok():
@@ -135,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
                 break
             rclpy.spin_once(player, timeout_sec=0.05)
             position, rotation = player.goal_errors()
-            at_goal = position <= loop.goal_tolerance and rotation <= loop.rot_tolerance
+            at_goal = position <= sim.goal_tolerance and rotation <= sim.rot_tolerance
             player.at_goal_since = (player.at_goal_since or player.now()) if at_goal else None
             if player.at_goal_since is not None and player.now() - player.at_goal_since >= args.hold:
                 break
