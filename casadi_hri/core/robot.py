@@ -294,16 +294,6 @@ class Robot:
         return np.clip(self._vector(q, self.nq, "q"), self.lower, self.upper)
 
 
-def _numbers(values: Sequence[float], size: int, what: str, where: str, positive: bool = False) -> np.ndarray:
-    """``values`` as a float array of shape (size,), or ConfigError naming ``what`` and ``where``."""
-    array = np.asarray(values, dtype=float)
-    if array.shape != (size,):
-        raise ConfigError(f"{what} {list(values)} in {where} has {array.size} values; expected {size}")
-    if positive and not np.all(np.isfinite(array) & (array > 0)):
-        raise ConfigError(f"{what} {array.tolist()} in {where}; expected finite values > 0")
-    return array
-
-
 def load_robot(
     name_or_config: str | Path,
     data_dir: Path | None = None,
@@ -392,7 +382,9 @@ def load_robot(
             )
 
     acceleration = config.get("acceleration_limit")  # None: the default
-    acceleration = None if acceleration is None else _numbers(acceleration, nq, "robot.acceleration_limit", where, True)
+    acceleration = (
+        None if acceleration is None else numbers(acceleration, nq, "robot.acceleration_limit", where, positive=True)
+    )
     return Robot(
         name=config["name"],
         model=model,
