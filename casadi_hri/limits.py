@@ -70,8 +70,8 @@ MAX_URDF_JOINTS = 500
 # wheels, casters and fingers, must lock some).
 MAX_PLANNED_JOINTS = 50
 # [m] |a coordinate| of a position a task gives in the world frame (its goals and object): what the solver accepts
-# (solver.MAX_COORDINATE: the legibility term's exponentials overflow beyond), so a task beyond it fails at once.
-MAX_WORKSPACE = 10.0
+# (MAX_COORDINATE: the legibility term's exponentials overflow beyond), so a task beyond it fails at once.
+MAX_WORKSPACE = MAX_COORDINATE
 # [m] |a coordinate| of a robot's base in the world: its arm's reach around it stays within MAX_WORKSPACE.
 MAX_BASE_OFFSET = 5.0
 MAX_JOINT_COORDINATE = 100.0  # [rad]/[m] |a task's start or target joint|: 16 turns of a continuous joint

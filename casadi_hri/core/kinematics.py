@@ -79,8 +79,8 @@ def forward_kinematics(robot: Robot) -> casadi.Function:
 
     Returns:
         casadi.Function "fk" with input "q" (nq x 1) and outputs "points" (3 x m, origins [m] of
-        ``robot.point_frames`` in the base frame), "ee_pos" (3 x 1) [m] and "ee_rot" (3 x 3), the pose of
-        ``robot.ee_frame``.
+        ``robot.point_frames`` in the world frame, the base at ``robot.base_pose``), "ee_pos" (3 x 1) [m] and
+        "ee_rot" (3 x 3), the pose of ``robot.ee_frame``.
 
     Raises:
         UnsupportedJoint: A joint type other than revolute, continuous or prismatic.
