@@ -94,19 +94,14 @@ def forecast_argument(forecast: object, points: int, model: str) -> Forecast | N
         model: its name, for the message.
 
     Raises:
-        ConfigError: not a Forecast, fewer than 2 rows, times that do not increase, or another number of points
-            than the model has.
+        ConfigError: not a Forecast, times that do not increase (edited after Forecast checked them), or another
+            number of points than the model has.
     """
     if forecast is None:
         return None
     if not isinstance(forecast, Forecast):
         raise ConfigError(f"forecast must be a casadi_hri.Forecast or None, got {type(forecast).__name__}")
-    if len(forecast.times) < 2:
-        raise ConfigError(
-            f"the forecast has {len(forecast.times)} row; at least 2 rows (times) are needed to interpolate it at "
-            "the plan's knots"
-        )
-    if not (forecast.times[1:] > forecast.times[:-1]).all():
+    if not (forecast.times[1:] > forecast.times[:-1]).all():  # rows: Forecast has >= 2; its arrays may be edited
         raise ConfigError(f"forecast times must increase, got {_shown(forecast.times.tolist())}")
     J = forecast.means.shape[1]
     if J != points:

@@ -20,7 +20,6 @@ from casadi_hri.human.prediction import ConstantVelocityPredictor, make_predicto
 from casadi_hri.ros2 import topics
 from casadi_hri.ros2.control import Controller, InputSettings
 from casadi_hri.safety.monitor import ISO_13855_SPEED
-from casadi_hri.safety.tick import Monitor
 from casadi_hri.sim.planners import make_planner
 from casadi_hri.sim.scenario import BUILTIN_CV, Scenario, load_scenario
 
@@ -135,9 +134,8 @@ def build_controller(params: NodeParameters) -> tuple[Controller, Scenario, floa
     if replan_period > spec.horizon * spec.dt:
         raise ConfigError(f"parameter replan_period = {replan_period} s; the plan covers {spec.horizon * spec.dt} s")
     planner = make_planner(scenario, options=SolverOptions(backend=params.solver), codegen=params.codegen)
-    monitor = Monitor(scenario.robot, scenario.human_model, planning.safety, planner.problem.fk)
     if params.predictor == "cv":
         predictor = ConstantVelocityPredictor(**BUILTIN_CV)
     else:
         predictor = make_predictor(params.predictor, Path(params.data_dir) if params.data_dir else None)
-    return Controller(planner, monitor, predictor, params.input_settings()), scenario, replan_period
+    return Controller(planner, planner.filter.monitor, predictor, params.input_settings()), scenario, replan_period

@@ -181,7 +181,8 @@ class Governor:
             return False
         if not self.enabled:
             return True
-        if self._violates(self.q, q_new, points, velocities):
+        # At full speed the candidate is the tick the verdict was made on: its check is the verdict's.
+        if verdict.violation if scale == 1.0 else self._violates(self.q, q_new, points, velocities):
             return False
         if scale < 1.0 or verdict.margin < LOOK_AHEAD_MARGIN:
             return self._can_stop(q_new, v_new, points, velocities)

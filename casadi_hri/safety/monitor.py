@@ -222,11 +222,6 @@ class Assessment:
     def violated(self) -> bool:
         return bool(np.any(self.violations))
 
-    def closest(self) -> tuple[float, float]:
-        """(S, S_p) of the pair with the smallest S - S_p [m] (the binding pair)."""
-        index = np.unravel_index(np.argmin(self.separation - self.protective), self.separation.shape)
-        return float(self.separation[index]), float(self.protective[index])
-
 
 class SeparationRule:
     """The speed-and-separation rule for one robot body and one human sphere model (the per-tick
