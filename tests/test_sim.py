@@ -300,3 +300,22 @@ def test_settings_name_the_bad_value(settings, kwargs, message):
     if settings == "planner":
         with pytest.raises(ConfigError, match=r"replan_every \(3\) must be <= the horizon \(2\)"):
             PlannerSettings(replan_every=3).check_horizon(2)
+
+
+def test_a_planner_is_not_shared_across_base_poses_or_acceleration_limits() -> None:
+    """planner_key covers every robot field the planner's solver and filter are built from."""
+    from dataclasses import replace
+
+    from casadi_hri.sim.planners import planner_key
+
+    scenario = load_scenario("default")
+    robot = scenario.robot
+    moved = np.eye(4)
+    moved[0, 3] = 0.1
+    slower = robot.acceleration_limit / 2
+    keys = {
+        planner_key(scenario),
+        planner_key(replace(scenario, robot=replace(robot, base_pose=moved))),
+        planner_key(replace(scenario, robot=replace(robot, acceleration_limit=slower))),
+    }
+    assert len(keys) == 3

@@ -15,7 +15,6 @@ def cmd_eval(args: argparse.Namespace) -> int:
     """``eval``: read the stored weight sets (never fit) and run the paper table or a scene set."""
     from casadi_hri.core.solver import SolverOptions
     from casadi_hri.sim.scenario import PAPER_SCENES
-    from casadi_hri.storage import check_outputs
     from casadi_hri.studies.evaluation import load_weight_sets, paper_table, uola_dev
     from casadi_hri.studies.report import UOLA_FILES, paper_files
 

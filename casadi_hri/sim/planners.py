@@ -51,8 +51,8 @@ def make_planner(
 
 def planner_key(scenario: Scenario) -> str:
     """What a planner of the scenario is built for, as one string: scenarios of one key plan with one
-    :class:`Planner` (given their own task and weights). The robot (URDF, frames, limits, body and tool), the human
-    model, the spec and the :func:`planner_settings`."""
+    :class:`Planner` (given their own task and weights). The robot (URDF and base pose, frames, limits, body and
+    tool), the human model, the spec and the :func:`planner_settings`."""
     return _key(scenario.robot, scenario.human_model, scenario.spec, planner_settings(scenario))
 
 
@@ -64,6 +64,7 @@ _ROBOT_KEYS = (
     "lower",
     "upper",
     "velocity_limit",
+    "acceleration_limit",
     "continuous",
     "tool_axis",
     "body_radius",
@@ -76,7 +77,9 @@ def _key(robot: Robot, human: HumanModel, spec: ProblemSpec, settings: PlannerSe
         return np.asarray(value).tolist() if isinstance(value, np.ndarray | tuple) else value
 
     parts = [f"{name}={plain(getattr(robot, name))!r}" for name in _ROBOT_KEYS]
-    return "\n".join([*parts, hashlib.sha256(robot.urdf_bytes).hexdigest(), repr(human), repr(spec), repr(settings)])
+    return "\n".join(
+        [*parts, hashlib.sha256(robot.structure_bytes).hexdigest(), repr(human), repr(spec), repr(settings)]
+    )
 
 
 def check_fits(planner: Planner, scenario: Scenario) -> None:
