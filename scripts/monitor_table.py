@@ -1,11 +1,11 @@
-"""Side by side under the speed-and-separation monitor (issue 14): the columns of casadi_hri.studies.monitored
-(NMPC + monitor, Nominal + monitor, Full-horizon + monitor, NMPC + chance constraints + monitor, NMPC without the
-monitor), on the 4 paper scenes (and uola/dev scenes given with --uola).
+"""Side by side under the speed-and-separation monitor: the columns of casadi_hri.studies.monitored (Oracle, the
+anticipatory NMPC + SSM rule, NMPC, Nominal, Full-horizon and NMPC + chance constraints, all + monitor, and the NMPC
+without the monitor), on the 4 paper scenes and the usable uola/dev scenes, each scene with its class.
 
 Writes results/monitor_table.md/.json. Every run plans with a compiled planner of the default backend (fatrop), one
-per structure, kept between runs (``PlannerCache``).
+per structure, kept between the scenes of a worker (``PlannerCache``).
 
-Usage: python scripts/monitor_table.py [--data-dir ../shared/data] [--out-dir results] [--uola 1 2 ...]
+Usage: python scripts/monitor_table.py [--data-dir ../shared/data] [--out-dir results] [--uola N ...] [--jobs 2]
 """
 
 from __future__ import annotations
@@ -13,41 +13,65 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import time
 from pathlib import Path
 
 from casadi_hri.core.solver import SolverOptions
 from casadi_hri.sim.scenario import PAPER_SCENES, load_scenario
-from casadi_hri.studies.evaluation import PlannerCache
-from casadi_hri.studies.monitored import markdown, monitored_scene, notes, summary
+from casadi_hri.studies.engine import Engine
+from casadi_hri.studies.evaluation import PlannerCache, uola_dev_selection
+from casadi_hri.studies.monitored import monitored_scene
+from casadi_hri.studies.monitored_table import classes, markdown, notes, scene_markdown, summary
 
 REPO = Path(__file__).resolve().parents[1]
+_PLANNERS: dict[str, PlannerCache] = {}  # per worker process: the compiled planners kept between its scenes
+
+
+def scene(name: str, data_dir: Path) -> dict:
+    """The monitored columns of one scene (in a worker)."""
+    planners = _PLANNERS.setdefault("planners", PlannerCache(SolverOptions()))
+    return monitored_scene(load_scenario(name, data_dir), planners.get)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data-dir", type=Path, default=REPO.parent / "shared" / "data")
     parser.add_argument("--out-dir", type=Path, default=REPO / "results")
-    parser.add_argument("--uola", type=int, nargs="*", default=[])
+    parser.add_argument("--uola", type=int, nargs="*", help="uola/dev scene numbers (default: every usable one)")
+    parser.add_argument("--jobs", type=int, default=2, help="parallel worker processes")
     args = parser.parse_args()
-    names = [f"paper-{n}" for n in PAPER_SCENES] + [f"uola-{n}" for n in args.uola]
-    scenes, planners = {}, PlannerCache(SolverOptions())
-    for name in names:
-        scenario = load_scenario(name, args.data_dir)
-        scenes[name] = monitored_scene(scenario, planners.get)
-        print(name, json.dumps(scenes[name]), flush=True)
-    table = summary(list(scenes.values()))
+    uola = args.uola if args.uola is not None else uola_dev_selection(args.data_dir, "gmr")[0]
+    names = [f"paper-{n}" for n in PAPER_SCENES] + [f"uola-{n}" for n in uola]
+    load_scenario(f"uola-{uola[0]}", args.data_dir) if uola else None  # trains (or loads) the predictor once
+    start, scenes = time.perf_counter(), {}
+    with Engine("processes", args.jobs) as runner:
+        for name in names:
+            runner.submit(name, scene, name, args.data_dir)
+        while runner.pending:
+            done = runner.next_done()
+            if done.error:
+                raise SystemExit(f"{done.key} failed: {done.error}")
+            scenes[done.key] = done.value
+            print(f"{done.key} ({time.perf_counter() - start:.0f} s):", json.dumps(done.value), flush=True)
+    scenes = {name: scenes[name] for name in names}
+    table, by_class = summary(list(scenes.values())), classes(scenes)
+    lines = notes(table, len(names), by_class)
     text = (
         f"# Under the speed-and-separation monitor ({', '.join(names)})\n\n"
-        f"Made by `python scripts/monitor_table.py` on {platform.processor() or platform.machine()} "
-        "(a loaded shared machine). Every column runs until the goal is held or the 15 s time limit.\n\n"
+        f"{lines[0]}\n\n"
+        f"Made by `python scripts/monitor_table.py --jobs {args.jobs}` on {platform.processor() or platform.machine()} "
+        f"in {(time.perf_counter() - start) / 60:.0f} min. Every column runs until the goal is held or the 15 s time "
+        "limit.\n\n"
         + markdown(table, len(names))
         + "\n\n"
-        + "".join(f"- {note}\n" for note in notes(table, len(names)))
+        + scene_markdown(scenes)
+        + "\n\n"
+        + "".join(f"- {note}\n" for note in lines[1:])
     )
     args.out_dir.mkdir(parents=True, exist_ok=True)
     (args.out_dir / "monitor_table.md").write_text(text)
-    payload = {"summary": table, "notes": notes(table, len(names)), "scenes": scenes}
-    (args.out_dir / "monitor_table.json").write_text(json.dumps(payload, indent=1))
+    payload = {"summary": table, "classes": by_class, "notes": lines, "scenes": scenes}
+    (args.out_dir / "monitor_table.json").write_text(json.dumps(payload, indent=1, allow_nan=True))
     print(text)
 
 

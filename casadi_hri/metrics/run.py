@@ -86,4 +86,24 @@ def trace_metrics(
     velocity = (human_now - before) / dtc
     monitored = monitor_metrics(origins, human_now, velocity, states, dtc, monitor.rule, monitor.human, stops)
     success = bool(t_task <= time_limit)  # False when NaN (never reached)
-    return {"task_time": float(t_task) if math.isfinite(t_task) else None, "success": success, **monitored}
+    excess = acceleration_violations(q, dtc, safety.governor.limits.acceleration)
+    return {
+        "task_time": float(t_task) if math.isfinite(t_task) else None,
+        "success": success,
+        **monitored,
+        "acceleration_violations": excess,
+    }
+
+
+ACCELERATION_TOLERANCE = 1e-6  # [-] relative slack of the acceleration check, for rounding
+
+
+def acceleration_violations(q: np.ndarray, period: float, limit: np.ndarray) -> int:
+    """The control instants at which the executed joint acceleration exceeds its limit: the second difference of
+    the positions q (T, nq) [rad] sampled every ``period`` [s], over period^2, against ``limit`` (nq,) [rad/s^2]
+    (with a constant acceleration over each tick, as the governor commands, it is the mean of two ticks')."""
+    q = np.asarray(q, dtype=float)
+    if len(q) < 3:
+        return 0
+    acceleration = np.abs(np.diff(q, n=2, axis=0)) / period**2
+    return int(np.sum(np.any(acceleration > np.asarray(limit) * (1.0 + ACCELERATION_TOLERANCE), axis=1)))

@@ -151,10 +151,13 @@ class SafetyFilter:
         out[0][...], out[1][...] = X_out, U_out
         return out
 
-    def execute(self, X: np.ndarray, t0: float, n_steps: int, observe: Callable[[float], np.ndarray]) -> Execution:
+    def execute(
+        self, X: np.ndarray, t0: float, n_steps: int, observe: Callable[[float], np.ndarray], resume: bool = False
+    ) -> Execution:
         """Execute plan knots X (N+1, nq) from X[0] for n_steps control steps, from time t0 [s], one
         :meth:`~casadi_hri.safety.governor.Governor.tick` per step (the velocity carries over from the previous
-        execution; :meth:`reset` starts at rest).
+        execution; :meth:`reset` starts at rest). ``resume``: go on along the plan being followed from where the
+        last execution left it (X must be that plan).
 
         Args:
             X: the filtered plan (from :meth:`limits`).
@@ -164,7 +167,8 @@ class SafetyFilter:
                 finite difference over one control step.
         """
         dtc, governor = 1.0 / self.rate, self.governor
-        governor.start(X)
+        if not resume:
+            governor.start(X)
         times = t0 + dtc * np.arange(n_steps)
         out_q, sdots, states = np.empty((n_steps, X.shape[1])), np.empty(n_steps), []
         separation, protective = np.empty(n_steps), np.empty(n_steps)

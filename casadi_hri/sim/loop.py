@@ -6,10 +6,12 @@ the measured person, the ground truth interpolated; ``RunResult.monitor`` holds 
 are its positions at the knot times) and the :class:`~casadi_hri.sim.result.RunResult`. Planning, the fallback
 chain and the safety filter are the planner's (see :mod:`casadi_hri.planner.planner` for the degraded-mode policy).
 
-Two rules of the loop itself: a plan whose last knot is the joint target (the paper protocol's last window, or the
+Three rules of the loop itself: a plan whose last knot is the joint target (the paper protocol's last window, or the
 planner's terminal phase when running until the goal) is executed to its end, and the run stops once the arm holds
-there; and when an executed segment ends in a protective stop, the next step asks the planner for a retreat
-(``Planner.step(retreat=True)``), so that a person who stays in the arm's way does not hold it stopped for good.
+there; when running until the goal, a terminal plan that the monitor slowed is re-timed: the loop goes on along it,
+one knot's time at a time, instead of planning a whole new window; and when an executed segment ends in a
+protective stop, the next step asks the planner for a retreat (``Planner.step(retreat=True)``, unless
+``SimSettings.retreat`` is off), so that a person who stays in the arm's way does not hold it stopped for good.
 """
 
 from __future__ import annotations
@@ -125,6 +127,8 @@ class RecedingHorizon:
         t = self.human.start_time
         Q, Uexec, records, executions = [q.copy()], [], [], []
         window, execute, arrived = 0, 0, False
+        retiming: np.ndarray | None = None  # the terminal plan the loop goes on along (see the module docstring)
+        spk = self.filter.steps_per_knot
         predictor_name = getattr(self.human.predictor, "name", type(self.human.predictor).__name__)
         while True:
             knot = len(Q) - 1
@@ -133,6 +137,15 @@ class RecedingHorizon:
             timed_out = t - self.human.start_time >= s.time_limit - 1e-9
             if s.windows is None and (self._at_goal(q, Uexec, arrived) or timed_out):
                 break
+            if retiming is not None:  # one more knot's time along the slowed terminal plan, no new window
+                run = self.filter.execute(retiming, t, spk, self.human.measure, resume=True)
+                executions.append(run)
+                arrived = run.s_end >= N
+                Uexec.append((run.q_end - q) / dt)
+                Q.append(run.q_end.copy())
+                q, t, execute = run.q_end.copy(), t + dt, execute + 1
+                retiming = None if arrived or run.states[-1] == STOPPED else retiming
+                continue
             t_pred = time.perf_counter()
             forecast, reason = None, ""
             try:
@@ -145,14 +158,16 @@ class RecedingHorizon:
             last = s.windows is not None and window == s.windows - 1
             terminal = planner.task.target if last and s.target_in_last_window else None
             stopped = bool(executions) and executions[-1].states[-1] == STOPPED and planner.settings.monitor
+            stopped = stopped and s.retreat
             step = planner.step(
                 q, t, forecast, executed=execute, x_terminal=terminal, missing_reason=reason, retreat=stopped
             )
             execute = N if last or step.terminal else R  # a terminal window is executed to its end
-            spk = self.filter.steps_per_knot
             run = self.filter.execute(step.X, t, execute * spk, self.human.measure)
             executions.append(run)
             arrived = step.terminal and run.s_end >= N  # at the end of a plan that stops at the target
+            if step.terminal and not arrived and s.windows is None and run.states[-1] != STOPPED:
+                retiming = step.X
             knots = np.vstack([run.q[spk::spk], run.q_end[None, :]])
             Uexec.extend(np.diff(np.vstack([q, knots]), axis=0) / dt)
             Q.extend(knots)

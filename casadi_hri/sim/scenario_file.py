@@ -57,6 +57,7 @@ SCHEMA: dict[str, dict[str, str]] = {
         "monitor": "bool",
         "goal_tolerance": "number",
         "target_in_last_window": "bool",
+        "retreat": "bool",
         "nominal": "string",
         "warm_start": "string",
     },
@@ -67,7 +68,7 @@ TASK_TABLES = "task"  # [task] may also hold one sub-table per robot name
 # Which [planner] keys set which dataclass's field; an absent key takes that dataclass's default.
 SPEC_KEYS = ("horizon", "dt", "separation", "separation_spheres")
 PLANNER_KEYS = ("replan_every", "nominal", "warm_start", "monitor")  # PlannerSettings
-SIM_KEYS = ("windows", "time_limit", "goal_tolerance", "target_in_last_window")  # SimSettings
+SIM_KEYS = ("windows", "time_limit", "goal_tolerance", "target_in_last_window", "retreat")  # SimSettings
 
 
 def _check_kind(value: Any, kind: str, where: str) -> None:

@@ -29,6 +29,8 @@ class SimSettings:
         rest_tolerance: max |u| [rad/s] that counts as at rest.
         target_in_last_window: with ``windows``, the last window fixes its final knot to the joint target (the
             paper's code does this: its final window is a CoMOTO problem with a goal constraint).
+        retreat: after an executed segment that ends in a protective stop, plan a retreat window
+            (``Planner.step(retreat=True)``); False: plan toward the goal again from where the arm stopped.
     """
 
     windows: int | None = None
@@ -37,6 +39,7 @@ class SimSettings:
     rot_tolerance: float = 0.05
     rest_tolerance: float = 1e-3
     target_in_last_window: bool = False
+    retreat: bool = True
 
     def __post_init__(self) -> None:
         if self.windows is not None and (not isinstance(self.windows, int) or self.windows < 1):
@@ -46,5 +49,7 @@ class SimSettings:
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
             check_at_most(value, _LIMITS[name], name)
+        if not isinstance(self.retreat, bool):
+            raise ConfigError(f"retreat must be true or false, got {self.retreat!r}")
         if not self.time_limit > 0:
             raise ConfigError(f"time_limit must be > 0 s, got {self.time_limit!r}")

@@ -59,17 +59,19 @@ def nominal_line(start: np.ndarray, target: np.ndarray, knots: int) -> np.ndarra
     return straight_line(start, target, knots)
 
 
-def full_horizon_scenario(scenario: Scenario) -> Scenario:
+def full_horizon_scenario(scenario: Scenario, knots: int | None = None) -> Scenario:
     """The scenario turned into one window over the whole task, with the target as a terminal constraint.
 
     Args:
         scenario: A receding-horizon scenario (its task fixes the number of knots).
+        knots: the window's knots; default the task's (``task_knots``). A longer window keeps the task's nominal
+            path (it reaches the target at ``task_knots`` and holds there).
 
     Returns:
-        A copy with horizon ``task_knots - 1``, one window that executes every knot, and the target fixed at the
+        A copy with horizon ``knots - 1``, one window that executes every knot, and the target fixed at the
         last knot.
     """
-    intervals = _task_knots(scenario) - 1
+    intervals = (_task_knots(scenario) if knots is None else knots) - 1
     return replace(
         scenario,
         spec=replace(scenario.spec, horizon=intervals),

@@ -1,15 +1,20 @@
 """Side by side under the speed-and-separation monitor: does a planner that foresees the person lose less time?
 
-Columns (issue 14): NMPC + monitor, Nominal + monitor (the industrial baseline: a fixed path with speed scaling),
-Full-horizon + monitor, NMPC + chance constraints + monitor (``ProblemSpec.separation``: what the chance-constrained
-separation adds under the same monitor) and NMPC without the monitor. Every column runs until the goal is held or
+Columns: Oracle + monitor (:mod:`casadi_hri.studies.oracle`: the clairvoyant full horizon with the monitor's rule,
+the upper bound), NMPC + SSM rule + monitor (the anticipatory planner: the monitor's rule on the forecast in the
+NLP, ``ProblemSpec.ssm``, and no retreat window, :data:`ANTICIPATORY_RETREAT`), NMPC + monitor (the NMPC without
+the rule), Nominal + monitor (the industrial baseline: a fixed path with speed scaling), Full-horizon + monitor,
+NMPC + chance constraints + monitor (``ProblemSpec.separation``: what the chance-constrained separation adds under
+the same monitor) and NMPC without the monitor. Each scene has a class (:func:`~casadi_hri.studies.oracle.scene_class`:
+free, feasible or infeasible). Every column runs until the goal is held or
 the scenario's time limit, with no fixed window count: an arm that the monitor slows needs the time. The Nominal's
 and the Full-horizon's plans (the joint line, the one whole-task NLP) are executed through the same safety filter at
 the control rate, along their path, from the scene's start time.
 
-Rows: successes, mean task time over the successful runs [s], stop time and slow-down time [s], protective stops and
-slow-downs, monitor violations (must be 0 in every monitored column), frames in contact (PROTOCOL spheres
-overlapping) and the minimum separation [m].
+Rows (:data:`ROWS`): success, success without contact, task time [s], stop time and slow-down time [s], protective
+stops and slow-downs, monitor violations (must be 0 in every monitored column), frames in contact (PROTOCOL spheres
+overlapping), the minimum separation [m] and the control instants beyond the acceleration limits. The tables are
+:mod:`casadi_hri.studies.monitored_table`'s.
 
 Used by ``casadi-hri eval --paper`` / ``--scenes`` (a section of their pages and a ``monitored`` key of their JSON)
 and by ``scripts/monitor_table.py``.
@@ -17,7 +22,7 @@ and by ``scripts/monitor_table.py``.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
@@ -29,19 +34,23 @@ from casadi_hri.planner.planner import Planner
 from casadi_hri.safety.filter import SafetyFilter
 from casadi_hri.sim.scenario import Scenario, run_scenario
 from casadi_hri.studies.baselines import full_horizon, full_horizon_scenario, nominal_line
-from casadi_hri.tables import pipe_table
+from casadi_hri.studies.oracle import oracle, scene_class
 
-NMPC_MONITOR, NOMINAL_MONITOR, FULL_MONITOR, CHANCE_MONITOR, NMPC_FREE = (
+ORACLE, ANTICIPATORY, NMPC_MONITOR, NOMINAL_MONITOR, FULL_MONITOR, CHANCE_MONITOR, NMPC_FREE = (
+    "Oracle + monitor",
+    "NMPC + SSM rule + monitor",
     "NMPC + monitor",
     "Nominal + monitor",
     "Full-horizon + monitor",
     "NMPC + chance constraints + monitor",
     "NMPC, no monitor",
 )
-COLUMNS = (NMPC_MONITOR, NOMINAL_MONITOR, FULL_MONITOR, CHANCE_MONITOR, NMPC_FREE)
-MONITORED = COLUMNS[:4]
+COLUMNS = (ORACLE, ANTICIPATORY, NMPC_MONITOR, NOMINAL_MONITOR, FULL_MONITOR, CHANCE_MONITOR, NMPC_FREE)
+MONITORED = COLUMNS[:6]
+ANTICIPATORY_RETREAT = False  # the anticipatory column replans toward the goal after a stop (no retreat window)
 ROWS = (
     "success",
+    "success_without_contact",
     "task_time",
     "stop_time",
     "slow_time",
@@ -50,6 +59,7 @@ ROWS = (
     "violations",
     "contact_frames",
     "min_separation_control",
+    "acceleration_violations",
 )
 
 
@@ -60,6 +70,23 @@ def until_goal(scenario: Scenario, monitor: bool = True) -> Scenario:
         planning=replace(scenario.planning, monitor=monitor),
         sim=replace(scenario.sim, windows=None, target_in_last_window=False),
     )
+
+
+def anticipatory(scenario: Scenario) -> Scenario:
+    """The scenario as the anticipatory column plans it: the monitor's rule in the NLP, the retreat as
+    :data:`ANTICIPATORY_RETREAT`."""
+    return replace(
+        scenario,
+        spec=replace(scenario.spec, ssm=True),
+        sim=replace(scenario.sim, retreat=ANTICIPATORY_RETREAT),
+    )
+
+
+def scored(metrics: dict) -> dict:
+    """The :data:`ROWS` of a run's metrics, with success without contact (success and no frame in contact)."""
+    row = {k: metrics.get(k) for k in ROWS}
+    row["success_without_contact"] = bool(metrics["success"]) and metrics["contact_frames"] == 0
+    return row
 
 
 def execute_plan(scenario: Scenario, X: np.ndarray) -> dict:
@@ -88,7 +115,8 @@ def execute_plan(scenario: Scenario, X: np.ndarray) -> dict:
 
 
 def monitored_scene(scenario: Scenario, planners: Callable[[Scenario], Planner] | None = None) -> dict:
-    """The :data:`COLUMNS` on one scenario: {column: metrics}.
+    """The :data:`COLUMNS` on one scenario: {column: :func:`scored` metrics}, the scene's ``class`` and
+    ``oracle_knots`` (the length of the oracle's plan).
 
     Args:
         scenario: the scenario (its own weights and predictor).
@@ -102,112 +130,18 @@ def monitored_scene(scenario: Scenario, planners: Callable[[Scenario], Planner] 
     out = {}
     chance = replace(scenario, spec=replace(scenario.spec, separation=True))
     for column, monitor, base in (
+        (ANTICIPATORY, True, anticipatory(scenario)),
         (NMPC_MONITOR, True, scenario),
         (CHANCE_MONITOR, True, chance),
         (NMPC_FREE, False, scenario),
     ):
         run = until_goal(base, monitor)
-        out[column] = {k: run_scenario(run, planner(run)).metrics.get(k) for k in ROWS}
+        out[column] = run_scenario(run, planner(run)).metrics
     task = scenario.task
     out[NOMINAL_MONITOR] = execute_plan(scenario, nominal_line(task.start, task.target, task.task_knots))
     free = replace(scenario, planning=replace(scenario.planning, monitor=False))
     full = full_horizon(free, planner(full_horizon_scenario(free)))
     out[FULL_MONITOR] = execute_plan(scenario, full.replans[0].plan_q)
-    return {column: {k: out[column].get(k) for k in ROWS} for column in COLUMNS}
-
-
-def summary(scenes: Sequence[dict]) -> dict[str, dict[str, float]]:
-    """Per column: success count, mean task time of the successes, mean stop and slow time, totals of the counts,
-    and the minimum separation over the scenes."""
-    table = {}
-    for column in COLUMNS:
-        rows = [scene[column] for scene in scenes]
-        times = [r["task_time"] for r in rows if r["success"]]
-        table[column] = {
-            "success": float(sum(bool(r["success"]) for r in rows)),
-            "task_time": float(np.mean(times)) if times else float("nan"),
-            "stop_time": float(np.mean([r["stop_time"] for r in rows])),
-            "slow_time": float(np.mean([r["slow_time"] for r in rows])),
-            "stops": float(sum(r["stops"] for r in rows)),
-            "slowdowns": float(sum(r["slowdowns"] for r in rows)),
-            "violations": float(sum(r["violations"] for r in rows)),
-            "contact_frames": float(sum(r["contact_frames"] for r in rows)),
-            "min_separation_control": float(min(r["min_separation_control"] for r in rows)),
-        }
-    return table
-
-
-def markdown(table: dict[str, dict[str, float]], n_scenes: int) -> str:
-    """The summary as a markdown table (columns as in :data:`COLUMNS`)."""
-    labels = {
-        "success": f"successes (of {n_scenes})",
-        "task_time": "mean task time of the successes [s]",
-        "stop_time": "mean protective-stop time [s]",
-        "slow_time": "mean slowed time [s]",
-        "stops": "protective stops (total)",
-        "slowdowns": "slow-downs (total)",
-        "violations": "monitor violations (total; 0 where monitored)",
-        "contact_frames": "frames in contact (total; separation < 0)",
-        "min_separation_control": "minimum separation [m] (negative: overlap)",
-    }
-    rows = [[labels[row], *(_cell(row, table[c][row]) for c in COLUMNS)] for row in ROWS]
-    return "\n".join(pipe_table(["", *COLUMNS], rows))
-
-
-COUNT_ROWS = ("success", "stops", "slowdowns", "violations", "contact_frames")
-
-
-def _cell(row: str, value: float) -> str:
-    """A count as an integer, a time to 0.01 s, a separation to 1 mm; "-" for NaN (no successful run)."""
-    if value != value:
-        return "-"
-    if row in COUNT_ROWS:
-        return f"{value:.0f}"
-    return f"{value:.3f}" if row == "min_separation_control" else f"{value:.2f}"
-
-
-def notes(table: dict[str, dict[str, float]], n_scenes: int) -> list[str]:
-    """What the table shows, from its numbers: the anticipatory claim (NMPC + monitor against Nominal + monitor:
-    time lost to stops and slow-downs, successes, task time), how the NMPC's failures end, and the must-shows
-    (violations, contact above the permitted speed)."""
-    nmpc, nominal, chance = table[NMPC_MONITOR], table[NOMINAL_MONITOR], table[CHANCE_MONITOR]
-    lost_nmpc = nmpc["stop_time"] + nmpc["slow_time"]
-    lost_nominal = nominal["stop_time"] + nominal["slow_time"]
-    lost_chance = chance["stop_time"] + chance["slow_time"]
-    checks = (
-        lost_nmpc < lost_nominal,
-        nmpc["success"] >= nominal["success"],
-        nmpc["task_time"] == nmpc["task_time"] and not nmpc["task_time"] > nominal["task_time"],  # NaN: no success
-    )
-    verdict = "supported" if all(checks) else "partly supported" if any(checks) else "not supported"
-    violations = sum(table[c]["violations"] for c in MONITORED)
-    failures = n_scenes - nmpc["success"]
-    lines = [
-        f"Anticipatory claim (under the same monitor the NMPC loses less time than the fixed path): {verdict}. "
-        f"Stopped + slowed per scene: NMPC + monitor {lost_nmpc:.2f} s, Nominal + monitor {lost_nominal:.2f} s; "
-        f"successes {nmpc['success']:.0f} vs {nominal['success']:.0f} of {n_scenes}; mean task time of the "
-        f"successes {_cell('task_time', nmpc['task_time'])} vs {_cell('task_time', nominal['task_time'])} s; frames "
-        f"in contact {nmpc['contact_frames']:.0f} vs {nominal['contact_frames']:.0f} (the fixed path passes through "
-        "the person at up to the Annex A speed, which the monitor permits).",
-        f"Monitor violations in the monitored columns: {violations:.0f} (a contact frame above the permitted "
-        "Annex A speed counts as one, so contact above the permitted speed is included); "
-        f"without the monitor the NMPC has {table[NMPC_FREE]['violations']:.0f}.",
-        f"With the chance constraints under the same monitor the NMPC is stopped or slowed {lost_chance:.2f} s per "
-        f"scene ({lost_nmpc:.2f} s without them), stops {chance['stops']:.0f} times ({nmpc['stops']:.0f}), is in "
-        f"contact on {chance['contact_frames']:.0f} frames ({nmpc['contact_frames']:.0f}) and finishes "
-        f"{chance['success']:.0f} of {n_scenes} tasks ({nmpc['success']:.0f}); mean task time of the successes "
-        f"{_cell('task_time', chance['task_time'])} s ({_cell('task_time', nmpc['task_time'])} s).",
-    ]
-    if failures > 0:
-        lines.append(
-            f"The NMPC + monitor's {failures:.0f} failures: {nmpc['stops'] / failures:.1f} protective stops per failed "
-            "run on average, each followed by a retreat window and a new approach toward the target that again reaches "
-            "the person's inner protective distance (S_p of the stopped robot, a few cm) faster than the Annex A "
-            "speed; there the monitor stops rather than slows the path (its rule inside S_p(0))."
-        )
-    lines.append(
-        "Every column runs until the goal pose is held within the tolerances (1 cm, 0.05 rad) or the time limit; "
-        "the NMPC's terminal phase fixes the last knot to the joint target once the goal is within one window, "
-        "and after a protective stop it plans one retreat window (distance and smoothness terms only)."
-    )
-    return lines
+    out[ORACLE] = oracle(scenario, execute_plan, planners)
+    scene = {column: scored(out[column]) for column in COLUMNS}
+    return {**scene, "class": scene_class(out[NOMINAL_MONITOR], out[ORACLE]), "oracle_knots": out[ORACLE]["knots"]}

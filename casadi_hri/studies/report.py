@@ -20,9 +20,11 @@ from casadi_hri.studies.diagnostics import (
     diagnostics_json,
 )
 from casadi_hri.studies.monitored import COLUMNS as MONITORED_COLUMNS
-from casadi_hri.studies.monitored import markdown as monitored_markdown
-from casadi_hri.studies.monitored import notes as monitored_notes
-from casadi_hri.studies.monitored import summary as monitored_summary
+from casadi_hri.studies.monitored_table import classes as monitored_classes
+from casadi_hri.studies.monitored_table import markdown as monitored_markdown
+from casadi_hri.studies.monitored_table import notes as monitored_notes
+from casadi_hri.studies.monitored_table import scene_markdown as monitored_scene_markdown
+from casadi_hri.studies.monitored_table import summary as monitored_summary
 from casadi_hri.studies.scoring import (
     LOWER_IS_BETTER,
     MISSING,
@@ -266,17 +268,21 @@ def monitored_section(scenes: Sequence[SceneEvaluation]) -> tuple[list[str], dic
     runs = {scene.scene: scene.monitored for scene in scenes if scene.monitored is not None}
     if not runs:
         return [], None
-    table = monitored_summary(list(runs.values()))
-    notes = monitored_notes(table, len(runs))
+    table, by_class = monitored_summary(list(runs.values())), monitored_classes(runs)
+    notes = monitored_notes(table, len(runs), by_class)
     lines = [
         "## Under the speed-and-separation monitor, run until the goal",
+        "",
+        notes[0],
         "",
         f"{len(runs)} scenes; the first variant's weights; every column runs until the goal pose is held or the time "
         "limit (no fixed window count). Times are means per scene, counts totals over the scenes.",
         "",
         monitored_markdown(table, len(runs)),
         "",
-        *[line for note in notes for line in (note, "")],
+        monitored_scene_markdown(runs),
+        "",
+        *[line for note in notes[1:] for line in (note, "")],
     ]
 
     def finite(value: object) -> object:
@@ -288,8 +294,11 @@ def monitored_section(scenes: Sequence[SceneEvaluation]) -> tuple[list[str], dic
     payload = {
         "columns": list(MONITORED_COLUMNS),
         "summary": cells(table),
+        "classes": cells({"by_class": by_class})["by_class"],
         "notes": notes,
-        "scenes": {name: cells(run) for name, run in runs.items()},
+        "scenes": {
+            name: {**cells({c: run[c] for c in MONITORED_COLUMNS}), "class": run["class"]} for name, run in runs.items()
+        },
     }
     return lines, payload
 
