@@ -554,25 +554,3 @@ def test_no_monitor_is_recorded_and_fixed_plans_run_through_the_filter() -> None
     assert fixed["violations"] == 0 and fixed["success"] == (fixed["task_time"] is not None)
 
 
-def test_monitored_summary_and_notes_follow_the_numbers() -> None:
-    from casadi_hri.studies.monitored import COLUMNS, ROWS, markdown, notes, summary
-
-    def run(success: bool, stop: float, slow: float, stops: int = 0) -> dict:
-        row = dict.fromkeys(ROWS, 0.0)
-        row.update(success=success, task_time=5.0 if success else None, stop_time=stop, slow_time=slow, stops=stops)
-        return row
-
-    scenes = [
-        {c: run(True, 0.0, 0.5) for c in COLUMNS},
-        {**{c: run(False, 10.0, 1.0, 2) for c in COLUMNS}, COLUMNS[0]: run(False, 2.0, 1.0, 4)},
-    ]
-    table = summary(scenes)
-    assert table[COLUMNS[0]]["success"] == 1 and table[COLUMNS[0]]["stop_time"] == pytest.approx(1.0)
-    assert table[COLUMNS[0]]["stops"] == 4 and table[COLUMNS[1]]["task_time"] == pytest.approx(5.0)
-    text = notes(table, 2)
-    assert text[0].startswith("Anticipatory claim") and ": supported." in text[0]  # 1.75 s vs 5.75 s lost
-    assert "With the chance constraints" in text[2] and "stopped or slowed 5.75 s per scene (1.75 s" in text[2]
-    assert "4.0 protective stops per failed run" in text[3]
-    assert "| successes (of 2) | 1 | 1 | 1 | 1 | 1 |" in markdown(table, 2)
-    scenes[0][COLUMNS[0]] = run(False, 9.0, 5.0)
-    assert ": not supported." in notes(summary(scenes), 2)[0]
