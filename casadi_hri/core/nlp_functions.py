@@ -49,7 +49,9 @@ def solver_functions(problem: Problem, backend: str) -> dict[str, ca.Function]:
     sep_stage = ca.Function("stage_sep", stage_args, [separation, ca.jacobian(separation, z)])
     lagrangian = lam_f * cost + (ca.dot(lam_path, path) if n_path else 0)
     hess = ca.hessian(lagrangian, z)[0]
-    if n_sep:  # the separation row is h(x + dt u) + linear in s: its Hessian is T' H_y T, H_y taken over y alone
+    if n_sep and s.ssm:  # the rule's row depends on x and u apart (core/ssm.py)
+        hess = hess + ca.hessian(ca.dot(lam_sep, separation), z)[0]
+    elif n_sep:  # the separation row is h(x + dt u) + linear in s: its Hessian is T' H_y T, H_y taken over y alone
         y = ca.SX.sym("y", nq)
         row = problem.separation_row(y, *problem.separation_inputs(p_knot, p_global))
         hess_y = ca.substitute(ca.hessian(lam_sep[0] * row, y)[0], y, x + s.dt * u)

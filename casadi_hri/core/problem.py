@@ -29,6 +29,7 @@ from casadi_hri.core.plan_filter import plan_filter_function
 from casadi_hri.core.robot import Robot
 from casadi_hri.core.separation import SEPARATION_VERSION, SLACK_UNIT, screen_values, separation_constraints
 from casadi_hri.core.spec import HEAD_JOINT, ProblemSpec
+from casadi_hri.core.ssm import SSM_PARAMETERS, SSM_SPHERES, SSM_VERSION, ssm_row_function, ssm_screen_function
 from casadi_hri.core.window import WINDOW_PARAMETERS, window_function
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.limits import MAX_WEIGHT
@@ -44,6 +45,8 @@ SEPARATION_PARAMETERS = (
     Parameter("separation_spheres", ("spheres", 4), per_knot=True),  # the screened [mean, R] [m], by the solver
 )
 """The separation constraint's parameters (with ``ProblemSpec.separation``), after every other."""
+SSM_SEPARATION_PARAMETERS = (*SEPARATION_PARAMETERS[:-1], SSM_SPHERES, *SSM_PARAMETERS)
+"""With ``ProblemSpec.ssm``: the separation's, its spheres wider (:mod:`casadi_hri.core.ssm`), then the rule's."""
 
 
 class Problem:
@@ -84,8 +87,10 @@ class Problem:
         }
         # The stage reads every parameter but the separation's (which it wires itself); the layout holds them all.
         self._stage_parameters = self._declared((WEIGHTS, *self._term_parameters(), *WINDOW_PARAMETERS))
-        self.parameters = self._declared(self._stage_parameters + (SEPARATION_PARAMETERS if spec.separation else ()))
+        separation = SSM_SEPARATION_PARAMETERS if spec.ssm else SEPARATION_PARAMETERS if spec.separation else ()
+        self.parameters = self._declared(self._stage_parameters + separation)
         self.layout = ParameterLayout.of(self.parameters, self.sizes, spec.knots)
+        self.sphere_rows = self.layout.shape("separation_spheres")[-1] if spec.separation else 0  # of one sphere
         self.n_slack = 1 if spec.separation else 0
         self.decision = DecisionLayout(robot.nq, spec.horizon, self.n_slack)
         self._build()
@@ -135,8 +140,14 @@ class Problem:
         p_global = ca.vertcat(*[ca.vec(symbols[p.name]) for p in self._stage_parameters if not p.per_knot])
         separation, penalty = ca.SX(0, 1), ca.SX(0)
         if s.separation:  # knot k+1's screened spheres and its robot at x + dt u
-            spheres, params = ca.SX.sym("next_spheres", 4 * self.n_spheres), ca.SX.sym("separation", 3)
-            row = self.separation_row(x + s.dt * u, spheres)
+            spheres, params = ca.SX.sym("next_spheres", self.sphere_rows * self.n_spheres), ca.SX.sym("separation", 3)
+            if s.ssm:  # and knot k's spheres, the rule's numbers (core/ssm.py)
+                here, ssm = ca.SX.sym("spheres", spheres.numel()), ca.SX.sym("ssm", self.layout.shape("ssm")[0])
+                stop = ca.SX.sym("ssm_stop", nq)
+                row = self.ssm_row(x, u, here, spheres, params, ssm, stop)
+                p_knot, params = ca.vertcat(p_knot, here), ca.vertcat(params, ssm, stop)
+            else:
+                row = self.separation_row(x + s.dt * u, spheres)
             separation, penalty = row + SLACK_UNIT * slack, SLACK_UNIT * params[2] * ca.sum1(slack)
             p_knot = ca.vertcat(p_knot, spheres)
             p_global = ca.vertcat(p_global, params)
@@ -157,6 +168,13 @@ class Problem:
         h = separation_constraints(points, lengths, ca.reshape(spheres, 4, self.n_spheres))
         return ca.Function("separation_row", [q, spheres], [h], ["q", "spheres"], ["h"])
 
+    @cached_property
+    def ssm_row(self) -> ca.Function:
+        """SX Function ``(x, u, here, next, separation, ssm, stop) -> h``: a stage's row with ``spec.ssm``, without the
+        slack (:func:`~casadi_hri.core.ssm.ssm_row_function`)."""
+        s = self.spec
+        return ssm_row_function(self.fk, self.robot.nq, self._axis_lengths(), self.n_spheres, s.dt)
+
     def separation_inputs(self, p_knot: ca.SX, p_global: ca.SX) -> tuple[ca.SX]:
         """The ``spheres`` argument of :attr:`separation_row` within a stage's ``p_knot`` (it ends it)."""
         return (p_knot[-4 * self.n_spheres :],)
@@ -166,7 +184,10 @@ class Problem:
         """Function ``(w, p) -> (margins, spheres)`` for screening, at knots 1..N of the decision vector w (knot k+1
         through x_k + dt u_k, as the rows): ``margins`` (N, J) of every predicted sphere (min over the capsules of
         h_ij [m]) and ``spheres`` (N, J, 4) its [mean, R] [m], in C order (:func:`screen_values`). Compiled into the
-        solver's library (:mod:`casadi_hri.core.codegen`)."""
+        solver's library (:mod:`casadi_hri.core.codegen`). With ``spec.ssm``: knots 0..N, the rule's values too
+        (:func:`~casadi_hri.core.ssm.ssm_screen_function`)."""
+        if self.spec.ssm:
+            return ssm_screen_function(self, self._axis_lengths())
         s, nq, L = self.spec, self.robot.nq, self.layout
         J = len(s.human_joints)
         q, means, covs = ca.SX.sym("q", nq), ca.SX.sym("means", 3, J), ca.SX.sym("covs", 9, J)
@@ -232,9 +253,13 @@ class Problem:
             *[self._stage_column(p, parameter) for parameter in self._stage_parameters if parameter.per_knot]
         )
         if s.separation:  # stage k's separation row is knot k+1's (knot N's entries repeat: its row is dropped)
-            spheres = L.symbolic(p, "separation_spheres", 4 * self.n_spheres)
+            spheres = L.symbolic(p, "separation_spheres", self.sphere_rows * self.n_spheres)
+            if s.ssm:  # and knot k's spheres
+                p_knots = ca.vertcat(p_knots, spheres)
             p_knots = ca.vertcat(p_knots, ca.horzcat(spheres[:, 1:], spheres[:, -1:]))
             p_global = ca.vertcat(p_global, L.symbolic(p, "separation", 3))
+            if s.ssm:
+                p_global = ca.vertcat(p_global, L.symbolic(p, "ssm", L.shape("ssm")[0]), L.symbolic(p, "ssm_stop", nq))
         # Knot N has no control: its smoothness term sees u = 0.
         U_ext, S_ext = ca.horzcat(U, ca.MX.zeros(nq, 1)), ca.horzcat(S, ca.MX.zeros(self.n_slack, 1))
         return X, U_ext, S_ext, p_knots, ca.repmat(p_global, 1, s.knots)
@@ -318,6 +343,8 @@ class Problem:
         h = hashlib.sha256()
         if self.spec.separation:  # a problem without them keeps its key (and its cached library)
             h.update(f"separation {SEPARATION_VERSION} spheres {self.n_spheres}".encode())
+        if self.spec.ssm:
+            h.update(f"ssm {SSM_VERSION}".encode())
         h.update(self.robot.structure_bytes)
         h.update(repr((self.robot.ee_frame, self.robot.point_frames, self.robot.joint_names)).encode())
         h.update(repr(self.spec).encode())

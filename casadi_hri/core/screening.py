@@ -28,25 +28,30 @@ class SphereScreen:
     def __init__(self, problem: Problem, function: ca.Function) -> None:
         self._call = BoundFunction(function)
         self._entry = problem.layout.slice("separation_spheres")
-        self._N, self._J, self._K = problem.spec.horizon, len(problem.spec.human_joints), problem.n_spheres
-        self._selected = np.zeros((self._N, self._J), dtype=bool)
+        self._J, self._K, self._rows = len(problem.spec.human_joints), problem.n_spheres, problem.sphere_rows
+        self._first = 0 if problem.spec.ssm else 1  # the rule's rows hold knot 0 too (core/ssm.py)
+        self._knots = problem.spec.knots - self._first
+        self._selected = np.zeros((self._knots, self._J), dtype=bool)
 
     def _evaluate(self, w: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Every sphere's margin (N, J) [m] at knots 1..N of w, and its [mean, R] (N, J, 4) [m]."""
+        """Every sphere's margin (knots, J) [m] at the screened knots of w (1..N; 0..N with the SSM rows), and its
+        [mean, R] (knots, J, 4) [m] (with the SSM rows [mean, R, velocity, v_perm], (knots, J, 8))."""
         call = self._call
         call.inputs["w"][:], call.inputs["p"][:] = w, p
         call.evaluate()
-        return call.outputs["margins"].reshape(self._N, self._J), call.outputs["spheres"].reshape(self._N, self._J, 4)
+        knots, J = self._knots, self._J
+        return call.outputs["margins"].reshape(knots, J), call.outputs["spheres"].reshape(knots, J, self._rows)
 
     def select(self, w: np.ndarray, p: np.ndarray) -> None:
-        """Write into p's ``separation_spheres`` the K spheres of each knot 1..N nearest to the robot of the decision
-        vector w (knot 0's entry, which no row uses, repeats knot 1's)."""
+        """Write into p's ``separation_spheres`` the K spheres of each screened knot nearest to the robot of the
+        decision vector w (without the SSM rows, knot 0's entry, which no row uses, repeats knot 1's)."""
         margins, spheres = self._evaluate(w, p)
-        N, J, K = self._N, self._J, self._K
-        order = np.argpartition(margins, K - 1, axis=1)[:, :K] if K < J else np.tile(np.arange(J), (N, 1))
-        entry = p[self._entry].reshape(N + 1, K, 4)
-        entry[1:] = np.take_along_axis(spheres, order[:, :, None], axis=1)
-        entry[0] = entry[1]
+        knots, J, K = self._knots, self._J, self._K
+        order = np.argpartition(margins, K - 1, axis=1)[:, :K] if K < J else np.tile(np.arange(J), (knots, 1))
+        entry = p[self._entry].reshape(-1, K, self._rows)
+        entry[self._first :] = np.take_along_axis(spheres, order[:, :, None], axis=1)
+        if self._first:
+            entry[0] = entry[1]
         self._selected.fill(False)
         np.put_along_axis(self._selected, order, True, axis=1)
 

@@ -76,6 +76,11 @@ class ProblemSpec:
         separation_spheres: K, the predicted spheres per knot in the separation row: the nearest to the initial
             guess, every plan checked against all of them (screening, :mod:`casadi_hri.core.separation`); K >= the
             number of human points keeps them all. Default 5 of 11.
+        ssm: add the ISO/TS 15066 speed-and-separation rule of the monitor (:mod:`casadi_hri.core.ssm`) to the
+            separation rows: at knots k and k+1 of every stage, the approach speed toward each screened sphere keeps
+            the predicted separation at least the protective separation distance; implies ``separation`` (its slack,
+            floor and screening, which then covers knots 0..N too). Its numbers are the ``ssm``, ``ssm_stop`` and
+            ``human_permitted`` parameters (the planner fills them from its MonitorSettings).
 
     Raises:
         ConfigError: an argument of the wrong type or out of its range (the message names it, its value and what is
@@ -93,6 +98,7 @@ class ProblemSpec:
     head: str | None = HEAD_JOINT
     separation: bool = False
     separation_spheres: int = field(default=5, repr=False)  # out of repr(spec): in the key with the separation only
+    ssm: bool = field(default=False, repr=False)  # out of repr(spec): in the key when on only (Problem.structure_key)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "terms", _names("terms", self.terms))
@@ -114,6 +120,10 @@ class ProblemSpec:
             raise ConfigError(f"unknown cost term(s) {unknown}; allowed: {list(TERMS)}")
         if not isinstance(self.separation, bool):
             raise ConfigError(f"ProblemSpec.separation must be True or False, got {self.separation!r}")
+        if not isinstance(self.ssm, bool):
+            raise ConfigError(f"ProblemSpec.ssm must be True or False, got {self.ssm!r}")
+        if self.ssm:  # the rule's rows are the separation rows, with their slack and screening
+            object.__setattr__(self, "separation", True)
         if self.head is not None and not isinstance(self.head, str):
             raise ConfigError(f"ProblemSpec.head must be a point name or None, got {self.head!r}")
         if "visibility" in self.terms and (self.head is None or self.head not in self.human_joints):

@@ -58,6 +58,7 @@ from casadi_hri.planner.inputs import (
     time_argument,
 )
 from casadi_hri.planner.outcome import Outcome
+from casadi_hri.planner.ssm import separation_values
 from casadi_hri.planner.step import Step, Tracking
 from casadi_hri.planner.task import PlannerSettings, Task
 from casadi_hri.safety.filter import SafetyFilter
@@ -161,9 +162,8 @@ class Planner:
         self.filter = SafetyFilter(
             robot, self.problem.fk, spec.dt, spec.z_floor, s.safety, s.monitor, helpers["plan_filter"], human
         )
-        if spec.separation:
-            self._p[layout.slice("human_radii")] = np.asarray(human.radii)[self._rows]
-            self._p[layout.slice("separation")] = s.separation.vector()
+        for name, value in separation_values(self.problem, s, robot, human, self._rows).items():
+            self._p[layout.slice(name)] = value
         self.set_weights(weights)
         self.set_task(task)
 
