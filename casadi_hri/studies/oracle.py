@@ -63,7 +63,7 @@ def oracle_scenario(scenario: Scenario, knots: int) -> Scenario:
     clairvoyant = replace(
         scenario,
         human=human,
-        spec=replace(scenario.spec, separation=True),
+        spec=replace(scenario.spec, ssm=True),
         planning=replace(scenario.planning, monitor=False),
     )
     return full_horizon_scenario(clairvoyant, knots)
