@@ -2,8 +2,9 @@
 anticipatory NMPC + SSM rule, NMPC, Nominal, Full-horizon and NMPC + chance constraints, all + monitor, and the NMPC
 without the monitor), on the 4 paper scenes and the usable uola/dev scenes, each scene with its class.
 
-Writes results/monitor_table.md/.json. Every run plans with a compiled planner of the default backend (fatrop), one
-per structure, kept between the scenes of a worker (``PlannerCache``).
+Writes results/monitor_table.md/.json. Every run plans with a planner of the default backend (fatrop), one per
+structure, kept between the scenes of a worker (``PlannerCache``): compiled, but the oracle's interpreted (one
+structure per plan length, each compile minutes).
 
 Usage: python scripts/monitor_table.py [--data-dir ../shared/data] [--out-dir results] [--uola N ...] [--jobs 2]
 """
@@ -24,13 +25,15 @@ from casadi_hri.studies.monitored import monitored_scene
 from casadi_hri.studies.monitored_table import classes, markdown, notes, scene_markdown, summary
 
 REPO = Path(__file__).resolve().parents[1]
-_PLANNERS: dict[str, PlannerCache] = {}  # per worker process: the compiled planners kept between its scenes
+_PLANNERS: dict[str, PlannerCache] = {}  # per worker process: the planners kept between its scenes
 
 
 def scene(name: str, data_dir: Path) -> dict:
-    """The monitored columns of one scene (in a worker)."""
-    planners = _PLANNERS.setdefault("planners", PlannerCache(SolverOptions()))
-    return monitored_scene(load_scenario(name, data_dir), planners.get)
+    """The monitored columns of one scene (in a worker): compiled window planners, interpreted oracle ones (one
+    structure per plan length)."""
+    planners = _PLANNERS.setdefault("compiled", PlannerCache(SolverOptions()))
+    oracle_planners = _PLANNERS.setdefault("interpreted", PlannerCache(SolverOptions(), compiled=False))
+    return monitored_scene(load_scenario(name, data_dir), planners.get, oracle_planners.get)
 
 
 def main() -> None:

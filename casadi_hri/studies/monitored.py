@@ -114,7 +114,11 @@ def execute_plan(scenario: Scenario, X: np.ndarray) -> dict:
     return trace_metrics(trace, scenario.human.measure, safety, goal_errors, tolerances, sim.time_limit)
 
 
-def monitored_scene(scenario: Scenario, planners: Callable[[Scenario], Planner] | None = None) -> dict:
+def monitored_scene(
+    scenario: Scenario,
+    planners: Callable[[Scenario], Planner] | None = None,
+    oracle_planners: Callable[[Scenario], Planner] | None = None,
+) -> dict:
     """The :data:`COLUMNS` on one scenario: {column: :func:`scored` metrics}, the scene's ``class`` and
     ``oracle_knots`` (the length of the oracle's plan).
 
@@ -122,6 +126,8 @@ def monitored_scene(scenario: Scenario, planners: Callable[[Scenario], Planner] 
         scenario: the scenario (its own weights and predictor).
         planners: the planner of a scenario (e.g. ``PlannerCache.get``: compiled, kept between runs), the window
             problems' and the full-horizon's; None: an interpreted one for each run.
+        oracle_planners: the same for the oracle's plans (one structure per plan length: interpreted ones, e.g.
+            ``PlannerCache(options, compiled=False).get``, save compiling each); None: an interpreted one for each.
     """
 
     def planner(run: Scenario) -> Planner | None:
@@ -142,6 +148,6 @@ def monitored_scene(scenario: Scenario, planners: Callable[[Scenario], Planner] 
     free = replace(scenario, planning=replace(scenario.planning, monitor=False))
     full = full_horizon(free, planner(full_horizon_scenario(free)))
     out[FULL_MONITOR] = execute_plan(scenario, full.replans[0].plan_q)
-    out[ORACLE] = oracle(scenario, execute_plan, planners)
+    out[ORACLE] = oracle(scenario, execute_plan, oracle_planners)
     scene = {column: scored(out[column]) for column in COLUMNS}
     return {**scene, "class": scene_class(out[NOMINAL_MONITOR], out[ORACLE]), "oracle_knots": out[ORACLE]["knots"]}
