@@ -6,7 +6,11 @@ Writes results/monitor_table.md/.json. Every run plans with a planner of the def
 structure, kept between the scenes of a worker (``PlannerCache``): compiled, but the oracle's interpreted (one
 structure per plan length, each compile minutes).
 
+With ``--from-eval``, the scenes are not run again but read from the ``monitored`` key of eval JSONs (e.g.
+results/paper_table.json and results/uola_dev.json, which ran the same columns).
+
 Usage: python scripts/monitor_table.py [--data-dir ../shared/data] [--out-dir results] [--uola N ...] [--jobs 2]
+       python scripts/monitor_table.py --from-eval results/paper_table.json results/uola_dev.json
 """
 
 from __future__ import annotations
@@ -36,13 +40,8 @@ def scene(name: str, data_dir: Path) -> dict:
     return monitored_scene(load_scenario(name, data_dir), planners.get, oracle_planners.get)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data-dir", type=Path, default=REPO.parent / "shared" / "data")
-    parser.add_argument("--out-dir", type=Path, default=REPO / "results")
-    parser.add_argument("--uola", type=int, nargs="*", help="uola/dev scene numbers (default: every usable one)")
-    parser.add_argument("--jobs", type=int, default=2, help="parallel worker processes")
-    args = parser.parse_args()
+def run(args: argparse.Namespace) -> dict[str, dict]:
+    """The paper scenes and the uola/dev ones, each in a worker: {name: monitored columns}, in that order."""
     uola = args.uola if args.uola is not None else uola_dev_selection(args.data_dir, "gmr")[0]
     names = [f"paper-{n}" for n in PAPER_SCENES] + [f"uola-{n}" for n in uola]
     load_scenario(f"uola-{uola[0]}", args.data_dir) if uola else None  # trains (or loads) the predictor once
@@ -56,14 +55,33 @@ def main() -> None:
                 raise SystemExit(f"{done.key} failed: {done.error}")
             scenes[done.key] = done.value
             print(f"{done.key} ({time.perf_counter() - start:.0f} s):", json.dumps(done.value), flush=True)
-    scenes = {name: scenes[name] for name in names}
+    return {name: scenes[name] for name in names}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data-dir", type=Path, default=REPO.parent / "shared" / "data")
+    parser.add_argument("--out-dir", type=Path, default=REPO / "results")
+    parser.add_argument("--uola", type=int, nargs="*", help="uola/dev scene numbers (default: every usable one)")
+    parser.add_argument("--jobs", type=int, default=2, help="parallel worker processes")
+    parser.add_argument("--from-eval", type=Path, nargs="+", help="read the scenes from these eval JSONs")
+    args = parser.parse_args()
+    start = time.perf_counter()
+    if args.from_eval:
+        scenes = {
+            k: v for path in args.from_eval for k, v in json.loads(path.read_text())["monitored"]["scenes"].items()
+        }
+        names, made = list(scenes), f"--from-eval {' '.join(str(p) for p in args.from_eval)}"
+    else:
+        scenes = run(args)
+        names, made = list(scenes), f"--jobs {args.jobs}"
     table, by_class = summary(list(scenes.values())), classes(scenes)
     lines = notes(table, len(names), by_class)
     text = (
         f"# Under the speed-and-separation monitor ({', '.join(names)})\n\n"
         f"{lines[0]}\n\n"
-        f"Made by `python scripts/monitor_table.py --jobs {args.jobs}` on {platform.processor() or platform.machine()} "
-        f"in {(time.perf_counter() - start) / 60:.0f} min. Every column runs until the goal is held or the 15 s time "
+        f"Made by `python scripts/monitor_table.py {made}` on {platform.processor() or platform.machine()} "
+        f"({(time.perf_counter() - start) / 60:.0f} min). Every column runs until the goal is held or the 15 s time "
         "limit.\n\n"
         + markdown(table, len(names))
         + "\n\n"
