@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from casadi_hri.exceptions import ConfigError, CovarianceError, DataFileError
+from casadi_hri.human.model import UOLA_SKELETON
 from casadi_hri.human.motion import (
     ARM_JOINT_NAMES,
     DEFAULT_STATION,
@@ -91,6 +92,20 @@ def test_sphere_model_counts_and_radii():
     np.testing.assert_allclose(centres[:, 0], joints[:, joint_index("right_shoulder")])
     neck, torso_joint = joints[:, joint_index("neck")], joints[:, joint_index("torso")]
     np.testing.assert_allclose(centres[:, 81], neck + (torso_joint - neck) / 20)
+
+
+def test_sphere_centres_are_the_segment_formula_exactly():
+    """The gathered sphere model (made once per model) is start + (i / n) (end - start), segment by segment, to the
+    bit, and its radii array is the caller's own."""
+    joints = np.random.default_rng(3).normal(size=(4, 11, 3))
+    expected = []
+    for a, b, n, _ in UOLA_SKELETON.segments:
+        start, end = joints[:, UOLA_SKELETON.index(a)], joints[:, UOLA_SKELETON.index(b)]
+        expected.append(start[:, None, :] + (np.arange(n) / n)[:, None] * (end - start)[:, None, :])
+    centres, radii = UOLA_SKELETON.spheres(joints)
+    assert np.array_equal(centres, np.concatenate(expected, axis=1))
+    radii[:] = -1.0
+    assert np.all(UOLA_SKELETON.sphere_radii() > 0)
 
 
 def test_fmt_files_load_and_are_rigid(data_dir):

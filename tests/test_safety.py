@@ -554,6 +554,34 @@ def test_no_monitor_is_recorded_and_fixed_plans_run_through_the_filter() -> None
     assert fixed["violations"] == 0 and fixed["success"] == (fixed["task_time"] is not None)
 
 
+def test_monitored_scene_runs_each_planner_column_once(monkeypatch) -> None:
+    """One closed-loop run per NMPC column (the rows are read from its metrics), fixed plans executed once each."""
+    from casadi_hri.sim.scenario import load_scenario
+    from casadi_hri.studies import monitored
+
+    runs, executed = [], []
+
+    class Run:
+        def __init__(self, index: int) -> None:
+            self.metrics = {row: float(index) for row in monitored.ROWS}
+            self.replans = [type("Record", (), {"plan_q": np.zeros((3, 7))})()]
+
+    def run_scenario(scenario, planner):
+        runs.append(scenario)
+        return Run(len(runs))
+
+    monkeypatch.setattr(monitored, "run_scenario", run_scenario)
+    monkeypatch.setattr(monitored, "full_horizon", lambda scenario, planner: Run(0))
+    monkeypatch.setattr(monitored, "execute_plan", lambda scenario, X: executed.append(X) or Run(9).metrics)
+    out = monitored.monitored_scene(load_scenario("default"), planners=lambda scenario: None)
+    assert len(runs) == 3 and len(executed) == 2
+    assert {out[c]["stops"] for c in (monitored.NMPC_MONITOR, monitored.CHANCE_MONITOR, monitored.NMPC_FREE)} == {
+        1.0,
+        2.0,
+        3.0,
+    }
+
+
 def test_monitored_summary_and_notes_follow_the_numbers() -> None:
     from casadi_hri.studies.monitored import COLUMNS, ROWS, markdown, notes, summary
 

@@ -98,6 +98,27 @@ def test_check_errors_and_lost_person(panda, monitor) -> None:
         Monitor(panda, UOLA_SKELETON, {"rate": 100})
 
 
+def test_violates_is_the_verdicts_violation(panda, monitor) -> None:
+    """Monitor.violates (the governor's look-ahead) answers check(...).violation, margin, lost person and misuse
+    included."""
+    rng = np.random.default_rng(4)
+    q = _q0(panda)
+    tip = monitor.origins(q)[-1]
+    seen = set()
+    for _ in range(40):
+        qd = rng.normal(scale=1.0, size=panda.nq)
+        person = tip + rng.normal(scale=0.3, size=(11, 3))
+        velocity = rng.normal(scale=0.5, size=(11, 3))
+        margin = float(rng.uniform(0.0, 0.1))
+        expected = monitor.check(q, qd, person, velocity, margin).violation
+        assert monitor.violates(q, qd, person, velocity, margin) is expected
+        seen.add(expected)
+    assert seen == {True, False}
+    assert monitor.violates(q, q, np.full((11, 3), np.nan), np.zeros((11, 3)))
+    with pytest.raises(ConfigError, match="person_velocities"):
+        monitor.violates(q, q, np.zeros((11, 3)), np.zeros((2, 11, 3)))
+
+
 def test_region_declarations_are_checked() -> None:
     with pytest.raises(ConfigError, match="unknown body region"):
         HumanModel("x", ("a",), (0.1,), regions=("knee",))

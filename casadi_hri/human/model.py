@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -110,10 +111,21 @@ class HumanModel:
         return [self.index(name) for name in names]
 
     def sphere_radii(self) -> np.ndarray:
-        """Radii of the body-model spheres [m], (S,)."""
+        """Radii of the body-model spheres [m], (S,) (a new array)."""
+        return self._sphere_layout[3].copy()
+
+    @cached_property
+    def _sphere_layout(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per sphere (S,): the start and end point rows of its segment, its fraction i / n along it and its radius
+        (made once: :meth:`spheres` runs at the control rate)."""
         if not self.segments:
-            return np.asarray(self.radii)
-        return np.concatenate([np.full(n, radius) for _, _, n, radius in self.segments])
+            rows = np.arange(self.size)
+            return rows, rows, np.zeros(self.size), np.asarray(self.radii, dtype=float)
+        starts = np.concatenate([np.full(n, self.index(a)) for a, _, n, _ in self.segments])
+        ends = np.concatenate([np.full(n, self.index(b)) for _, b, n, _ in self.segments])
+        fractions = np.concatenate([np.arange(n) / n for _, _, n, _ in self.segments])
+        radii = np.concatenate([np.full(n, radius) for _, _, n, radius in self.segments])
+        return starts, ends, fractions, radii
 
     def parts(self) -> tuple[str, ...]:
         """The body part of each sphere, (S,): ``"from-to"`` of its segment, or its point's name."""
@@ -137,12 +149,9 @@ class HumanModel:
             )
         if not self.segments:
             return points, self.sphere_radii()
-        centres = []
-        for start_name, end_name, n, _ in self.segments:
-            start, end = points[..., self.index(start_name), :], points[..., self.index(end_name), :]
-            fractions = (np.arange(n) / n)[:, None]
-            centres.append(start[..., None, :] + fractions * (end - start)[..., None, :])
-        return np.concatenate(centres, axis=-2), self.sphere_radii()
+        starts, ends, fractions, radii = self._sphere_layout
+        start, end = points[..., starts, :], points[..., ends, :]
+        return start + fractions[:, None] * (end - start), radii.copy()
 
 
 def _names(value: object, what: str) -> tuple[str, ...]:

@@ -11,8 +11,8 @@ import numpy as np
 from casadi_hri.core.solver import PlanResult
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.planner.outcome import Outcome
-from casadi_hri.safety.governor import path_at
-from casadi_hri.safety.tracker import JointLimits, track
+from casadi_hri.safety.governor import follow
+from casadi_hri.safety.tracker import JointLimits
 
 TIME_TOLERANCE = 1e-9  # [s] of a sample time at the ends of the horizon
 
@@ -106,8 +106,8 @@ class Step:
         a = np.empty((n, self.X.shape[1]))
         q[0], v[0] = self.X[0], tracking.velocity
         for i in range(n):
-            now, target = path_at(self.X, dt, i * period)[0], path_at(self.X, dt, (i + 1) * period)[0]
-            q[i + 1], v[i + 1], a[i] = track(q[i], v[i], target, (target - now) / period, tracking.limits, period)
+            tick = (i * period, (i + 1) * period)
+            q[i + 1], v[i + 1], a[i] = follow(self.X, dt, *tick, q[i], v[i], tracking.limits, period)
         return q, v, a
 
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -72,6 +72,23 @@ def path_at(X: np.ndarray, dt: float, tau: float) -> tuple[np.ndarray, np.ndarra
     return X[k] + (s - k) * (X[k + 1] - X[k]), (X[k + 1] - X[k]) / dt
 
 
+def follow(
+    X: np.ndarray,
+    dt: float,
+    tau: float,
+    tau_next: float,
+    q: np.ndarray,
+    v: np.ndarray,
+    limits: JointLimits,
+    period: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One tick of the tracker from (q [rad], v [rad/s]) along the path through knots X (spaced dt [s]) from path
+    time tau to tau_next [s], over ``period`` [s]: q_new, v_new and the tick's acceleration
+    (:func:`~casadi_hri.safety.tracker.track`)."""
+    now, target = path_at(X, dt, tau)[0], path_at(X, dt, tau_next)[0]
+    return track(q, v, target, (target - now) / period, limits, period)
+
+
 class Governor:
     """Follows one plan at a time, tick by tick (see the module docstring).
 
@@ -126,9 +143,8 @@ class Governor:
         """The tick at path-speed scale ``scale`` (0: brake to rest)."""
         if scale == 0.0:
             return track(self.q, self.v, self.q, self.v, self.limits, self.period, brake=True)
-        now = path_at(self.X, self.dt, self.tau)[0]
-        target = path_at(self.X, self.dt, self.tau + scale * self.period)[0]
-        return track(self.q, self.v, target, (target - now) / self.period, self.limits, self.period)
+        tau_next = self.tau + scale * self.period
+        return follow(self.X, self.dt, self.tau, tau_next, self.q, self.v, self.limits, self.period)
 
     def _can_stop(self, q: np.ndarray, v: np.ndarray, points: np.ndarray, velocities: np.ndarray) -> bool:
         """Whether braking from (q, v) to rest keeps the rule, against the person moving on at their measured
@@ -147,7 +163,7 @@ class Governor:
     def _violates(
         self, q0: np.ndarray, q1: np.ndarray, points: np.ndarray, velocities: np.ndarray, margin: float = 0.0
     ) -> bool:
-        return self.monitor.check(q0, (q1 - q0) / self.period, points, velocities, margin).violation
+        return self.monitor.violates(q0, (q1 - q0) / self.period, points, velocities, margin)
 
     def tick(self, person_points: np.ndarray, person_velocities: np.ndarray) -> Command:
         """The command of the next tick, from the person measured now (the monitor's ``check`` arguments)."""

@@ -247,6 +247,7 @@ class SeparationRule:
         self.contact_area = contact_area
         speeds = {r: permitted_speed(r, settings.robot_mass, contact_area) for r in set(regions)}
         self.permitted = np.array([speeds[r] for r in regions])  # (S,) in the sphere order of the human model
+        self._permitted: dict[tuple[int, int], np.ndarray] = {}  # per pair shape, read-only (assess runs per tick)
 
     def assess(
         self,
@@ -277,8 +278,11 @@ class SeparationRule:
             v_h = -np.einsum("si,msi->ms", centre_velocity, normal)
         else:
             v_h = np.full(sep.shape, self.settings.human_speed)
-        people = sep.shape[1] // len(self.permitted)  # several people: their spheres one after the other
-        permitted = np.broadcast_to(np.tile(self.permitted, people)[None, :], sep.shape)
+        permitted = self._permitted.get(sep.shape)
+        if permitted is None:
+            people = sep.shape[1] // len(self.permitted)  # several people: their spheres one after the other
+            permitted = np.broadcast_to(np.tile(self.permitted, people)[None, :], sep.shape)
+            self._permitted[sep.shape] = permitted
         a = None
         if stop_time is not None:
             cap = self.settings.max_deceleration

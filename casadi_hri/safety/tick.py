@@ -132,6 +132,10 @@ class Monitor:
         velocities = self._person(person_velocities, "person_velocities")
         if velocities.shape != points.shape:
             raise ConfigError(f"person_velocities has shape {velocities.shape}; person_points {points.shape}")
+        return self._assess(q, qd, points, velocities)
+
+    def _assess(self, q: np.ndarray, qd: np.ndarray, points: np.ndarray, velocities: np.ndarray) -> Assessment:
+        """:meth:`assess` of checked arrays (q, qd (nq,); points, velocities (P, J, 3))."""
         origins = self.origins(q)
         moved = self.origins(q + self.period * qd)
         centres, _ = self.human.spheres(points)
@@ -177,16 +181,11 @@ class Monitor:
         Raises:
             ConfigError: a wrong shape (misuse, not data).
         """
-        arrays = (
-            self._vector(q, "q"),
-            self._vector(qd_command, "qd_command"),
-            self._person(person_points, "person_points"),
-            self._person(person_velocities, "person_velocities"),
-        )
-        if not all(np.all(np.isfinite(a)) for a in arrays):
+        arrays = self._checked(q, qd_command, person_points, person_velocities)
+        if arrays is None:
             capsule = (self.robot.point_frames[0], self.robot.point_frames[-1])
             return Verdict(0.0, STOPPED, float("nan"), float("nan"), capsule, "", "", 0, True)
-        assessment = self.assess(*arrays)
+        assessment = self._assess(*arrays)
         scale, state = self.rule.scale(assessment)
         capsule_index, sphere = np.unravel_index(
             np.argmin(assessment.separation - assessment.protective), assessment.separation.shape
@@ -204,3 +203,40 @@ class Monitor:
             person=person,
             violation=bool(np.any(assessment.violations_within(margin))),
         )
+
+    def violates(
+        self,
+        q: np.ndarray,
+        qd_command: np.ndarray,
+        person_points: np.ndarray,
+        person_velocities: np.ndarray,
+        margin: float = 0.0,
+    ) -> bool:
+        """``check(...).violation`` without the scale and the binding pair (the governor's look-ahead asks only this).
+
+        Raises:
+            ConfigError: a wrong shape.
+        """
+        arrays = self._checked(q, qd_command, person_points, person_velocities)
+        return arrays is None or bool(np.any(self._assess(*arrays).violations_within(margin)))
+
+    def _checked(
+        self, q: np.ndarray, qd_command: np.ndarray, person_points: np.ndarray, person_velocities: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """The arguments of :meth:`check` as arrays ((nq,), (nq,), (P, J, 3), (P, J, 3)); None when one is not
+        finite.
+
+        Raises:
+            ConfigError: a wrong shape.
+        """
+        arrays = (
+            self._vector(q, "q"),
+            self._vector(qd_command, "qd_command"),
+            self._person(person_points, "person_points"),
+            self._person(person_velocities, "person_velocities"),
+        )
+        if not all(np.all(np.isfinite(a)) for a in arrays):
+            return None
+        if arrays[3].shape != arrays[2].shape:
+            raise ConfigError(f"person_velocities has shape {arrays[3].shape}; person_points {arrays[2].shape}")
+        return arrays

@@ -107,7 +107,7 @@ def monitored_scene(scenario: Scenario, planners: Callable[[Scenario], Planner] 
         (NMPC_FREE, False, scenario),
     ):
         run = until_goal(base, monitor)
-        out[column] = {k: run_scenario(run, planner(run)).metrics.get(k) for k in ROWS}
+        out[column] = run_scenario(run, planner(run)).metrics
     task = scenario.task
     out[NOMINAL_MONITOR] = execute_plan(scenario, nominal_line(task.start, task.target, task.task_knots))
     free = replace(scenario, planning=replace(scenario.planning, monitor=False))
