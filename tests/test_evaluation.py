@@ -24,7 +24,8 @@ from casadi_hri.studies.evaluation import (
     uola_dev_selection,
     with_paper_limits,
 )
-from casadi_hri.studies.report import comparison_notes, format_cell, markdown_table, per_scene_note
+from casadi_hri.studies.missing import missing_notes
+from casadi_hri.studies.report import comparison_notes, format_cell, markdown_table, per_scene_note, truncated_note
 from casadi_hri.studies.scoring import (
     LAT_MEAN,
     LAT_MEDIAN,
@@ -130,6 +131,44 @@ def test_markdown_table_on_fake_numbers():
     assert lines[7] == "| Sep min [m] ↑ | 0.100 (0.000) | 0.100 (0.000) | 0.100 (0.000) |"
     assert lines[10] == "| Intrusion [m·s] ↓ | 0.0100 (0.0000) | 0.0100 (0.0000) | 0.0100 (0.0000) |"
     assert lines[16] == "| Lat median [ms] ↓ | 20.00 (0.00) | 100.00 (0.00) | – |"
+
+
+def test_every_missing_cell_is_explained_under_the_table():
+    """Issue 24: each "–" of the summary table has a footnote: the Nominal's latency (no planning call), a task time
+    some scene never reached (named), the paper's unreported rows; none when nothing is missing."""
+    never = replace(_fake_scene("uola-3008", 0.4), methods=dict(_fake_scene("uola-3008", 0.4).methods))
+    never.methods[FULL_HORIZON] = replace(
+        never.methods[FULL_HORIZON], continuous=replace(_CONTINUOUS, task_time=float("inf"))
+    )
+    scenes = [_fake_scene("a", 0.2), never]
+    table = summary_table(scenes)
+    assert table["Task time [s]"][FULL_HORIZON] is None
+    notes = missing_notes(table, METHODS, scenes)
+    assert notes[0] == "" and notes[2] == ""  # paragraphs, not rows of the table above
+    assert "– Lat median [ms], Lat mean [ms] in Nominal: no planning call (a fixed joint line: no latency)." in notes
+    assert (
+        "– Task time [s] in Full-horizon: the goal was not held within the tolerance on uola-3008; a mean over the "
+        "scenes needs every scene." in notes
+    )
+    assert missing_notes(summary_table([_fake_scene("a", 0.2)]), [NMPC, FULL_HORIZON], scenes[:1]) == []
+
+
+def test_missing_paper_cells_say_the_paper_does_not_report_them(data_dir):
+    quoted = paper_columns(data_dir)
+    text = "\n".join(missing_notes(quoted, list(PAPER_COLUMNS), []))
+    assert "Leg-goal, Sep min [m]" in text and "not in the paper's Table I" in text
+    assert f"Lat median [ms] in {PAPER_NMPC}: paper-latencies-ms.txt does not say" in text
+    assert f"Lat median [ms], Lat mean [ms] in {PAPER_COMOTO}: the execution times" in text
+    assert text.count("–") == 3  # one per reason: not quoted (both columns), mean or median, no unit
+
+
+def test_the_count_of_plans_the_filter_cut_short():
+    scene = _fake_scene("uola-3008", 0.2)
+    status = "truncated: Solve_Succeeded; the safety filter held the plan at knot 12 of 19 (...)"
+    scene.methods[FULL_HORIZON] = replace(scene.methods[FULL_HORIZON], statuses=(status,))
+    assert scene.methods[FULL_HORIZON].truncated == 1 and scene.methods[NMPC].truncated == 0
+    assert truncated_note([scene], METHODS) == "cut short by the safety filter: 1 (Full-horizon on uola-3008)"
+    assert truncated_note([_fake_scene("a", 0.2)], METHODS) == "cut short by the safety filter: 0"
 
 
 def test_discriminating_rows_leave_out_what_is_equal_everywhere():

@@ -469,3 +469,31 @@ def test_continuous_metrics_bundle():
     assert result.gaze_within_30 == 1.0 and result.task_time == 0.0
     far = continuous.continuous_metrics(times, np.full(11, 0.1), np.full(11, 0.5), ee + 1.0, np.zeros(3), 0.01)
     assert far.to_dict()["task_time"] is None
+
+
+def test_clean_success_is_a_success_without_a_frame_in_contact() -> None:
+    """Issue 24: a trace that holds the goal succeeds; it succeeds cleanly only if no control frame has the PROTOCOL
+    spheres overlapping (separation < 0): a person standing on the arm for 3 frames takes the clean success away."""
+    from casadi_hri import load_robot
+    from casadi_hri.core.kinematics import forward_kinematics
+    from casadi_hri.metrics.run import trace_metrics
+    from casadi_hri.safety.filter import SafetyFilter
+    from casadi_hri.safety.monitor import MonitorSettings
+
+    robot = load_robot("panda")
+    safety = SafetyFilter(robot, forward_kinematics(robot), 0.25, None, MonitorSettings())
+    q = np.array([0.0, 0.3, 0.0, -1.8, 0.0, 2.0, 0.8])
+    tip = safety.origins(q)[-1]
+    times = 0.01 * np.arange(11)
+    trace = {"times": times, "q": np.tile(q, (11, 1)), "state": ["normal"] * 11}
+    at_goal = lambda q: (0.0, 0.0)  # noqa: E731  (the arm holds the goal pose throughout)
+
+    def person(contact_until: float):
+        return lambda t: np.tile(tip if t < contact_until - 1e-9 else tip + [5.0, 0.0, 0.0], (11, 1))
+
+    far = trace_metrics(trace, person(-1.0), safety, at_goal, (0.01, 0.05), 15.0)
+    assert far["success"] and far["clean_success"] and far["contact_frames"] == 0
+    touched = trace_metrics(trace, person(0.03), safety, at_goal, (0.01, 0.05), 15.0)
+    assert touched["success"] and not touched["clean_success"] and touched["contact_frames"] == 3
+    late = trace_metrics(trace, person(-1.0), safety, at_goal, (0.01, 0.05), 0.0 - 1e-3)
+    assert not late["success"] and not late["clean_success"]

@@ -143,6 +143,37 @@ class _StandIn:
         return self._solver.cost_breakdown(plan, p)
 
 
+class _StraightTo(_StandIn):
+    """A stand-in whose converged plan is the straight joint line to the terminal knot (into the table, if asked)."""
+
+    def solve(self, x0, p, guess=None, duals=None, x_terminal=None):
+        plan = self._solver.solve(x0, p, guess, duals)
+        N, dt = self.problem.spec.horizon, self.problem.spec.dt
+        U = np.tile((x_terminal - x0) / (N * dt), (N, 1))
+        return replace(plan, X=np.vstack([x0, x0 + dt * np.cumsum(U, axis=0)]), U=U)
+
+
+def test_a_solved_plan_the_table_filter_holds_short_of_the_target_is_truncated(robot, solver):
+    """Issue 24: a converged plan whose knots would go below the table plane is held by the filter before it; the
+    step says so (not "Solve_Succeeded") and how far its last knot is from the target."""
+    below = START.copy()
+    below[1] = 1.5  # the arm reaches down: its lowest distance point at z = -0.21 m
+    planner = _planner(robot, _StraightTo(solver))
+    step = planner.step(START, 0.0, _forecast(0.0), x_terminal=below)
+    assert step.outcome is Outcome.TRUNCATED and step.fallback == "none"
+    held = int(np.argmax(np.all(step.X == step.X[-1], axis=1)))  # the knot the rest of the plan holds
+    miss = np.linalg.norm(step.X[-1] - below)
+    assert 1 <= held < 5 and miss > 0.1
+    assert step.status == (
+        f"truncated: Solve_Succeeded; the safety filter held the plan at knot {held} of 5 (knot {held + 1} would put "
+        f"a distance point below the table plane z = 0 m): its last knot is {miss:.3f} rad from the target"
+    )
+    planner.reset()
+    reached = planner.step(START, 0.0, _forecast(0.0), x_terminal=TARGET)  # above the table: the plan as solved
+    assert reached.outcome is Outcome.SOLVED and reached.status == "Solve_Succeeded"
+    np.testing.assert_allclose(reached.X[-1], TARGET, atol=1e-12)
+
+
 def test_overflowing_precisions_are_named_with_a_window_solver_and_with_a_stand_in(robot, solver):
     """A positive-definite covariance whose inverse overflows (diag(1, 1, 1e-309)): the WindowSolver refuses the
     parameters itself and the planner then names them; a stand-in solver never sees them. Both fall back."""

@@ -588,6 +588,7 @@ def test_monitored_summary_and_notes_follow_the_numbers() -> None:
     def run(success: bool, stop: float, slow: float, stops: int = 0) -> dict:
         row = dict.fromkeys(ROWS, 0.0)
         row.update(success=success, task_time=5.0 if success else None, stop_time=stop, slow_time=slow, stops=stops)
+        row.update(clean_success=success and stops == 0)
         return row
 
     scenes = [
@@ -602,5 +603,11 @@ def test_monitored_summary_and_notes_follow_the_numbers() -> None:
     assert "With the chance constraints" in text[2] and "stopped or slowed 5.75 s per scene (1.75 s" in text[2]
     assert "4.0 protective stops per failed run" in text[3]
     assert "| successes (of 2) | 1 | 1 | 1 | 1 | 1 |" in markdown(table, 2)
+    assert "| successes without contact (of 2) | 1 | 1 | 1 | 1 | 1 |" in markdown(table, 2)
+    assert "–" not in markdown(table, 2)
     scenes[0][COLUMNS[0]] = run(False, 9.0, 5.0)
     assert ": not supported." in notes(summary(scenes), 2)[0]
+    text = markdown(summary(scenes), 2).splitlines()  # the NMPC + monitor never succeeds: its mean is "–"
+    assert "| mean task time of the successes [s] | – | 5.00 | 5.00 | 5.00 | 5.00 |" in text
+    footnote = f"– mean task time of the successes [s] in {COLUMNS[0]}: no successful run to average over."
+    assert text[-2:] == ["", footnote]

@@ -57,13 +57,15 @@ def trace_metrics(
     tolerances: tuple[float, float],
     time_limit: float,
 ) -> dict[str, float | bool | None]:
-    """Task time (None: never reached), success and the monitor metrics (:func:`.safety.monitor_metrics`) of a
-    control-rate trace (``RunResult.monitor``).
+    """Task time (None: never reached), success, clean success and the monitor metrics
+    (:func:`.safety.monitor_metrics`) of a control-rate trace (``RunResult.monitor``).
 
     The task time is the first control instant from which the EE stays within the goal tolerances; success is
-    reaching it within ``time_limit``. The person is measured as the filter measured it (``measure``: the measured
-    person at a time, finite-difference velocity), so that a monitored run scores 0 violations exactly when the
-    filter kept its invariant.
+    reaching it within ``time_limit``; a clean success (``clean_success``, PROTOCOL.md) is a success with no frame in
+    contact (``contact_frames`` = 0: no control frame with separation < 0): a robot that pushes through the person
+    at the permitted contact speed has not done the job well. The person is measured as the filter measured it
+    (``measure``: the measured person at a time, finite-difference velocity), so that a monitored run scores 0
+    violations exactly when the filter kept its invariant.
 
     Args:
         trace: the trace (``times``, ``q``, ``state``).
@@ -86,4 +88,10 @@ def trace_metrics(
     velocity = (human_now - before) / dtc
     monitored = monitor_metrics(origins, human_now, velocity, states, dtc, monitor.rule, monitor.human, stops)
     success = bool(t_task <= time_limit)  # False when NaN (never reached)
-    return {"task_time": float(t_task) if math.isfinite(t_task) else None, "success": success, **monitored}
+    clean = success and monitored["contact_frames"] == 0
+    return {
+        "task_time": float(t_task) if math.isfinite(t_task) else None,
+        "success": success,
+        "clean_success": clean,
+        **monitored,
+    }

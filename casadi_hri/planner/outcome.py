@@ -13,6 +13,10 @@ class Outcome(Enum):
 
     Members:
         SOLVED: the solver converged; the reason is its status ("Solve_Succeeded").
+        TRUNCATED: the solver converged but the safety filter cut its plan short (held it before the table plane, or
+            clipped it to the joint limits: :mod:`casadi_hri.planner.truncation`); the reason is the solver's status
+            and where the plan was cut ("Solve_Succeeded; the safety filter held the plan at knot 11 of 19 (...): its
+            last knot is 0.548 rad from the target"). The plan emitted is the cut one (fallback "none").
         NOT_CONVERGED: the solver ran, or refused its inputs, without converging; the reason is its status
             ("Maximum_Iterations_Exceeded", "fatrop_return_code_1", "invalid_input: ...", "separation_unverified").
         SOLVE_FAILED: the solver call raised, or a parameter was NaN or Inf.
@@ -27,6 +31,7 @@ class Outcome(Enum):
     """
 
     SOLVED = "solved"
+    TRUNCATED = "truncated"
     NOT_CONVERGED = "not_converged"
     SOLVE_FAILED = "solve_failed"
     PREDICTION_FAILED = "prediction_failed"
@@ -37,7 +42,19 @@ class Outcome(Enum):
 
     def status(self, reason: str) -> str:
         """The status string of a result file: the solver's own status for a solve that ran ("Solve_Succeeded",
-        "fatrop_return_code_1"), else ``"<value>: <reason>"`` ("prediction_failed: no forecast")."""
+        "fatrop_return_code_1"), else ``"<value>: <reason>"`` ("prediction_failed: no forecast", "truncated:
+        Solve_Succeeded; the safety filter held ...")."""
         if self in (Outcome.SOLVED, Outcome.NOT_CONVERGED):
             return reason
         return f"{self.value}: {reason}"
+
+
+def measured_first(
+    measured: Outcome | None, measured_reason: str, outcome: Outcome, reason: str
+) -> tuple[Outcome, str]:
+    """The outcome and reason of a step that planned from a corrected measurement (``OUTSIDE_LIMITS``,
+    ``STATE_JUMP``): that names the step, and what the solve did is added to its reason ("...; then <status>");
+    otherwise ``(outcome, reason)``."""
+    if measured not in (Outcome.OUTSIDE_LIMITS, Outcome.STATE_JUMP):
+        return outcome, reason
+    return measured, measured_reason + ("" if outcome is Outcome.SOLVED else f"; then {outcome.status(reason)}")

@@ -57,9 +57,10 @@ from casadi_hri.planner.inputs import (
     terminal_argument,
     time_argument,
 )
-from casadi_hri.planner.outcome import Outcome
+from casadi_hri.planner.outcome import Outcome, measured_first
 from casadi_hri.planner.step import Step, Tracking
 from casadi_hri.planner.task import PlannerSettings, Task
+from casadi_hri.planner.truncation import truncated
 from casadi_hri.safety.filter import SafetyFilter
 from casadi_hri.safety.governor import Command
 from casadi_hri.safety.monitor import STOPPED
@@ -377,13 +378,12 @@ class Planner:
         limited = False
         if measured.jumped:
             U, limited = self.held.limit_first(U, self.settings.jump_acceleration * self.spec.dt)
-        X, U = self.filter.limits(q, U)
+        planned, (X, U) = U, self.filter.limits(q, U)
+        outcome, reason = truncated(outcome, reason, q, planned, X, self.spec.dt, self.spec.z_floor, x_terminal)
         self.held.replace(X, U, solved, duals)
         tracking = Tracking(self.filter.limits_of_joints, self.filter.rate, self.filter.governor.v.copy())
         self.filter.governor.start(X)  # command() follows this plan from now on
-        if measured.outcome in (Outcome.OUTSIDE_LIMITS, Outcome.STATE_JUMP):  # the step's outcome, the rest its reason
-            reason = measured.reason + ("" if outcome is Outcome.SOLVED else f"; then {outcome.status(reason)}")
-            outcome = measured.outcome
+        outcome, reason = measured_first(measured.outcome, measured.reason, outcome, reason)
         t_filter = time.perf_counter() - start
         rows = self._rows
         means, covs = window if window is not None else (None, None)

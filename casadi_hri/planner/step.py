@@ -60,7 +60,8 @@ class Step:
         command: the velocity to send now, U[0] [rad/s].
         outcome: what the step did (:class:`~casadi_hri.planner.outcome.Outcome`).
         reason: why: the solver's status for a solve that ran, else what went wrong.
-        fallback: "none" (the solved plan), "shifted_plan" or "decelerate".
+        fallback: "none" (the solved plan; for a ``truncated`` outcome, as the safety filter cut it), "shifted_plan"
+            or "decelerate".
         iterations: solver iterations (-1 when no solve ran).
         timings: wall times [s]: "pack", "solve", "filter" and "total" (from forecast to emitted plan).
         cost: the weighted cost of each term [-] of a solved plan (empty for a fallback); computed on first access,

@@ -7,7 +7,8 @@ the scenario's time limit, with no fixed window count: an arm that the monitor s
 and the Full-horizon's plans (the joint line, the one whole-task NLP) are executed through the same safety filter at
 the control rate, along their path, from the scene's start time.
 
-Rows: successes, mean task time over the successful runs [s], stop time and slow-down time [s], protective stops and
+Rows: successes, successes without contact (clean successes: no frame with separation < 0), mean task time over
+the successful runs [s], stop time and slow-down time [s], protective stops and
 slow-downs, monitor violations (must be 0 in every monitored column), frames in contact (PROTOCOL spheres
 overlapping) and the minimum separation [m].
 
@@ -29,7 +30,7 @@ from casadi_hri.planner.planner import Planner
 from casadi_hri.safety.filter import SafetyFilter
 from casadi_hri.sim.scenario import Scenario, run_scenario
 from casadi_hri.studies.baselines import full_horizon, full_horizon_scenario, nominal_line
-from casadi_hri.tables import pipe_table
+from casadi_hri.tables import MISSING, footnotes, pipe_table
 
 NMPC_MONITOR, NOMINAL_MONITOR, FULL_MONITOR, CHANCE_MONITOR, NMPC_FREE = (
     "NMPC + monitor",
@@ -42,6 +43,7 @@ COLUMNS = (NMPC_MONITOR, NOMINAL_MONITOR, FULL_MONITOR, CHANCE_MONITOR, NMPC_FRE
 MONITORED = COLUMNS[:4]
 ROWS = (
     "success",
+    "clean_success",
     "task_time",
     "stop_time",
     "slow_time",
@@ -117,14 +119,15 @@ def monitored_scene(scenario: Scenario, planners: Callable[[Scenario], Planner] 
 
 
 def summary(scenes: Sequence[dict]) -> dict[str, dict[str, float]]:
-    """Per column: success count, mean task time of the successes, mean stop and slow time, totals of the counts,
-    and the minimum separation over the scenes."""
+    """Per column: success and clean-success counts, mean task time of the successes, mean stop and slow time,
+    totals of the counts, and the minimum separation over the scenes."""
     table = {}
     for column in COLUMNS:
         rows = [scene[column] for scene in scenes]
         times = [r["task_time"] for r in rows if r["success"]]
         table[column] = {
             "success": float(sum(bool(r["success"]) for r in rows)),
+            "clean_success": float(sum(bool(r["clean_success"]) for r in rows)),
             "task_time": float(np.mean(times)) if times else float("nan"),
             "stop_time": float(np.mean([r["stop_time"] for r in rows])),
             "slow_time": float(np.mean([r["slow_time"] for r in rows])),
@@ -141,6 +144,7 @@ def markdown(table: dict[str, dict[str, float]], n_scenes: int) -> str:
     """The summary as a markdown table (columns as in :data:`COLUMNS`)."""
     labels = {
         "success": f"successes (of {n_scenes})",
+        "clean_success": f"successes without contact (of {n_scenes})",
         "task_time": "mean task time of the successes [s]",
         "stop_time": "mean protective-stop time [s]",
         "slow_time": "mean slowed time [s]",
@@ -151,16 +155,24 @@ def markdown(table: dict[str, dict[str, float]], n_scenes: int) -> str:
         "min_separation_control": "minimum separation [m] (negative: overlap)",
     }
     rows = [[labels[row], *(_cell(row, table[c][row]) for c in COLUMNS)] for row in ROWS]
-    return "\n".join(pipe_table(["", *COLUMNS], rows))
+    missing: dict[str, list[str]] = {}  # reason -> the cells it covers
+    for row in ROWS:
+        columns = [c for c in COLUMNS if table[c][row] != table[c][row]]  # NaN
+        if columns:
+            where = f"{labels[row]} in {', '.join(columns)}"
+            missing.setdefault(MISSING_REASONS.get(row, "no value in any scene"), []).append(where)
+    return "\n".join([*pipe_table(["", *COLUMNS], rows), *footnotes(missing)])
 
 
-COUNT_ROWS = ("success", "stops", "slowdowns", "violations", "contact_frames")
+COUNT_ROWS = ("success", "clean_success", "stops", "slowdowns", "violations", "contact_frames")
+MISSING_REASONS = {"task_time": "no successful run to average over"}  # why a row's cell is NaN
 
 
 def _cell(row: str, value: float) -> str:
-    """A count as an integer, a time to 0.01 s, a separation to 1 mm; "-" for NaN (no successful run)."""
+    """A count as an integer, a time to 0.01 s, a separation to 1 mm; :data:`~casadi_hri.tables.MISSING` for NaN
+    (no successful run)."""
     if value != value:
-        return "-"
+        return MISSING
     if row in COUNT_ROWS:
         return f"{value:.0f}"
     return f"{value:.3f}" if row == "min_separation_control" else f"{value:.2f}"

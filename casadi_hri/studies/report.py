@@ -19,6 +19,7 @@ from casadi_hri.studies.diagnostics import (
     diagnostic_notes,
     diagnostics_json,
 )
+from casadi_hri.studies.missing import missing_notes
 from casadi_hri.studies.monitored import COLUMNS as MONITORED_COLUMNS
 from casadi_hri.studies.monitored import markdown as monitored_markdown
 from casadi_hri.studies.monitored import notes as monitored_notes
@@ -103,8 +104,16 @@ def solver_notes(
     return [
         f"Solver: {options.backend} ({mode}), max_iter {options.max_iter}, tol {options.tol:g}; one planning "
         "thread" + (" (Ipopt with MUMPS, serial)." if options.backend == "ipopt" else "."),
-        f"Solver calls: {len(calls)}, not converged: {len(failed)} {sorted(set(failed))}; fallbacks: {fallbacks}.",
+        f"Solver calls: {len(calls)}, not converged: {len(failed)} {sorted(set(failed))}; fallbacks: {fallbacks}; "
+        f"{truncated_note(scenes, planners)}.",
     ]
+
+
+def truncated_note(scenes: Sequence[SceneEvaluation], planners: Sequence[str]) -> str:
+    """How many solved plans the safety filter cut short, and whose."""
+    cut = [f"{m} on {scene.scene}" for scene in scenes for m in planners if scene.methods[m].truncated]
+    total = sum(scene.methods[m].truncated for scene in scenes for m in planners)
+    return f"cut short by the safety filter: {total}" + (f" ({', '.join(cut)})" if cut else "")
 
 
 def choices_notes() -> list[str]:
@@ -252,7 +261,7 @@ def short_notes(
     medians = ", ".join(f"{column} {lat['median']:.1f}" for column, lat in latencies.items())
     notes = [
         f"Latency, median per replan [ms] ({mode}): {medians}.",
-        f"Solver calls: {calls}, not converged: {failed}.",
+        f"Solver calls: {calls}, not converged: {failed}, {truncated_note(scenes, planners)}.",
         "Weights: " + ", ".join(ws.name for ws in weight_sets) + " (stored sets; fitted on uola/train only).",
         "Full-horizon is a CoMOTO-style stand-in (whole task in one NLP), not CoMOTO.",
         f"Why the NMPC loses where it does, per-scene counts, latency detail and our choices: {diagnostics}.",
@@ -361,6 +370,7 @@ def write_uola(scenes: Sequence[SceneEvaluation], table: Table, run: UolaRun, ou
             "Cells: mean (population std) over the scenes. ↑ higher is better, ↓ lower is better.",
             "",
             markdown_table(table, columns),
+            *missing_notes(table, columns, scenes),
             "",
             *[f"- {note}" for note in short],
             "",
@@ -451,6 +461,7 @@ def write_paper_table(
             "Cells: mean (population std) over the scenarios. ↑ higher is better, ↓ lower is better.",
             "",
             markdown_table(table, columns),
+            *missing_notes(table, columns, evaluations),
             "",
             *[f"- {note}" for note in short],
             "",

@@ -23,6 +23,7 @@ from casadi_hri.metrics.paper import (
     visibility_angle,
 )
 from casadi_hri.metrics.paper_files import read_paper_latencies, read_paper_metrics
+from casadi_hri.planner.outcome import Outcome
 from casadi_hri.sim.result import RunResult
 from casadi_hri.sim.scenario import Scenario
 from casadi_hri.studies.baselines import nominal_line
@@ -93,6 +94,11 @@ class MethodEvaluation:
         unconverged: Status of each planning call whose plan was not a success (``PlanResult.success``: the loop fell
             back); fatrop's return codes are named as Ipopt's (solver.WindowSolver._status).
     """
+
+    @property
+    def truncated(self) -> int:
+        """Planning calls whose solved plan the safety filter cut short (status ``truncated: ...``)."""
+        return sum(status.startswith(f"{Outcome.TRUNCATED.value}:") for status in self.statuses)
 
     method: str
     metrics: Metrics
