@@ -220,7 +220,7 @@ def test_monitor_metrics_hand_computed() -> None:
     person = np.tile(np.array([1.0, 0.0, 0.5]), (11, 1))
     human = np.tile(person, (5, 1, 1))
     states = ["normal", "slowed", "slowed", "stopped", "normal"]
-    out = safety.monitor_metrics(origins, human, np.zeros_like(human), states, 0.01, monitor)
+    out = safety.monitor_metrics(origins, human, np.zeros_like(human), states, 0.01, monitor, UOLA_SKELETON)
     # separation of the PROTOCOL spheres at the first 5 frames: 1 - x - 0.15 - 0.20 (torso spheres at the point)
     assert out["min_separation_control"] == pytest.approx(1.0 - 0.3 - 0.35)
     assert out["contact_frames"] == 0
@@ -228,7 +228,8 @@ def test_monitor_metrics_hand_computed() -> None:
     assert out["violations"] == 3
     assert (out["stops"], out["stop_time"], out["slowdowns"], out["slow_time"]) == (1, 0.01, 1, 0.02)
     touching = np.stack([_line_robot(x) for x in [0.7, 0.7]])
-    assert safety.monitor_metrics(touching, human[:1], 0 * human[:1], ["normal"], 0.01, monitor)["contact_frames"] == 1
+    one = safety.monitor_metrics(touching, human[:1], 0 * human[:1], ["normal"], 0.01, monitor, UOLA_SKELETON)
+    assert one["contact_frames"] == 1
 
 
 # --- the chance-constrained separation in the NLP -------------------------------------------------------------------

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from casadi_hri.human.model import UOLA_SKELETON, HumanModel
+from casadi_hri.human.model import HumanModel
 from casadi_hri.metrics.checks import as_points, same_length
 from casadi_hri.metrics.paper import separation
 from casadi_hri.safety.monitor import SLOWED, STOPPED, SeparationRule
@@ -26,7 +26,7 @@ def monitor_metrics(
     states: Sequence[str],
     dt_control: float,
     monitor: SeparationRule,
-    human_model: HumanModel = UOLA_SKELETON,
+    human_model: HumanModel,
     stop_times: np.ndarray | None = None,
 ) -> dict[str, float]:
     """The speed-and-separation metrics of a control-rate trace (PROTOCOL.md, "Monitor").
@@ -42,7 +42,7 @@ def monitor_metrics(
         states: The monitor state of each step ("normal", "slowed", "stopped"), n entries.
         dt_control: Control period [s].
         monitor: The rule whose S_p and permitted speeds define a violation (``Monitor.rule``).
-        human_model: The body model of ``human`` (its spheres; its regions are the rule's).
+        human_model: The body model of ``human`` (its spheres; its regions are the rule's; ``Monitor.human``).
         stop_times: T_s of each step's stop at the joint acceleration limits [s] (``Monitor.stop_time``), shape
             (n,), or None for the rule's ``max_deceleration``.
 

@@ -69,7 +69,7 @@ def execute_plan(scenario: Scenario, X: np.ndarray) -> dict:
     limit; the metrics of :func:`casadi_hri.metrics.run.trace_metrics`."""
     robot, spec, sim = scenario.robot, scenario.spec, scenario.sim
     fk = forward_kinematics(robot)
-    safety = SafetyFilter(robot, fk, spec.dt, spec.z_floor, scenario.planning.safety, True)
+    safety = SafetyFilter(robot, fk, spec.dt, spec.z_floor, scenario.planning.safety, True, human=scenario.human_model)
     t0 = scenario.human.start_time
     run = safety.execute(np.asarray(X, dtype=float), t0, round(sim.time_limit * safety.rate), scenario.human.measure)
     trace = {
