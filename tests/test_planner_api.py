@@ -13,6 +13,7 @@ from casadi_hri import (
     ConfigError,
     Forecast,
     HumanModel,
+    Monitor,
     Outcome,
     Planner,
     ProblemSpec,
@@ -172,6 +173,25 @@ def test_a_solved_plan_the_table_filter_holds_short_of_the_target_is_truncated(r
     reached = planner.step(START, 0.0, _forecast(0.0), x_terminal=TARGET)  # above the table: the plan as solved
     assert reached.outcome is Outcome.SOLVED and reached.status == "Solve_Succeeded"
     np.testing.assert_allclose(reached.X[-1], TARGET, atol=1e-12)
+
+
+def test_a_terminal_knot_on_the_table_plane_is_never_a_plain_success(robot, solver):
+    """The issue's mechanism with the real solver: a target whose lowest distance point lies 3 nm below the table
+    (inside the solver's tolerance, beyond the filter's) converges, and the filter holds the last step. Whatever the
+    solver does, a step whose plan misses its terminal knot does not report "Solve_Succeeded"."""
+    monitor = Monitor(robot, ARM4)
+    lowest = lambda j: monitor.origins(np.array([*START[:1], j, *START[2:]]))[:, 2].min()  # noqa: E731
+    above, below = START[1], 1.0  # the arm's lowest point at +0.30 m and -0.05 m
+    for _ in range(60):
+        middle = 0.5 * (above + below)
+        above, below = (middle, below) if lowest(middle) > -3e-9 else (above, middle)
+    target = np.array([*START[:1], below, *START[2:]])
+    step = _planner(robot, solver).step(START, 0.0, _forecast(0.0), x_terminal=target)
+    miss = np.linalg.norm(step.X[-1] - target)
+    assert miss > 0.1  # held before the table (converged) or decelerating (not converged)
+    assert step.status != "Solve_Succeeded"
+    if step.plan.success:
+        assert step.outcome is Outcome.TRUNCATED and step.status.startswith("truncated: Solve_Succeeded; the safety")
 
 
 def test_overflowing_precisions_are_named_with_a_window_solver_and_with_a_stand_in(robot, solver):
