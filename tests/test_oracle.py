@@ -132,7 +132,7 @@ def test_acceleration_violations_count_the_instants_beyond_the_limit() -> None:
 def _row(success: bool, time: float | None = None, contact: int = 0, **more) -> dict:
     row = dict.fromkeys(ROWS, 0.0)
     row.update(success=success, task_time=time if success else None, contact_frames=contact, **more)
-    row["success_without_contact"] = success and contact == 0
+    row["clean_success"] = success and contact == 0
     return row
 
 
@@ -188,7 +188,8 @@ def test_every_dash_is_explained_and_scenes_show_their_class() -> None:
     assert "| mean task time of the successes [s] | 5.37 | 5.87 | 4.74 |" in text
     scenes["a"][NMPC_FREE] = _row(False)
     text = monitored_table.markdown(monitored_table.summary(list(scenes.values())), 3)
-    assert "| – |" in text and text.endswith(f"–: no successful run to average over ({NMPC_FREE}).")
+    assert "| – |" in text
+    assert text.endswith(f"– mean task time of the successes [s] in {NMPC_FREE}: no successful run to average over.")
     per_scene = monitored_table.scene_markdown(scenes)
     assert "| b | feasible | 6.00 | 7.00 | fail |" in per_scene and "Class: free" in per_scene
     scenes["a"][ORACLE] = _row(True, 4.0, contact=2)

@@ -220,7 +220,7 @@ def test_monitor_metrics_hand_computed() -> None:
     person = np.tile(np.array([1.0, 0.0, 0.5]), (11, 1))
     human = np.tile(person, (5, 1, 1))
     states = ["normal", "slowed", "slowed", "stopped", "normal"]
-    out = safety.monitor_metrics(origins, human, np.zeros_like(human), states, 0.01, monitor)
+    out = safety.monitor_metrics(origins, human, np.zeros_like(human), states, 0.01, monitor, UOLA_SKELETON)
     # separation of the PROTOCOL spheres at the first 5 frames: 1 - x - 0.15 - 0.20 (torso spheres at the point)
     assert out["min_separation_control"] == pytest.approx(1.0 - 0.3 - 0.35)
     assert out["contact_frames"] == 0
@@ -228,7 +228,8 @@ def test_monitor_metrics_hand_computed() -> None:
     assert out["violations"] == 3
     assert (out["stops"], out["stop_time"], out["slowdowns"], out["slow_time"]) == (1, 0.01, 1, 0.02)
     touching = np.stack([_line_robot(x) for x in [0.7, 0.7]])
-    assert safety.monitor_metrics(touching, human[:1], 0 * human[:1], ["normal"], 0.01, monitor)["contact_frames"] == 1
+    one = safety.monitor_metrics(touching, human[:1], 0 * human[:1], ["normal"], 0.01, monitor, UOLA_SKELETON)
+    assert one["contact_frames"] == 1
 
 
 # --- the chance-constrained separation in the NLP -------------------------------------------------------------------
@@ -554,3 +555,27 @@ def test_no_monitor_is_recorded_and_fixed_plans_run_through_the_filter() -> None
     assert fixed["violations"] == 0 and fixed["success"] == (fixed["task_time"] is not None)
 
 
+def test_monitored_scene_runs_each_planner_column_once(monkeypatch) -> None:
+    """One closed-loop run per NMPC column (the rows are read from its metrics), fixed plans executed once each."""
+    from casadi_hri.sim.scenario import load_scenario
+    from casadi_hri.studies import monitored
+
+    runs, executed = [], []
+
+    class Run:
+        def __init__(self, index: int) -> None:
+            self.metrics = {row: float(index) for row in monitored.ROWS}
+            self.replans = [type("Record", (), {"plan_q": np.zeros((3, 7))})()]
+
+    def run_scenario(scenario, planner):
+        runs.append(scenario)
+        return Run(len(runs))
+
+    monkeypatch.setattr(monitored, "run_scenario", run_scenario)
+    monkeypatch.setattr(monitored, "full_horizon", lambda scenario, planner: Run(0))
+    monkeypatch.setattr(monitored, "execute_plan", lambda scenario, X: executed.append(X) or Run(9).metrics)
+    monkeypatch.setattr(monitored, "oracle", lambda scenario, execute, planners: {**Run(7).metrics, "knots": 20})
+    out = monitored.monitored_scene(load_scenario("default"), planners=lambda scenario: None)
+    assert len(runs) == 4 and len(executed) == 2
+    columns = (monitored.ANTICIPATORY, monitored.NMPC_MONITOR, monitored.CHANCE_MONITOR, monitored.NMPC_FREE)
+    assert [out[c]["stops"] for c in columns] == [1.0, 2.0, 3.0, 4.0] and out[monitored.ORACLE]["stops"] == 7.0

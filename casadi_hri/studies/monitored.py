@@ -11,7 +11,7 @@ the scenario's time limit, with no fixed window count: an arm that the monitor s
 and the Full-horizon's plans (the joint line, the one whole-task NLP) are executed through the same safety filter at
 the control rate, along their path, from the scene's start time.
 
-Rows (:data:`ROWS`): success, success without contact, task time [s], stop time and slow-down time [s], protective
+Rows (:data:`ROWS`): success, success without contact (``clean_success``: no frame with separation < 0), task time [s], stop time and slow-down time [s], protective
 stops and slow-downs, monitor violations (must be 0 in every monitored column), frames in contact (PROTOCOL spheres
 overlapping), the minimum separation [m] and the control instants beyond the acceleration limits. The tables are
 :mod:`casadi_hri.studies.monitored_table`'s.
@@ -50,7 +50,7 @@ MONITORED = COLUMNS[:6]
 ANTICIPATORY_RETREAT = False  # the anticipatory column replans toward the goal after a stop (no retreat window)
 ROWS = (
     "success",
-    "success_without_contact",
+    "clean_success",
     "task_time",
     "stop_time",
     "slow_time",
@@ -80,13 +80,6 @@ def anticipatory(scenario: Scenario) -> Scenario:
         spec=replace(scenario.spec, ssm=True),
         sim=replace(scenario.sim, retreat=ANTICIPATORY_RETREAT),
     )
-
-
-def scored(metrics: dict) -> dict:
-    """The :data:`ROWS` of a run's metrics, with success without contact (success and no frame in contact)."""
-    row = {k: metrics.get(k) for k in ROWS}
-    row["success_without_contact"] = bool(metrics["success"]) and metrics["contact_frames"] == 0
-    return row
 
 
 def execute_plan(scenario: Scenario, X: np.ndarray) -> dict:
@@ -119,7 +112,7 @@ def monitored_scene(
     planners: Callable[[Scenario], Planner] | None = None,
     oracle_planners: Callable[[Scenario], Planner] | None = None,
 ) -> dict:
-    """The :data:`COLUMNS` on one scenario: {column: :func:`scored` metrics}, the scene's ``class`` and
+    """The :data:`COLUMNS` on one scenario: {column: metrics (:data:`ROWS`)}, the scene's ``class`` and
     ``oracle_knots`` (the length of the oracle's plan).
 
     Args:
@@ -149,5 +142,5 @@ def monitored_scene(
     full = full_horizon(free, planner(full_horizon_scenario(free)))
     out[FULL_MONITOR] = execute_plan(scenario, full.replans[0].plan_q)
     out[ORACLE] = oracle(scenario, execute_plan, oracle_planners)
-    scene = {column: scored(out[column]) for column in COLUMNS}
+    scene = {column: {k: out[column].get(k) for k in ROWS} for column in COLUMNS}
     return {**scene, "class": scene_class(out[NOMINAL_MONITOR], out[ORACLE]), "oracle_knots": out[ORACLE]["knots"]}

@@ -29,16 +29,15 @@ from casadi_hri.studies.monitored import (
     ROWS,
 )
 from casadi_hri.studies.oracle import CLASSES, FEASIBLE, FREE
-from casadi_hri.tables import pipe_table
+from casadi_hri.tables import MISSING, footnotes, pipe_table
 
 FEASIBLE_SHARE = 0.8  # [-] of the scenes the oracle finishes
 ORACLE_RATIO = 1.25  # [-] mean task time over the oracle's
 FREE_TOLERANCE = 0.02  # [-] relative to the NMPC without the monitor
 CONTACT_SHARE = 0.05  # [-] of the Nominal + monitor's frames in contact
-COUNT_ROWS = ("success", "success_without_contact", "stops", "slowdowns", "violations", "contact_frames")
+COUNT_ROWS = ("success", "clean_success", "stops", "slowdowns", "violations", "contact_frames")
 COUNT_ROWS += ("acceleration_violations",)
-NO_VALUE = "–"
-NO_VALUE_NOTE = f"{NO_VALUE}: no successful run to average over."
+MISSING_REASONS = {"task_time": "no successful run to average over"}  # why a row's cell is NaN
 
 
 def summary(scenes: Sequence[dict]) -> dict[str, dict[str, float]]:
@@ -50,7 +49,7 @@ def summary(scenes: Sequence[dict]) -> dict[str, dict[str, float]]:
         times = [r["task_time"] for r in rows if r["success"]]
         table[column] = {
             "success": float(sum(bool(r["success"]) for r in rows)),
-            "success_without_contact": float(sum(bool(r["success_without_contact"]) for r in rows)),
+            "clean_success": float(sum(bool(r["clean_success"]) for r in rows)),
             "task_time": float(np.mean(times)) if times else float("nan"),
             "stop_time": float(np.mean([r["stop_time"] for r in rows])),
             "slow_time": float(np.mean([r["slow_time"] for r in rows])),
@@ -64,8 +63,8 @@ def classes(scenes: dict[str, dict]) -> dict[str, dict]:
     """The must-shows by class: per class the scene names, and for the feasible and free scenes the numbers the
     claim is judged on (NaN where there is nothing to average)."""
     by_class = {c: [name for name, scene in scenes.items() if scene["class"] == c] for c in CLASSES}
-    feasible = [scenes[n] for n in by_class[FEASIBLE] if scenes[n][ORACLE]["success_without_contact"]]
-    both = [s for s in feasible if s[ANTICIPATORY]["success_without_contact"]]
+    feasible = [scenes[n] for n in by_class[FEASIBLE] if scenes[n][ORACLE]["clean_success"]]
+    both = [s for s in feasible if s[ANTICIPATORY]["clean_success"]]
     free = [scenes[n] for n in by_class[FREE]]
     free_both = [s for s in free if s[ANTICIPATORY]["success"] and s[NMPC_FREE]["success"]]
 
@@ -118,9 +117,9 @@ def claim(table: dict[str, dict[str, float]], by_class: dict) -> str:
 
 
 def _cell(row: str, value: float) -> str:
-    """A count as an integer, a time to 0.01 s, a separation to 1 mm; :data:`NO_VALUE` for NaN."""
+    """A count as an integer, a time to 0.01 s, a separation to 1 mm; :data:`~casadi_hri.tables.MISSING` for NaN."""
     if value != value:
-        return NO_VALUE
+        return MISSING
     if row in COUNT_ROWS:
         return f"{value:.0f}"
     return f"{value:.3f}" if row == "min_separation_control" else f"{value:.2f}"
@@ -128,7 +127,7 @@ def _cell(row: str, value: float) -> str:
 
 LABELS = {
     "success": "successes (of {n})",
-    "success_without_contact": "successes without contact (of {n})",
+    "clean_success": "successes without contact (of {n})",
     "task_time": "mean task time of the successes [s]",
     "stop_time": "mean protective-stop time [s]",
     "slow_time": "mean slowed time [s]",
@@ -142,12 +141,16 @@ LABELS = {
 
 
 def markdown(table: dict[str, dict[str, float]], n_scenes: int) -> str:
-    """The summary as a markdown table (columns as in :data:`COLUMNS`), with the note on every "–"."""
-    rows = [[LABELS[row].format(n=n_scenes), *(_cell(row, table[c][row]) for c in COLUMNS)] for row in ROWS]
-    lines = pipe_table(["", *COLUMNS], rows)
-    empty = [c for c in COLUMNS if table[c]["task_time"] != table[c]["task_time"]]
-    note = [f"\n{NO_VALUE_NOTE[:-1]} ({', '.join(empty)})."] if empty else []
-    return "\n".join([*lines, *note])
+    """The summary as a markdown table (columns as in :data:`COLUMNS`), with a footnote on every missing cell."""
+    labels = {row: LABELS[row].format(n=n_scenes) for row in ROWS}
+    rows = [[labels[row], *(_cell(row, table[c][row]) for c in COLUMNS)] for row in ROWS]
+    missing: dict[str, list[str]] = {}  # reason -> the cells it covers
+    for row in ROWS:
+        columns = [c for c in COLUMNS if table[c][row] != table[c][row]]  # NaN
+        if columns:
+            where = f"{labels[row]} in {', '.join(columns)}"
+            missing.setdefault(MISSING_REASONS.get(row, "no value in any scene"), []).append(where)
+    return "\n".join([*pipe_table(["", *COLUMNS], rows), *footnotes(missing)])
 
 
 def scene_markdown(scenes: dict[str, dict]) -> str:
@@ -157,7 +160,7 @@ def scene_markdown(scenes: dict[str, dict]) -> str:
     def cell(row: dict) -> str:
         if not row["success"]:
             return "fail"
-        return f"{row['task_time']:.2f}" + ("" if row["success_without_contact"] else " (contact)")
+        return f"{row['task_time']:.2f}" + ("" if row["clean_success"] else " (contact)")
 
     rows = [[name, scene["class"], *(cell(scene[c]) for c in COLUMNS)] for name, scene in scenes.items()]
     legend = (
