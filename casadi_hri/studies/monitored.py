@@ -11,10 +11,10 @@ the scenario's time limit, with no fixed window count: an arm that the monitor s
 and the Full-horizon's plans (the joint line, the one whole-task NLP) are executed through the same safety filter at
 the control rate, along their path, from the scene's start time.
 
-Rows (:data:`ROWS`): success, success without contact (``clean_success``: no frame with separation < 0), task time [s], stop time and slow-down time [s], protective
-stops and slow-downs, monitor violations (must be 0 in every monitored column), frames in contact (PROTOCOL spheres
-overlapping), the minimum separation [m] and the control instants beyond the acceleration limits. The tables are
-:mod:`casadi_hri.studies.monitored_table`'s.
+Rows (:data:`ROWS`): success, success without contact (``clean_success``: no frame with separation < 0), task
+time [s], stop time and slow-down time [s], protective stops and slow-downs, monitor violations (must be 0 in every
+monitored column), frames in contact (PROTOCOL spheres overlapping), the minimum separation [m] and the control
+instants beyond the acceleration limits. The tables are :mod:`casadi_hri.studies.monitored_table`'s.
 
 Used by ``casadi-hri eval --paper`` / ``--scenes`` (a section of their pages and a ``monitored`` key of their JSON)
 and by ``scripts/monitor_table.py``.
