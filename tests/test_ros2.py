@@ -123,7 +123,7 @@ def test_inputs_that_stop_arriving_decelerate_the_arm_to_a_hold(controller: Cont
         ({"names": ["a", "b"]}, "invalid_joint_state: 2 names, 7 positions"),
         ({"names": [f"j{i}" for i in range(7)]}, "invalid_joint_state: no joint(s)"),
         ({"names": [], "positions": np.zeros(6)}, "invalid_joint_state: 6 unnamed positions, 7 joints"),
-        ({"positions": np.full(7, math.nan)}, "invalid_joint_state: positions not finite"),
+        ({"positions": np.full(7, math.nan)}, "invalid_joint_state: positions or velocities not finite"),
         ({"stamp": 6.01}, "invalid_joint_state: stamped +5.000 s from now"),
         ({"stamp": 0.01}, "late_joint_state: stamped 1.000 s ago"),
         ({"stamp": 0.995}, "late_joint_state: stamped 0.005 s before the previous one"),

@@ -189,36 +189,58 @@ class DecisionLayout:
 
     s_k are the ``n_slack`` slack variables of stage k (none without the separation constraints): the separation
     violation at knot k+1 they cover is ``SLACK_UNIT * s_k`` [m] (:mod:`casadi_hri.core.separation`).
+
+    With ``velocities`` (the acceleration limits), the state of knot k is x_k = [q_k; v_k]: the joint positions and
+    the previous control v_k [rad/s] (v_0 the measured velocity, v_{k+1} = u_k), so that each acceleration row
+    involves one stage only. :meth:`split` and :meth:`join` still take positions and controls.
     """
 
     nq: int
     horizon: int
     n_slack: int = 0
+    velocities: bool = False
+
+    @property
+    def n_state(self) -> int:
+        """Entries of one knot's state: nq positions (and nq previous controls with ``velocities``)."""
+        return 2 * self.nq if self.velocities else self.nq
 
     @property
     def stage_size(self) -> int:
-        return 2 * self.nq + self.n_slack
+        return self.n_state + self.nq + self.n_slack
 
     @property
     def size(self) -> int:
-        return self.horizon * self.stage_size + self.nq
+        return self.horizon * self.stage_size + self.n_state
 
-    def join(self, X: np.ndarray, U: np.ndarray, S: np.ndarray | None = None) -> np.ndarray:
-        """Decision vector from states X (N+1, nq), controls U (N, nq) and slacks S (N, n_slack) (default 0)."""
+    def join(
+        self, X: np.ndarray, U: np.ndarray, S: np.ndarray | None = None, v0: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Decision vector from positions X (N+1, nq), controls U (N, nq), slacks S (N, n_slack) (default 0) and,
+        with ``velocities``, the measured velocity v0 (nq,) [rad/s] (default 0; then v_{k+1} = u_k)."""
         S = np.zeros((self.horizon, self.n_slack)) if S is None else S
-        stages = np.hstack([X[: self.horizon], U, S])
-        return np.concatenate([stages.ravel(), X[self.horizon]])
+        if not self.velocities:
+            stages = np.hstack([X[: self.horizon], U, S])
+            return np.concatenate([stages.ravel(), X[self.horizon]])
+        V = np.vstack([np.zeros(self.nq) if v0 is None else v0, U])
+        stages = np.hstack([X[: self.horizon], V[: self.horizon], U, S])
+        return np.concatenate([stages.ravel(), X[self.horizon], V[self.horizon]])
 
     def _stages(self, w: np.ndarray) -> np.ndarray:
         w = np.asarray(w, dtype=float).ravel()
         return w[: self.horizon * self.stage_size].reshape(self.horizon, self.stage_size)
 
     def split(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """States X (N+1, nq) and controls U (N, nq) of a decision vector."""
-        stages = self._stages(w)
-        X = np.vstack([stages[:, : self.nq], np.asarray(w, dtype=float).ravel()[self.horizon * self.stage_size :]])
-        return X, stages[:, self.nq : 2 * self.nq].copy()
+        """Positions X (N+1, nq) and controls U (N, nq) of a decision vector."""
+        stages, last = self._stages(w), np.asarray(w, dtype=float).ravel()[self.horizon * self.stage_size :]
+        X = np.vstack([stages[:, : self.nq], last[: self.nq]])
+        return X, stages[:, self.n_state : self.n_state + self.nq].copy()
+
+    def velocities_of(self, w: np.ndarray) -> np.ndarray:
+        """The previous controls V (N+1, nq) [rad/s] of a decision vector with ``velocities`` (v_0 the measured)."""
+        stages, last = self._stages(w), np.asarray(w, dtype=float).ravel()[self.horizon * self.stage_size :]
+        return np.vstack([stages[:, self.nq : self.n_state], last[self.nq : self.n_state]])
 
     def slacks(self, w: np.ndarray) -> np.ndarray:
         """The slacks (N, n_slack) of a decision vector."""
-        return self._stages(w)[:, 2 * self.nq :].copy()
+        return self._stages(w)[:, self.n_state + self.nq :].copy()

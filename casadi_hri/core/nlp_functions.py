@@ -29,20 +29,23 @@ def solver_functions(problem: Problem, backend: str) -> dict[str, ca.Function]:
     (the dynamics are linear): each block is the SX Hessian of one knot's
     ``lam_f * (sum(terms) + penalty) + lam_path' path`` over (x, u, s), plus that of ``lam_sep * separation``, which
     depends on (x, u) through y = x + dt u only and is taken over y (nq variables, not 2 nq: about half the
-    instructions), evaluated through ``map``, so the code does not grow with N.
+    instructions), evaluated through ``map``, so the code does not grow with N. With the acceleration limits, a
+    stage's variables are (q, v, u, s): no cost or nonlinear row depends on v, so its gradient and Hessian entries
+    are structural zeros, and the acceleration rows are linear.
 
     Args:
         problem: the symbolic problem.
         backend: "ipopt" or "fatrop"; it also fixes the constraint order.
     """
     s, nq, n_path, n_sep, ns = problem.spec, problem.robot.nq, problem.n_path, problem.n_sep, problem.n_slack
-    N, size = s.horizon, problem.decision.stage_size
+    N, size, nx, n_acc = s.horizon, problem.decision.stage_size, problem.decision.n_state, problem.n_acc
     x, u, slack = ca.SX.sym("x", nq), ca.SX.sym("u", nq), ca.SX.sym("s", ns)
+    v = ca.SX.sym("v", nx - nq)  # the previous control (with the acceleration limits): no stage function reads it
     p_knot = ca.SX.sym("p_knot", problem.stage.size1_in("p_knot"))
     p_global = ca.SX.sym("p_global", problem.stage.size1_in("p_global"))
     lam_f, lam_path, lam_sep = ca.SX.sym("lam_f"), ca.SX.sym("lam_path", n_path), ca.SX.sym("lam_sep", n_sep)
     terms, path, separation, penalty = problem.stage(x, u, slack, p_knot, p_global)
-    z, cost = ca.vertcat(x, u, slack), ca.sum1(terms) + penalty
+    z, cost = ca.vertcat(x, v, u, slack), ca.sum1(terms) + penalty
     stage_args = [x, u, slack, p_knot, p_global]
     grad_stage = ca.Function("stage_grad", stage_args, [bounded(cost), bounded(ca.gradient(cost, z))])
     path_stage = ca.Function("stage_path", [x], [path])
@@ -53,7 +56,7 @@ def solver_functions(problem: Problem, backend: str) -> dict[str, ca.Function]:
         y = ca.SX.sym("y", nq)
         row = problem.separation_row(y, *problem.separation_inputs(p_knot, p_global))
         hess_y = ca.substitute(ca.hessian(lam_sep[0] * row, y)[0], y, x + s.dt * u)
-        T = ca.horzcat(ca.SX.eye(nq), s.dt * ca.SX.eye(nq), ca.SX(nq, ns))
+        T = ca.horzcat(ca.SX.eye(nq), ca.SX(nq, nx - nq), s.dt * ca.SX.eye(nq), ca.SX(nq, ns))
         hess = hess + ca.mtimes([T.T, hess_y, T])
     hess_stage = ca.Function("stage_hess", [*stage_args, lam_f, lam_path, lam_sep], [bounded(hess)])
 
@@ -65,31 +68,41 @@ def solver_functions(problem: Problem, backend: str) -> dict[str, ca.Function]:
 
     costs, grads = grad_stage.map(s.knots, "serial")(X, U, S, P_knot, P_global)
     f = ca.sum2(costs)
-    grad = ca.vertcat(ca.vec(grads[:, :N]), grads[:nq, N])  # stage order: (x_k, u_k, s_k) for k < N, then x_N
+    grad = ca.vertcat(ca.vec(grads[:, :N]), grads[:nx, N])  # stage order: (x_k, u_k, s_k) for k < N, then x_N
 
-    dynamics = X[:, 1:] - X[:, :-1] - s.dt * U[:, :N]
-    # The gaps and path bounds, then the separation rows with their stage-wise Jacobian blocks (AD through the map
-    # would seed every decision variable), stacked and permuted into the problem's, then the backend's, order.
-    g_linear = ca.vec(ca.vertcat(dynamics, path_stage.map(s.knots, "serial")(X)[:, 1:]))
+    gaps, accel = problem.linear_rows(w)
+    # The gaps, path bounds and acceleration rows, then the separation rows with their stage-wise Jacobian blocks (AD
+    # through the map would seed every decision variable), stacked and permuted into the problem's, then the
+    # backend's, order.
+    g_linear = ca.vec(ca.vertcat(gaps, path_stage.map(s.knots, "serial")(X)[:, 1:], accel))
     seps, sep_jacs = sep_stage.map(N, "serial")(X[:, :N], U[:, :N], S[:, :N], P_knot[:, :N], P_global[:, :N])
     sep_jac = (
         ca.horzcat(ca.diagcat(*ca.horzsplit(sep_jacs, size)), ca.MX(N * n_sep, nq)) if n_sep else ca.MX(0, w.numel())
     )
-    width = nq + n_path
+    width = nx + n_path + n_acc
     stacked = np.concatenate(
-        [np.concatenate([k * width + np.arange(width), N * width + k * n_sep + np.arange(n_sep)]) for k in range(N)]
+        [
+            np.concatenate(
+                [
+                    k * width + np.arange(nx + n_path),
+                    N * width + k * n_sep + np.arange(n_sep),
+                    k * width + nx + n_path + np.arange(n_acc),
+                ]
+            )
+            for k in range(N)
+        ]
     )[order].tolist()  # problem row -> stacked row, in the backend's order
     g = ca.vertcat(g_linear, ca.vec(seps))[stacked]
     jac = ca.vertcat(ca.jacobian(g_linear, w), sep_jac)[stacked, :]
 
     lam_problem = ca.MX.zeros(len(order))
     lam_problem[order] = lam_g  # back to the problem's order: per stage k, gap k, path of knot k+1, separation k
-    lam_rows = ca.reshape(lam_problem, nq + n_path + n_sep, N)
-    lam_knots = ca.horzcat(ca.MX.zeros(n_path, 1), lam_rows[nq : nq + n_path, :])
-    lam_seps = ca.horzcat(lam_rows[nq + n_path :, :], ca.MX.zeros(n_sep, 1))  # knot N has no separation rows
+    lam_rows = ca.reshape(lam_problem, nx + n_path + n_sep + n_acc, N)
+    lam_knots = ca.horzcat(ca.MX.zeros(n_path, 1), lam_rows[nx : nx + n_path, :])
+    lam_seps = ca.horzcat(lam_rows[nx + n_path : nx + n_path + n_sep, :], ca.MX.zeros(n_sep, 1))  # none at knot N
     lam_args = ca.repmat(lam_f_mx, 1, s.knots), lam_knots, lam_seps
     blocks = ca.horzsplit(hess_stage.map(s.knots, "serial")(X, U, S, P_knot, P_global, *lam_args), size)
-    hess = ca.diagcat(*blocks[:N], blocks[N][:nq, :nq])
+    hess = ca.diagcat(*blocks[:N], blocks[N][:nx, :nx])
 
     xp, hess_in = ["x", "p"], ["x", "p", "lam_f", "lam_g"]
     functions = [

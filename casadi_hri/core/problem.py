@@ -2,6 +2,8 @@
 
 State x[k] are joint positions [rad], controls u[k] joint velocities [rad/s], x[k+1] = x[k] + dt u[k], k = 0..N-1.
 The decision vector is ordered by stage, x0, u0, x1, u1, ..., xN (the order structure-exploiting solvers need).
+With ``ProblemSpec.acceleration_limits`` the state also carries the previous control v[k] (v[0] the measured joint
+velocity, v[k+1] = u[k]) and each stage has the rows -a_max dt <= u[k] - v[k] <= a_max dt (:meth:`Problem.accel_rows`).
 
 Everything that changes between windows or scenarios (weights, goal pose, goal set, object, nominal EE path, human
 means and precisions, head sigma, legibility start) is a *parameter*, described by a named
@@ -65,6 +67,7 @@ class Problem:
             k's slack; ``p_knot`` of stage k carries the human of knot k+1 for it).
         n_path: number of path constraints per knot (the z of each distance point, or 0).
         n_sep: number of separation constraints per stage (0 without ``spec.separation``).
+        n_acc: number of acceleration rows per stage (nq with ``spec.acceleration_limits``, else 0).
     """
 
     def __init__(self, robot: Robot, spec: ProblemSpec) -> None:
@@ -87,7 +90,8 @@ class Problem:
         self.parameters = self._declared(self._stage_parameters + (SEPARATION_PARAMETERS if spec.separation else ()))
         self.layout = ParameterLayout.of(self.parameters, self.sizes, spec.knots)
         self.n_slack = 1 if spec.separation else 0
-        self.decision = DecisionLayout(robot.nq, spec.horizon, self.n_slack)
+        self.decision = DecisionLayout(robot.nq, spec.horizon, self.n_slack, spec.acceleration_limits)
+        self.n_acc = robot.nq if spec.acceleration_limits else 0  # acceleration rows per stage
         self._build()
 
     def _term_parameters(self) -> tuple[Parameter, ...]:
@@ -221,10 +225,10 @@ class Problem:
             p_knot (., N+1), p_global (., N+1).
         """
         s, nq, L = self.spec, self.robot.nq, self.layout
-        size = self.decision.stage_size
+        size, nx = self.decision.stage_size, self.decision.n_state
         stages = ca.reshape(w[: s.horizon * size], size, s.horizon)
-        X = ca.horzcat(stages[:nq, :], w[s.horizon * size :])
-        U, S = stages[nq : 2 * nq, :], stages[2 * nq :, :]
+        X = ca.horzcat(stages[:nq, :], w[s.horizon * size : s.horizon * size + nq])
+        U, S = stages[nx : nx + nq, :], stages[nx + nq :, :]
         p_global = ca.vertcat(
             *[self._stage_column(p, parameter) for parameter in self._stage_parameters if not parameter.per_knot]
         )
@@ -239,6 +243,21 @@ class Problem:
         U_ext, S_ext = ca.horzcat(U, ca.MX.zeros(nq, 1)), ca.horzcat(S, ca.MX.zeros(self.n_slack, 1))
         return X, U_ext, S_ext, p_knots, ca.repmat(p_global, 1, s.knots)
 
+    def linear_rows(self, w: ca.MX) -> tuple[ca.MX, ca.MX]:
+        """The linear rows of decision vector w, per stage k = 0..N-1 (columns): the dynamics gaps (n_state, N),
+        q_{k+1} - q_k - dt u_k (and v_{k+1} - u_k), and the acceleration rows (n_acc, N), u_k - v_k (v_0 the
+        measured velocity, fixed by the bounds), within +-a_max dt (:attr:`lbg`, :attr:`ubg`)."""
+        s, nq, N = self.spec, self.robot.nq, self.spec.horizon
+        size, nx = self.decision.stage_size, self.decision.n_state
+        stages = ca.reshape(w[: N * size], size, N)
+        states = ca.horzcat(stages[:nx, :], w[N * size :])
+        X, U = states[:nq, :], stages[nx : nx + nq, :]
+        gaps = X[:, 1:] - X[:, :-1] - s.dt * U
+        if not self.n_acc:
+            return gaps, ca.MX(0, N)
+        V = states[nq:, :]
+        return ca.vertcat(gaps, V[:, 1:] - U), U - V[:, :-1]
+
     def _stage_column(self, p: ca.MX, parameter: Parameter) -> ca.MX:
         """A parameter's rows of the stage input (per knot: one column per knot), the ``ca.vec`` of its
         :meth:`~casadi_hri.core.layout.Parameter.stage_symbol`."""
@@ -250,58 +269,69 @@ class Problem:
         return ca.vec(self.layout.symbolic(p, parameter.name, parameter.stage_rows(self.sizes)))
 
     def _build(self) -> None:
-        s, nq = self.spec, self.robot.nq
+        s = self.spec
         w = ca.MX.sym("w", self.decision.size)
         p = ca.MX.sym("p", self.layout.size)
         X, U_ext, S_ext, p_knots, p_global = self.stage_inputs(w, p)
-        U = U_ext[:, : s.horizon]
         self.stage = self._stage_function()
         terms, path, separation, penalty = self.stage.map(s.knots, "serial")(X, U_ext, S_ext, p_knots, p_global)
         term_totals = ca.sum2(terms)
-        dynamics = X[:, 1:] - X[:, :-1] - s.dt * U
-        # Constraints in stage order: for k = 0..N-1 the dynamics gap of stage k, the path bounds of knot k+1, then
-        # the separation constraint of stage k (knot k+1's, through x_k + dt u_k; stage N's is not a constraint).
-        g = ca.vec(ca.vertcat(dynamics, path[:, 1:], separation[:, : s.horizon]))
+        gaps, accel = self.linear_rows(w)
+        # Constraints in stage order: for k = 0..N-1 the dynamics gaps of stage k, the path bounds of knot k+1, the
+        # separation constraint of stage k (knot k+1's, through x_k + dt u_k; stage N's is not a constraint), then
+        # its acceleration rows.
+        g = ca.vec(ca.vertcat(gaps, path[:, 1:], separation[:, : s.horizon], accel))
         self.n_path, self.n_sep = path.shape[0], separation.shape[0]
         self.nlp = {"x": w, "p": p, "f": ca.sum1(term_totals) + ca.sum2(penalty), "g": g}
         self.breakdown = ca.Function("breakdown", [w, p], [term_totals], ["w", "p"], ["terms"])
-        floor = np.full(self.n_path, s.z_floor or 0.0)
-        self.lbg = np.tile(np.concatenate([np.zeros(nq), floor, np.zeros(self.n_sep)]), s.horizon)
-        self.ubg = np.tile(np.concatenate([np.zeros(nq), np.full(self.n_path + self.n_sep, np.inf)]), s.horizon)
+        floor, gap = np.full(self.n_path, s.z_floor or 0.0), np.zeros(self.decision.n_state)
+        step = self.robot.acceleration_limit * s.dt if self.n_acc else np.zeros(0)  # [rad/s] per knot interval
+        self.lbg = np.tile(np.concatenate([gap, floor, np.zeros(self.n_sep), -step]), s.horizon)
+        self.ubg = np.tile(np.concatenate([gap, np.full(self.n_path + self.n_sep, np.inf), step]), s.horizon)
 
     def constraint_order(self, backend: str) -> np.ndarray:
         """Indices of ``nlp["g"]`` in the order a backend needs (``g_backend = g[order]``).
 
         Ipopt takes the problem's order. fatrop needs ``[gap0, con0, gap1, con1, ...]`` where con_k only involves
-        stage k: the gap of stage k, then the path bounds of knot k (knot 0 has none) and the separation
-        constraint of stage k (knot k+1's), and knot N's path bounds last.
+        stage k: the gap of stage k, then the path bounds of knot k (knot 0 has none), the separation
+        constraint of stage k (knot k+1's) and its acceleration rows, and knot N's path bounds last.
         """
-        nq, N, n_path = self.robot.nq, self.spec.horizon, self.n_path
-        width = nq + n_path + self.n_sep
-        rows = np.arange(N * width).reshape(N, width)  # row k: gap k, path of knot k+1, separation of stage k
+        nx, N, n_path = self.decision.n_state, self.spec.horizon, self.n_path
+        width = nx + n_path + self.n_sep + self.n_acc
+        rows = np.arange(N * width).reshape(N, width)  # row k: gap k, path of knot k+1, separation and accel. of k
         if backend == "ipopt":
             return rows.ravel()
         if backend != "fatrop":
             raise ConfigError(f"unknown solver {backend!r}; allowed: ['ipopt', 'fatrop']")
-        order = [rows[0, :nq], rows[0, nq + n_path :]]
+        order = [rows[0, :nx], rows[0, nx + n_path :]]
         for k in range(1, N):
-            order += [rows[k, :nq], rows[k - 1, nq : nq + n_path], rows[k, nq + n_path :]]
-        order.append(rows[N - 1, nq : nq + n_path])
+            order += [rows[k, :nx], rows[k - 1, nx : nx + n_path], rows[k, nx + n_path :]]
+        order.append(rows[N - 1, nx : nx + n_path])
         return np.concatenate(order)
 
     def solver_nlp(self, backend: str) -> dict:
         """The NLP dict with the constraints in the backend's order (see :meth:`constraint_order`)."""
         return {**self.nlp, "g": self.nlp["g"][self.constraint_order(backend).tolist()]}
 
-    def bounds(self, x0: np.ndarray, x_terminal: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def bounds(
+        self, x0: np.ndarray, x_terminal: np.ndarray | None = None, v0: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Decision bounds: x0 fixed, position limits on x1..xN (xN fixed to ``x_terminal`` if given), velocity limits
-        on u."""
-        nq = self.robot.nq
+        on u; with the acceleration limits, v_0 fixed to the measured velocity ``v0`` [rad/s] (default 0)."""
+        nq, terminal = self.robot.nq, self.terminal_slice
         lower, upper = self._bounds_template[0].copy(), self._bounds_template[1].copy()
         lower[:nq] = upper[:nq] = x0  # x0 leads the stage-wise vector ...
+        if self.n_acc:
+            lower[nq : 2 * nq] = upper[nq : 2 * nq] = 0.0 if v0 is None else v0
         if x_terminal is not None:
-            lower[-nq:] = upper[-nq:] = x_terminal  # ... and xN closes it
+            lower[terminal] = upper[terminal] = x_terminal  # ... and xN closes it
         return lower, upper
+
+    @property
+    def terminal_slice(self) -> slice:
+        """The positions of knot N in the decision vector."""
+        start = self.decision.size - self.decision.n_state
+        return slice(start, start + self.robot.nq)
 
     @cached_property
     def _bounds_template(self) -> tuple[np.ndarray, np.ndarray]:
@@ -309,7 +339,11 @@ class Problem:
         vel = np.tile(r.velocity_limit, (N, 1))
         lower, upper = np.tile(r.lower, (N + 1, 1)), np.tile(r.upper, (N + 1, 1))
         slack = np.zeros((N, self.n_slack))
-        return self.decision.join(lower, -vel, slack), self.decision.join(upper, vel, slack + np.inf)
+        lower, upper = self.decision.join(lower, -vel, slack), self.decision.join(upper, vel, slack + np.inf)
+        if self.n_acc:  # v_k = u_{k-1} is bounded through u (v_0 is fixed by bounds())
+            velocities = self.decision.velocities_of(np.arange(self.decision.size)).astype(int)
+            lower[velocities], upper[velocities] = -np.inf, np.inf
+        return lower, upper
 
     def structure_key(self, extra: str = "") -> str:
         """SHA-256 of everything that shapes the generated code (robot, frames, spec, CasADi version, ``extra``, and
@@ -318,6 +352,8 @@ class Problem:
         h = hashlib.sha256()
         if self.spec.separation:  # a problem without them keeps its key (and its cached library)
             h.update(f"separation {SEPARATION_VERSION} spheres {self.n_spheres}".encode())
+        if self.spec.acceleration_limits:  # likewise
+            h.update(b"acceleration_limits 1")
         h.update(self.robot.structure_bytes)
         h.update(repr((self.robot.ee_frame, self.robot.point_frames, self.robot.joint_names)).encode())
         h.update(repr(self.spec).encode())

@@ -64,13 +64,13 @@ class RTISolver(WindowSolver):
         """The statistics of the last window's solve (the SQP's or the converged solver's)."""
         return self.converged.stats if self._delegated else super().stats
 
-    def solve(self, x0: np.ndarray, p: np.ndarray, guess=None, duals=None, x_terminal=None) -> PlanResult:
+    def solve(self, x0: np.ndarray, p: np.ndarray, guess=None, duals=None, x_terminal=None, v0=None) -> PlanResult:
         """As :meth:`WindowSolver.solve`: converged without a guess or with ``x_terminal``, else the SQP steps."""
         if guess is None or x_terminal is not None:
-            plan = self.converged.solve(x0, p, guess, duals, x_terminal)
+            plan = self.converged.solve(x0, p, guess, duals, x_terminal, v0)
             self._delegated, self.last_inputs = True, self.converged.last_inputs
             return plan
         self._delegated = False
-        plan = super().solve(x0, p, guess, duals, x_terminal)
+        plan = super().solve(x0, p, guess, duals, x_terminal, v0)
         usable = plan.status in RTI_STATUSES and bool(np.isfinite(plan.X).all()) and abs(plan.cost) < OUTPUT_BOUND
         return replace(plan, success=usable)

@@ -172,6 +172,12 @@ def helper_functions(problem: Problem, library: str | None = None) -> dict[str, 
     }
 
 
+def interrupted(error: BaseException) -> bool:
+    """Whether an error raised through the solver's C code carries a Ctrl-C."""
+    chained = (error.__cause__, error.__context__)
+    return any(isinstance(e, KeyboardInterrupt) for e in chained) or "KeyboardInterrupt" in str(error)
+
+
 def _evaluate(call: BoundFunction) -> bool:
     """Run the solver: False when fatrop's error_on_fail reports a solve that ran and did not converge."""
     try:
@@ -233,6 +239,9 @@ class WindowSolver:
         # Where X (N+1, nq) and U (N, nq) sit in the decision vector: copied in and out by index, without temporaries.
         index = np.arange(problem.decision.size)
         self._x_index, self._u_index = (part.astype(int) for part in problem.decision.split(index))
+        # With the acceleration limits, the previous controls v_k (v_0 the measured velocity, v_{k+1} = u_k).
+        self._v_index = problem.decision.velocities_of(index).astype(int) if problem.n_acc else None
+        self._terminal = problem.terminal_slice
         self._nq = problem.robot.nq
         self.last_inputs: dict[str, np.ndarray] = {}  # the solver's inputs at the last call (overwritten by the next)
 
@@ -266,7 +275,9 @@ class WindowSolver:
         N = self.problem.spec.horizon
         return np.tile(x0, (N + 1, 1)), np.zeros((N, len(x0)))
 
-    def _invalid_input(self, w0: np.ndarray, p: np.ndarray, x_terminal: np.ndarray | None, p_in: np.ndarray) -> str:
+    def _invalid_input(
+        self, w0: np.ndarray, p: np.ndarray, x_terminal: np.ndarray | None, p_in: np.ndarray, v0: np.ndarray | None
+    ) -> str:
         """Why a solve must not start ("" when it may): a NaN or Inf, or a parameter out of its range (the layout's).
 
         Writes p into the solver's input ``p_in`` clipped into the ranges: p is inside them exactly when it comes out
@@ -275,6 +286,8 @@ class WindowSolver:
         # A sum is NaN or Inf when an entry is (or, conservatively, when finite entries beyond ~1e306 overflow it).
         if not (math.isfinite(w0.sum()) and (x_terminal is None or math.isfinite(x_terminal.sum()))):
             return "invalid_input: non-finite state or initial guess"
+        if v0 is not None and not np.abs(v0).max() <= MAX_STATE:
+            return f"invalid_input: the measured velocity v0 is not finite within +-{MAX_STATE:g}"
         # Beyond ~1e154, squares overflow inside fatrop, which then never returns (issue 28).
         if np.abs(w0).max() > MAX_STATE or (x_terminal is not None and np.abs(x_terminal).max() > MAX_STATE):
             return f"invalid_input: state or initial guess beyond +-{MAX_STATE:g}"
@@ -296,6 +309,7 @@ class WindowSolver:
         guess: tuple[np.ndarray, np.ndarray] | None = None,
         duals: tuple[np.ndarray, np.ndarray] | None = None,
         x_terminal: np.ndarray | None = None,
+        v0: np.ndarray | None = None,
     ) -> PlanResult:
         """Solve the window from the measured state x0 with packed parameters p.
 
@@ -308,6 +322,8 @@ class WindowSolver:
             guess: (X, U) initial guess, e.g. the previous plan shifted; default: hold still.
             duals: (lam_x, lam_g) multipliers of a previous solve, used when ``warm_start_duals`` is set.
             x_terminal: when given, the last knot is fixed to it (a terminal constraint, through the bounds) [rad].
+            v0: the measured joint velocity (nq,) [rad/s] that the first control's acceleration row is against
+                (with ``ProblemSpec.acceleration_limits``; default 0, at rest; ignored without).
         """
         terminal = x_terminal is not None
         call = self._call(terminal)
@@ -320,8 +336,14 @@ class WindowSolver:
             w0[:nq] = x0
         lbx[:nq] = ubx[:nq] = x0  # x0 leads the stage-wise vector ...
         if terminal:
-            lbx[-nq:] = ubx[-nq:] = x_terminal  # ... and xN closes it
-        invalid = self._invalid_input(w0, p, x_terminal, args["p"])  # (and writes p)
+            lbx[self._terminal] = ubx[self._terminal] = x_terminal  # ... and xN closes it
+        if self._v_index is not None:  # v_0 = the measured velocity, v_{k+1} = u_k
+            v0 = np.zeros(nq) if v0 is None else np.asarray(v0, dtype=float)
+            lbx[nq : 2 * nq] = ubx[nq : 2 * nq] = w0[self._v_index[0]] = v0
+            w0[self._v_index[1:]] = w0[self._u_index]
+        else:
+            v0 = None
+        invalid = self._invalid_input(w0, p, x_terminal, args["p"], v0)  # (and writes p)
         if invalid:
             self._last = ({}, {})
             w = np.clip(np.nan_to_num(w0), lbx, ubx)

@@ -76,6 +76,13 @@ class ProblemSpec:
         separation_spheres: K, the predicted spheres per knot in the separation row: the nearest to the initial
             guess, every plan checked against all of them (screening, :mod:`casadi_hri.core.separation`); K >= the
             number of human points keeps them all. Default 5 of 11.
+        acceleration_limits: add the acceleration rows |u_k - u_{k-1}| <= a_max dt (k = 1..N-1) and
+            |u_0 - v_0| <= a_max dt against the measured joint velocity v_0, a_max the robot's
+            ``acceleration_limit`` (row bounds, not code: one compiled solver serves any limits). The state is then
+            x_k = [q_k; v_k] with v_{k+1} = u_k (:class:`~casadi_hri.core.layout.DecisionLayout`), so that every
+            row is stage-local for fatrop. The rows bound the mean acceleration over each knot interval; the
+            executor ramps each knot's velocity change at the control rate (:mod:`casadi_hri.safety.governor`).
+            Default off: without it, the problem and its structure key are unchanged.
 
     Raises:
         ConfigError: an argument of the wrong type or out of its range (the message names it, its value and what is
@@ -93,6 +100,7 @@ class ProblemSpec:
     head: str | None = HEAD_JOINT
     separation: bool = False
     separation_spheres: int = field(default=5, repr=False)  # out of repr(spec): in the key with the separation only
+    acceleration_limits: bool = field(default=False, repr=False)  # out of repr(spec): in the key when on only
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "terms", _names("terms", self.terms))
@@ -114,6 +122,10 @@ class ProblemSpec:
             raise ConfigError(f"unknown cost term(s) {unknown}; allowed: {list(TERMS)}")
         if not isinstance(self.separation, bool):
             raise ConfigError(f"ProblemSpec.separation must be True or False, got {self.separation!r}")
+        if not isinstance(self.acceleration_limits, bool):
+            raise ConfigError(
+                f"ProblemSpec.acceleration_limits must be True or False, got {self.acceleration_limits!r}"
+            )
         if self.head is not None and not isinstance(self.head, str):
             raise ConfigError(f"ProblemSpec.head must be a point name or None, got {self.head!r}")
         if "visibility" in self.terms and (self.head is None or self.head not in self.human_joints):

@@ -16,8 +16,9 @@ import numpy as np
 
 from casadi_hri.core.robot import Robot
 from casadi_hri.exceptions import ConfigError
+from casadi_hri.human.model import HumanModel
 from casadi_hri.limits import MAX_JOINT_POSITION
-from casadi_hri.planner.forecast import Forecast
+from casadi_hri.planner.forecast import Forecast, positive_definite
 from casadi_hri.planner.held_plan import HeldPlan
 from casadi_hri.planner.outcome import Outcome
 from casadi_hri.planner.task import PlannerSettings
@@ -54,6 +55,16 @@ def state_argument(q_measured: object, robot: Robot) -> np.ndarray:
         ConfigError: not numbers, or not one per joint.
     """
     return _vector(q_measured, "q_measured", robot)
+
+
+def velocity_argument(v_measured: object, robot: Robot) -> np.ndarray | None:
+    """The measured joint velocity as a float vector (nq,) [rad/s], or None; its values are checked by
+    :func:`measure`.
+
+    Raises:
+        ConfigError: not numbers, or not one per joint.
+    """
+    return None if v_measured is None else _vector(v_measured, "v_measured", robot)
 
 
 def time_argument(t: object) -> float:
@@ -180,12 +191,15 @@ class Measurement:
         reason: why, for the status.
         jumped: whether q is further than ``jump_tolerance`` from the held plan's path (the first command is then
             acceleration-limited).
+        v: the joint velocity (nq,) [rad/s] the plan's first acceleration row is against: the measured one clipped
+            to the velocity limits, else the last commanded one.
     """
 
     q: np.ndarray
     outcome: Outcome | None = None
     reason: str = ""
     jumped: bool = False
+    v: np.ndarray | None = None
 
     @property
     def invalid(self) -> bool:
@@ -200,8 +214,10 @@ def measure(
     start: np.ndarray,
     settings: PlannerSettings,
     implied: np.ndarray | None = None,
+    velocity: np.ndarray | None = None,
+    commanded: np.ndarray | None = None,
 ) -> Measurement:
-    """Check a measured state (nq,) [rad] against the limits and the held plan.
+    """Check a measured state (nq,) [rad] and velocity against the limits and the held plan.
 
     Args:
         q: the measured state (from :func:`state_argument`).
@@ -211,18 +227,28 @@ def measure(
         settings: ``jump_tolerance``.
         implied: the state the last command implies [rad] (the governor's, once a control loop ticked along the
             held plan: :meth:`Planner.command` or the simulator), or None: then a state off the held plan's path.
+        velocity: the measured velocity [rad/s] (from :func:`velocity_argument`), or None: then ``commanded``.
+        commanded: the last commanded velocity [rad/s] (the governor's; default 0, at rest).
     """
     names = robot.joint_names
     magnitude = np.abs(q)
+    state = held.state if not held.empty else start
     if not magnitude.max() <= MAX_JOINT_POSITION:  # NaN, Inf and beyond
         j = int(np.argmax(~(magnitude <= MAX_JOINT_POSITION)))
-        state = held.state if not held.empty else start
         return Measurement(
             state.copy(),
             Outcome.INVALID_MEASUREMENT,
             f"q_measured joint {names[j]!r} = {q[j]:g} is not a finite value within +-{MAX_JOINT_POSITION:g} "
             "(MAX_JOINT_POSITION); decelerating on the held plan",
         )
+    if velocity is None:
+        v = np.zeros(robot.nq) if commanded is None else np.asarray(commanded, dtype=float).copy()
+    elif not np.isfinite(velocity).all():
+        j = int(np.argmax(~np.isfinite(velocity)))
+        reason = f"v_measured joint {names[j]!r} = {velocity[j]:g} is not finite; decelerating on the held plan"
+        return Measurement(state.copy(), Outcome.INVALID_MEASUREMENT, reason)
+    else:  # beyond the limits: the arm cannot be commanded faster, and the first row would be infeasible
+        v = np.minimum(np.maximum(velocity, -robot.velocity_limit), robot.velocity_limit)
     clamped = np.minimum(np.maximum(q, robot.lower), robot.upper)  # np.clip without its Python overhead
     outcome, reason = None, ""
     beyond = np.abs(q - clamped)
@@ -247,7 +273,7 @@ def measure(
                 f"{settings.jump_tolerance:g} rad); replanned from it, the first command within jump_acceleration "
                 f"{settings.jump_acceleration:g} rad/s^2 of the last"
             )
-    return Measurement(clamped, outcome, reason, jumped)
+    return Measurement(clamped, outcome, reason, jumped, v)
 
 
 def forecast_window(
@@ -285,6 +311,15 @@ def forecast_age_problem(forecast: Forecast, t: float, max_age: float) -> str:
         return ""
     when = f"{age:g} s before" if age > 0 else f"{-age:g} s after"
     return f"the forecast starts at {forecast.times[0]:g} s, {when} t = {t:g} s (forecast_age {max_age:g} s)"
+
+
+def checked_forecast(forecast: object, times: np.ndarray, human: HumanModel) -> tuple[np.ndarray, np.ndarray, str]:
+    """:meth:`Planner.check_forecast <casadi_hri.planner.planner.Planner.check_forecast>` for the human model."""
+    forecast = forecast_argument(forecast, human.size, human.name)
+    window, failure = forecast_window(forecast, times, math.inf, whole=False)
+    if failure is not None:
+        return forecast.means, forecast.covs, failure[1]
+    return *window, "" if positive_definite(window[1]) else NOT_POSITIVE_DEFINITE
 
 
 def check_parts(**parts: tuple[object, type, str]) -> None:

@@ -27,7 +27,6 @@ outside the limits) raise :class:`~casadi_hri.exceptions.ConfigError` at once. C
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Mapping
 from functools import partial
@@ -38,7 +37,7 @@ from casadi_hri.core.bound_function import BoundFunction
 from casadi_hri.core.factory import make_solver
 from casadi_hri.core.problem import Problem, ProblemSpec
 from casadi_hri.core.robot import Robot
-from casadi_hri.core.solver import PlanResult, SolverOptions, WindowSolver, helper_functions
+from casadi_hri.core.solver import PlanResult, SolverOptions, WindowSolver, helper_functions, interrupted
 from casadi_hri.exceptions import ConfigError, ParameterError
 from casadi_hri.human.model import HumanModel
 from casadi_hri.planner.forecast import Forecast, positive_definite
@@ -49,6 +48,7 @@ from casadi_hri.planner.inputs import (
     StepClock,
     check_flags,
     check_parts,
+    checked_forecast,
     executed_argument,
     forecast_argument,
     forecast_window,
@@ -56,6 +56,7 @@ from casadi_hri.planner.inputs import (
     state_argument,
     terminal_argument,
     time_argument,
+    velocity_argument,
 )
 from casadi_hri.planner.outcome import Outcome
 from casadi_hri.planner.step import Step, Tracking
@@ -67,12 +68,6 @@ from casadi_hri.safety.monitor import STOPPED
 RETREAT_TERMS = ("distance", "smoothness")  # the cost terms of a retreat plan (Planner.step(retreat=True))
 NOMINAL_TABLE_KNOTS = 10_000  # a task of at most this many knots (plus N) keeps its nominal line as a table
 TERMINAL_REACH = 0.5  # the terminal phase starts when the joint line to the target needs <= this share of the limits
-
-
-def _interrupted(error: BaseException) -> bool:
-    """Whether an error raised through the solver's C code carries a Ctrl-C."""
-    chained = (error.__cause__, error.__context__)
-    return any(isinstance(e, KeyboardInterrupt) for e in chained) or "KeyboardInterrupt" in str(error)
 
 
 class Planner:
@@ -285,11 +280,7 @@ class Planner:
         Raises:
             ConfigError: not a Forecast of the human model's points (structural).
         """
-        forecast_argument(forecast, self.human.size, self.human.name)
-        window, failure = forecast_window(forecast, times, math.inf, whole=False)
-        if failure is not None:
-            return forecast.means, forecast.covs, failure[1]
-        return *window, "" if positive_definite(window[1]) else NOT_POSITIVE_DEFINITE
+        return checked_forecast(forecast, times, self.human)
 
     def step(
         self,
@@ -301,6 +292,7 @@ class Planner:
         x_terminal: np.ndarray | None = None,
         missing_reason: str = "no forecast",
         retreat: bool = False,
+        v_measured: np.ndarray | None = None,
     ) -> Step:
         """Plan the next window from the measured state at time t and return the plan to execute.
 
@@ -324,6 +316,9 @@ class Planner:
                 stop. The window then weighs only :data:`RETREAT_TERMS` (the distance weight at least 1), starts
                 from holding still and has no terminal knot, so that the plan moves the arm away from the
                 predicted person, the motion the monitor allows; the next step plans toward the goal again.
+            v_measured: measured joint velocities (nq,) [rad/s], which the first control's acceleration row is
+                against (``spec.acceleration_limits``); None: the last commanded one (the governor's; 0 at rest).
+                Beyond the velocity limits: clipped into them; NaN or Inf: ``invalid_measurement``, no solve.
 
         Returns:
             The :class:`Step`; its plan satisfies the joint limits whatever the solver, the forecast or the
@@ -336,7 +331,7 @@ class Planner:
         """
         t0 = time.perf_counter()
         robot = self.robot
-        q = state_argument(q_measured, robot)
+        q, v = state_argument(q_measured, robot), velocity_argument(v_measured, robot)
         t, executed = time_argument(t), executed_argument(executed)
         forecast = forecast_argument(forecast, self.human.size, self.human.name)
         x_terminal = terminal_argument(x_terminal, robot)
@@ -349,7 +344,7 @@ class Planner:
         executed, knot = self.clock.advance(t, executed)
         self.held.shift(executed)
         implied = governor.q if governor.ticks else None
-        measured = measure(q, robot, self.held, self.task.start, self.settings, implied)
+        measured = measure(q, robot, self.held, self.task.start, self.settings, implied, v, governor.v)
         q, times = measured.q, t + self._knot_offsets
         if retreat:
             x_terminal = None
@@ -368,7 +363,7 @@ class Planner:
         if failure is None:
             guess, duals = self._warm_start(q, knot, retreat)
             t_pack = time.perf_counter() - start
-            plan, failure = self._solve(q, p, guess, duals, x_terminal)
+            plan, failure = self._solve(q, p, guess, duals, x_terminal, measured.v)
             t_solve = time.perf_counter() - start - t_pack
         # choose -> filter
         start = time.perf_counter()
@@ -437,17 +432,18 @@ class Planner:
         return self.held.guess(), self.held.duals  # the held plan, shifted by the knots executed since
 
     def _solve(
-        self, q: np.ndarray, p: np.ndarray, guess: tuple | None, duals: tuple | None, x_terminal: np.ndarray | None
+        self, q: np.ndarray, p: np.ndarray, guess: tuple | None, duals: tuple | None, x_terminal, v: np.ndarray
     ) -> tuple[PlanResult | None, tuple[Outcome, str] | None]:
         """The solver's plan, and None when it converged or why it did not (a Ctrl-C inside it is raised)."""
         try:
-            plan = self.solver.solve(q, p, guess, duals, x_terminal)
+            velocity = {"v0": v} if self.problem.n_acc else {}  # (a stand-in solver without the rows need not take it)
+            plan = self.solver.solve(q, p, guess, duals, x_terminal, **velocity)
             if not plan.success and self._solver_checks:  # refused or failed: name a NaN or Inf parameter
                 self._check_finite()
         except ParameterError as e:  # finite data whose precisions overflow (a near-singular covariance)
             return None, (Outcome.SOLVE_FAILED, f"ParameterError: {e}")
         except (RuntimeError, SystemError) as e:  # what casadi raises when a solver call fails
-            if _interrupted(e):
+            if interrupted(e):
                 raise KeyboardInterrupt from e
             return None, (Outcome.SOLVE_FAILED, f"{type(e).__name__}: {e}")
         return plan, None if plan.success else (Outcome.NOT_CONVERGED, plan.status)
@@ -467,7 +463,7 @@ class Planner:
         fallback = "shifted_plan" if solved >= s.replan_every else "decelerate"
         return self.held.fallback(s.stop_knots), fallback, solved, None
 
-    def command(self, person_points: np.ndarray, person_velocities: np.ndarray) -> Command:
+    def command(self, person_points: np.ndarray, person_velocities: np.ndarray, brake: bool = False) -> Command:
         """The command of the next control tick (once per ``1 / settings.safety.rate`` s) along the last step's plan:
         the speed-and-separation monitor applied to the measured person, within the position, velocity and
         acceleration limits (:class:`~casadi_hri.safety.governor.Governor`; ``settings.monitor=False``: observe only);
@@ -476,13 +472,16 @@ class Planner:
         Args:
             person_points: the measured points of the human model (J, 3) [m], or of several people (P, J, 3).
             person_velocities: their velocities, the same shape [m/s].
+            brake: a protective stop whatever the monitor says (an input is missing): the arm brakes to rest at its
+                acceleration limits along its direction (:meth:`~casadi_hri.safety.governor.Governor.brake`).
         Raises:
             ConfigError: no step yet, or a wrong shape.
         """
         if not self.filter.governor.active:
             raise ConfigError("Planner.command() follows a plan: call Planner.step() first")
         self._commanded = True
-        return self.filter.governor.tick(person_points, person_velocities)
+        governor = self.filter.governor
+        return (governor.brake if brake else governor.tick)(person_points, person_velocities)
 
     def _terminal_phase(self, q: np.ndarray, knot: int) -> bool:
         """Whether the window starting at ``knot`` from q fixes its last knot to the target (see

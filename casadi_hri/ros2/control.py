@@ -35,7 +35,6 @@ from casadi_hri.planner.planner import Planner
 from casadi_hri.planner.step import Step
 from casadi_hri.safety.monitor import STOPPED
 from casadi_hri.safety.tick import Monitor
-from casadi_hri.safety.tracker import track
 
 JOINT_STATE, POINTS = "joint_state", "points"
 MAX_HISTORY_ROWS = 1000  # person observations kept for the predictor, at most
@@ -111,6 +110,7 @@ class Controller:
         self.period = monitor.period
         self._q: np.ndarray | None = None  # the latest good joint state and its stamp
         self._q_stamp = -math.inf
+        self._v: np.ndarray | None = None  # its velocities, when the message had them
         self._history: deque[tuple[float, np.ndarray]] = deque(maxlen=MAX_HISTORY_ROWS)
         self._rejected = {JOINT_STATE: "", POINTS: ""}
         self.governor = planner.filter.governor  # Planner.command's: it follows the last step's plan
@@ -131,7 +131,14 @@ class Controller:
         self._rejected[kind] = problem
         return problem
 
-    def joint_state(self, now: float, stamp: float, names: Sequence[str], positions: Sequence[float]) -> str:
+    def joint_state(
+        self,
+        now: float,
+        stamp: float,
+        names: Sequence[str],
+        positions: Sequence[float],
+        velocities: Sequence[float] = (),
+    ) -> str:
         """Take a joint state message: "" or why it was rejected.
 
         Args:
@@ -139,26 +146,34 @@ class Controller:
             stamp: the message's stamp [s].
             names: its joint names (extra joints are ignored; empty: the robot's joints in order).
             positions: its positions [rad], one per name.
+            velocities: its velocities [rad/s], one per name, or none (the planner then plans against the last
+                commanded velocity).
         """
         joints = self.robot.joint_names
         positions = np.asarray(positions, dtype=float).ravel()
+        velocities = np.asarray(velocities, dtype=float).ravel()
         if len(names) and len(names) != len(positions):
             return self._take(JOINT_STATE, f"invalid_joint_state: {len(names)} names, {len(positions)} positions")
+        if len(velocities) and len(velocities) != len(positions):
+            return self._take(
+                JOINT_STATE, f"invalid_joint_state: {len(velocities)} velocities, {len(positions)} positions"
+            )
         if len(names):
             missing = [j for j in joints if j not in names]
             if missing:
                 return self._take(JOINT_STATE, f"invalid_joint_state: no joint(s) {missing}")
-            index = {name: i for i, name in enumerate(names)}
-            positions = positions[[index[j] for j in joints]]
+            index = [{name: i for i, name in enumerate(names)}[j] for j in joints]
+            positions, velocities = positions[index], velocities[index] if len(velocities) else velocities
         elif len(positions) != len(joints):
             return self._take(
                 JOINT_STATE, f"invalid_joint_state: {len(positions)} unnamed positions, {len(joints)} joints"
             )
-        if not np.isfinite(positions).all():
-            return self._take(JOINT_STATE, "invalid_joint_state: positions not finite")
+        if not (np.isfinite(positions).all() and np.isfinite(velocities).all()):
+            return self._take(JOINT_STATE, "invalid_joint_state: positions or velocities not finite")
         problem = self._stamp_problem(JOINT_STATE, now, stamp, self._q_stamp)
         if not problem:
             self._q, self._q_stamp = positions, stamp
+            self._v = velocities if len(velocities) else None
         return self._take(JOINT_STATE, problem)
 
     def points(self, now: float, stamp: float, frame: str, points: np.ndarray) -> str:
@@ -228,18 +243,10 @@ class Controller:
         if plan is not None and plan.terminal and g.knots_done < len(plan.X) - 1 and g.state != STOPPED:
             return None  # a plan that ends at the target runs to its end, as in the simulator
         forecast, reason = self._forecast(now)
-        self._plan = self.planner.step(self._q, now, forecast, missing_reason=reason)
+        self._plan = self.planner.step(self._q, now, forecast, missing_reason=reason, v_measured=self._v)
         return self._plan
 
     # --- ticks --------------------------------------------------------------------------------------------------
-    def _brake(self, points: np.ndarray, velocities: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
-        """One tick of braking to rest at the acceleration limits along the arm's direction (a protective stop)."""
-        g = self.governor
-        q_new, v_new, _ = track(g.q, g.v, g.q, g.v, g.limits, g.period, brake=True)
-        verdict = self.monitor.check(g.q, (q_new - g.q) / g.period, points, velocities)
-        g.q, g.v, g.state = q_new, v_new, STOPPED
-        return q_new, v_new, verdict.separation, verdict.protective
-
     def tick(self, now: float) -> Command:
         """The command of the tick at ``now`` (one control period)."""
         status = self.status(now)
@@ -248,10 +255,8 @@ class Controller:
             held = self._q if self._plan is None else self.governor.q
             nq = self.robot.nq
             return Command(now, held, np.zeros(nq), STOPPED, 0.0, math.nan, math.nan, status or "waiting: no plan yet")
-        if status:
-            q, v, separation, protective = self._brake(*person)
-            return Command(now, q.copy(), v.copy(), STOPPED, 0.0, separation, protective, status)
-        command = self.planner.command(*person)
+        # Braking for a bad input is the governor's own protective stop, with its bookkeeping (Governor.brake).
+        command = self.planner.command(*person, brake=bool(status))
         verdict = command.verdict
         return Command(
             now,
@@ -261,5 +266,5 @@ class Controller:
             command.scale,
             verdict.separation,
             verdict.protective,
-            "",
+            status,
         )

@@ -85,7 +85,9 @@ class PlannerNode(Node):
 
     def _on_joint_state(self, msg: JointState) -> None:
         arrival = self.get_clock().now().nanoseconds
-        problem = self.controller.joint_state(self._now(), self._seconds(msg.header.stamp), msg.name, msg.position)
+        problem = self.controller.joint_state(
+            self._now(), self._seconds(msg.header.stamp), msg.name, msg.position, msg.velocity
+        )
         self._count("joint_states", problem)
         if not problem and self._arrival is None:
             self._arrival = arrival

@@ -47,6 +47,7 @@ class Execution:
         protective: S_p of the binding pair (n,) [m].
         q_end: configuration after the last step (nq,) [rad].
         s_end: path parameter reached, in knots of the plan.
+        v_end: the executed velocity of the last step (nq,) [rad/s] (what the next plan starts from).
     """
 
     times: np.ndarray
@@ -57,6 +58,7 @@ class Execution:
     protective: np.ndarray
     q_end: np.ndarray
     s_end: float
+    v_end: np.ndarray
 
 
 class SafetyFilter:
@@ -177,8 +179,8 @@ class SafetyFilter:
             separation[i], protective[i] = command.verdict.separation, command.verdict.protective
             sdots[i] = command.scale
             states.append(command.state)
-        q_end, s_end = governor.q.copy(), governor.knots_done
-        return Execution(times, out_q, sdots, tuple(states), separation, protective, q_end, s_end)
+        q_end, s_end, v_end = governor.q.copy(), governor.knots_done, governor.v.copy()
+        return Execution(times, out_q, sdots, tuple(states), separation, protective, q_end, s_end, v_end)
 
     def reset(self) -> None:
         """The arm at rest, no plan (the start of a run)."""

@@ -172,6 +172,16 @@ class Governor:
         self.ticks += 1
         return Command(q_new, v_new, a, scale, state, verdict)
 
+    def brake(self, person_points: np.ndarray, person_velocities: np.ndarray) -> Command:
+        """The next tick of a protective stop whatever the monitor says (an input is missing): braking to rest at the
+        acceleration limits along the arm's direction, the path held (tau does not advance); the verdict is the
+        monitor's on that tick."""
+        q_new, v_new, a = self._candidate(0.0)
+        verdict = self.monitor.check(self.q, (q_new - self.q) / self.period, person_points, person_velocities)
+        self.q, self.v, self.state = q_new, v_new, STOPPED
+        self.ticks += 1
+        return Command(q_new, v_new, a, 0.0, STOPPED, verdict)
+
     def _admissible(
         self, candidate: tuple, scale: float, verdict: Verdict, points: np.ndarray, velocities: np.ndarray
     ) -> bool:

@@ -145,8 +145,16 @@ class RecedingHorizon:
             last = s.windows is not None and window == s.windows - 1
             terminal = planner.task.target if last and s.target_in_last_window else None
             stopped = bool(executions) and executions[-1].states[-1] == STOPPED and planner.settings.monitor
+            velocity = executions[-1].v_end if executions else None  # the executed velocity (None: at rest)
             step = planner.step(
-                q, t, forecast, executed=execute, x_terminal=terminal, missing_reason=reason, retreat=stopped
+                q,
+                t,
+                forecast,
+                executed=execute,
+                x_terminal=terminal,
+                missing_reason=reason,
+                retreat=stopped,
+                v_measured=velocity,
             )
             execute = N if last or step.terminal else R  # a terminal window is executed to its end
             spk = self.filter.steps_per_knot
