@@ -116,6 +116,8 @@ def test_safety_invariant_at_every_control_step(window_solver, kind, offset, fai
     assert invariant_violations(result.q, np.reshape(result.u, (-1, robot.nq)), *limits, dt) == []
     q = np.asarray(result.monitor["q"])
     assert invariant_violations(q, np.diff(q, axis=0) / dtc, *limits, dtc, tol=1e-7) == []
+    v = np.vstack([np.zeros((1, robot.nq)), np.diff(q, axis=0) / dtc])  # at rest before the first tick
+    assert np.all(np.abs(np.diff(v, axis=0)) / dtc <= robot.acceleration_limit * (1 + 1e-9))  # every plan, any path
     points, _ = positions(problem.fk, q)
     assert np.min(points[:, :, 2]) >= -1e-9
     assert metrics["violations"] == 0

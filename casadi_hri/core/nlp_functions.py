@@ -77,7 +77,7 @@ def solver_functions(problem: Problem, backend: str) -> dict[str, ca.Function]:
     g_linear = ca.vec(ca.vertcat(gaps, path_stage.map(s.knots, "serial")(X)[:, 1:], accel))
     seps, sep_jacs = sep_stage.map(N, "serial")(X[:, :N], U[:, :N], S[:, :N], P_knot[:, :N], P_global[:, :N])
     sep_jac = (
-        ca.horzcat(ca.diagcat(*ca.horzsplit(sep_jacs, size)), ca.MX(N * n_sep, nq)) if n_sep else ca.MX(0, w.numel())
+        ca.horzcat(ca.diagcat(*ca.horzsplit(sep_jacs, size)), ca.MX(N * n_sep, nx)) if n_sep else ca.MX(0, w.numel())
     )
     width = nx + n_path + n_acc
     stacked = np.concatenate(

@@ -77,8 +77,9 @@ def _key(robot: Robot, human: HumanModel, spec: ProblemSpec, settings: PlannerSe
         return np.asarray(value).tolist() if isinstance(value, np.ndarray | tuple) else value
 
     parts = [f"{name}={plain(getattr(robot, name))!r}" for name in _ROBOT_KEYS]
+    spec_part = repr(spec) + (" acceleration_limits" if spec.acceleration_limits else "")  # (out of its repr)
     return "\n".join(
-        [*parts, hashlib.sha256(robot.structure_bytes).hexdigest(), repr(human), repr(spec), repr(settings)]
+        [*parts, hashlib.sha256(robot.structure_bytes).hexdigest(), repr(human), spec_part, repr(settings)]
     )
 
 

@@ -54,6 +54,7 @@ SCHEMA: dict[str, dict[str, str]] = {
         "z_floor": "number",
         "separation": "bool",
         "separation_spheres": "int",
+        "acceleration_limits": "bool",
         "monitor": "bool",
         "goal_tolerance": "number",
         "target_in_last_window": "bool",
@@ -65,7 +66,7 @@ SCHEMA: dict[str, dict[str, str]] = {
 }
 TASK_TABLES = "task"  # [task] may also hold one sub-table per robot name
 # Which [planner] keys set which dataclass's field; an absent key takes that dataclass's default.
-SPEC_KEYS = ("horizon", "dt", "separation", "separation_spheres")
+SPEC_KEYS = ("horizon", "dt", "separation", "separation_spheres", "acceleration_limits")
 PLANNER_KEYS = ("replan_every", "nominal", "warm_start", "monitor")  # PlannerSettings
 SIM_KEYS = ("windows", "time_limit", "goal_tolerance", "target_in_last_window")  # SimSettings
 

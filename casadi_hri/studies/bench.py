@@ -283,6 +283,7 @@ class Window:
         p: packed parameters.
         guess: the (X, U) initial guess the loop gave.
         x_terminal: the fixed last knot (nq,) [rad], or None.
+        v0: the measured velocity of the acceleration rows (nq,) [rad/s], or None (a problem without them).
     """
 
     scenario: str
@@ -292,33 +293,28 @@ class Window:
     p: np.ndarray
     guess: tuple[np.ndarray, np.ndarray]
     x_terminal: np.ndarray | None
+    v0: np.ndarray | None = None
+
+
+def window_of(solver: WindowSolver, scenario: str, index: int, kind: str) -> Window:
+    """The :class:`Window` of the solver's last solve (its inputs)."""
+    inputs, problem, nq = solver.last_inputs, solver.problem, solver.problem.robot.nq
+    lbx, ubx = inputs["lbx"], inputs["ubx"]
+    X, U = problem.decision.split(inputs["x0"])
+    terminal = ubx[problem.terminal_slice].copy() if kind == "terminal" else None
+    v0 = lbx[nq : 2 * nq].copy() if problem.n_acc else None
+    return Window(scenario, index, kind, lbx[:nq].copy(), inputs["p"].copy(), (X, U), terminal, v0)
 
 
 def record_windows(solver: WindowSolver, scenarios: Sequence[Scenario]) -> list[Window]:
     """Every window that ``solver`` plans on the scenarios (receding horizon with warm starts, as ``run``)."""
     windows: list[Window] = []
-    nq = solver.problem.robot.nq
     for scenario in scenarios:
         first = len(windows)
 
         def keep(_record, _q, name: str = scenario.name, first: int = first) -> None:
-            inputs = solver.last_inputs
-            lbx, ubx = inputs["lbx"], inputs["ubx"]
-            terminal = bool(np.all(lbx[-nq:] == ubx[-nq:]))
             index = len(windows) - first
-            kind = "terminal" if terminal else "first" if index == 0 else "middle"
-            X, U = solver.problem.decision.split(inputs["x0"])
-            windows.append(
-                Window(
-                    name,
-                    index,
-                    kind,
-                    lbx[:nq].copy(),
-                    inputs["p"].copy(),
-                    (X, U),
-                    ubx[-nq:].copy() if terminal else None,
-                )
-            )
+            windows.append(window_of(solver, name, index, _window_kind(solver, index)))
 
         RecedingHorizon(make_planner(scenario, solver), scenario.human, scenario.sim, on_window=keep).run()
     return windows
@@ -326,7 +322,8 @@ def record_windows(solver: WindowSolver, scenarios: Sequence[Scenario]) -> list[
 
 def solve_window(solver: WindowSolver, window: Window):
     """Solve a recorded window: the :class:`~casadi_hri.core.solver.PlanResult`."""
-    return solver.solve(window.x0, window.p, window.guess, None, window.x_terminal)
+    velocity = {} if window.v0 is None else {"v0": window.v0}
+    return solver.solve(window.x0, window.p, window.guess, None, window.x_terminal, **velocity)
 
 
 def _function_time(solver: WindowSolver) -> float:
@@ -336,8 +333,8 @@ def _function_time(solver: WindowSolver) -> float:
 
 def _window_kind(solver: WindowSolver, index: int) -> str:
     """The kind of the window just solved: "terminal" (x_N fixed), "first" (index 0) or "middle"."""
-    inputs, nq = solver.last_inputs, solver.problem.robot.nq
-    if inputs and np.all(inputs["lbx"][-nq:] == inputs["ubx"][-nq:]):
+    inputs, terminal = solver.last_inputs, solver.problem.terminal_slice
+    if inputs and np.all(inputs["lbx"][terminal] == inputs["ubx"][terminal]):
         return "terminal"
     return "first" if index == 0 else "middle"
 
@@ -349,11 +346,7 @@ def _keep_window(
     was emitted (no fallback)."""
     kind = _window_kind(solver, index)
     if into is not None and record.fallback == "none":
-        inputs, nq = solver.last_inputs, solver.problem.robot.nq
-        X, U = solver.problem.decision.split(inputs["x0"])
-        terminal = inputs["ubx"][-nq:].copy() if kind == "terminal" else None
-        window = Window(scenario, index, kind, inputs["lbx"][:nq].copy(), inputs["p"].copy(), (X, U), terminal)
-        into.append((window, float(sum(record.cost.values()))))
+        into.append((window_of(solver, scenario, index, kind), float(sum(record.cost.values()))))
     return kind
 
 

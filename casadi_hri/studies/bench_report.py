@@ -30,14 +30,23 @@ from casadi_hri.tables import pipe_table
 BENCH_FILES = ("bench.md", "bench.json")  # what ``casadi-hri bench`` writes into its --out-dir
 
 
+ACCELERATION_HEADER = (
+    "## With the acceleration rows",
+    "",
+    "Compiled, from the shared cache, `ProblemSpec.acceleration_limits` off and on (`[planner] acceleration_limits = "
+    "true`: |u_k - u_{k-1}| <= a_max dt at every stage and against the measured velocity, the state augmented with "
+    "the previous control), interleaved, the first window of each run left out (studies/separation_bench.py).",
+)
+
+
 def separation_markdown(report: dict) -> list[str]:
-    """The markdown lines of a :func:`separation_latency` report."""
-    loads = report["load_average"]
-    header = ["backend", "separation", "median [ms]", "ratio on/off", "p95 [ms]", "max [ms]", "median iterations"]
+    """The markdown lines of a :func:`separation_latency` report (of any structure option)."""
+    loads, field = report["load_average"], report.get("field", "separation")
+    header = ["backend", field, "median [ms]", "ratio on/off", "p95 [ms]", "max [ms]", "median iterations"]
     rows = [
         [
             row["backend"],
-            "on" if row["separation"] else "off",
+            "on" if row[field] else "off",
             *(f"{row[k]:.2f}" for k in ("median_ms", "ratio", "p95_ms", "max_ms")),
             f"{row['median_iterations']:.1f}",
             row["windows"],
@@ -194,6 +203,8 @@ def format_markdown(report: dict, command: str, previous: dict | None = None) ->
             "",
             *separation_markdown(report["separation"]),
         ]
+    if report.get("acceleration"):
+        lines += ["", *ACCELERATION_HEADER, "", *separation_markdown(report["acceleration"])]
     overhead = report.get("planner_overhead")
     if overhead:
         lines += [
@@ -236,6 +247,12 @@ def write_report(report: dict, out_dir: Path, command: str) -> tuple[Path, Path]
     return md, js
 
 
+def _acceleration(scenarios: list, repeats: int, flags: str | None, log) -> dict:
+    """The latency with and without the acceleration rows (:func:`separation_latency` on their field)."""
+    log("compiled latency with and without the acceleration rows")
+    return separation_latency(scenarios, repeats=repeats, flags=flags, progress=log, field="acceleration_limits")
+
+
 def solver_bench(
     data_dir: Path | None,
     out_dir: Path,
@@ -264,6 +281,7 @@ def solver_bench(
     log = lambda message: print(message, flush=True)  # noqa: E731
     if quick:
         report = run_bench(scenarios, repeats=1, flags=flags, solvers=QUICK_SOLVERS, progress=log, fresh_cache=False)
+        report["acceleration"] = _acceleration(scenarios, 1, flags, log)
         print(format_markdown(report, command), end="")
         return 0
     report = run_bench(scenarios, repeats=repeats, flags=flags, progress=log)
@@ -272,6 +290,7 @@ def solver_bench(
     report["planner_overhead"] = planner_overhead(default, scenarios, repeats=repeats)
     log("compiled latency with and without the chance-constrained separation")
     report["separation"] = separation_latency(scenarios, repeats=repeats, flags=flags, progress=log)
+    report["acceleration"] = _acceleration(scenarios, repeats, flags, log)
     report["data_dir"] = str(Path(data_dir).resolve()) if data_dir is not None else None
     md, js = write_report(report, out_dir, command)
     print(md.read_text(), end="")

@@ -1,6 +1,7 @@
-"""The compiled latency with and without the chance-constrained separation (issue 14), side by side: fatrop and
-Ipopt, separation off and on, interleaved on the bench scenarios; printed by ``casadi-hri bench`` and
-``scripts/separation_latency.py``."""
+"""The compiled latency with and without a structure option of the problem, side by side: fatrop and Ipopt, the
+option off and on, interleaved on the bench scenarios. For the chance-constrained separation (issue 14,
+``ProblemSpec.separation``) and the acceleration rows (issue 24, ``ProblemSpec.acceleration_limits``); printed by
+``casadi-hri bench`` and ``scripts/separation_latency.py``."""
 
 from __future__ import annotations
 
@@ -29,10 +30,12 @@ def separation_latency(
     flags: Sequence[str] | None = None,
     progress: Callable[[str], None] | None = None,
     on_run: Callable[[str, bool, Scenario, object], None] | None = None,
+    field: str = "separation",
 ) -> dict:
-    """Compiled latency with and without the chance-constrained separation (``ProblemSpec.separation``), per backend,
-    side by side: every repeat plans each scenario once with every (backend, separation) solver, in a rotating
-    order; the first (cold) window of each run is left out (unless it is the only one).
+    """Compiled latency with and without a structure option, ``ProblemSpec.<field>`` (by default the
+    chance-constrained separation), per backend, side by side: every repeat plans each scenario once with every
+    (backend, option) solver, in a rotating order; the first (cold) window of each run is left out (unless it is the
+    only one).
 
     Args:
         scenarios: the scenarios (one structure; the compiled solvers come from the shared cache).
@@ -40,18 +43,20 @@ def separation_latency(
         repeats: times each solver plans each scenario.
         flags: compiler flags (default ``codegen.DEFAULT_FLAGS``).
         progress: called with one-line progress messages.
-        on_run: called as ``on_run(backend, separation, scenario, result)`` after each run of the first repeat.
+        on_run: called as ``on_run(backend, on, scenario, result)`` after each run of the first repeat.
+        field: the boolean field of :class:`~casadi_hri.core.spec.ProblemSpec` switched off and on.
 
     Returns:
-        ``rows``: per (backend, separation) the latency median, p95 and max [ms], the ratio of the median to the
-        backend's without the separation, the median iterations, the windows and the fallbacks; ``load_average``:
-        the 1-minute load average before the first and after each repeat.
+        ``rows``: per (backend, option) the latency median, p95 and max [ms], the ratio of the median to the
+        backend's without the option, the median iterations, the windows and the fallbacks (each row names the
+        option's value under ``field``); ``load_average``: the 1-minute load average before the first and after each
+        repeat; ``field``.
     """
     log = progress or (lambda _message: None)
     configs = [(backend, separation) for backend in backends for separation in (False, True)]
     solvers = {}
     for backend, separation in configs:
-        spec = replace(scenarios[0].spec, separation=separation)
+        spec = replace(scenarios[0].spec, **{field: separation})
         problem = Problem(scenarios[0].robot, spec)
         options = SolverOptions(backend=backend)
         solvers[backend, separation] = WindowSolver(
@@ -65,7 +70,7 @@ def separation_latency(
         for scenario in scenarios:
             shift = repeat % len(configs)
             for backend, separation in configs[shift:] + configs[:shift]:
-                run = replace(scenario, spec=replace(scenario.spec, separation=separation))
+                run = replace(scenario, spec=replace(scenario.spec, **{field: separation}))
                 loop = RecedingHorizon(make_planner(run, solvers[backend, separation]), run.human, run.sim)
                 result = loop.run(run.name)
                 timed = result.replans[1:] or result.replans  # a one-window run keeps its window
@@ -75,14 +80,14 @@ def separation_latency(
                 if repeat == 0 and on_run is not None:
                     on_run(backend, separation, run, result)
         loads.append(os.getloadavg()[0])
-        log(f"separation latency: repeat {repeat + 1}/{repeats} done")
+        log(f"{field} latency: repeat {repeat + 1}/{repeats} done")
     rows = []
     for backend, separation in configs:
         ms = 1e3 * np.asarray(latencies[backend, separation])
         rows.append(
             {
                 "backend": backend,
-                "separation": separation,
+                field: separation,
                 "median_ms": float(np.median(ms)),
                 "ratio": float(np.median(ms) / (1e3 * np.median(latencies[backend, False]))),
                 "p95_ms": float(np.percentile(ms, 95)),
@@ -92,4 +97,4 @@ def separation_latency(
                 "fallbacks": fallbacks[backend, separation],
             }
         )
-    return {"rows": rows, "load_average": loads}
+    return {"rows": rows, "load_average": loads, "field": field}
