@@ -201,7 +201,10 @@ def test_acceleration_limits_from_the_toml(panda, tmp_path) -> None:
     assert np.all(load_robot("ur5").acceleration_limit == ACCELERATION_LIMIT)
     text = (ROOT / "models/robots/ur5.toml").read_text()
     bad = tmp_path / "ur5.toml"
-    for value, match in (("[1.0]", "has 1 values"), ("[0, 1, 1, 1, 1, 1]", "finite values > 0"), ('"x"', "list")):
+    errors = [("[1.0]", "has 1 values"), ("[0, 1, 1, 1, 1, 1]", "finite values > 0"), ('"x"', "list")]
+    errors += [(f"[{v}, 1, 1, 1, 1, 1]", "finite values > 0") for v in ("nan", "inf", "-1")]
+    errors += [("[true, 1, 1, 1, 1, 1]", "a list of numbers")]
+    for value, match in errors:
         bad.write_text(text + f"acceleration_limit = {value}\n")
         with pytest.raises(ConfigError, match=match):
             load_robot(bad)

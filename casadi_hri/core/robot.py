@@ -89,9 +89,14 @@ BODY_RADIUS = 0.15  # [m] default body capsule radius: the PROTOCOL metric's rob
 # calculator at safety.stimba.sk/en/pfl: "k is calibrated for ~1 cm^2; larger A is non-conservative"). A rounded
 # link touches over more, an edge or a tool tip over less: measure it for the real tool.
 CONTACT_AREA = 1.0
-# [rad/s^2] default joint acceleration limit when the TOML has no acceleration_limit (URDFs carry none): an assumption
-# of the order published for the Franka Panda, 7.5-20 rad/s^2 (FCI docs, "Limits for Panda"). Use the datasheet's.
 ACCELERATION_LIMIT = 10.0
+"""[rad/s^2] The default joint acceleration limit, when the TOML has no ``acceleration_limit`` (URDFs carry none): an
+assumption of the order published for the Franka Panda, 7.5-20 rad/s^2 (Franka Control Interface documentation,
+"Limits for Panda"). The shipped files: ``panda.toml`` has the FCI's per-joint values, ``iiwa14.toml`` 1000 rad/s^2
+(the paper's kinematic, velocity-controlled robot: its 10 rad/s velocity limit within one 10 ms control step, not a
+real iiwa's), ur5, kinova and xarm7 this default. Use the datasheet's for a real arm. Every command keeps them
+(:mod:`casadi_hri.safety.governor`), the monitor's stopping model brakes at them (:mod:`casadi_hri.safety.tick`) and,
+with ``ProblemSpec.acceleration_limits``, the NLP's rows plan within them."""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
