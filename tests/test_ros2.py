@@ -117,6 +117,21 @@ def test_inputs_that_stop_arriving_decelerate_the_arm_to_a_hold(controller: Cont
     assert resumed[-1].status == "" and resumed[-1].scale == 1.0
 
 
+def test_the_joint_states_velocities_reach_the_planner(controller: Controller, monkeypatch) -> None:
+    """A joint state's velocities, in the robot's joint order, are the step's v_measured; without any, None."""
+    c, seen = controller, []
+    step = c.planner.step
+    monkeypatch.setattr(c.planner, "step", lambda *a, **kw: seen.append(kw["v_measured"]) or step(*a, **kw))
+    names, q = list(reversed(c.robot.joint_names)), c.planner.task.start
+    assert c.points(0.0, 0.0, "base", FAR) == ""
+    assert c.joint_state(0.0, 0.0, names, q[::-1], np.arange(7.0)[::-1] * 0.01) == ""
+    c.replan(0.0)
+    assert c.joint_state(0.5, 0.5, names, q[::-1]) == "" and c.points(0.5, 0.5, "base", FAR) == ""
+    c.replan(0.5)
+    np.testing.assert_array_equal(seen[0], np.arange(7.0) * 0.01)
+    assert seen[1] is None
+
+
 @pytest.mark.parametrize(
     ("message", "status"),
     [
@@ -124,6 +139,8 @@ def test_inputs_that_stop_arriving_decelerate_the_arm_to_a_hold(controller: Cont
         ({"names": [f"j{i}" for i in range(7)]}, "invalid_joint_state: no joint(s)"),
         ({"names": [], "positions": np.zeros(6)}, "invalid_joint_state: 6 unnamed positions, 7 joints"),
         ({"positions": np.full(7, math.nan)}, "invalid_joint_state: positions or velocities not finite"),
+        ({"velocities": np.full(7, math.inf)}, "invalid_joint_state: positions or velocities not finite"),
+        ({"velocities": np.zeros(3)}, "invalid_joint_state: 3 velocities, 7 positions"),
         ({"stamp": 6.01}, "invalid_joint_state: stamped +5.000 s from now"),
         ({"stamp": 0.01}, "late_joint_state: stamped 1.000 s ago"),
         ({"stamp": 0.995}, "late_joint_state: stamped 0.005 s before the previous one"),
@@ -133,7 +150,8 @@ def test_a_malformed_or_late_joint_state_is_refused_and_the_arm_decelerates(cont
     c = controller
     _run(c, 0.0, 101)  # the last joint state is stamped 1.0 s
     names = message.get("names", c.robot.joint_names)
-    problem = c.joint_state(1.01, message.get("stamp", 1.01), names, message.get("positions", c.governor.q))
+    positions, velocities = message.get("positions", c.governor.q), message.get("velocities", ())
+    problem = c.joint_state(1.01, message.get("stamp", 1.01), names, positions, velocities)
     assert problem.startswith(status), problem
     assert c.points(1.01, 1.01, "base", FAR) == ""
     for i in range(1, 40):
