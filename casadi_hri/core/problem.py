@@ -3,7 +3,7 @@
 State x[k] are joint positions [rad], controls u[k] joint velocities [rad/s], x[k+1] = x[k] + dt u[k], k = 0..N-1.
 The decision vector is ordered by stage, x0, u0, x1, u1, ..., xN (the order structure-exploiting solvers need).
 With ``ProblemSpec.acceleration_limits`` the state also carries the previous control v[k] (v[0] the measured joint
-velocity, v[k+1] = u[k]) and each stage has the rows -a_max dt <= u[k] - v[k] <= a_max dt (:meth:`Problem.accel_rows`).
+velocity, v[k+1] = u[k]) and each stage has the rows -a_max dt <= u[k] - v[k] <= a_max dt (:meth:`Problem.linear_rows`).
 
 Everything that changes between windows or scenarios (weights, goal pose, goal set, object, nominal EE path, human
 means and precisions, head sigma, legibility start) is a *parameter*, described by a named
