@@ -81,6 +81,13 @@ class ProblemSpec:
             the predicted separation at least the protective separation distance; implies ``separation`` (its slack,
             floor and screening, which then covers knots 0..N too). Its numbers are the ``ssm``, ``ssm_stop`` and
             ``human_permitted`` parameters (the planner fills them from its MonitorSettings).
+        acceleration_limits: add the acceleration rows |u_k - u_{k-1}| <= a_max dt (k = 1..N-1) and
+            |u_0 - v_0| <= a_max dt against the measured joint velocity v_0, a_max the robot's
+            ``acceleration_limit`` (row bounds, not code: one compiled solver serves any limits). The state is then
+            x_k = [q_k; v_k] with v_{k+1} = u_k (:class:`~casadi_hri.core.layout.DecisionLayout`), so that every
+            row is stage-local for fatrop. The rows bound the mean acceleration over each knot interval; the
+            executor ramps each knot's velocity change at the control rate (:mod:`casadi_hri.safety.governor`).
+            Default off: without it, the problem and its structure key are unchanged.
 
     Raises:
         ConfigError: an argument of the wrong type or out of its range (the message names it, its value and what is
@@ -99,6 +106,7 @@ class ProblemSpec:
     separation: bool = False
     separation_spheres: int = field(default=5, repr=False)  # out of repr(spec): in the key with the separation only
     ssm: bool = field(default=False, repr=False)  # out of repr(spec): in the key when on only (Problem.structure_key)
+    acceleration_limits: bool = field(default=False, repr=False)  # out of repr(spec): in the key when on only
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "terms", _names("terms", self.terms))
@@ -124,6 +132,10 @@ class ProblemSpec:
             raise ConfigError(f"ProblemSpec.ssm must be True or False, got {self.ssm!r}")
         if self.ssm:  # the rule's rows are the separation rows, with their slack and screening
             object.__setattr__(self, "separation", True)
+        if not isinstance(self.acceleration_limits, bool):
+            raise ConfigError(
+                f"ProblemSpec.acceleration_limits must be True or False, got {self.acceleration_limits!r}"
+            )
         if self.head is not None and not isinstance(self.head, str):
             raise ConfigError(f"ProblemSpec.head must be a point name or None, got {self.head!r}")
         if "visibility" in self.terms and (self.head is None or self.head not in self.human_joints):

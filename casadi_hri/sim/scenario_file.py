@@ -55,6 +55,7 @@ SCHEMA: dict[str, dict[str, str]] = {
         "separation": "bool",
         "separation_spheres": "int",
         "ssm": "bool",
+        "acceleration_limits": "bool",
         "monitor": "bool",
         "goal_tolerance": "number",
         "target_in_last_window": "bool",
@@ -67,7 +68,7 @@ SCHEMA: dict[str, dict[str, str]] = {
 }
 TASK_TABLES = "task"  # [task] may also hold one sub-table per robot name
 # Which [planner] keys set which dataclass's field; an absent key takes that dataclass's default.
-SPEC_KEYS = ("horizon", "dt", "separation", "separation_spheres", "ssm")
+SPEC_KEYS = ("horizon", "dt", "separation", "separation_spheres", "ssm", "acceleration_limits")
 PLANNER_KEYS = ("replan_every", "nominal", "warm_start", "monitor")  # PlannerSettings
 SIM_KEYS = ("windows", "time_limit", "goal_tolerance", "target_in_last_window", "retreat")  # SimSettings
 
