@@ -132,6 +132,16 @@ def _ray_address(text: str) -> str:
         raise argparse.ArgumentTypeError(str(e).removeprefix("--address ")) from None
 
 
+def _planning_option(text: str) -> tuple:
+    """A tune ``--planner NAME=VALUE`` (studies.tuning_objectives.parse_planning_option), checked while parsing."""
+    from casadi_hri.studies.tuning_objectives import parse_planning_option
+
+    try:
+        return parse_planning_option(text)
+    except CasadiHriError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def _flags(text: str) -> tuple[str, ...]:
     """Compiler flags separated by spaces; each must start with '-'."""
     flags = tuple(text.split())
@@ -295,6 +305,15 @@ def build_parser() -> argparse.ArgumentParser:
     tune.add_argument("--address", type=_ray_address, help="a Ray cluster address (default: Ray on this machine)")
     tune.add_argument("--population", type=_positive_int, default=20, help="NSGA-II population (default: 20)")
     tune.add_argument("--seed", type=_seed, default=0, help="sampler seed (default: 0)")
+    tune.add_argument(
+        "--planner",
+        type=_planning_option,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a planning option of every trial run (a ProblemSpec, PlannerSettings or SimSettings field, e.g. "
+        "separation=true or time_limit=10.0; repeatable; default: the scenes' own)",
+    )
     tune.add_argument("--out-dir", type=Path, default=Path("results"), help="output folder (default: results)")
     tune.set_defaults(func=cmd_tune)
     return parser

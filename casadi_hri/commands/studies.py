@@ -4,6 +4,7 @@ weights, models and result pages."""
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 from casadi_hri.commands import stderr_line
@@ -71,7 +72,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
     command = (
         f"casadi-hri tune --data-dir {args.data_dir} --trials {args.trials} --scenes {args.scenes} "
         f"--workers {args.workers} --engine {args.engine} --population {args.population} --seed {args.seed} "
-        f"--out-dir {args.out_dir}" + (f" --address {args.address}" if args.address else "")
+        f"--out-dir {args.out_dir}"
+        + (f" --address {args.address}" if args.address else "")
+        + "".join(f" --planner {name}={json.dumps(value)}" for name, value in args.planner)
     )
     settings = SweepSettings(
         trials=args.trials,
@@ -81,6 +84,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         address=args.address,
         seed=args.seed,
         population=args.population,
+        planning=tuple(args.planner),
     )
     result = tune(settings, args.data_dir, args.out_dir, command, log=stderr_line)
     rate = 60.0 * result.trials_run / result.wall_time if result.wall_time else 0.0

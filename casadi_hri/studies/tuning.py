@@ -12,9 +12,14 @@ Over 400 lines because the sweep, its resumable study journal and its outputs ar
   maximum-likelihood fit on all of uola/train (the tuning scenes among them: 3 scalars over 380 recordings). No
   learned model saw the scene it forecasts.
 - **Search space**: each weight log-uniform over [w_paper / 100, w_paper × 100] (:data:`WEIGHT_RANGES`).
-- **Objectives** (:data:`OBJECTIVES`), means over the scenes of the continuous metrics
-  (:class:`casadi_hri.metrics.continuous.ContinuousMetrics` and Leg-goal, Nom): intrusion ↓, gaze angle mean ↓,
-  Leg-goal ↑, Nom ↓, task time ↓ (a scene whose EE never settles counts the run's whole span).
+- **Planning options**: the scenes' own (ProblemSpec, PlannerSettings, SimSettings), with the sweep's
+  ``planning`` overrides (``--planner NAME=VALUE``, e.g. ``separation=true``) in every run of every trial
+  (:func:`~casadi_hri.studies.tuning_objectives.with_planning`).
+- **Objectives** (:data:`OBJECTIVES`), means over the scenes: of the fixed-window run without the monitor, the
+  continuous metrics (:class:`casadi_hri.metrics.continuous.ContinuousMetrics` and Leg-goal, Nom): intrusion ↓, gaze
+  angle mean ↓, Leg-goal ↑, Nom ↓, task time ↓ (a scene whose EE never settles counts the run's whole span); of the
+  run until the goal under the speed-and-separation monitor: time lost ↓ (protective-stop + slowed time) and frames
+  in contact ↓ (:mod:`casadi_hri.studies.tuning_objectives` says why and how).
 - **Sampler**: ``optuna.samplers.NSGAIISampler`` (population :data:`POPULATION`, seeded). The paper and calibrated
   weight sets are enqueued as the first two trials: they are measured on the same scenes, as references.
 - **Engine**: Optuna's ask/tell on this process; each trial is an independent task on
@@ -23,12 +28,14 @@ Over 400 lines because the sweep, its resumable study journal and its outputs ar
   sweep goes on. The study lives in a journal file, so an
   interrupted sweep resumes: trials left running by an interrupted run are marked failed ("interrupted").
 - **The pick** (:func:`choose`): among the Pareto-front trials that beat both references on at least
-  :data:`MIN_BETTER` of the 5 objectives and are at most :data:`MAX_WORSE` worse (relative) on every other, the one
+  :data:`MIN_BETTER` of the 7 objectives and are at most :data:`MAX_WORSE` worse (relative) on every other, the one
   nearest the ideal point after min-max normalising each objective over the front; when none qualifies, the
-  front's point nearest the ideal. It is stored as the weight set ``tuned`` with the command that made it.
+  front's point nearest the ideal. A reference with 0 s lost or 0 frames in contact makes any loss or contact
+  infinitely worse (relative), so such a point never qualifies. It is stored as the weight set ``tuned`` with the
+  command that made it and the planning options.
 
 Why Optuna driven by Ray tasks rather than ``ray.tune`` with ``OptunaSearch``: the same ``Engine`` runs ``eval
---engine ray``, a trial is one short function call (about a second) that needs no trial directories, checkpoints or
+--engine ray``, a trial is one short function call (seconds to a minute) that needs no trial directories, checkpoints or
 actors, a failing task comes back as a value, and Optuna's journal storage gives the resume.
 """
 
@@ -46,16 +53,21 @@ import numpy as np
 
 from casadi_hri.core.costs import TERM_NAMES
 from casadi_hri.core.solver import SolverOptions
+from casadi_hri.core.spec import ProblemSpec
 from casadi_hri.exceptions import ConfigError
+from casadi_hri.planner.task import PlannerSettings
 from casadi_hri.provenance import machine_description
+from casadi_hri.sim.settings import SimSettings
 from casadi_hri.storage import atomic_write, save_figure
 from casadi_hri.studies.calibration import calibration_scenes
 from casadi_hri.studies.engine import Engine
 from casadi_hri.studies.tuning_objectives import (
     OBJECTIVES,
     WEIGHT_RANGES,
+    PlanningOptions,
     choose,
     objective_label,
+    replace_options,
     run_trial,
 )
 from casadi_hri.studies.weight_sets import (
@@ -70,7 +82,7 @@ from casadi_hri.studies.weight_sets import (
 from casadi_hri.tables import pipe_table
 
 PREDICTOR = "cv"
-SCHEMA = "casadi_hri.tune/1"
+SCHEMA = "casadi_hri.tune/2"
 REFERENCES: tuple[str, ...] = (PAPER, CALIBRATED)
 POPULATION = 20
 MAX_TRIALS = 100_000
@@ -95,6 +107,8 @@ class SweepSettings:
         predictor: Forecasts of the trials.
         options: Solver options.
         extra_trials: Weight sets enqueued after the references (e.g. to check a particular set).
+        planning: Planning options of every run, (name, value) pairs
+            (:func:`~casadi_hri.studies.tuning_objectives.with_planning`); empty: the scenes' own.
     """
 
     trials: int
@@ -107,6 +121,7 @@ class SweepSettings:
     predictor: str = PREDICTOR
     options: SolverOptions = SolverOptions()
     extra_trials: tuple[Mapping[str, float], ...] = ()
+    planning: PlanningOptions = ()
 
     def __post_init__(self) -> None:
         if isinstance(self.trials, bool) or not isinstance(self.trials, int) or not 1 <= self.trials <= MAX_TRIALS:
@@ -115,10 +130,14 @@ class SweepSettings:
             raise ConfigError(f"{len(self.scenes)} scenes; expected 1..{MAX_SCENES}")
         if isinstance(self.population, bool) or not isinstance(self.population, int) or self.population < 2:
             raise ConfigError(f"population = {self.population!r}; expected an integer >= 2")
+        object.__setattr__(self, "planning", tuple((str(name), value) for name, value in self.planning))
+        replace_options((ProblemSpec(), PlannerSettings(), SimSettings()), self.planning)  # names, kinds, values
 
     def study_name(self) -> str:
         """A name that changes with everything a trial's values depend on (so a resume never mixes sweeps)."""
-        key = json.dumps([self.scenes, self.predictor, repr(self.options), WEIGHT_RANGES, list(OBJECTIVES)])
+        key = json.dumps(
+            [self.scenes, self.predictor, repr(self.options), WEIGHT_RANGES, list(OBJECTIVES), repr(self.planning)]
+        )
         return "tune-" + hashlib.sha256(key.encode()).hexdigest()[:12]
 
 
@@ -215,6 +234,7 @@ def sweep(
                 weights = {term: trial.suggest_float(term, *WEIGHT_RANGES[term], log=True) for term in TERM_NAMES}
                 running[trial.number] = trial
                 args = (weights, settings.scenes, str(data_dir), settings.predictor, settings.options)
+                args += (settings.planning,)
                 engine.submit(trial.number, trial_fn, *args)
             if not running:
                 break
@@ -261,8 +281,11 @@ def plot_front(records: Sequence[dict], front: Sequence[int], chosen: int, path:
     names = list(OBJECTIVES)
     pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1 :]]
     complete = [r for r in records if r["values"]]
-    fig, axes = plt.subplots(2, 5, figsize=(20, 7.5))
-    for ax, (a, b) in zip(axes.ravel(), pairs, strict=True):
+    columns = math.ceil(len(pairs) / 3)
+    fig, axes = plt.subplots(3, columns, figsize=(4 * columns, 11))
+    for ax in axes.ravel()[len(pairs) :]:
+        ax.set_visible(False)
+    for ax, (a, b) in zip(axes.ravel(), pairs, strict=False):
         ax.scatter([r["values"][a] for r in complete], [r["values"][b] for r in complete], s=8, c="0.75", label="trial")
         on_front = [r for r in complete if r["number"] in front]
         ax.scatter(
@@ -346,7 +369,10 @@ def tune(
         command=command,
         data_dir=str(data_dir),
         description=f"trial {chosen['number']} of the NSGA-II sweep ({out_dir / 'tune_front.json'}): {rule}",
-        extra={"objectives_on_tuning_scenes": chosen["values"], "tuning": {"scenes": list(settings.scenes)}},
+        extra={
+            "objectives_on_tuning_scenes": chosen["values"],
+            "tuning": {"scenes": list(settings.scenes), **_planning_table(settings.planning)},
+        },
     )
     write_weight_set(tuned, weights_dir)
     completed = [r for r in records if r["state"] == "COMPLETE"]
@@ -360,6 +386,7 @@ def tune(
         "workers": settings.workers,
         "scenes": list(settings.scenes),
         "predictor": settings.predictor,
+        "planning": dict(settings.planning),
         "weight_ranges": WEIGHT_RANGES,
         "objectives": OBJECTIVES,
         "sampler": {"name": "NSGAIISampler", "population": settings.population, "seed": settings.seed},
@@ -378,6 +405,11 @@ def tune(
     return TuneResult(tuned, chosen, front, tuple(records), wall_time, trials_run)
 
 
+def _planning_table(planning: PlanningOptions) -> dict[str, list[str]]:
+    """The sweep's planning options for the weight-set file (``planning = ["separation=true", ...]``), or none."""
+    return {"planning": [f"{name}={json.dumps(value)}" for name, value in planning]} if planning else {}
+
+
 def _markdown(payload: dict, completed: list, failed: list, references: Mapping, chosen: dict) -> str:
     rate = 60.0 * payload["trials_this_run"] / payload["wall_time_s_this_run"] if payload["wall_time_s_this_run"] else 0
     shown = {
@@ -394,7 +426,13 @@ def _markdown(payload: dict, completed: list, failed: list, references: Mapping,
         f"# Weight sweep (NSGA-II on {payload['engine']}): {len(completed)} completed, {len(failed)} failed trials",
         "",
         f"- Scenes ({len(payload['scenes'])}, uola/train): {', '.join(payload['scenes'])}; predictor "
-        f"{payload['predictor']!r} (constant velocity; its noise fitted on uola/train).",
+        f"{payload['predictor']!r} (constant velocity; its noise fitted on uola/train); planning options: "
+        + (", ".join(f"{k}={json.dumps(v)}" for k, v in payload["planning"].items()) or "the scenes' own")
+        + ".",
+        "- Objectives: intrusion, gaze_mean, leg_goal, nom and task_time of the NMPC without the monitor (the paper "
+        "protocol's 8 windows); time_lost (protective-stop + slowed time [s]) and contact_frames (100 Hz frames with "
+        "separation < 0) of the NMPC run until the goal under the speed-and-separation monitor (time limit "
+        "included; casadi_hri.studies.tuning_objectives says why not the task-time difference).",
         "- Weights log-uniform over: "
         + ", ".join(f"{t} [{lo:g}, {hi:g}]" for t, (lo, hi) in payload["weight_ranges"].items())
         + ".",
