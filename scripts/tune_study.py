@@ -2,16 +2,19 @@
 and calibrated ones on uola/dev (never used for tuning) and on the paper scenes.
 
 The sweep itself is ``casadi-hri tune --data-dir DATA --trials 240 --scenes 8 --workers 2 --engine ray
---out-dir results`` (results/tune.md, tune_front.json, tune_pareto.png, models/weights/tuned.toml). This script
-reads models/weights/{paper,calibrated,tuned}.toml and writes:
+--out-dir results [--planner NAME=VALUE ...]`` (results/tune.md, tune_front.json, tune_pareto.png,
+models/weights/tuned.toml); give this script the same ``--planner`` options. This script reads
+models/weights/{paper,calibrated,tuned}.toml and writes:
 
 - results/tune_speedup.md/.json: the same short sweep (``--speedup-trials`` trials on ``--speedup-scenes`` scenes)
   on local Ray with 1 and then 2 workers, each in a fresh study;
 - results/tune_compare.md/.json: the NMPC with each weight set on the usable uola/dev scenes (cv predictor, as in
-  the tuning) and on the 4 paper scenes (their stored prediction), the 5 objectives as mean (population std) over
-  the scenes, and the must-show verdict (better on >= 3 of 5, <= 10 % worse on any other).
+  the tuning) and on the 4 paper scenes (their stored prediction), the 7 objectives (the 5 of the fixed-window
+  run, and the time lost and frames in contact under the monitor) as mean (population std) over the scenes, and the
+  must-show verdict (better on >= 3 of 7, <= 10 % worse on any other).
 
 Usage: python scripts/tune_study.py [--data-dir ../shared/data] [--out-dir results] [--skip-speedup]
+[--planner NAME=VALUE ...]
 """
 
 from __future__ import annotations
@@ -25,15 +28,18 @@ import tempfile
 from pathlib import Path
 
 from casadi_hri.core.solver import SolverOptions
+from casadi_hri.exceptions import ConfigError
 from casadi_hri.sim.scenario import PAPER_SCENES
 from casadi_hri.storage import atomic_write
 from casadi_hri.studies.engine import Engine
 from casadi_hri.studies.evaluation import uola_dev_selection
 from casadi_hri.studies.tuning import SweepSettings, steady_rate, tune, tuning_scenes
 from casadi_hri.studies.tuning_objectives import (
+    PlanningOptions,
     beats,
     compare_weight_sets,
     comparison_markdown,
+    parse_planning_option,
     run_trial,
     summarize_sets,
     verdict,
@@ -45,13 +51,16 @@ REPO = Path(__file__).resolve().parents[1]
 SETS = ("paper", "calibrated", "tuned")
 
 
-def speedup(data_dir: Path, out_dir: Path, trials: int, scenes: int, command: str, repeats: int) -> None:
+def speedup(
+    data_dir: Path, out_dir: Path, trials: int, scenes: int, command: str, repeats: int, planning: PlanningOptions
+) -> None:
     """The same sweep with 1 and 2 workers on local Ray, alternating (1, 2, 1, 2, ...): trials/min overall and once
     the workers are up, and the median wall time of one trial inside its worker (CPU contention shows there)."""
     rows, runs = [], []
     for repeat in range(repeats):
         for workers in (1, 2):
-            settings = SweepSettings(trials=trials, scenes=tuning_scenes(data_dir, scenes), workers=workers, seed=1)
+            scene_names = tuning_scenes(data_dir, scenes)
+            settings = SweepSettings(trials=trials, scenes=scene_names, workers=workers, seed=1, planning=planning)
             with tempfile.TemporaryDirectory() as tmp:
                 result = tune(settings, data_dir, Path(tmp), command, weights_dir=Path(tmp), log=lambda _: None)
             run = {
@@ -97,7 +106,7 @@ def speedup(data_dir: Path, out_dir: Path, trials: int, scenes: int, command: st
     atomic_write(out_dir / "tune_speedup.json", json.dumps(payload, indent=1) + "\n")
 
 
-def compare(data_dir: Path, out_dir: Path, command: str) -> None:
+def compare(data_dir: Path, out_dir: Path, command: str, planning: PlanningOptions) -> None:
     """The NMPC with each stored weight set on uola/dev and the paper scenes; the verdicts of tuned."""
     weight_sets = {name: load_weight_set(name).weights for name in SETS}
     dev, _ = uola_dev_selection(data_dir, "cv")
@@ -107,7 +116,7 @@ def compare(data_dir: Path, out_dir: Path, command: str) -> None:
     }
     sections, payload = [], {"command": command, "data_dir": str(data_dir), "weight_sets": weight_sets, "groups": {}}
     for title, (scenes, predictor) in groups.items():
-        per_set = compare_weight_sets(weight_sets, scenes, data_dir, predictor)
+        per_set = compare_weight_sets(weight_sets, scenes, data_dir, predictor, planning=planning)
         summary = summarize_sets(per_set)
         verdicts = {ref: verdict(summary, "tuned", ref) for ref in ("paper", "calibrated")}
         sections.append(comparison_markdown(title, summary, verdicts))
@@ -122,6 +131,11 @@ def compare(data_dir: Path, out_dir: Path, command: str) -> None:
             f"- tuned: {tuned.description} (made by: {tuned.command}).",
             "- Cells: mean (population std) over the scenes; change = relative to the reference, + is better.",
             "- Task time: the first time from which the EE stays within 1 cm of the goal, counted from the first knot.",
+            "- time_lost: protective-stop + slowed time [s], contact_frames: 100 Hz frames with separation < 0, of the "
+            "NMPC run until the goal under the speed-and-separation monitor (the others: the 8-window run without it).",
+            "- Planning options: "
+            + (", ".join(f"{name}={value!r}" for name, value in planning) or "the scenes' own")
+            + ".",
             "",
             *sections,
         ]
@@ -130,7 +144,9 @@ def compare(data_dir: Path, out_dir: Path, command: str) -> None:
     atomic_write(out_dir / "tune_compare.json", json.dumps(payload, indent=1) + "\n")
 
 
-def front_check(data_dir: Path, out_dir: Path, command: str, workers: int, max_worse: float) -> None:
+def front_check(
+    data_dir: Path, out_dir: Path, command: str, workers: int, max_worse: float, planning: PlanningOptions
+) -> None:
     """The Pareto-front points of results/tune_front.json that, on the tuning scenes, beat both references on >= 3
     objectives and are at most ``max_worse`` (relative) worse on the others, run on uola/dev and the paper scenes (a
     diagnostic only: the pick was made on uola/train; picking by these numbers would tune on uola/dev)."""
@@ -163,7 +179,7 @@ def front_check(data_dir: Path, out_dir: Path, command: str, workers: int, max_w
         "the time on the loaded machine (about 1 h at the CPU share Ray's workers got).",
         "",
         "The pick (tuned) was made on uola/train; these numbers are not used to pick. A point passes when it is better "
-        "than both the paper and the calibrated weights on >= 3 of 5 objectives (scene means) and <= 10 % worse on "
+        "than both the paper and the calibrated weights on >= 3 of 7 objectives (scene means) and <= 10 % worse on "
         "every other.",
         "",
     ]
@@ -172,7 +188,8 @@ def front_check(data_dir: Path, out_dir: Path, command: str, workers: int, max_w
         values: dict[str, dict] = {}
         with Engine("ray", workers) as engine:
             for name, weights in sets.items():
-                engine.submit(name, run_trial, weights, tuple(scenes), str(data_dir), predictor, SolverOptions())
+                args = (weights, tuple(scenes), str(data_dir), predictor, SolverOptions(), planning)
+                engine.submit(name, run_trial, *args)
             while engine.pending:
                 done = engine.next_done()
                 values[done.key] = done.value["per_scene"] if not done.error else None
@@ -224,6 +241,14 @@ def _candidate_rows(summary: dict, verdicts: dict, references: list[str]) -> lis
     return ["", *pipe_table(header, rows), ""]
 
 
+def _planning_option(text: str) -> tuple:
+    """``--planner NAME=VALUE`` (parse_planning_option), a usage error when malformed."""
+    try:
+        return parse_planning_option(text)
+    except ConfigError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data-dir", type=Path, default=REPO.parent / "shared" / "data")
@@ -236,16 +261,19 @@ def main() -> None:
     parser.add_argument("--front-check", action="store_true", help="also run every front point on the held-out scenes")
     parser.add_argument("--workers", type=int, default=2, help="--front-check: Ray workers")
     parser.add_argument("--front-max-worse", type=float, default=0.5, help="--front-check: filter on the tuning scenes")
+    parser.add_argument(
+        "--planner", type=_planning_option, action="append", default=[], help="NAME=VALUE, as casadi-hri tune's"
+    )
     args = parser.parse_args()
-    command = "python scripts/tune_study.py " + " ".join(sys.argv[1:])
+    command = ("python scripts/tune_study.py " + " ".join(sys.argv[1:])).strip()
+    planning = tuple(args.planner)
     if not args.skip_compare:
-        compare(args.data_dir, args.out_dir, command.strip())
+        compare(args.data_dir, args.out_dir, command, planning)
     if not args.skip_speedup:
-        speedup(
-            args.data_dir, args.out_dir, args.speedup_trials, args.speedup_scenes, command.strip(), args.speedup_repeats
-        )
+        counts = (args.speedup_trials, args.speedup_scenes)
+        speedup(args.data_dir, args.out_dir, *counts, command, args.speedup_repeats, planning)
     if args.front_check:
-        front_check(args.data_dir, args.out_dir, command.strip(), args.workers, args.front_max_worse)
+        front_check(args.data_dir, args.out_dir, command, args.workers, args.front_max_worse, planning)
 
 
 if __name__ == "__main__":

@@ -180,26 +180,31 @@ def finish_time(metrics: Mapping[str, Any], time_limit: float) -> float:
     return float(metrics["task_time"]) if metrics["success"] else float(time_limit)
 
 
-def monitor_objectives(scenario: Scenario, planners: PlannerCache) -> dict[str, float]:
-    """Run the NMPC on one (weighted) scene until the goal under the monitor.
+def monitored_values(metrics: Mapping[str, Any], time_limit: float) -> dict[str, float]:
+    """The monitored objectives of a run until the goal under the monitor, from its metrics (``RunResult.metrics``:
+    :func:`casadi_hri.metrics.run.trace_metrics`).
 
     Returns:
         ``time_lost`` [s] and ``contact_frames`` (module docstring), and as diagnostics the finish time
         ``monitored_time`` [s] (:func:`finish_time`), ``stop_time``, ``slow_time`` [s] and ``violations``.
     """
-    run = until_goal(scenario, monitor=True)
-    metrics = run_scenario(run, planners.get(run)).metrics
     return {
         "time_lost": float(metrics["stop_time"] + metrics["slow_time"]),
         "contact_frames": float(metrics["contact_frames"]),
-        "monitored_time": finish_time(metrics, scenario.sim.time_limit),
+        "monitored_time": finish_time(metrics, time_limit),
         **{key: float(metrics[key]) for key in ("stop_time", "slow_time", "violations")},
     }
 
 
+def monitor_objectives(scenario: Scenario, planners: PlannerCache) -> dict[str, float]:
+    """Run the NMPC on one (weighted) scene until the goal under the monitor: :func:`monitored_values`."""
+    run = until_goal(scenario, monitor=True)
+    return monitored_values(run_scenario(run, planners.get(run)).metrics, scenario.sim.time_limit)
+
+
 def scene_objectives(scenario: Scenario, planners: PlannerCache) -> dict[str, float]:
     """Run the NMPC on one (weighted) scene and return its :data:`OBJECTIVES` plus the failed-solve count of the
-    fixed-window run and the diagnostics of :func:`monitor_objectives`."""
+    fixed-window run and the diagnostics of :func:`monitored_values`."""
     result = run_scenario(scenario, planners.get(scenario))
     evaluation = evaluate_result(NMPC, result, scenario)
     continuous: ContinuousMetrics = evaluation.continuous
