@@ -2,9 +2,12 @@
 and calibrated ones on uola/dev (never used for tuning) and on the paper scenes.
 
 The sweep itself is ``casadi-hri tune --data-dir DATA --trials 240 --scenes 8 --workers 2 --engine ray
---out-dir results [--planner NAME=VALUE ...]`` (results/tune.md, tune_front.json, tune_pareto.png,
-models/weights/tuned.toml); give this script the same ``--planner`` options. This script reads
-models/weights/{paper,calibrated,tuned}.toml and writes:
+--population 20 --seed 0 --out-dir results [--planner NAME=VALUE ...]`` (results/tune.md, tune_front.json,
+tune_pareto.png, models/weights/tuned.toml); give this script the same ``--planner`` options. With the monitored run
+in every trial a trial costs about 3.5x the CPU time of the 5-objective one (paper weights, 8 scenes: 43 s against
+12 s, load 3.2-3.5 on 2 cores), so the 240-trial sweep takes about 45 min on 2 idle cores (it took 12.4 min with 5
+objectives) and about 2 h on the shared machine. This script reads models/weights/{paper,calibrated,tuned}.toml and
+writes:
 
 - results/tune_speedup.md/.json: the same short sweep (``--speedup-trials`` trials on ``--speedup-scenes`` scenes)
   on local Ray with 1 and then 2 workers, each in a fresh study;
