@@ -135,7 +135,8 @@ def compare(data_dir: Path, out_dir: Path, command: str, planning: PlanningOptio
             "- Cells: mean (population std) over the scenes; change = relative to the reference, + is better.",
             "- Task time: the first time from which the EE stays within 1 cm of the goal, counted from the first knot.",
             "- time_lost: protective-stop + slowed time [s], contact_frames: 100 Hz frames with separation < 0, of the "
-            "NMPC run until the goal under the speed-and-separation monitor (the others: the 8-window run without it).",
+            "NMPC run until the goal under the speed-and-separation monitor (the others: the fixed-window run without "
+            "it).",
             "- Planning options: "
             + (", ".join(f"{name}={value!r}" for name, value in planning) or "the scenes' own")
             + ".",

@@ -430,9 +430,9 @@ def _markdown(payload: dict, completed: list, failed: list, references: Mapping,
         + (", ".join(f"{k}={json.dumps(v)}" for k, v in payload["planning"].items()) or "the scenes' own")
         + ".",
         "- Objectives: intrusion, gaze_mean, leg_goal, nom and task_time of the NMPC without the monitor (the paper "
-        "protocol's 8 windows); time_lost (protective-stop + slowed time [s]) and contact_frames (100 Hz frames with "
-        "separation < 0) of the NMPC run until the goal under the speed-and-separation monitor (time limit "
-        "included; casadi_hri.studies.tuning_objectives says why not the task-time difference).",
+        "protocol's fixed window count); time_lost (protective-stop + slowed time [s]) and contact_frames (100 Hz "
+        "frames with separation < 0) of the NMPC run until the goal under the speed-and-separation monitor (time "
+        "limit included; casadi_hri.studies.tuning_objectives says why not the task-time difference).",
         "- Weights log-uniform over: "
         + ", ".join(f"{t} [{lo:g}, {hi:g}]" for t, (lo, hi) in payload["weight_ranges"].items())
         + ".",
