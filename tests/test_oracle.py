@@ -38,7 +38,13 @@ def _twenty_knots():
 def test_the_oracle_plans_with_the_rule_on_the_true_future() -> None:
     scenario = _twenty_knots()
     run = oracle.oracle_scenario(scenario, 24)
-    assert run.spec.ssm and run.spec.horizon == 23 and run.sim.windows == 1 and run.sim.target_in_last_window
+    assert (
+        run.spec.ssm
+        and run.spec.acceleration_limits
+        and run.spec.horizon == 23
+        and run.sim.windows == 1
+        and run.sim.target_in_last_window
+    )
     assert run.task.task_knots == scenario.task.task_knots  # the nominal path keeps the task's own timing
     assert isinstance(run.human.predictor, oracle.TruthPredictor) and not run.planning.monitor
     assert oracle.lengths(scenario) == [*range(20, 61, 4), 61]  # 15 s at 0.25 s: 61 knots

@@ -73,11 +73,11 @@ def until_goal(scenario: Scenario, monitor: bool = True) -> Scenario:
 
 
 def anticipatory(scenario: Scenario) -> Scenario:
-    """The scenario as the anticipatory column plans it: the monitor's rule in the NLP, the retreat as
-    :data:`ANTICIPATORY_RETREAT`."""
+    """The scenario as the anticipatory column plans it: the monitor's rule and the acceleration limits in the NLP,
+    the retreat as :data:`ANTICIPATORY_RETREAT`."""
     return replace(
         scenario,
-        spec=replace(scenario.spec, ssm=True),
+        spec=replace(scenario.spec, ssm=True, acceleration_limits=True),
         sim=replace(scenario.sim, retreat=ANTICIPATORY_RETREAT),
     )
 

@@ -2,7 +2,8 @@
 
 It is the full-horizon optimiser (:mod:`casadi_hri.studies.baselines`) given the person's *true* future (a forecast
 that is the ground truth, with the covariance floor only) and the speed-and-separation rule of the monitor in the
-NLP (``ProblemSpec.ssm``, soft with an exact penalty), run until the goal within the time limit. Each candidate is
+NLP (``ProblemSpec.ssm``, soft with an exact penalty) and the acceleration limits
+(``ProblemSpec.acceleration_limits``), run until the goal within the time limit. Each candidate is
 one plan of a given length that ends at the joint target, executed through the monitor against the ground truth at
 the control rate; it *finishes* when that execution reaches the goal without contact. The lengths tried
 (:func:`lengths`): the task's own duration (``task.task_knots`` knots) first; when it does not finish, the longest
@@ -57,13 +58,13 @@ class TruthPredictor:
 def oracle_scenario(scenario: Scenario, knots: int) -> Scenario:
     """The scenario as the oracle plans it: one window of ``knots`` knots with the target fixed at its last
     (:func:`~casadi_hri.studies.baselines.full_horizon_scenario`: the task's nominal path, held at the target after
-    ``task_knots``), the true future as the forecast, the speed-and-separation rule in the NLP and the monitor off
+    ``task_knots``), the true future as the forecast, the speed-and-separation rule and the acceleration limits in the NLP and the monitor off
     while planning (the caller executes the window through the monitor)."""
     human = HumanSource(scenario.human.truth, TruthPredictor(scenario.human.truth), scenario.human.start_time)
     clairvoyant = replace(
         scenario,
         human=human,
-        spec=replace(scenario.spec, ssm=True),
+        spec=replace(scenario.spec, ssm=True, acceleration_limits=True),
         planning=replace(scenario.planning, monitor=False),
     )
     return full_horizon_scenario(clairvoyant, knots)
