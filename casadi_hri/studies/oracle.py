@@ -58,8 +58,8 @@ class TruthPredictor:
 def oracle_scenario(scenario: Scenario, knots: int) -> Scenario:
     """The scenario as the oracle plans it: one window of ``knots`` knots with the target fixed at its last
     (:func:`~casadi_hri.studies.baselines.full_horizon_scenario`: the task's nominal path, held at the target after
-    ``task_knots``), the true future as the forecast, the speed-and-separation rule and the acceleration limits in the NLP and the monitor off
-    while planning (the caller executes the window through the monitor)."""
+    ``task_knots``), the true future as the forecast, the speed-and-separation rule and the acceleration limits in
+    the NLP, and the monitor off while planning (the caller executes the window through the monitor)."""
     human = HumanSource(scenario.human.truth, TruthPredictor(scenario.human.truth), scenario.human.start_time)
     clairvoyant = replace(
         scenario,
