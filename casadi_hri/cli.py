@@ -219,7 +219,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="solver: plan only this many windows per scenario (at most 100)",
     )
     bench.add_argument(
-        "--quick", action="store_true", help="solver: compiled Ipopt and fatrop from the cache, one repeat (~10 s)"
+        "--quick",
+        action="store_true",
+        help="solver: compiled Ipopt and fatrop from the cache, one repeat, and compiled fatrop plain, with the "
+        "separation and with the SSM rule (~10 s once compiled)",
     )
     # [replay subcommand + run --viz: replay.py]
     run.add_argument("--viz", action="store_true", help="show the plan live in Meshcat (127.0.0.1), then replay it")

@@ -43,11 +43,11 @@ def main() -> None:
     scenarios = [load_scenario(f"paper-{number}", args.data_dir) for number in PAPER_SCENES]
     plans = []
 
-    def on_run(backend: str, separation: bool, scenario, result) -> None:
+    def on_run(backend: str, variant: str, scenario, result) -> None:
         evaluation = evaluate_result(backend, result, scenario)
         its = [r.iterations for r in result.replans]
         plans.append(
-            f"| {scenario.name} | {backend} | {'on' if separation else 'off'} | "
+            f"| {scenario.name} | {backend} | {variant} | "
             f"{evaluation.continuous.sep_min:+.3f} | {evaluation.metrics.dst:.3f} | "
             f"{evaluation.metrics.nom:.3f} | {np.median(its):.1f} | {max(its)} |"
         )

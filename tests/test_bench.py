@@ -53,11 +53,11 @@ def test_bench_cli_writes_the_side_by_side_report(tmp_path: Path, capsys):
     assert md.startswith("# Solver benchmark") and report["command"] in md and "cold compile" in md
     assert "NLP functions median" in md and "## By window kind" in md and "## Cost gap to converged Ipopt" in md
     rows = report["separation"]["rows"]  # compiled latency with the chance constraints, side by side
-    expected = [(b, s) for b in separation_bench.SEPARATION_BACKENDS for s in (False, True)]
-    assert [(r["backend"], r["separation"]) for r in rows] == expected
+    expected = [(b, v) for b in separation_bench.SEPARATION_BACKENDS for v in ("off", "on", "ssm")]
+    assert [(r["backend"], r["variant"]) for r in rows] == expected
     assert all(r["median_ms"] > 0 and r["windows"] == 1 and r["fallbacks"] == 0 for r in rows)
     assert [r["ratio"] for r in rows if not r["separation"]] == [1.0, 1.0]
-    assert "## With the chance-constrained separation" in md and "| fatrop | on |" in md
+    assert "## With the chance-constrained separation" in md and "| fatrop | on |" in md and "| fatrop | ssm |" in md
 
 
 def test_bench_rejects_bad_configurations():
@@ -113,6 +113,7 @@ def test_bench_quick_prints_without_writing(tmp_path: Path, capsys, monkeypatch:
     assert main(args) == 0
     out = capsys.readouterr().out
     assert "--quick" in out and "| fatrop (compiled) |" in out and "interpreted" not in out.split("## By window")[0]
+    assert "| fatrop | off |" in out and "| fatrop | on |" in out and "| fatrop | ssm |" in out
     assert not (tmp_path / "out").exists()
 
 

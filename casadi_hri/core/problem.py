@@ -65,7 +65,8 @@ class Problem:
         fk: the robot's symbolic forward kinematics.
         stage: the per-knot SX Function ``(x, u, s, p_knot, p_global) -> (terms, path, separation, penalty)`` mapped
             over the horizon (``separation`` of stage k is the chance constraint of knot k+1 at x + dt u, with stage
-            k's slack; ``p_knot`` of stage k carries the human of knot k+1 for it).
+            k's slack; ``p_knot`` of stage k carries the human of knot k+1 for it; with ``spec.ssm`` the row is the
+            rule's, :attr:`ssm_row`, of knots k and k+1, and ``p_knot`` carries knot k's spheres too).
         n_path: number of path constraints per knot (the z of each distance point, or 0).
         n_sep: number of separation constraints per stage (0 without ``spec.separation``).
     """

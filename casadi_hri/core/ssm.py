@@ -37,15 +37,12 @@ one-sided at the ends), computed with the screening, where the screened spheres 
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any
 
 import casadi as ca
 
 from casadi_hri.core.layout import Parameter
 from casadi_hri.core.separation import SOFT_MIN_BETA, pair_margins, required_distances, soft_min
-
-if TYPE_CHECKING:  # core.problem imports this module
-    from casadi_hri.core.problem import Problem
 
 # Bump when the formulation changes: it enters the compiled solver's cache key (Problem.structure_key).
 SSM_VERSION = 1
@@ -173,11 +170,16 @@ def mean_velocities(means: ca.MX, knots: int, dt: float) -> ca.MX:
     return ca.horzcat(*columns)
 
 
-def ssm_screen_function(problem: Problem, lengths: list[float]) -> ca.Function:
+def ssm_screen_function(problem: Any, lengths: list[float]) -> ca.Function:
     """Function ``(w, p) -> (margins, spheres)`` screening knots 0..N of the decision vector w for the SSM rows:
     ``margins`` (N+1, J), per knot and sphere the smallest value over the capsules of the rows that hold it (the
     chance value and the SSM value on arrival at x_{k-1} + dt u_{k-1}, the SSM value on departure at x_k with u_k),
-    and ``spheres`` (N+1, J, SPHERE_ROWS) its [mean, R, velocity, v_perm], in C order."""
+    and ``spheres`` (N+1, J, SPHERE_ROWS) its [mean, R, velocity, v_perm], in C order.
+
+    Args:
+        problem: the :class:`~casadi_hri.core.problem.Problem` (which imports this module).
+        lengths: its capsule axis lengths [m].
+    """
     s, nq, L, robot = problem.spec, problem.robot.nq, problem.layout, problem.robot
     J, N = len(s.human_joints), s.horizon
     q, u = ca.SX.sym("q", nq), ca.SX.sym("u", nq)

@@ -33,11 +33,11 @@ BENCH_FILES = ("bench.md", "bench.json")  # what ``casadi-hri bench`` writes int
 def separation_markdown(report: dict) -> list[str]:
     """The markdown lines of a :func:`separation_latency` report."""
     loads = report["load_average"]
-    header = ["backend", "separation", "median [ms]", "ratio on/off", "p95 [ms]", "max [ms]", "median iterations"]
+    header = ["backend", "separation", "median [ms]", "ratio to off", "p95 [ms]", "max [ms]", "median iterations"]
     rows = [
         [
             row["backend"],
-            "on" if row["separation"] else "off",
+            row["variant"],
             *(f"{row[k]:.2f}" for k in ("median_ms", "ratio", "p95_ms", "max_ms")),
             f"{row['median_iterations']:.1f}",
             row["windows"],
@@ -187,9 +187,10 @@ def format_markdown(report: dict, command: str, previous: dict | None = None) ->
     if report.get("separation"):
         lines += [
             "",
-            "## With the chance-constrained separation",
+            "## With the chance-constrained separation and the speed-and-separation rule",
             "",
-            "Compiled, from the shared cache, `ProblemSpec.separation` off and on (`[planner] separation = true`), "
+            "Compiled, from the shared cache: the plain problem (off), `ProblemSpec.separation` (on, `[planner] "
+            "separation = true`) and `ProblemSpec.ssm` (ssm, the monitor's rule in the NLP, `[planner] ssm = true`), "
             "interleaved, the first window of each run left out (studies/separation_bench.py).",
             "",
             *separation_markdown(report["separation"]),
@@ -264,6 +265,8 @@ def solver_bench(
     log = lambda message: print(message, flush=True)  # noqa: E731
     if quick:
         report = run_bench(scenarios, repeats=1, flags=flags, solvers=QUICK_SOLVERS, progress=log, fresh_cache=False)
+        log("compiled fatrop latency: plain, chance-constrained separation, speed-and-separation rule")
+        report["separation"] = separation_latency(scenarios, backends=("fatrop",), repeats=1, flags=flags, progress=log)
         print(format_markdown(report, command), end="")
         return 0
     report = run_bench(scenarios, repeats=repeats, flags=flags, progress=log)

@@ -1,5 +1,6 @@
-"""The compiled latency with and without the chance-constrained separation (issue 14), side by side: fatrop and
-Ipopt, separation off and on, interleaved on the bench scenarios; printed by ``casadi-hri bench`` and
+"""The compiled latency of the plain problem, with the chance-constrained separation (issue 14) and with the
+speed-and-separation rule (``ProblemSpec.ssm``, issue 24) side by side: fatrop and Ipopt, each variant, interleaved
+on the bench scenarios; printed by ``casadi-hri bench`` (``--quick``: fatrop, one repeat) and
 ``scripts/separation_latency.py``."""
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from dataclasses import replace
 import numpy as np
 
 from casadi_hri.core import codegen
-from casadi_hri.core.problem import Problem
+from casadi_hri.core.problem import Problem, ProblemSpec
 from casadi_hri.core.solver import SolverOptions, WindowSolver
 from casadi_hri.sim.loop import RecedingHorizon
 from casadi_hri.sim.planners import make_planner
@@ -19,6 +20,14 @@ from casadi_hri.sim.scenario import Scenario
 from casadi_hri.studies.bench import DEFAULT_REPEATS
 
 SEPARATION_BACKENDS = ("fatrop", "ipopt")
+VARIANTS = {"off": {}, "on": {"separation": True}, "ssm": {"ssm": True}}
+"""The compared structures by name: the plain problem, the chance-constrained separation, the SSM rule (which
+includes the separation rows): the :class:`ProblemSpec` fields each sets (the others off)."""
+
+
+def variant_spec(spec: ProblemSpec, variant: str) -> ProblemSpec:
+    """``spec`` with the separation and the SSM rule as :data:`VARIANTS` names them."""
+    return replace(spec, **{"separation": False, "ssm": False, **VARIANTS[variant]})
 
 
 def separation_latency(
@@ -28,10 +37,11 @@ def separation_latency(
     repeats: int = DEFAULT_REPEATS,
     flags: Sequence[str] | None = None,
     progress: Callable[[str], None] | None = None,
-    on_run: Callable[[str, bool, Scenario, object], None] | None = None,
+    on_run: Callable[[str, str, Scenario, object], None] | None = None,
+    variants: Sequence[str] = tuple(VARIANTS),
 ) -> dict:
-    """Compiled latency with and without the chance-constrained separation (``ProblemSpec.separation``), per backend,
-    side by side: every repeat plans each scenario once with every (backend, separation) solver, in a rotating
+    """Compiled latency of the :data:`VARIANTS` (plain, ``ProblemSpec.separation``, ``ProblemSpec.ssm``), per
+    backend, side by side: every repeat plans each scenario once with every (backend, variant) solver, in a rotating
     order; the first (cold) window of each run is left out (unless it is the only one).
 
     Args:
@@ -40,21 +50,21 @@ def separation_latency(
         repeats: times each solver plans each scenario.
         flags: compiler flags (default ``codegen.DEFAULT_FLAGS``).
         progress: called with one-line progress messages.
-        on_run: called as ``on_run(backend, separation, scenario, result)`` after each run of the first repeat.
+        on_run: called as ``on_run(backend, variant, scenario, result)`` after each run of the first repeat.
+        variants: the :data:`VARIANTS` to compare ("off", the reference of the ratios, among them).
 
     Returns:
-        ``rows``: per (backend, separation) the latency median, p95 and max [ms], the ratio of the median to the
-        backend's without the separation, the median iterations, the windows and the fallbacks; ``load_average``:
-        the 1-minute load average before the first and after each repeat.
+        ``rows``: per (backend, variant) the latency median, p95 and max [ms], the ratio of the median to the
+        backend's plain problem, the median iterations, the windows and the fallbacks (``separation``: whether the
+        separation rows are on); ``load_average``: the 1-minute load average before the first and after each repeat.
     """
     log = progress or (lambda _message: None)
-    configs = [(backend, separation) for backend in backends for separation in (False, True)]
+    configs = [(backend, variant) for backend in backends for variant in variants]
     solvers = {}
-    for backend, separation in configs:
-        spec = replace(scenarios[0].spec, separation=separation)
-        problem = Problem(scenarios[0].robot, spec)
+    for backend, variant in configs:
+        problem = Problem(scenarios[0].robot, variant_spec(scenarios[0].spec, variant))
         options = SolverOptions(backend=backend)
-        solvers[backend, separation] = WindowSolver(
+        solvers[backend, variant] = WindowSolver(
             problem, options, codegen.compiled_nlpsol(problem, options, flags=flags, progress=log)
         )
     latencies: dict = {config: [] for config in configs}
@@ -64,32 +74,33 @@ def separation_latency(
     for repeat in range(repeats):
         for scenario in scenarios:
             shift = repeat % len(configs)
-            for backend, separation in configs[shift:] + configs[:shift]:
-                run = replace(scenario, spec=replace(scenario.spec, separation=separation))
-                loop = RecedingHorizon(make_planner(run, solvers[backend, separation]), run.human, run.sim)
+            for backend, variant in configs[shift:] + configs[:shift]:
+                run = replace(scenario, spec=variant_spec(scenario.spec, variant))
+                loop = RecedingHorizon(make_planner(run, solvers[backend, variant]), run.human, run.sim)
                 result = loop.run(run.name)
                 timed = result.replans[1:] or result.replans  # a one-window run keeps its window
-                latencies[backend, separation] += [r.latency for r in timed]
-                iterations[backend, separation] += [r.iterations for r in timed]
-                fallbacks[backend, separation] += sum(r.fallback != "none" for r in result.replans)
+                latencies[backend, variant] += [r.latency for r in timed]
+                iterations[backend, variant] += [r.iterations for r in timed]
+                fallbacks[backend, variant] += sum(r.fallback != "none" for r in result.replans)
                 if repeat == 0 and on_run is not None:
-                    on_run(backend, separation, run, result)
+                    on_run(backend, variant, run, result)
         loads.append(os.getloadavg()[0])
         log(f"separation latency: repeat {repeat + 1}/{repeats} done")
     rows = []
-    for backend, separation in configs:
-        ms = 1e3 * np.asarray(latencies[backend, separation])
+    for backend, variant in configs:
+        ms = 1e3 * np.asarray(latencies[backend, variant])
         rows.append(
             {
                 "backend": backend,
-                "separation": separation,
+                "variant": variant,
+                "separation": variant != "off",
                 "median_ms": float(np.median(ms)),
-                "ratio": float(np.median(ms) / (1e3 * np.median(latencies[backend, False]))),
+                "ratio": float(np.median(ms) / (1e3 * np.median(latencies[backend, "off"]))),
                 "p95_ms": float(np.percentile(ms, 95)),
                 "max_ms": float(ms.max()),
-                "median_iterations": float(np.median(iterations[backend, separation])),
+                "median_iterations": float(np.median(iterations[backend, variant])),
                 "windows": len(ms),
-                "fallbacks": fallbacks[backend, separation],
+                "fallbacks": fallbacks[backend, variant],
             }
         )
     return {"rows": rows, "load_average": loads}
