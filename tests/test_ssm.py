@@ -13,7 +13,7 @@ from casadi_hri.core import codegen, nlp_functions
 from casadi_hri.core.problem import Problem, ProblemSpec
 from casadi_hri.core.robot import load_robot
 from casadi_hri.core.screening import SphereScreen
-from casadi_hri.core.separation import SLACK_UNIT, SeparationSettings, required_distances
+from casadi_hri.core.separation import SLACK_UNIT, SeparationSettings, pair_margins, required_distances
 from casadi_hri.core.solver import SolverOptions, WindowSolver
 from casadi_hri.core.ssm import (
     PERMITTED_RAMP,
@@ -109,8 +109,9 @@ def _pair_function(n_spheres: int) -> ca.Function:
     d_min, stop = ca.SX.sym("d_min"), ca.SX.sym("stop", 6)
     points, velocities = point_motion(Problem(ROBOT, SPEC).fk, 6)(q, u)
     lengths = Problem(ROBOT, SPEC)._axis_lengths()
-    h, s_p = ssm_pairs(points, velocities, lengths, spheres, stop_time(u, stop), d_min, params)
-    return ca.Function("pairs", [q, u, spheres, d_min, params, stop], [h, s_p])
+    h, s_p, chance = ssm_pairs(points, velocities, lengths, spheres, stop_time(u, stop), d_min, params)
+    reference = pair_margins(points, lengths, spheres[:4, :])
+    return ca.Function("pairs", [q, u, spheres, d_min, params, stop], [h, s_p, chance - reference])
 
 
 @pytest.mark.parametrize("human_speed", [None, 1.6])
@@ -135,7 +136,8 @@ def test_rule_is_the_monitors_protective_distance_and_implies_no_violation(human
         chance = ROBOT.body_radius + radii + d_min + 1.645 * sigma
         spheres = np.vstack([means.T, chance, mean_velocity.T, rule.permitted])
         values = pairs(q, u, spheres, d_min, params, 1 / ROBOT.acceleration_limit)
-        h, s_p = (np.asarray(v).reshape(-1, J) for v in values)
+        h, s_p, chance_error = (np.asarray(v).reshape(-1, J) for v in values)
+        assert np.abs(chance_error).max() < 1e-12  # the chance values from the same geometry
         view = rule.assess(origins, moving, means, radii, mean_velocity, fk.stop_time(u))
         apart = view.separation > 0  # (overlapping, n is shortened by DIRECTION_EPS; the row fails on distance)
         assert np.all((s_p >= view.protective * (1 - 1e-6) - 1e-9)[apart])

@@ -42,7 +42,7 @@ from typing import Any
 import casadi as ca
 
 from casadi_hri.core.layout import Parameter
-from casadi_hri.core.separation import SOFT_MIN_BETA, pair_margins, required_distances, soft_min
+from casadi_hri.core.separation import SOFT_MIN_BETA, required_distances, soft_min
 
 # Bump when the formulation changes: it enters the compiled solver's cache key (Problem.structure_key).
 SSM_VERSION = 1
@@ -96,8 +96,9 @@ def allowance(v: ca.SX, permitted: ca.SX) -> ca.SX:
 
 def ssm_pairs(
     points: ca.SX, velocities: ca.SX, lengths: list[float], spheres: ca.SX, t_joint: ca.SX, d_min: ca.SX, params: ca.SX
-) -> tuple[ca.SX, ca.SX]:
-    """The SSM pair values h_ij, capsule-major ((m - 1) K,) [m], and each pair's S_p [m] (the same shape).
+) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """The SSM pair values h_ij, capsule-major ((m - 1) K,) [m], each pair's S_p [m] and its chance value (the
+    same shape; equal to :func:`casadi_hri.core.separation.pair_margins`, from the same geometry).
 
     Args:
         points: robot link origins (3, m) [m].
@@ -108,7 +109,7 @@ def ssm_pairs(
         d_min: the chance row's d_min [m] (taken off R_j: the SSM distance has the monitor's margins instead).
         params: the ``ssm`` parameter (:data:`SSM_VALUES`).
     """
-    values, protective = [], []
+    values, protective, chance = [], [], []
     v_const, measured = params[2], params[3]
     for i, length in enumerate(lengths):
         a, step = points[:, i], points[:, i + 1] - points[:, i]
@@ -125,7 +126,8 @@ def ssm_pairs(
             required = radius - d_min + s_p * allowance(v_r, permitted)
             values.append((dist2 - required**2) / (2 * required))
             protective.append(s_p)
-    return ca.vertcat(*values), ca.vertcat(*protective)
+            chance.append((dist2 - radius**2) / (2 * radius))
+    return ca.vertcat(*values), ca.vertcat(*protective), ca.vertcat(*chance)
 
 
 def point_motion(fk: ca.Function, nq: int) -> ca.Function:
@@ -148,13 +150,12 @@ def ssm_row_function(fk: ca.Function, nq: int, lengths: list[float], n_spheres: 
     separation, params, stop = ca.SX.sym("separation", 3), ca.SX.sym("ssm", len(SSM_VALUES)), ca.SX.sym("stop", nq)
     motion = point_motion(fk, nq)
     t_joint = stop_time(u, stop)
-    knots = []
+    values = []
     for q, spheres in ((x, here), (x + dt * u, ahead)):
         columns = ca.reshape(spheres, SPHERE_ROWS, n_spheres)
         points, velocities = motion(q, u)
-        knots.append(ssm_pairs(points, velocities, lengths, columns, t_joint, separation[0], params)[0])
-    chance = pair_margins(motion(x + dt * u, u)[0], lengths, ca.reshape(ahead, SPHERE_ROWS, n_spheres)[:4, :])
-    h = soft_min(ca.vertcat(chance, *knots), SOFT_MIN_BETA)
+        values.append(ssm_pairs(points, velocities, lengths, columns, t_joint, separation[0], params))
+    h = soft_min(ca.vertcat(values[1][2], values[0][0], values[1][0]), SOFT_MIN_BETA)  # chance of k+1, SSM of k, k+1
     inputs = [x, u, here, ahead, separation, params, stop]
     return ca.Function("ssm_row", inputs, [h], ["x", "u", "here", "next", "separation", "ssm", "stop"], ["h"])
 
@@ -189,8 +190,7 @@ def ssm_screen_function(problem: Any, lengths: list[float]) -> ca.Function:
     spheres = ca.vertcat(means, required_distances(robot.body_radius, covs, radii, separation).T, velocities)
     spheres = ca.vertcat(spheres, permitted.T)
     points, point_velocities = point_motion(problem.fk, nq)(q, u)
-    ssm = ssm_pairs(points, point_velocities, lengths, spheres, stop_time(u, stop), separation[0], params)[0]
-    chance = pair_margins(points, lengths, spheres[:4, :])
+    ssm, _, chance = ssm_pairs(points, point_velocities, lengths, spheres, stop_time(u, stop), separation[0], params)
     per_sphere = [ca.reshape(v, J, len(lengths)) for v in (ssm, chance)]
     depart, arrive = (ca.vertcat(*[ca.mmin(m[j, :]) for j in range(J)]) for m in per_sphere)
     arrive = ca.fmin(arrive, depart)
