@@ -313,6 +313,7 @@ SPEC_FIELDS = {
     "head": st.one_of(st.none(), st.sampled_from([*ARM4.points, "head"]), JUNK),
     "separation": st.one_of(st.booleans(), JUNK),
     "separation_spheres": st.one_of(st.integers(-2, 20), JUNK),
+    "ssm": st.one_of(st.booleans(), JUNK),
 }
 VALID_SPEC = {
     "horizon": 2,
@@ -326,6 +327,7 @@ VALID_SPEC = {
     "head": None,
     "separation": False,
     "separation_spheres": 5,
+    "ssm": False,
 }
 
 
