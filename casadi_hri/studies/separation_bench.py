@@ -1,7 +1,8 @@
-"""The compiled latency with and without a structure option of the problem, side by side: fatrop and Ipopt, the
-option off and on, interleaved on the bench scenarios. For the chance-constrained separation (issue 14,
-``ProblemSpec.separation``) and the acceleration rows (issue 24, ``ProblemSpec.acceleration_limits``); printed by
-``casadi-hri bench`` and ``scripts/separation_latency.py``."""
+"""The compiled latency of the plain problem, with the chance-constrained separation (issue 14), with the
+speed-and-separation rule (``ProblemSpec.ssm``, issue 24) and with the acceleration rows
+(``ProblemSpec.acceleration_limits``) side by side: fatrop and Ipopt, each variant, interleaved
+on the bench scenarios; printed by ``casadi-hri bench`` (``--quick``: fatrop, one repeat) and
+``scripts/separation_latency.py``."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from dataclasses import replace
 import numpy as np
 
 from casadi_hri.core import codegen
-from casadi_hri.core.problem import Problem
+from casadi_hri.core.problem import Problem, ProblemSpec
 from casadi_hri.core.solver import SolverOptions, WindowSolver
 from casadi_hri.sim.loop import RecedingHorizon
 from casadi_hri.sim.planners import make_planner
@@ -20,6 +21,21 @@ from casadi_hri.sim.scenario import Scenario
 from casadi_hri.studies.bench import DEFAULT_REPEATS
 
 SEPARATION_BACKENDS = ("fatrop", "ipopt")
+VARIANTS = {
+    "off": {},
+    "on": {"separation": True},
+    "ssm": {"ssm": True},
+    "acceleration": {"acceleration_limits": True},
+}
+"""The compared structures by name: the plain problem, the chance-constrained separation, the SSM rule (which
+includes the separation rows) and the acceleration rows: the :class:`ProblemSpec` fields each sets (the others
+off)."""
+
+
+def variant_spec(spec: ProblemSpec, variant: str) -> ProblemSpec:
+    """``spec`` with the separation, the SSM rule and the acceleration rows as :data:`VARIANTS` names them."""
+    off = {"separation": False, "ssm": False, "acceleration_limits": False}
+    return replace(spec, **{**off, **VARIANTS[variant]})
 
 
 def separation_latency(
@@ -29,13 +45,12 @@ def separation_latency(
     repeats: int = DEFAULT_REPEATS,
     flags: Sequence[str] | None = None,
     progress: Callable[[str], None] | None = None,
-    on_run: Callable[[str, bool, Scenario, object], None] | None = None,
-    field: str = "separation",
+    on_run: Callable[[str, str, Scenario, object], None] | None = None,
+    variants: Sequence[str] = tuple(VARIANTS),
 ) -> dict:
-    """Compiled latency with and without a structure option, ``ProblemSpec.<field>`` (by default the
-    chance-constrained separation), per backend, side by side: every repeat plans each scenario once with every
-    (backend, option) solver, in a rotating order; the first (cold) window of each run is left out (unless it is the
-    only one).
+    """Compiled latency of the :data:`VARIANTS` (plain, ``ProblemSpec.separation``, ``ProblemSpec.ssm``), per
+    backend, side by side: every repeat plans each scenario once with every (backend, variant) solver, in a rotating
+    order; the first (cold) window of each run is left out (unless it is the only one).
 
     Args:
         scenarios: the scenarios (one structure; the compiled solvers come from the shared cache).
@@ -43,23 +58,21 @@ def separation_latency(
         repeats: times each solver plans each scenario.
         flags: compiler flags (default ``codegen.DEFAULT_FLAGS``).
         progress: called with one-line progress messages.
-        on_run: called as ``on_run(backend, on, scenario, result)`` after each run of the first repeat.
-        field: the boolean field of :class:`~casadi_hri.core.spec.ProblemSpec` switched off and on.
+        on_run: called as ``on_run(backend, variant, scenario, result)`` after each run of the first repeat.
+        variants: the :data:`VARIANTS` to compare ("off", the reference of the ratios, among them).
 
     Returns:
-        ``rows``: per (backend, option) the latency median, p95 and max [ms], the ratio of the median to the
-        backend's without the option, the median iterations, the windows and the fallbacks (each row names the
-        option's value under ``field``); ``load_average``: the 1-minute load average before the first and after each
-        repeat; ``field``.
+        ``rows``: per (backend, variant) the latency median, p95 and max [ms], the ratio of the median to the
+        backend's plain problem, the median iterations, the windows and the fallbacks (``separation``: whether the
+        separation rows are on); ``load_average``: the 1-minute load average before the first and after each repeat.
     """
     log = progress or (lambda _message: None)
-    configs = [(backend, separation) for backend in backends for separation in (False, True)]
+    configs = [(backend, variant) for backend in backends for variant in variants]
     solvers = {}
-    for backend, separation in configs:
-        spec = replace(scenarios[0].spec, **{field: separation})
-        problem = Problem(scenarios[0].robot, spec)
+    for backend, variant in configs:
+        problem = Problem(scenarios[0].robot, variant_spec(scenarios[0].spec, variant))
         options = SolverOptions(backend=backend)
-        solvers[backend, separation] = WindowSolver(
+        solvers[backend, variant] = WindowSolver(
             problem, options, codegen.compiled_nlpsol(problem, options, flags=flags, progress=log)
         )
     latencies: dict = {config: [] for config in configs}
@@ -69,32 +82,33 @@ def separation_latency(
     for repeat in range(repeats):
         for scenario in scenarios:
             shift = repeat % len(configs)
-            for backend, separation in configs[shift:] + configs[:shift]:
-                run = replace(scenario, spec=replace(scenario.spec, **{field: separation}))
-                loop = RecedingHorizon(make_planner(run, solvers[backend, separation]), run.human, run.sim)
+            for backend, variant in configs[shift:] + configs[:shift]:
+                run = replace(scenario, spec=variant_spec(scenario.spec, variant))
+                loop = RecedingHorizon(make_planner(run, solvers[backend, variant]), run.human, run.sim)
                 result = loop.run(run.name)
                 timed = result.replans[1:] or result.replans  # a one-window run keeps its window
-                latencies[backend, separation] += [r.latency for r in timed]
-                iterations[backend, separation] += [r.iterations for r in timed]
-                fallbacks[backend, separation] += sum(r.fallback != "none" for r in result.replans)
+                latencies[backend, variant] += [r.latency for r in timed]
+                iterations[backend, variant] += [r.iterations for r in timed]
+                fallbacks[backend, variant] += sum(r.fallback != "none" for r in result.replans)
                 if repeat == 0 and on_run is not None:
-                    on_run(backend, separation, run, result)
+                    on_run(backend, variant, run, result)
         loads.append(os.getloadavg()[0])
-        log(f"{field} latency: repeat {repeat + 1}/{repeats} done")
+        log(f"separation latency: repeat {repeat + 1}/{repeats} done")
     rows = []
-    for backend, separation in configs:
-        ms = 1e3 * np.asarray(latencies[backend, separation])
+    for backend, variant in configs:
+        ms = 1e3 * np.asarray(latencies[backend, variant])
         rows.append(
             {
                 "backend": backend,
-                field: separation,
+                "variant": variant,
+                "separation": variant != "off",
                 "median_ms": float(np.median(ms)),
-                "ratio": float(np.median(ms) / (1e3 * np.median(latencies[backend, False]))),
+                "ratio": float(np.median(ms) / (1e3 * np.median(latencies[backend, "off"]))),
                 "p95_ms": float(np.percentile(ms, 95)),
                 "max_ms": float(ms.max()),
-                "median_iterations": float(np.median(iterations[backend, separation])),
+                "median_iterations": float(np.median(iterations[backend, variant])),
                 "windows": len(ms),
-                "fallbacks": fallbacks[backend, separation],
+                "fallbacks": fallbacks[backend, variant],
             }
         )
-    return {"rows": rows, "load_average": loads, "field": field}
+    return {"rows": rows, "load_average": loads}
