@@ -192,7 +192,8 @@ def format_markdown(report: dict, command: str, previous: dict | None = None) ->
             "Compiled, from the shared cache, in the same run: the plain problem (off), `ProblemSpec.separation` (on, "
             "`[planner] separation = true`), `ProblemSpec.ssm` (ssm, the monitor's rule in the NLP, `[planner] ssm = "
             "true`), `ProblemSpec.acceleration_limits` (acceleration, |u_k - u_{k-1}| <= a_max dt and against the "
-            "measured velocity, `[planner] acceleration_limits = true`), interleaved, the first window of each run left out (studies/separation_bench.py).",
+            "measured velocity, `[planner] acceleration_limits = true`), interleaved, the first window of each run "
+            "left out (studies/separation_bench.py).",
             "",
             *separation_markdown(report["separation"]),
         ]
