@@ -3,8 +3,8 @@ anticipatory NMPC + SSM rule, NMPC, Nominal, Full-horizon and NMPC + chance cons
 without the monitor), on the 4 paper scenes and the usable uola/dev scenes, each scene with its class.
 
 Writes results/monitor_table.md/.json. Every run plans with a planner of the default backend (fatrop), one per
-structure, kept between the scenes of a worker (``PlannerCache``): compiled, but the oracle's interpreted (one
-structure per plan length, each compile minutes).
+structure, kept between the scenes of a worker (``PlannerCache``): compiled, but the oracle's interpreted Ipopt (one
+structure per plan length, each compile minutes; :data:`~casadi_hri.studies.oracle.ORACLE_OPTIONS`).
 
 With ``--from-eval``, the scenes are not run again but read from the ``monitored`` key of eval JSONs (e.g.
 results/paper_table.json and results/uola_dev.json, which ran the same columns).
@@ -27,6 +27,7 @@ from casadi_hri.studies.engine import Engine
 from casadi_hri.studies.evaluation import PlannerCache, uola_dev_selection
 from casadi_hri.studies.monitored import monitored_scene
 from casadi_hri.studies.monitored_table import classes, markdown, notes, scene_markdown, summary
+from casadi_hri.studies.oracle import ORACLE_OPTIONS
 
 REPO = Path(__file__).resolve().parents[1]
 _PLANNERS: dict[str, PlannerCache] = {}  # per worker process: the planners kept between its scenes
@@ -36,7 +37,7 @@ def scene(name: str, data_dir: Path) -> dict:
     """The monitored columns of one scene (in a worker): compiled window planners, interpreted oracle ones (one
     structure per plan length)."""
     planners = _PLANNERS.setdefault("compiled", PlannerCache(SolverOptions()))
-    oracle_planners = _PLANNERS.setdefault("interpreted", PlannerCache(SolverOptions(), compiled=False))
+    oracle_planners = _PLANNERS.setdefault("oracle", PlannerCache(ORACLE_OPTIONS, compiled=False))
     return monitored_scene(load_scenario(name, data_dir), planners.get, oracle_planners.get)
 
 

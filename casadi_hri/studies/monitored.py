@@ -120,7 +120,8 @@ def monitored_scene(
         planners: the planner of a scenario (e.g. ``PlannerCache.get``: compiled, kept between runs), the window
             problems' and the full-horizon's; None: an interpreted one for each run.
         oracle_planners: the same for the oracle's plans (one structure per plan length: interpreted ones, e.g.
-            ``PlannerCache(options, compiled=False).get``, save compiling each); None: an interpreted one for each.
+            ``PlannerCache(ORACLE_OPTIONS, compiled=False).get``, save compiling each); None: an interpreted one
+            with :data:`~casadi_hri.studies.oracle.ORACLE_OPTIONS` for each.
     """
 
     def planner(run: Scenario) -> Planner | None:

@@ -23,15 +23,21 @@ from dataclasses import replace
 
 import numpy as np
 
+from casadi_hri.core.solver import SolverOptions
 from casadi_hri.human.motion import HumanMotion
 from casadi_hri.human.prediction.base import _DIMENSIONS, COVARIANCE_FLOOR
 from casadi_hri.interpolation import interp_rows
 from casadi_hri.planner.planner import Planner
 from casadi_hri.sim.loop import HumanSource
+from casadi_hri.sim.planners import make_planner
 from casadi_hri.sim.scenario import Scenario, run_scenario
 from casadi_hri.studies.baselines import full_horizon_scenario
 
 EXTEND_KNOTS = 4  # knots added to a plan that the monitor does not let finish (1 s at the paper's 0.25 s)
+# The oracle is offline: Ipopt with room to converge. fatrop within 1000 iterations did not converge on the long
+# windows with the rule (uola-281, 20 knots: Maximum_Iterations_Exceeded, then the decelerate fallback), Ipopt did
+# (160 iterations, 41 s interpreted).
+ORACLE_OPTIONS = SolverOptions(backend="ipopt", max_iter=1000, max_wall_time=600.0)
 FREE, FEASIBLE, INFEASIBLE = "free", "feasible", "infeasible"
 CLASSES = (FREE, FEASIBLE, INFEASIBLE)
 
@@ -89,7 +95,8 @@ def oracle(
         scenario: the scene as loaded.
         execute: runs plan knots through the monitor against the ground truth and scores them
             (:func:`casadi_hri.studies.monitored.execute_plan`).
-        planners: the planner of a full-horizon scenario (e.g. ``PlannerCache.get``); None: interpreted ones.
+        planners: the planner of a full-horizon scenario (e.g. ``PlannerCache(ORACLE_OPTIONS, compiled=False).get``);
+            None: an interpreted one with :data:`ORACLE_OPTIONS` for each plan.
 
     Returns:
         The metrics of the chosen plan's monitored execution, with ``knots`` (the plan's length) and ``tried``
@@ -99,7 +106,8 @@ def oracle(
 
     def attempt(knots: int) -> dict:
         run = oracle_scenario(scenario, knots)
-        plan = run_scenario(run, planners(run) if planners is not None else None).replans[0].plan_q
+        planner = planners(run) if planners is not None else make_planner(run, options=ORACLE_OPTIONS, codegen=False)
+        plan = run_scenario(run, planner).replans[0].plan_q
         tried.append(knots)
         return {**execute(scenario, plan), "knots": knots}
 
