@@ -70,7 +70,7 @@ def test_the_oracle_finds_the_shortest_plan_that_finishes(monkeypatch, finishing
         return {"success": done, "contact_frames": 0, "task_time": 0.25 * len(plan) if done else None}
 
     monkeypatch.setattr(oracle, "run_scenario", fake_run)
-    result = oracle.oracle(scenario, execute)
+    result = oracle.oracle(scenario, execute, planners=lambda run: None)
     assert result["tried"] == tried and result["knots"] == chosen
     assert result["success"] == (finishing <= 61)
 
@@ -79,7 +79,7 @@ def test_a_plan_with_contact_does_not_finish(monkeypatch) -> None:
     monkeypatch.setattr(
         oracle, "run_scenario", lambda run, p: SimpleNamespace(replans=[SimpleNamespace(plan_q=np.zeros((2, 1)))])
     )
-    result = oracle.oracle(_twenty_knots(), lambda s, plan: {"success": True, "contact_frames": 3})
+    result = oracle.oracle(_twenty_knots(), lambda s, plan: {"success": True, "contact_frames": 3}, lambda run: None)
     assert result["tried"] == [20, 61]
 
 
