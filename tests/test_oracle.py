@@ -190,14 +190,14 @@ def test_every_dash_is_explained_and_scenes_show_their_class() -> None:
     scenes = _scenes()
     table = monitored_table.summary(list(scenes.values()))
     text = monitored_table.markdown(table, 3)
-    assert "| successes without contact (of 3) | 2 | 2 | 1 |" in text
-    assert "| mean task time of the successes [s] | 5.37 | 5.87 | 4.74 |" in text
+    assert "| successes without contact (of 3) | 2 | 2 | 1 | 1 |" in text
+    assert "| mean task time of the successes [s] | 5.37 | 5.87 | 4.74 | 4.74 |" in text
     scenes["a"][NMPC_FREE] = _row(False)
     text = monitored_table.markdown(monitored_table.summary(list(scenes.values())), 3)
     assert "| – |" in text
     assert text.endswith(f"– mean task time of the successes [s] in {NMPC_FREE}: no successful run to average over.")
     per_scene = monitored_table.scene_markdown(scenes)
-    assert "| b | feasible | 6.00 | 7.00 | fail |" in per_scene and "Class: free" in per_scene
+    assert "| b | feasible | 6.00 | 7.00 | fail | fail |" in per_scene and "Class: free" in per_scene
     scenes["a"][ORACLE] = _row(True, 4.0, contact=2)
     assert "| a | free | 4.00 (contact) |" in monitored_table.scene_markdown(scenes)
 

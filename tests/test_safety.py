@@ -576,6 +576,7 @@ def test_monitored_scene_runs_each_planner_column_once(monkeypatch) -> None:
     monkeypatch.setattr(monitored, "execute_plan", lambda scenario, X: executed.append(X) or Run(9).metrics)
     monkeypatch.setattr(monitored, "oracle", lambda scenario, execute, planners: {**Run(7).metrics, "knots": 20})
     out = monitored.monitored_scene(load_scenario("default"), planners=lambda scenario: None)
-    assert len(runs) == 4 and len(executed) == 2
-    columns = (monitored.ANTICIPATORY, monitored.NMPC_MONITOR, monitored.CHANCE_MONITOR, monitored.NMPC_FREE)
-    assert [out[c]["stops"] for c in columns] == [1.0, 2.0, 3.0, 4.0] and out[monitored.ORACLE]["stops"] == 7.0
+    assert len(runs) == 5 and len(executed) == 2
+    columns = (monitored.ANTICIPATORY, monitored.RETREATING, monitored.NMPC_MONITOR, monitored.CHANCE_MONITOR)
+    assert [out[c]["stops"] for c in (*columns, monitored.NMPC_FREE)] == [1.0, 2.0, 3.0, 4.0, 5.0]
+    assert out[monitored.ORACLE]["stops"] == 7.0 and not runs[0].sim.retreat and runs[1].sim.retreat

@@ -1,8 +1,9 @@
 """Side by side under the speed-and-separation monitor: does a planner that foresees the person lose less time?
 
 Columns: Oracle + monitor (:mod:`casadi_hri.studies.oracle`: the clairvoyant full horizon with the monitor's rule,
-the upper bound), NMPC + SSM rule + monitor (the anticipatory planner: the monitor's rule on the forecast in the
-NLP, ``ProblemSpec.ssm``, and no retreat window, :data:`ANTICIPATORY_RETREAT`), NMPC + monitor (the NMPC without
+the upper bound), NMPC + SSM rule + monitor (the anticipatory planner: the monitor's rule on the forecast and the
+acceleration limits in the NLP, ``ProblemSpec.ssm`` and ``acceleration_limits``, and no retreat window,
+:data:`ANTICIPATORY_RETREAT`), the same with the retreat window (what it brings), NMPC + monitor (the NMPC without
 the rule), Nominal + monitor (the industrial baseline: a fixed path with speed scaling), Full-horizon + monitor,
 NMPC + chance constraints + monitor (``ProblemSpec.separation``: what the chance-constrained separation adds under
 the same monitor) and NMPC without the monitor. Each scene has a class (:func:`~casadi_hri.studies.oracle.scene_class`:
@@ -36,17 +37,18 @@ from casadi_hri.sim.scenario import Scenario, run_scenario
 from casadi_hri.studies.baselines import full_horizon, full_horizon_scenario, nominal_line
 from casadi_hri.studies.oracle import oracle, scene_class
 
-ORACLE, ANTICIPATORY, NMPC_MONITOR, NOMINAL_MONITOR, FULL_MONITOR, CHANCE_MONITOR, NMPC_FREE = (
+ORACLE, ANTICIPATORY, RETREATING, NMPC_MONITOR, NOMINAL_MONITOR, FULL_MONITOR, CHANCE_MONITOR, NMPC_FREE = (
     "Oracle + monitor",
     "NMPC + SSM rule + monitor",
+    "NMPC + SSM rule + retreat + monitor",
     "NMPC + monitor",
     "Nominal + monitor",
     "Full-horizon + monitor",
     "NMPC + chance constraints + monitor",
     "NMPC, no monitor",
 )
-COLUMNS = (ORACLE, ANTICIPATORY, NMPC_MONITOR, NOMINAL_MONITOR, FULL_MONITOR, CHANCE_MONITOR, NMPC_FREE)
-MONITORED = COLUMNS[:6]
+COLUMNS = (ORACLE, ANTICIPATORY, RETREATING, NMPC_MONITOR, NOMINAL_MONITOR, FULL_MONITOR, CHANCE_MONITOR, NMPC_FREE)
+MONITORED = COLUMNS[:7]
 ANTICIPATORY_RETREAT = False  # the anticipatory column replans toward the goal after a stop (no retreat window)
 ROWS = (
     "success",
@@ -72,13 +74,13 @@ def until_goal(scenario: Scenario, monitor: bool = True) -> Scenario:
     )
 
 
-def anticipatory(scenario: Scenario) -> Scenario:
+def anticipatory(scenario: Scenario, retreat: bool = ANTICIPATORY_RETREAT) -> Scenario:
     """The scenario as the anticipatory column plans it: the monitor's rule and the acceleration limits in the NLP,
-    the retreat as :data:`ANTICIPATORY_RETREAT`."""
+    a retreat window after a protective stop or not (the column with it measures what it brings)."""
     return replace(
         scenario,
         spec=replace(scenario.spec, ssm=True, acceleration_limits=True),
-        sim=replace(scenario.sim, retreat=ANTICIPATORY_RETREAT),
+        sim=replace(scenario.sim, retreat=retreat),
     )
 
 
@@ -131,6 +133,7 @@ def monitored_scene(
     chance = replace(scenario, spec=replace(scenario.spec, separation=True))
     for column, monitor, base in (
         (ANTICIPATORY, True, anticipatory(scenario)),
+        (RETREATING, True, anticipatory(scenario, retreat=True)),
         (NMPC_MONITOR, True, scenario),
         (CHANCE_MONITOR, True, chance),
         (NMPC_FREE, False, scenario),

@@ -26,6 +26,7 @@ from casadi_hri.studies.monitored import (
     NMPC_MONITOR,
     NOMINAL_MONITOR,
     ORACLE,
+    RETREATING,
     ROWS,
 )
 from casadi_hri.studies.oracle import CLASSES, FEASIBLE, FREE
@@ -196,6 +197,12 @@ def notes(table: dict[str, dict[str, float]], n_scenes: int, by_class: dict | No
         f"contact: anticipatory {anticipatory['contact_frames']:.0f}, Nominal + monitor {nominal['contact_frames']:.0f}"
         f" (need <= {CONTACT_SHARE:.0%} of it), NMPC + monitor {nmpc['contact_frames']:.0f}, with the chance "
         f"constraints {chance['contact_frames']:.0f}.",
+        f"The retreat window after a protective stop (the anticipatory planner with it): successes without contact "
+        f"{table[RETREATING]['clean_success']:.0f} against {anticipatory['clean_success']:.0f} without it, mean task "
+        f"time of the successes {_cell('task_time', table[RETREATING]['task_time'])} against "
+        f"{_cell('task_time', anticipatory['task_time'])} s, protective stops {table[RETREATING]['stops']:.0f} against "
+        f"{anticipatory['stops']:.0f}, frames in contact {table[RETREATING]['contact_frames']:.0f} against "
+        f"{anticipatory['contact_frames']:.0f}.",
         f"Stopped + slowed per scene: anticipatory {anticipatory['stop_time'] + anticipatory['slow_time']:.2f} s, "
         f"NMPC + monitor {nmpc['stop_time'] + nmpc['slow_time']:.2f} s, Nominal + monitor "
         f"{nominal['stop_time'] + nominal['slow_time']:.2f} s; protective stops {anticipatory['stops']:.0f}, "
