@@ -156,7 +156,8 @@ def test_every_missing_cell_is_explained_under_the_table():
 def test_missing_paper_cells_say_the_paper_does_not_report_them(data_dir):
     quoted = paper_columns(data_dir)
     text = "\n".join(missing_notes(quoted, list(PAPER_COLUMNS), []))
-    assert "Leg-goal, Sep min [m]" in text and "not in the paper's Table I" in text
+    assert "Leg-goal, Sep min [m]" in text
+    assert f"Task time [s] in {PAPER_NMPC} and {PAPER_COMOTO}: not in the paper's Table I" in text
     assert f"Lat median [ms] in {PAPER_NMPC}: paper-latencies-ms.txt does not say" in text
     assert f"Lat median [ms], Lat mean [ms] in {PAPER_COMOTO}: the execution times" in text
     assert text.count("–") == 3  # one per reason: not quoted (both columns), mean or median, no unit

@@ -51,9 +51,10 @@ def missing_notes(table: Table, columns: Sequence[str], scenes: Sequence[SceneEv
         for column in columns:
             if row in table and table[row].get(column) is None:
                 missing.setdefault(_reason(row, column, scenes), {}).setdefault(column, []).append(row)
-    return footnotes(
-        {
-            reason: [f"{', '.join(rows)} in {column}" for column, rows in by_column.items()]
-            for reason, by_column in missing.items()
-        }
-    )
+    cells: dict[str, list[str]] = {}
+    for reason, by_column in missing.items():
+        columns: dict[tuple[str, ...], list[str]] = {}  # the same rows missing in several columns: one group
+        for column, rows in by_column.items():
+            columns.setdefault(tuple(rows), []).append(column)
+        cells[reason] = [f"{', '.join(rows)} in {' and '.join(names)}" for rows, names in columns.items()]
+    return footnotes(cells)
