@@ -26,7 +26,6 @@ from casadi_hri.studies.monitored import notes as monitored_notes
 from casadi_hri.studies.monitored import summary as monitored_summary
 from casadi_hri.studies.scoring import (
     LOWER_IS_BETTER,
-    MISSING,
     PAPER_COLUMNS,
     ROW_FORMAT,
     ROWS,
@@ -45,7 +44,7 @@ from casadi_hri.studies.variants import (
     weighted,
 )
 from casadi_hri.studies.weight_sets import WeightSet
-from casadi_hri.tables import pipe_table
+from casadi_hri.tables import MISSING, pipe_table
 
 PAPER_LATENCY_MS = 318.25  # [ms] the mean of paper-latencies-ms.txt, the paper's "318 ms"
 SCHEMA = "casadi_hri.eval/1"

@@ -60,7 +60,6 @@ ROW_FORMAT: dict[str, str] = {
     LAT_MEDIAN: ".2f",
     LAT_MEAN: ".2f",
 }
-MISSING = "–"
 PALM_JOINT = "right_palm"
 SMOOTHNESS = "smoothness"  # the cost term of the last-window diagnostic
 
