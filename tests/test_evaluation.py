@@ -24,7 +24,6 @@ from casadi_hri.studies.evaluation import (
     uola_dev_selection,
     with_paper_limits,
 )
-from casadi_hri.studies.missing import missing_notes
 from casadi_hri.studies.report import comparison_notes, format_cell, markdown_table, per_scene_note, truncated_note
 from casadi_hri.studies.scoring import (
     LAT_MEAN,
@@ -36,6 +35,7 @@ from casadi_hri.studies.scoring import (
     SceneEvaluation,
     discriminating_rows,
     evaluate_result,
+    missing_notes,
     paper_columns,
     summary_table,
 )

@@ -57,10 +57,9 @@ from casadi_hri.planner.inputs import (
     terminal_argument,
     time_argument,
 )
-from casadi_hri.planner.outcome import Outcome, measured_first
+from casadi_hri.planner.outcome import Outcome, measured_first, truncated
 from casadi_hri.planner.step import Step, Tracking
 from casadi_hri.planner.task import PlannerSettings, Task
-from casadi_hri.planner.truncation import truncated
 from casadi_hri.safety.filter import SafetyFilter
 from casadi_hri.safety.governor import Command
 from casadi_hri.safety.monitor import STOPPED

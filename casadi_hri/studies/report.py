@@ -19,7 +19,6 @@ from casadi_hri.studies.diagnostics import (
     diagnostic_notes,
     diagnostics_json,
 )
-from casadi_hri.studies.missing import missing_notes
 from casadi_hri.studies.monitored import COLUMNS as MONITORED_COLUMNS
 from casadi_hri.studies.monitored import markdown as monitored_markdown
 from casadi_hri.studies.monitored import notes as monitored_notes
@@ -32,6 +31,7 @@ from casadi_hri.studies.scoring import (
     Cell,
     SceneEvaluation,
     Table,
+    missing_notes,
     pooled_latency,
 )
 from casadi_hri.studies.variants import (
