@@ -58,11 +58,10 @@ from casadi_hri.planner.inputs import (
     time_argument,
     velocity_argument,
 )
-from casadi_hri.planner.outcome import Outcome, measured_first
+from casadi_hri.planner.outcome import Outcome, measured_first, truncated
 from casadi_hri.planner.ssm import separation_values
 from casadi_hri.planner.step import Step, Tracking
 from casadi_hri.planner.task import PlannerSettings, Task
-from casadi_hri.planner.truncation import truncated
 from casadi_hri.safety.filter import SafetyFilter
 from casadi_hri.safety.governor import Command
 from casadi_hri.safety.monitor import STOPPED

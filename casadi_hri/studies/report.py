@@ -19,7 +19,6 @@ from casadi_hri.studies.diagnostics import (
     diagnostic_notes,
     diagnostics_json,
 )
-from casadi_hri.studies.missing import missing_notes
 from casadi_hri.studies.monitored import COLUMNS as MONITORED_COLUMNS
 from casadi_hri.studies.monitored_table import classes as monitored_classes
 from casadi_hri.studies.monitored_table import markdown as monitored_markdown
@@ -28,13 +27,13 @@ from casadi_hri.studies.monitored_table import scene_markdown as monitored_scene
 from casadi_hri.studies.monitored_table import summary as monitored_summary
 from casadi_hri.studies.scoring import (
     LOWER_IS_BETTER,
-    MISSING,
     PAPER_COLUMNS,
     ROW_FORMAT,
     ROWS,
     Cell,
     SceneEvaluation,
     Table,
+    missing_notes,
     pooled_latency,
 )
 from casadi_hri.studies.variants import (
@@ -47,7 +46,7 @@ from casadi_hri.studies.variants import (
     weighted,
 )
 from casadi_hri.studies.weight_sets import WeightSet
-from casadi_hri.tables import pipe_table
+from casadi_hri.tables import MISSING, pipe_table
 
 PAPER_LATENCY_MS = 318.25  # [ms] the mean of paper-latencies-ms.txt, the paper's "318 ms"
 SCHEMA = "casadi_hri.eval/1"
