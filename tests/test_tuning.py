@@ -128,7 +128,7 @@ def test_monitored_objectives_from_a_known_trace():
     xs = [0.0, 0.1, 0.2, 0.2, 0.2, 0.2, 0.5, 0.7, 0.8, 0.8]
     states = ["slowed", "slowed", "stopped", "stopped", "stopped", "normal", "normal", "normal", "normal"]
     human = np.tile(np.array([1.0, 0.0, 0.5]), (len(states), 11, 1))
-    metrics = monitor_metrics(np.stack([_bar(x) for x in xs]), human, 0 * human, states, 0.01, rule)
+    metrics = monitor_metrics(np.stack([_bar(x) for x in xs]), human, 0 * human, states, 0.01, rule, UOLA_SKELETON)
     values = monitored_values({**metrics, "task_time": None, "success": False}, time_limit=15.0)
     assert values["time_lost"] == pytest.approx(0.05)  # 3 stopped + 2 slowed steps of 10 ms
     assert values["contact_frames"] == 2.0  # the frames at x = 0.7 and 0.8 (the last frame starts no step)
