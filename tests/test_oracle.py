@@ -183,6 +183,11 @@ def test_no_feasible_scene_is_not_judged() -> None:
     by_class = monitored_table.classes(scenes)
     checks = monitored_table.checks(monitored_table.summary(list(scenes.values())), by_class)
     assert checks["feasible_share"] is None and checks["feasible_time"] is None
+    sentence = monitored_table.claim(monitored_table.summary(list(scenes.values())), by_class)
+    assert (
+        "these numbers cannot settle it (" in sentence
+        and "no scene to judge feasible_share, feasible_time on" in sentence
+    )
     assert "–" in monitored_table.notes(monitored_table.summary(list(scenes.values())), 2, by_class)[1]
 
 

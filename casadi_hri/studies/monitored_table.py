@@ -108,12 +108,18 @@ def claim(table: dict[str, dict[str, float]], by_class: dict) -> str:
     """The one sentence of the anticipatory claim and whether the numbers support it."""
     results = checks(table, by_class)
     judged = [v for v in results.values() if v is not None]
-    verdict = "support it" if all(judged) else "support it in part" if any(judged) else "do not support it"
+    unjudged = [name for name, value in results.items() if value is None]
     failed = [name for name, value in results.items() if value is False]
+    if unjudged:  # no feasible (or no free) scene: the claim is not tested there, whatever the rest shows
+        verdict = "cannot settle it"
+    else:
+        verdict = "support it" if all(judged) else "support it in part" if any(judged) else "do not support it"
+    reasons = [f"not met: {', '.join(failed)}"] if failed else []
+    reasons += [f"no scene to judge {', '.join(unjudged)} on"] if unjudged else []
     return (
         "Claim: foreseeing the person, with the monitor's own rule in the plan, lets the robot finish its task under "
         "the speed-and-separation monitor without contact and nearly as fast as a clairvoyant oracle; these numbers "
-        f"{verdict}" + (f" (not met: {', '.join(failed)})." if failed else ".")
+        f"{verdict}" + (f" ({'; '.join(reasons)})." if reasons else ".")
     )
 
 
