@@ -150,7 +150,12 @@ def _scenes() -> dict[str, dict]:
     return {
         "a": {**free, "class": "free"},
         "b": {**feasible, "class": "feasible"},
-        "c": {**infeasible, NOMINAL_MONITOR: _row(False, contact=900), "class": "infeasible"},
+        "c": {
+            **infeasible,
+            NOMINAL_MONITOR: _row(False, contact=900),
+            "class": "infeasible",
+            "start_separation": -0.05,
+        },
     }
 
 
@@ -158,6 +163,7 @@ def test_the_tables_judge_the_claim_by_class() -> None:
     scenes = _scenes()
     table, by_class = monitored_table.summary(list(scenes.values())), monitored_table.classes(scenes)
     assert by_class["scenes"] == {"free": ["a"], "feasible": ["b"], "infeasible": ["c"]}
+    assert by_class["start_in_contact"] == 1
     assert by_class["feasible_share"] == 1.0 and by_class["feasible_time"] / by_class["feasible_oracle_time"] == 7 / 6
     assert by_class["free_time"] == by_class["free_unmonitored_time"] == pytest.approx(4.74)
     checks = monitored_table.checks(table, by_class)
@@ -202,11 +208,19 @@ def test_every_dash_is_explained_and_scenes_show_their_class() -> None:
     assert "| – |" in text
     assert text.endswith(f"– mean task time of the successes [s] in {NMPC_FREE}: no successful run to average over.")
     per_scene = monitored_table.scene_markdown(scenes)
-    assert "| b | feasible | 6.00 | 7.00 | fail | fail |" in per_scene and "Class: free" in per_scene
+    assert "| b | feasible | – | 6.00 | 7.00 | fail | fail |" in per_scene and "Class: free" in per_scene
+    assert "| c | infeasible | -0.050 | fail |" in per_scene
     scenes["a"][ORACLE] = _row(True, 4.0, contact=2)
-    assert "| a | free | 4.00 (contact) |" in monitored_table.scene_markdown(scenes)
+    assert "| a | free | – | 4.00 (contact) |" in monitored_table.scene_markdown(scenes)
 
 
 def test_a_run_scenario_result_reports_the_monitored_rows() -> None:
     result = run_scenario(until_goal(load_scenario("default")))
     assert {"success", "contact_frames", "acceleration_violations", "slow_time"} <= set(result.metrics)
+
+
+def test_the_start_separation_says_when_every_plan_starts_in_contact(data_dir) -> None:
+    from casadi_hri.studies.monitored import start_separation
+
+    assert start_separation(load_scenario("default")) > 0.1
+    assert start_separation(load_scenario("paper-524", data_dir)) < 0  # the person overlaps the arm at the start

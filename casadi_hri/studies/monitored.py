@@ -29,7 +29,8 @@ from dataclasses import replace
 import numpy as np
 
 from casadi_hri.core.costs import orientation_error
-from casadi_hri.core.kinematics import forward_kinematics
+from casadi_hri.core.kinematics import forward_kinematics, positions
+from casadi_hri.metrics.paper import separation
 from casadi_hri.metrics.run import trace_metrics
 from casadi_hri.planner.planner import Planner
 from casadi_hri.safety.filter import SafetyFilter
@@ -114,8 +115,8 @@ def monitored_scene(
     planners: Callable[[Scenario], Planner] | None = None,
     oracle_planners: Callable[[Scenario], Planner] | None = None,
 ) -> dict:
-    """The :data:`COLUMNS` on one scenario: {column: metrics (:data:`ROWS`)}, the scene's ``class`` and
-    ``oracle_knots`` (the length of the oracle's plan).
+    """The :data:`COLUMNS` on one scenario: {column: metrics (:data:`ROWS`)}, the scene's ``class``,
+    ``oracle_knots`` (the length of the oracle's plan) and ``start_separation`` (:func:`start_separation`).
 
     Args:
         scenario: the scenario (its own weights and predictor).
@@ -147,4 +148,16 @@ def monitored_scene(
     out[FULL_MONITOR] = execute_plan(scenario, full.replans[0].plan_q)
     out[ORACLE] = oracle(scenario, execute_plan, oracle_planners)
     scene = {column: {k: out[column].get(k) for k in ROWS} for column in COLUMNS}
-    return {**scene, "class": scene_class(out[NOMINAL_MONITOR], out[ORACLE]), "oracle_knots": out[ORACLE]["knots"]}
+    return {
+        **scene,
+        "class": scene_class(out[NOMINAL_MONITOR], out[ORACLE]),
+        "oracle_knots": out[ORACLE]["knots"],
+        "start_separation": start_separation(scenario),
+    }
+
+
+def start_separation(scenario: Scenario) -> float:
+    """The separation [m] (PROTOCOL spheres) of the start pose from the person at the start time: negative, every
+    plan is in contact at its first frame (a scene no plan can finish without contact)."""
+    points, _ = positions(forward_kinematics(scenario.robot), np.asarray(scenario.task.start, dtype=float)[None])
+    return float(separation(points, scenario.human.measure(scenario.human.start_time)[None])[0])

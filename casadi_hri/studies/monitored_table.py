@@ -29,7 +29,7 @@ from casadi_hri.studies.monitored import (
     RETREATING,
     ROWS,
 )
-from casadi_hri.studies.oracle import CLASSES, FEASIBLE, FREE
+from casadi_hri.studies.oracle import CLASSES, FEASIBLE, FREE, INFEASIBLE
 from casadi_hri.tables import MISSING, footnotes, pipe_table
 
 FEASIBLE_SHARE = 0.8  # [-] of the scenes the oracle finishes
@@ -80,6 +80,7 @@ def classes(scenes: dict[str, dict]) -> dict[str, dict]:
         "feasible_time": mean(both, ANTICIPATORY),
         "feasible_oracle_time": mean(both, ORACLE),
         "free_successes": len(free_both),
+        "start_in_contact": sum(scenes[n].get("start_separation", 0.0) < 0 for n in by_class[INFEASIBLE]),
         "free_time": mean(free_both, ANTICIPATORY),
         "free_unmonitored_time": mean(free_both, NMPC_FREE),
     }
@@ -169,13 +170,21 @@ def scene_markdown(scenes: dict[str, dict]) -> str:
             return "fail"
         return f"{row['task_time']:.2f}" + ("" if row["clean_success"] else " (contact)")
 
-    rows = [[name, scene["class"], *(cell(scene[c]) for c in COLUMNS)] for name, scene in scenes.items()]
+    def start(scene: dict) -> str:
+        value = scene.get("start_separation")
+        return MISSING if value is None else f"{value:+.3f}"
+
+    rows = [[name, scene["class"], start(scene), *(cell(scene[c]) for c in COLUMNS)] for name, scene in scenes.items()]
     legend = (
         "\nTask time [s] per scene; fail: the goal not held within the time limit; (contact): succeeded, with frames "
         "in contact. Class: free (the Nominal + monitor is never stopped or slowed), feasible (the person interferes "
         "and the oracle finishes without contact), infeasible (not even the oracle does)."
     )
-    return "\n".join([*pipe_table(["scene", "class", *COLUMNS], rows), legend])
+    legend += (
+        " S at start: the separation of the start pose from the person at the start time [m] (PROTOCOL spheres; "
+        "negative: every plan starts in contact)."
+    )
+    return "\n".join([*pipe_table(["scene", "class", "S at start [m]", *COLUMNS], rows), legend])
 
 
 def notes(table: dict[str, dict[str, float]], n_scenes: int, by_class: dict | None = None) -> list[str]:
@@ -184,6 +193,7 @@ def notes(table: dict[str, dict[str, float]], n_scenes: int, by_class: dict | No
     lines = [claim(table, by_class)] if by_class is not None else []
     if by_class is not None:
         counts = ", ".join(f"{len(by_class['scenes'][c])} {c}" for c in CLASSES)
+        counts += f" ({by_class['start_in_contact']} of the infeasible start in contact)"
         lines.append(
             f"Classes: {counts}. Feasible scenes the oracle finishes: {by_class['feasible_finished_by_oracle']}; "
             f"the anticipatory NMPC + monitor succeeds without contact in {by_class['feasible_clean_successes']} "
