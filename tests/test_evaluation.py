@@ -393,12 +393,15 @@ def test_paper_table_end_to_end_on_one_scene(data_dir, tmp_path, weight_sets):
     assert (tmp_path / "paper_spider.png").is_file() and (tmp_path / "paper_120.png").is_file()
     # the columns under the monitor: a section of the page and a key of the JSON, 0 violations where monitored
     assert "## Under the speed-and-separation monitor, run until the goal" in text
-    header = "| | NMPC + monitor | Nominal + monitor | Full-horizon + monitor | NMPC + chance constraints + monitor |"
-    assert header + " NMPC, no monitor |" in text
-    assert "| monitor violations (total; 0 where monitored) | 0 | 0 | 0 | 0 |" in text
+    header = "| | Oracle + monitor | NMPC + SSM rule + monitor | NMPC + SSM rule + retreat + monitor | NMPC + monitor |"
+    assert header + " Nominal + monitor | Full-horizon + monitor |" in text
+    assert "| monitor violations (total; 0 where monitored) | 0 | 0 | 0 | 0 | 0 | 0 | 0 |" in text
+    assert "Claim: foreseeing the person" in text and "| paper-120 | free | +0.136 |" in text
     monitored = payload["monitored"]
-    assert set(monitored["scenes"]["paper-120"]) == set(monitored["columns"])
-    for column in monitored["columns"][:4]:
+    scene = set(monitored["scenes"]["paper-120"])
+    assert scene == set(monitored["columns"]) | {"class", "oracle_knots", "start_separation"}
+    assert monitored["classes"]["scenes"]["free"] == ["paper-120"]
+    for column in monitored["columns"][:7]:
         assert monitored["summary"][column]["violations"] == 0
         row = monitored["scenes"]["paper-120"][column]
         assert {"success", "task_time", "stops", "stop_time", "slowdowns", "slow_time", "contact_frames"} <= set(row)

@@ -299,13 +299,18 @@ def monitored_section(scenes: Sequence[SceneEvaluation]) -> tuple[list[str], dic
     def cells(columns: Mapping[str, Mapping[str, object]]) -> dict:
         return {c: {k: finite(v) for k, v in row.items()} for c, row in columns.items()}
 
+    cells_of = set(MONITORED_COLUMNS)
     payload = {
         "columns": list(MONITORED_COLUMNS),
         "summary": cells(table),
         "classes": cells({"by_class": by_class})["by_class"],
         "notes": notes,
-        "scenes": {
-            name: {**cells({c: run[c] for c in MONITORED_COLUMNS}), "class": run["class"]} for name, run in runs.items()
+        "scenes": {  # the columns, then the scene's own entries (class, oracle_knots, start_separation)
+            name: {
+                **cells({c: run[c] for c in MONITORED_COLUMNS}),
+                **{k: v for k, v in run.items() if k not in cells_of},
+            }
+            for name, run in runs.items()
         },
     }
     return lines, payload
