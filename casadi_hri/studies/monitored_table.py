@@ -230,3 +230,42 @@ def notes(table: dict[str, dict[str, float]], n_scenes: int, by_class: dict | No
         "oracle and the Nominal / Full-horizon plans are executed through the same monitor at the control rate.",
     ]
     return lines
+
+
+def section(runs: dict[str, dict]) -> tuple[list[str], dict]:
+    """The eval pages' section and JSON payload of the monitored scenes ``runs`` ({scene: monitored_scene output}):
+    the claim, the summary, the per-scene table and the notes; NaN (no successful run) is null in the JSON."""
+    table, by_class = summary(list(runs.values())), classes(runs)
+    lines_of_notes = notes(table, len(runs), by_class)
+    lines = [
+        "## Under the speed-and-separation monitor, run until the goal",
+        "",
+        lines_of_notes[0],
+        "",
+        f"{len(runs)} scenes; the first variant's weights; every column runs until the goal pose is held or the time "
+        "limit (no fixed window count). Times are means per scene, counts totals over the scenes.",
+        "",
+        markdown(table, len(runs)),
+        "",
+        scene_markdown(runs),
+        "",
+        *[line for note in lines_of_notes[1:] for line in (note, "")],
+    ]
+
+    def finite(value: object) -> object:
+        return None if isinstance(value, float) and value != value else value
+
+    def cells(columns: dict) -> dict:
+        return {c: {k: finite(v) for k, v in row.items()} for c, row in columns.items()}
+
+    payload = {
+        "columns": list(COLUMNS),
+        "summary": cells(table),
+        "classes": {k: finite(v) for k, v in by_class.items()},
+        "notes": lines_of_notes,
+        "scenes": {  # the columns, then the scene's own entries (class, oracle_knots, start_separation)
+            name: {**cells({c: run[c] for c in COLUMNS}), **{k: v for k, v in run.items() if k not in COLUMNS}}
+            for name, run in runs.items()
+        },
+    }
+    return lines, payload

@@ -15,16 +15,11 @@ from casadi_hri.core.solver import SolverOptions
 from casadi_hri.metrics.paper import latency_stats
 from casadi_hri.provenance import machine_description, provenance, version
 from casadi_hri.storage import atomic_write, make_folder
+from casadi_hri.studies import monitored_table
 from casadi_hri.studies.diagnostics import (
     diagnostic_notes,
     diagnostics_json,
 )
-from casadi_hri.studies.monitored import COLUMNS as MONITORED_COLUMNS
-from casadi_hri.studies.monitored_table import classes as monitored_classes
-from casadi_hri.studies.monitored_table import markdown as monitored_markdown
-from casadi_hri.studies.monitored_table import notes as monitored_notes
-from casadi_hri.studies.monitored_table import scene_markdown as monitored_scene_markdown
-from casadi_hri.studies.monitored_table import summary as monitored_summary
 from casadi_hri.studies.scoring import (
     LOWER_IS_BETTER,
     PAPER_COLUMNS,
@@ -271,49 +266,10 @@ def short_notes(
 
 
 def monitored_section(scenes: Sequence[SceneEvaluation]) -> tuple[list[str], dict | None]:
-    """The page section and the JSON payload of the columns under the monitor (``SceneEvaluation.monitored``), or
-    ([], None) when they were not run. NaN (no successful run) is null in the JSON."""
+    """The page section and the JSON payload of the columns under the monitor (``SceneEvaluation.monitored``;
+    :func:`casadi_hri.studies.monitored_table.section`), or ([], None) when they were not run."""
     runs = {scene.scene: scene.monitored for scene in scenes if scene.monitored is not None}
-    if not runs:
-        return [], None
-    table, by_class = monitored_summary(list(runs.values())), monitored_classes(runs)
-    notes = monitored_notes(table, len(runs), by_class)
-    lines = [
-        "## Under the speed-and-separation monitor, run until the goal",
-        "",
-        notes[0],
-        "",
-        f"{len(runs)} scenes; the first variant's weights; every column runs until the goal pose is held or the time "
-        "limit (no fixed window count). Times are means per scene, counts totals over the scenes.",
-        "",
-        monitored_markdown(table, len(runs)),
-        "",
-        monitored_scene_markdown(runs),
-        "",
-        *[line for note in notes[1:] for line in (note, "")],
-    ]
-
-    def finite(value: object) -> object:
-        return None if isinstance(value, float) and value != value else value
-
-    def cells(columns: Mapping[str, Mapping[str, object]]) -> dict:
-        return {c: {k: finite(v) for k, v in row.items()} for c, row in columns.items()}
-
-    cells_of = set(MONITORED_COLUMNS)
-    payload = {
-        "columns": list(MONITORED_COLUMNS),
-        "summary": cells(table),
-        "classes": cells({"by_class": by_class})["by_class"],
-        "notes": notes,
-        "scenes": {  # the columns, then the scene's own entries (class, oracle_knots, start_separation)
-            name: {
-                **cells({c: run[c] for c in MONITORED_COLUMNS}),
-                **{k: v for k, v in run.items() if k not in cells_of},
-            }
-            for name, run in runs.items()
-        },
-    }
-    return lines, payload
+    return monitored_table.section(runs) if runs else ([], None)
 
 
 def diagnostics_page(command: str, data_dir: str, title: str, notes: Sequence[str]) -> str:
