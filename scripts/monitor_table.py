@@ -26,7 +26,7 @@ from casadi_hri.sim.scenario import PAPER_SCENES, load_scenario
 from casadi_hri.studies.engine import Engine
 from casadi_hri.studies.evaluation import PlannerCache, uola_dev_selection
 from casadi_hri.studies.monitored import monitored_scene
-from casadi_hri.studies.monitored_table import classes, markdown, notes, scene_markdown, summary
+from casadi_hri.studies.monitored_table import classes, markdown, notes, scene_markdown, section, summary
 from casadi_hri.studies.oracle import ORACLE_OPTIONS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -45,7 +45,8 @@ def run(args: argparse.Namespace) -> dict[str, dict]:
     """The paper scenes and the uola/dev ones, each in a worker: {name: monitored columns}, in that order."""
     uola = args.uola if args.uola is not None else uola_dev_selection(args.data_dir, "gmr")[0]
     names = [f"paper-{n}" for n in PAPER_SCENES] + [f"uola-{n}" for n in uola]
-    load_scenario(f"uola-{uola[0]}", args.data_dir) if uola else None  # trains (or loads) the predictor once
+    if uola:
+        load_scenario(f"uola-{uola[0]}", args.data_dir)  # trains (or loads) the predictor once
     start, scenes = time.perf_counter(), {}
     with Engine("processes", args.jobs) as runner:
         for name in names:
@@ -92,8 +93,8 @@ def main() -> None:
     )
     args.out_dir.mkdir(parents=True, exist_ok=True)
     (args.out_dir / "monitor_table.md").write_text(text)
-    payload = {"summary": table, "classes": by_class, "notes": lines, "scenes": scenes}
-    (args.out_dir / "monitor_table.json").write_text(json.dumps(payload, indent=1, allow_nan=True))
+    payload = section(scenes)[1]  # the eval JSONs' "monitored" payload (NaN as null)
+    (args.out_dir / "monitor_table.json").write_text(json.dumps(payload, indent=1))
     print(text)
 
 

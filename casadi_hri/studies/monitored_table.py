@@ -17,6 +17,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from casadi_hri.sim.result import finite_or_none
 from casadi_hri.studies.monitored import (
     ANTICIPATORY,
     CHANCE_MONITOR,
@@ -36,8 +37,15 @@ FEASIBLE_SHARE = 0.8  # [-] of the scenes the oracle finishes
 ORACLE_RATIO = 1.25  # [-] mean task time over the oracle's
 FREE_TOLERANCE = 0.02  # [-] relative to the NMPC without the monitor
 CONTACT_SHARE = 0.05  # [-] of the Nominal + monitor's frames in contact
-COUNT_ROWS = ("success", "clean_success", "stops", "slowdowns", "violations", "contact_frames")
-COUNT_ROWS += ("acceleration_violations",)
+COUNT_ROWS = (
+    "success",
+    "clean_success",
+    "stops",
+    "slowdowns",
+    "violations",
+    "contact_frames",
+    "acceleration_violations",
+)
 MISSING_REASONS = {"task_time": "no successful run to average over"}  # why a row's cell is NaN
 
 
@@ -253,7 +261,7 @@ def section(runs: dict[str, dict]) -> tuple[list[str], dict]:
     ]
 
     def finite(value: object) -> object:
-        return None if isinstance(value, float) and value != value else value
+        return finite_or_none(value) if isinstance(value, float) else value
 
     def cells(columns: dict) -> dict:
         return {c: {k: finite(v) for k, v in row.items()} for c, row in columns.items()}
