@@ -132,6 +132,36 @@ def test_the_joint_states_velocities_reach_the_planner(controller: Controller, m
     assert seen[1] is None
 
 
+def test_a_step_plans_from_the_joint_state_extrapolated_to_now(controller: Controller, monkeypatch) -> None:
+    """A joint state stamped 0.05 s ago is moved on by 0.05 s at its own velocities, else at the commanded ones."""
+    c, seen = controller, []
+    step = c.planner.step
+    monkeypatch.setattr(c.planner, "step", lambda q, *a, **kw: seen.append(q.copy()) or step(q, *a, **kw))
+    q, v = c.planner.task.start, np.linspace(-0.2, 0.2, 7)
+    assert c.points(0.05, 0.05, "base", FAR) == "" and c.joint_state(0.05, 0.0, c.robot.joint_names, q, v) == ""
+    c.replan(0.05)
+    np.testing.assert_allclose(seen[0], q + 0.05 * v, rtol=0, atol=1e-15)
+    c.tick(0.05)
+    commanded = c.governor.v.copy()
+    assert np.max(np.abs(commanded)) > 0 and c.joint_state(0.55, 0.5, c.robot.joint_names, q) == ""
+    assert c.points(0.55, 0.55, "base", FAR) == ""
+    c.replan(0.55)
+    np.testing.assert_allclose(seen[1], q + 0.05 * commanded, rtol=0, atol=1e-15)
+
+
+def test_once_a_plan_ends_at_the_target_the_arm_holds_the_goal(controller: Controller) -> None:
+    """No new window from the goal (it would leave the goal and come back): no steps, the arm at rest on it."""
+    c = controller
+    commands = _run(c, 0.0, 1200)
+    target = c.planner.task.target
+    held = next(i for i, cmd in enumerate(commands) if np.max(np.abs(cmd.position - target)) < 1e-9)
+    assert held < 900, "the goal was not reached within 9 s"
+    after = np.array([cmd.position for cmd in commands[held + 100 :]])
+    np.testing.assert_allclose(after, np.tile(target, (len(after), 1)), rtol=0, atol=1e-9)
+    assert all(np.max(np.abs(cmd.velocity)) < 1e-9 for cmd in commands[held + 100 :])
+    assert c.replan(12.0) is None
+
+
 @pytest.mark.parametrize(
     ("message", "status"),
     [

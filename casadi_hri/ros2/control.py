@@ -8,10 +8,14 @@ its start time from the ROS clock and from the message stamps).
   return "" or why it was rejected: the wrong joints or number of points, a value that is not finite, another frame,
   a stamp further than ``max_lead`` ahead of the clock (``invalid_*``), older than ``max_age`` or older than the
   previous message (``late_*``). A rejected message is dropped; the status stays until a good one arrives.
-- **Steps.** :meth:`Controller.replan` calls :meth:`Planner.step` from the measured state, with a forecast of the
-  online predictor fed by the points received; no fresh joint state: no step, the held plan goes on. As in the
+- **Steps.** :meth:`Controller.replan` calls :meth:`Planner.step` from the measured state (extrapolated to now at
+  its velocity, else the commanded one, by at most ``max_age``), with a forecast of the online predictor fed by the
+  points received; no fresh joint state: no step, the held plan goes on. As in the
   simulator, a plan whose last knot is the target runs to its end (no step meanwhile, unless the monitor stopped
-  the arm: the next step then plans a retreat).
+  the arm: the next step then plans a retreat). Once it ended with the arm measured at the target (within
+  :data:`GOAL_HOLD`), the arm holds the goal: no more steps. A new window from the goal would trade the pose for its
+  other terms (it left the goal by up to 0.06 rad and came back, every 3 s) and, on a plant that integrates the
+  commanded velocities from a measurement a few ms old, never settle (15 mm from the goal after 90 s).
 - **Ticks.** :meth:`Controller.tick` is :meth:`Planner.command` (the per-tick governor: the plan followed along its
   path at the monitor's scale, ``Monitor.check`` against the person extrapolated to now, within the position,
   velocity and acceleration limits) while both inputs are good. While an input is missing, stale or rejected the
@@ -38,6 +42,7 @@ from casadi_hri.safety.tick import Monitor
 
 JOINT_STATE, POINTS = "joint_state", "points"
 MAX_HISTORY_ROWS = 1000  # person observations kept for the predictor, at most
+GOAL_HOLD = 0.02  # [rad] a terminal plan run to its end with every joint measured this close to the target holds it
 
 
 @dataclass(frozen=True)
@@ -240,10 +245,17 @@ class Controller:
         if self._q is None or self._rejected[JOINT_STATE] or now - self._q_stamp > self.settings.max_age:
             return None
         g, plan = self.governor, self._plan
-        if plan is not None and plan.terminal and g.knots_done < len(plan.X) - 1 and g.state != STOPPED:
-            return None  # a plan that ends at the target runs to its end, as in the simulator
+        # The joint state extrapolated to now at its velocity (else the commanded one), as the person's points are:
+        # a plan from where the arm was when it was measured moves the arm from where it is now, off by the lag.
+        ahead = min(max(now - self._q_stamp, 0.0), self.settings.max_age)
+        q = self._q + ahead * (self._v if self._v is not None else g.v)
+        if plan is not None and plan.terminal and g.state != STOPPED:
+            if g.knots_done < len(plan.X) - 1:
+                return None  # a plan that ends at the target runs to its end, as in the simulator
+            if np.max(np.abs(q - self.planner.task.target)) <= GOAL_HOLD:
+                return None  # ... and then holds it: a new window would leave it and come back
         forecast, reason = self._forecast(now)
-        self._plan = self.planner.step(self._q, now, forecast, missing_reason=reason, v_measured=self._v)
+        self._plan = self.planner.step(q, now, forecast, missing_reason=reason, v_measured=self._v)
         return self._plan
 
     # --- ticks --------------------------------------------------------------------------------------------------
