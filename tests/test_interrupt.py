@@ -9,6 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -120,6 +122,55 @@ def test_sigint_ends_eval_with_two_jobs_and_its_workers(tmp_path, data_dir):
     assert elapsed < INTERRUPT_BUDGET, f"{elapsed:.2f} s"
     assert workers_gone < INTERRUPT_BUDGET, f"workers ended {workers_gone:.2f} s after SIGINT"
     assert not (tmp_path / "results" / "uola_dev.md").exists()
+
+
+RAY_SERVICES = ("ray::IDLE", "ray::DashboardAgent", "ray::RuntimeEnvAgent")
+
+
+def _ray_tasks(proc: subprocess.Popen) -> list:
+    """The Ray workers under proc running a task (their process title is ray::<the task's function>)."""
+    import psutil
+
+    try:
+        children = psutil.Process(proc.pid).children(recursive=True)
+    except psutil.NoSuchProcess:
+        return []
+    titles = ((c, " ".join(_cmdline(c))) for c in children)
+    return [c for c, title in titles if title.startswith("ray::") and not title.startswith(RAY_SERVICES)]
+
+
+def test_sigint_ends_tune_on_ray_with_its_trials_running(tmp_path, data_dir):
+    """Ray's own shutdown waits for each process it started (1.4 s): an interrupted sweep kills them instead."""
+    pytest.importorskip("ray")
+    argv = ["--quiet", "tune", "--data-dir", str(data_dir), "--trials", "40", "--scenes", "1", "--workers", "2"]
+    argv += ["--engine", "ray", "--out-dir", str(tmp_path / "results")]
+    tuned = ROOT / "models" / "weights" / "tuned.toml"
+    before = tuned.read_bytes()
+    proc = subprocess.Popen(
+        [sys.executable, "-c", MAIN, *argv],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 240.0
+        while not _ray_tasks(proc) and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert _ray_tasks(proc), proc.communicate(timeout=30)
+        time.sleep(2.0)  # inside their trials
+        start = time.monotonic()
+        os.killpg(proc.pid, signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+        elapsed = time.monotonic() - start
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, (stdout, stderr)
+    assert stderr.strip().splitlines()[-1] == "casadi-hri: interrupted"
+    assert "Traceback" not in stderr
+    assert elapsed < INTERRUPT_BUDGET, f"{elapsed:.2f} s"
+    assert tuned.read_bytes() == before  # an interrupted sweep picks no weights
 
 
 def test_leaving_the_process_engine_on_an_exception_ends_running_tasks():

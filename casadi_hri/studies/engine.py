@@ -4,7 +4,8 @@ One small interface serves the evaluation over scenes and the weight sweep: :met
 :meth:`Engine.next_done` the first that finishes. A task that raises is returned as a :class:`Done` with its error
 text, not raised: one failing task does not stop the others. Interrupts are never swallowed: Ctrl-C reaches the
 parent within :data:`WAIT_SLICE`, and leaving the engine on an exception ends the workers at once (process workers
-are terminated, Ray tasks cancelled by force) instead of waiting for their tasks. Process workers ignore SIGINT: a
+are terminated; Ray tasks are cancelled by force and the processes of a Ray it started are killed) instead of
+waiting for their tasks. Process workers ignore SIGINT: a
 terminal's Ctrl-C goes to the whole process group, and the parent, not each worker, decides what stops.
 
 Ray is optional (the ``sweep`` extra); the processes engine needs only the standard library.
@@ -155,6 +156,8 @@ class Engine:
             for handle in self._pending:
                 self._ray.cancel(handle, force=True)
             if self._started:
+                if abort:
+                    _kill_at_shutdown(self._ray)
                 self._ray.shutdown()
         self._pending.clear()
 
@@ -179,6 +182,16 @@ def check_address(address: str) -> str:
             "(e.g. 10.0.0.5:6379 or ray://head:10001)"
         )
     return address
+
+
+def _kill_at_shutdown(ray: Any) -> None:
+    """Make ``ray.shutdown()`` end the processes this Ray started with SIGKILL, not SIGTERM and a wait for each
+    (0.35 s against 1.4 s with two tasks running, Ray 2.61): what an abort needs to end within 2 s of Ctrl-C. A Ray
+    without that internal keeps its own shutdown."""
+    node = getattr(getattr(getattr(ray, "_private", None), "worker", None), "_global_node", None)
+    kill = getattr(node, "kill_all_processes", None)
+    if kill is not None:
+        node.kill_all_processes = lambda **kw: kill(**{**kw, "allow_graceful": False})
 
 
 def _ignore_interrupts() -> None:
