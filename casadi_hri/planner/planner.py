@@ -373,7 +373,7 @@ class Planner:
         if measured.jumped:
             U, limited = self.held.limit_first(U, self.settings.jump_acceleration * self.spec.dt)
         planned, (X, U) = U, self.filter.limits(q, U)
-        outcome, reason = truncated(outcome, reason, q, planned, X, self.spec.dt, self.spec.z_floor, x_terminal)
+        outcome, reason = truncated(outcome, reason, q, planned, X, self.spec.dt, self.spec.z_floor, x_terminal, U)
         self.held.replace(X, U, solved, duals)
         tracking = Tracking(self.filter.limits_of_joints, self.filter.rate, self.filter.governor.v.copy())
         self.filter.governor.start(X)  # command() follows this plan from now on
