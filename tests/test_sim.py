@@ -189,7 +189,8 @@ def test_family_source_needs_a_member_name(data_dir, tmp_path):
 
 def test_absent_planner_keys_take_the_dataclass_defaults(tmp_path):
     """The [planner] table names fields of ProblemSpec, PlannerSettings and SimSettings; a key left out takes the
-    dataclass's own default (one source of truth), except z_floor: absent means no floor."""
+    dataclass's own default (one source of truth), except z_floor: absent means no floor; and body_spheres, a bool
+    that fills ProblemSpec.body_spheres from the human model (tests/test_body_spheres.py)."""
     from dataclasses import fields
 
     from casadi_hri.core.problem import ProblemSpec
@@ -198,7 +199,7 @@ def test_absent_planner_keys_take_the_dataclass_defaults(tmp_path):
     from casadi_hri.sim.scenario_file import PLANNER_KEYS, SCHEMA, SIM_KEYS, SPEC_KEYS
     from casadi_hri.sim.settings import SimSettings
 
-    assert set(SPEC_KEYS) | set(PLANNER_KEYS) | set(SIM_KEYS) | {"z_floor"} == set(SCHEMA["planner"])
+    assert set(SPEC_KEYS) | set(PLANNER_KEYS) | set(SIM_KEYS) | {"z_floor", "body_spheres"} == set(SCHEMA["planner"])
     assert set(SPEC_KEYS) <= {f.name for f in fields(ProblemSpec)}
     assert set(PLANNER_KEYS) <= {f.name for f in fields(PlannerSettings)}
     assert set(SIM_KEYS) <= {f.name for f in fields(SimSettings)}

@@ -29,7 +29,13 @@ from casadi_hri.core.kinematics import forward_kinematics
 from casadi_hri.core.layout import DecisionLayout, Parameter, ParameterLayout
 from casadi_hri.core.plan_filter import plan_filter_function
 from casadi_hri.core.robot import Robot
-from casadi_hri.core.separation import SEPARATION_VERSION, SLACK_UNIT, screen_values, separation_constraints
+from casadi_hri.core.separation import (
+    SEPARATION_VERSION,
+    SLACK_UNIT,
+    candidate_spheres,
+    screen_values,
+    separation_constraints,
+)
 from casadi_hri.core.spec import HEAD_JOINT, ProblemSpec
 from casadi_hri.core.ssm import SSM_PARAMETERS, SSM_SPHERES, SSM_VERSION, ssm_row_function, ssm_screen_function
 from casadi_hri.core.window import WINDOW_PARAMETERS, window_function
@@ -79,7 +85,8 @@ class Problem:
         self.spec = spec
         self.fk = forward_kinematics(robot)
         self.n_points = len(robot.point_frames)
-        self.n_spheres = min(spec.separation_spheres, len(spec.human_joints))  # per knot in the separation row
+        self.n_candidates = len(spec.body_spheres) or len(spec.human_joints)  # the spheres screened per knot
+        self.n_spheres = min(spec.separation_spheres, self.n_candidates)  # per knot in the separation row
         self.terms = tuple(TERMS[name] for name in spec.terms)
         self.sizes = {
             "nq": robot.nq,
@@ -187,19 +194,18 @@ class Problem:
     @cached_property
     def screen_function(self) -> ca.Function:
         """Function ``(w, p) -> (margins, spheres)`` for screening, at knots 1..N of the decision vector w (knot k+1
-        through x_k + dt u_k, as the rows): ``margins`` (N, J) of every predicted sphere (min over the capsules of
-        h_ij [m]) and ``spheres`` (N, J, 4) its [mean, R] [m], in C order (:func:`screen_values`). Compiled into the
-        solver's library (:mod:`casadi_hri.core.codegen`). With ``spec.ssm``: knots 0..N, the rule's values too
-        (:func:`~casadi_hri.core.ssm.ssm_screen_function`)."""
+        through x_k + dt u_k, as the rows): ``margins`` (N, C) of every candidate sphere (C: the J predicted points, or
+        ``spec.body_spheres``; min over the capsules of h_ij [m]) and ``spheres`` (N, C, 4) its [mean, R] [m], in C
+        order (:func:`screen_values`). Compiled into the solver's library (:mod:`casadi_hri.core.codegen`). With
+        ``spec.ssm``: knots 0..N, the rule's values too (:func:`~casadi_hri.core.ssm.ssm_screen_function`)."""
         if self.spec.ssm:
             return ssm_screen_function(self, self._axis_lengths())
         s, nq, L = self.spec, self.robot.nq, self.layout
         J = len(s.human_joints)
         q, means, covs = ca.SX.sym("q", nq), ca.SX.sym("means", 3, J), ca.SX.sym("covs", 9, J)
         radii, params = ca.SX.sym("human_radii", J), ca.SX.sym("separation", 3)
-        margins, spheres = screen_values(
-            self.fk(q)[0], self.robot.body_radius, self._axis_lengths(), means, covs, radii, params
-        )
+        body = candidate_spheres(s.body_spheres, means, covs, radii)[:3]
+        margins, spheres = screen_values(self.fk(q)[0], self.robot.body_radius, self._axis_lengths(), *body, params)
         knot = ca.Function("screen_knot", [q, means, covs, radii, params], [margins, ca.vec(spheres)])
         w, p = ca.MX.sym("w", self.decision.size), ca.MX.sym("p", L.size)
         X, U_ext = self.stage_inputs(w, p)[:2]
@@ -378,6 +384,8 @@ class Problem:
         h = hashlib.sha256()
         if self.spec.separation:  # a problem without them keeps its key (and its cached library)
             h.update(f"separation {SEPARATION_VERSION} spheres {self.n_spheres}".encode())
+            if self.spec.body_spheres:
+                h.update(f"body {self.spec.body_spheres!r}".encode())
         if self.spec.ssm:
             h.update(f"ssm {SSM_VERSION}".encode())
         if self.spec.acceleration_limits:  # likewise

@@ -28,14 +28,15 @@ class SphereScreen:
     def __init__(self, problem: Problem, function: ca.Function) -> None:
         self._call = BoundFunction(function)
         self._entry = problem.layout.slice("separation_spheres")
-        self._J, self._K, self._rows = len(problem.spec.human_joints), problem.n_spheres, problem.sphere_rows
+        self._J, self._K, self._rows = problem.n_candidates, problem.n_spheres, problem.sphere_rows
         self._first = 0 if problem.spec.ssm else 1  # the rule's rows hold knot 0 too (core/ssm.py)
         self._knots = problem.spec.knots - self._first
         self._selected = np.zeros((self._knots, self._J), dtype=bool)
 
     def _evaluate(self, w: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Every sphere's margin (knots, J) [m] at the screened knots of w (1..N; 0..N with the SSM rows), and its
-        [mean, R] (knots, J, 4) [m] (with the SSM rows [mean, R, velocity, v_perm], (knots, J, 8))."""
+        """Every candidate sphere's margin (knots, C) [m] at the screened knots of w (1..N; 0..N with the SSM rows),
+        and its [mean, R] (knots, C, 4) [m] (with the SSM rows [mean, R, velocity, v_perm], (knots, C, 8)); C: the
+        predicted points, or ``spec.body_spheres``."""
         call = self._call
         call.inputs["w"][:], call.inputs["p"][:] = w, p
         call.evaluate()

@@ -33,6 +33,7 @@ import math
 from dataclasses import dataclass
 
 import casadi as ca
+import numpy as np
 from scipy.stats import norm
 
 from casadi_hri.exceptions import ConfigError
@@ -97,6 +98,33 @@ def soft_min(values: ca.SX, beta: float) -> ca.SX:
     """-log(sum exp(-beta v)) / beta <= min v, shifted by the min so that no exponential overflows or underflows."""
     low = ca.mmin(values)
     return low - ca.log(ca.sum1(ca.exp(-beta * (values - low)))) / beta
+
+
+def candidate_spheres(
+    body: tuple,
+    means: ca.SX,
+    covs: ca.SX,
+    radii: ca.SX,
+    velocities: ca.SX | None = None,
+    permitted: ca.SX | None = None,
+) -> tuple:
+    """The screening's candidate spheres from the predicted points' columns (J): the points themselves when ``body``
+    is empty, else one per ``ProblemSpec.body_spheres`` row (C): mean, covariance and velocity interpolated along its
+    segment, its own radius, the lower permitted speed of the segment's two points.
+
+    Returns:
+        (means (3, C), covs (9, C), radii (C,), velocities (3, C) or None, permitted (C,) or None).
+    """
+    if not body:
+        return means, covs, radii, velocities, permitted
+    weights = np.zeros((means.shape[1], len(body)))
+    for c, (a, b, fraction, _) in enumerate(body):
+        weights[a, c] += 1.0 - fraction
+        weights[b, c] += fraction
+    W = ca.DM(weights)
+    moving = None if velocities is None else ca.mtimes(velocities, W)
+    lowest = None if permitted is None else ca.vertcat(*[ca.fmin(permitted[a], permitted[b]) for a, b, _, _ in body])
+    return ca.mtimes(means, W), ca.mtimes(covs, W), ca.DM([r for *_, r in body]), moving, lowest
 
 
 def required_distances(radius: float, covs: ca.SX, radii: ca.SX, params: ca.SX) -> ca.SX:

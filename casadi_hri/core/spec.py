@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from casadi_hri.arguments import show
 from casadi_hri.core.costs import TERM_NAMES, TERMS
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.human.model import UOLA_SKELETON
@@ -81,6 +82,12 @@ class ProblemSpec:
             the predicted separation at least the protective separation distance; implies ``separation`` (its slack,
             floor and screening, which then covers knots 0..N too). Its numbers are the ``ssm``, ``ssm_stop`` and
             ``human_permitted`` parameters (the planner fills them from its MonitorSettings).
+        body_spheres: the candidate spheres the separation rows are screened from, as ``(start, end, fraction,
+            radius [m])`` on the segment between ``human_joints[start]`` and ``human_joints[end]`` (the mean,
+            covariance and velocity interpolated at ``fraction``, the permitted speed the lower of the two points'),
+            e.g. :func:`casadi_hri.human.model.body_spheres` (PROTOCOL.md's 170 spheres of the UOLA skeleton: the
+            body that contact is scored on). Empty (default): the predicted points themselves, with ``human_radii``.
+            The rows keep ``separation_spheres`` per knot either way.
         acceleration_limits: add the acceleration rows |u_k - u_{k-1}| <= a_max dt (k = 1..N-1) and
             |u_0 - v_0| <= a_max dt against the measured joint velocity v_0, a_max the robot's
             ``acceleration_limit`` (row bounds, not code: one compiled solver serves any limits). The state is then
@@ -107,6 +114,7 @@ class ProblemSpec:
     separation_spheres: int = field(default=5, repr=False)  # out of repr(spec): in the key with the separation only
     ssm: bool = field(default=False, repr=False)  # out of repr(spec): in the key when on only (Problem.structure_key)
     acceleration_limits: bool = field(default=False, repr=False)  # out of repr(spec): in the key when on only
+    body_spheres: tuple[tuple[int, int, float, float], ...] = field(default=(), repr=False)  # in the key if separation
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "terms", _names("terms", self.terms))
@@ -136,6 +144,7 @@ class ProblemSpec:
             raise ConfigError(
                 f"ProblemSpec.acceleration_limits must be True or False, got {self.acceleration_limits!r}"
             )
+        object.__setattr__(self, "body_spheres", _body_spheres(self.body_spheres, len(self.human_joints)))
         if self.head is not None and not isinstance(self.head, str):
             raise ConfigError(f"ProblemSpec.head must be a point name or None, got {self.head!r}")
         if "visibility" in self.terms and (self.head is None or self.head not in self.human_joints):
@@ -174,3 +183,24 @@ class ProblemSpec:
         for name, value in weights.items():
             check_at_most(value, "MAX_WEIGHT", f"weight {name!r}")
         return np.array([float(weights.get(name, 0.0)) for name in self.terms])
+
+
+def _body_spheres(value: object, n_points: int) -> tuple[tuple[int, int, float, float], ...]:
+    """``ProblemSpec.body_spheres`` checked: (start, end, fraction, radius) rows on the predicted points."""
+    try:
+        spheres = tuple((a, b, float(f), float(r)) for a, b, f, r in value)
+    except (TypeError, ValueError):
+        spheres = None
+    if spheres is not None:
+        check_at_most(len(spheres), "MAX_BODY_SPHERES", "body_spheres")
+
+    def fits(a: object, b: object, f: float, r: float) -> bool:
+        indices = all(isinstance(i, int) and not isinstance(i, bool) and 0 <= i < n_points for i in (a, b))
+        return indices and 0.0 <= f <= 1.0 and math.isfinite(r) and r >= 0.0
+
+    if spheres is None or not all(fits(*row) for row in spheres):
+        raise ConfigError(
+            f"ProblemSpec.body_spheres = {show(value)}; expected (start, end, fraction, radius [m]) rows: start and "
+            f"end integer indices among the {n_points} human_joints, 0 <= fraction <= 1, radius >= 0"
+        )
+    return spheres

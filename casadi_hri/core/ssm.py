@@ -42,7 +42,7 @@ from typing import Any
 import casadi as ca
 
 from casadi_hri.core.layout import Parameter
-from casadi_hri.core.separation import SOFT_MIN_BETA, required_distances, soft_min
+from casadi_hri.core.separation import SOFT_MIN_BETA, candidate_spheres, required_distances, soft_min
 
 # Bump when the formulation changes: it enters the compiled solver's cache key (Problem.structure_key).
 SSM_VERSION = 1
@@ -173,9 +173,10 @@ def mean_velocities(means: ca.MX, knots: int, dt: float) -> ca.MX:
 
 def ssm_screen_function(problem: Any, lengths: list[float]) -> ca.Function:
     """Function ``(w, p) -> (margins, spheres)`` screening knots 0..N of the decision vector w for the SSM rows:
-    ``margins`` (N+1, J), per knot and sphere the smallest value over the capsules of the rows that hold it (the
-    chance value and the SSM value on arrival at x_{k-1} + dt u_{k-1}, the SSM value on departure at x_k with u_k),
-    and ``spheres`` (N+1, J, SPHERE_ROWS) its [mean, R, velocity, v_perm], in C order.
+    ``margins`` (N+1, C), per knot and candidate sphere (C: the J predicted points, or ``spec.body_spheres``) the
+    smallest value over the capsules of the rows that hold it (the chance value and the SSM value on arrival at
+    x_{k-1} + dt u_{k-1}, the SSM value on departure at x_k with u_k), and ``spheres`` (N+1, C, SPHERE_ROWS) its
+    [mean, R, velocity, v_perm], in C order.
 
     Args:
         problem: the :class:`~casadi_hri.core.problem.Problem` (which imports this module).
@@ -187,12 +188,16 @@ def ssm_screen_function(problem: Any, lengths: list[float]) -> ca.Function:
     means, covs, velocities = ca.SX.sym("means", 3, J), ca.SX.sym("covs", 9, J), ca.SX.sym("velocities", 3, J)
     radii, permitted, separation = ca.SX.sym("radii", J), ca.SX.sym("permitted", J), ca.SX.sym("separation", 3)
     params, stop = ca.SX.sym("ssm", len(SSM_VALUES)), ca.SX.sym("stop", nq)
-    spheres = ca.vertcat(means, required_distances(robot.body_radius, covs, radii, separation).T, velocities)
-    spheres = ca.vertcat(spheres, permitted.T)
+    C = problem.n_candidates
+    c_means, c_covs, c_radii, c_velocities, c_permitted = candidate_spheres(
+        s.body_spheres, means, covs, radii, velocities, permitted
+    )
+    spheres = ca.vertcat(c_means, required_distances(robot.body_radius, c_covs, c_radii, separation).T, c_velocities)
+    spheres = ca.vertcat(spheres, c_permitted.T)
     points, point_velocities = point_motion(problem.fk, nq)(q, u)
     ssm, _, chance = ssm_pairs(points, point_velocities, lengths, spheres, stop_time(u, stop), separation[0], params)
-    per_sphere = [ca.reshape(v, J, len(lengths)) for v in (ssm, chance)]
-    depart, arrive = (ca.vertcat(*[ca.mmin(m[j, :]) for j in range(J)]) for m in per_sphere)
+    per_sphere = [ca.reshape(v, C, len(lengths)) for v in (ssm, chance)]
+    depart, arrive = (ca.vertcat(*[ca.mmin(m[j, :]) for j in range(C)]) for m in per_sphere)
     arrive = ca.fmin(arrive, depart)
     inputs = [q, u, means, covs, velocities, radii, permitted, separation, params, stop]
     knot = ca.Function("ssm_screen_knot", inputs, [depart, arrive, ca.vec(spheres)])
@@ -214,7 +219,7 @@ def ssm_screen_function(problem: Any, lengths: list[float]) -> ca.Function:
         L.symbolic(p, "ssm", len(SSM_VALUES)),
         L.symbolic(p, "ssm_stop", nq),
     )
-    big = ca.MX(J, 1) + 1e30
+    big = ca.MX(C, 1) + 1e30
     margins = ca.fmin(ca.horzcat(depart_all[:, :N], big), ca.horzcat(big, arrive_all[:, N:]))
     spheres_knots = ca.horzcat(spheres_all[:, :N], spheres_all[:, -1:])  # knots 0..N-1 from departures, N on arrival
     return ca.Function("separation_screen", [w, p], [margins, spheres_knots], ["w", "p"], ["margins", "spheres"])

@@ -127,6 +127,17 @@ class HumanModel:
         radii = np.concatenate([np.full(n, radius) for _, _, n, radius in self.segments])
         return starts, ends, fractions, radii
 
+    def body_spheres(self, joints: Sequence[str]) -> tuple[tuple[int, int, float, float], ...]:
+        """The sphere body model as ``ProblemSpec.body_spheres`` rows on the predicted points ``joints`` (names):
+        (start, end, fraction, radius [m]) per sphere; ConfigError if a segment's point is not among them."""
+        starts, ends, fractions, radii = self._sphere_layout
+        index = {name: i for i, name in enumerate(joints)}
+        missing = sorted({self.points[k] for k in (*starts, *ends)} - set(index))
+        if missing:
+            raise ConfigError(f"human model {self.name!r}: the body spheres need the point(s) {missing} predicted")
+        rows = zip(starts, ends, fractions, radii, strict=True)
+        return tuple((index[self.points[a]], index[self.points[b]], float(f), float(r)) for a, b, f, r in rows)
+
     def parts(self) -> tuple[str, ...]:
         """The body part of each sphere, (S,): ``"from-to"`` of its segment, or its point's name."""
         if not self.segments:

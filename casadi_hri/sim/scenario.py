@@ -27,6 +27,7 @@ from casadi_hri.core.problem import ProblemSpec
 from casadi_hri.core.robot import Robot, load_robot
 from casadi_hri.core.robot_files import MODELS_DIR
 from casadi_hri.exceptions import ConfigError, DataFileError, LimitError, UnreachableGoal
+from casadi_hri.human.model import UOLA_SKELETON
 from casadi_hri.human.motion import (
     DEFAULT_OBSERVED_ROWS,
     DEFAULT_STATION,
@@ -232,6 +233,8 @@ def load_scenario(
             z_floor=planner.get("z_floor"),  # absent: no floor (TOML has no null), not ProblemSpec's 0.0
             **planner_values(planner, SPEC_KEYS),
         )
+        if planner.get("body_spheres"):  # the rows screened from the scenarios' human model's sphere body
+            spec = replace(spec, body_spheres=UOLA_SKELETON.body_spheres(spec.human_joints))
         planning = PlannerSettings(
             **planner_values(planner, PLANNER_KEYS),
             **({} if monitor else {"monitor": False}),

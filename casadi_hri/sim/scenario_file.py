@@ -56,6 +56,7 @@ SCHEMA: dict[str, dict[str, str]] = {
         "separation_spheres": "int",
         "ssm": "bool",
         "acceleration_limits": "bool",
+        "body_spheres": "bool",
         "monitor": "bool",
         "goal_tolerance": "number",
         "target_in_last_window": "bool",
