@@ -89,37 +89,58 @@ def _gone(process) -> bool:
         return True
 
 
-def test_sigint_ends_eval_with_two_jobs_and_its_workers(tmp_path, data_dir):
-    argv = ["eval", "--scenes", "uola-dev", "--only", "120,303", "--jobs", "2", "--predictor", "cv"]
-    argv += ["--data-dir", str(data_dir), "--out-dir", str(tmp_path / "results"), "--no-monitored"]
-    proc = subprocess.Popen(
+def _start(argv: list[str]) -> subprocess.Popen:
+    """casadi-hri with argv in its own process group, as a terminal gives a command."""
+    return subprocess.Popen(
         [sys.executable, "-c", MAIN, *argv],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        start_new_session=True,  # its own process group, as a terminal gives a command
+        start_new_session=True,
     )
-    try:
-        deadline = time.monotonic() + 120.0
-        while len(_workers(proc)) < 2 and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.2)
-        workers = _workers(proc)
-        assert len(workers) == 2, proc.communicate(timeout=5)
-        time.sleep(3.0)  # inside their scenes
-        start = time.monotonic()
-        os.killpg(proc.pid, signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=60)
-        elapsed = time.monotonic() - start
-        while not all(_gone(w) for w in workers) and time.monotonic() - start < 10.0:
-            time.sleep(0.05)
-        workers_gone = time.monotonic() - start
-    finally:
-        proc.kill()
+
+
+def _interrupt(proc: subprocess.Popen, running, settle: float) -> tuple[str, str, float]:
+    """Once ``running(proc)`` (within 240 s) and ``settle`` s more, SIGINT to its group: (stdout, stderr, seconds
+    from the signal to its exit)."""
+    deadline = time.monotonic() + 240.0
+    while not running(proc) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert running(proc), proc.communicate(timeout=30)
+    time.sleep(settle)
+    start = time.monotonic()
+    os.killpg(proc.pid, signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    return stdout, stderr, time.monotonic() - start
+
+
+def _assert_interrupted(proc: subprocess.Popen, stdout: str, stderr: str, elapsed: float) -> None:
+    """Exit 130 within the budget, with one line and no traceback."""
     assert proc.returncode == 130, (stdout, stderr)
     assert stderr.strip().splitlines()[-1] == "casadi-hri: interrupted"
     assert "Traceback" not in stderr
     assert elapsed < INTERRUPT_BUDGET, f"{elapsed:.2f} s"
+
+
+def test_sigint_ends_eval_with_two_jobs_and_its_workers(tmp_path, data_dir):
+    argv = ["eval", "--scenes", "uola-dev", "--only", "120,303", "--jobs", "2", "--predictor", "cv"]
+    argv += ["--data-dir", str(data_dir), "--out-dir", str(tmp_path / "results"), "--no-monitored"]
+    proc, workers = _start(argv), []
+
+    def two_workers(p: subprocess.Popen) -> bool:
+        workers[:] = _workers(p)
+        return len(workers) == 2
+
+    try:
+        stdout, stderr, elapsed = _interrupt(proc, two_workers, 3.0)  # inside their scenes
+        start = time.monotonic()
+        while not all(_gone(w) for w in workers) and time.monotonic() - start < 10.0:
+            time.sleep(0.05)
+        workers_gone = elapsed + time.monotonic() - start
+    finally:
+        proc.kill()
+    _assert_interrupted(proc, stdout, stderr, elapsed)
     assert workers_gone < INTERRUPT_BUDGET, f"workers ended {workers_gone:.2f} s after SIGINT"
     assert not (tmp_path / "results" / "uola_dev.md").exists()
 
@@ -146,30 +167,12 @@ def test_sigint_ends_tune_on_ray_with_its_trials_running(tmp_path, data_dir):
     argv += ["--engine", "ray", "--out-dir", str(tmp_path / "results")]
     tuned = ROOT / "models" / "weights" / "tuned.toml"
     before = tuned.read_bytes()
-    proc = subprocess.Popen(
-        [sys.executable, "-c", MAIN, *argv],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
+    proc = _start(argv)
     try:
-        deadline = time.monotonic() + 240.0
-        while not _ray_tasks(proc) and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.2)
-        assert _ray_tasks(proc), proc.communicate(timeout=30)
-        time.sleep(2.0)  # inside their trials
-        start = time.monotonic()
-        os.killpg(proc.pid, signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=60)
-        elapsed = time.monotonic() - start
+        stdout, stderr, elapsed = _interrupt(proc, lambda p: bool(_ray_tasks(p)), 2.0)  # inside their trials
     finally:
         proc.kill()
-    assert proc.returncode == 130, (stdout, stderr)
-    assert stderr.strip().splitlines()[-1] == "casadi-hri: interrupted"
-    assert "Traceback" not in stderr
-    assert elapsed < INTERRUPT_BUDGET, f"{elapsed:.2f} s"
+    _assert_interrupted(proc, stdout, stderr, elapsed)
     assert tuned.read_bytes() == before  # an interrupted sweep picks no weights
 
 
