@@ -85,8 +85,8 @@ class ProblemSpec:
         body_spheres: the candidate spheres the separation rows are screened from, as ``(start, end, fraction,
             radius [m])`` on the segment between ``human_joints[start]`` and ``human_joints[end]`` (the mean,
             covariance and velocity interpolated at ``fraction``, the permitted speed the lower of the two points'),
-            e.g. :func:`casadi_hri.human.model.body_spheres` (PROTOCOL.md's 170 spheres of the UOLA skeleton: the
-            body that contact is scored on). Empty (default): the predicted points themselves, with ``human_radii``.
+            e.g. :meth:`~casadi_hri.human.model.HumanModel.body_spheres` (PROTOCOL.md's 170 spheres of the UOLA
+            skeleton: the body contact is scored on). Empty (default): the predicted points, with ``human_radii``.
             The rows keep ``separation_spheres`` per knot either way.
         acceleration_limits: add the acceleration rows |u_k - u_{k-1}| <= a_max dt (k = 1..N-1) and
             |u_0 - v_0| <= a_max dt against the measured joint velocity v_0, a_max the robot's
