@@ -240,8 +240,8 @@ class Controller:
         return Forecast(times, means, covs), ""
 
     def replan(self, now: float) -> Step | None:
-        """A planner step at ``now`` from the measured state; None without a good joint state, or while a plan that
-        ends at the target runs to its end."""
+        """A planner step at ``now`` from the measured state; None without a good joint state, while a plan that
+        ends at the target runs to its end, and once it holds the goal."""
         if self._q is None or self._rejected[JOINT_STATE] or now - self._q_stamp > self.settings.max_age:
             return None
         g, plan = self.governor, self._plan
