@@ -57,8 +57,8 @@ def test_rows_that_clear_every_body_sphere_mean_no_contact_by_protocol() -> None
         person = base + 0.2 * rng.normal(size=(11, 3))
         centres, radii = UOLA_SKELETON.spheres(person)
         protocol = sphere_separation(_points(q), centres, radii)
-        body = float(np.min(with_body(q, person.T)))
-        points = float(np.min(with_points(q, person.T)))
+        body = float(with_body(q, person.T).full().min())
+        points = float(with_points(q, person.T).full().min())
         assert body < 0 or protocol >= -1e-12, (body, protocol)
         missed_by_points += points >= 0 > protocol
     assert missed_by_points > 0  # what the body spheres add
