@@ -213,6 +213,10 @@ class Controller:
                 return f"stale_{kind}: the latest is {now - latest[kind]:.3f} s old (max_age {self.settings.max_age} s)"
         return ""
 
+    def _ahead(self, now: float, stamp: float) -> float:
+        """How far [s] a measurement stamped ``stamp`` is extrapolated to ``now``: its age, within 0..max_age."""
+        return min(max(now - stamp, 0.0), self.settings.max_age)
+
     def _person(self, now: float) -> tuple[np.ndarray, np.ndarray] | None:
         """The person's points extrapolated to ``now`` (by at most max_age) and their velocity, or None."""
         if not self._history:
@@ -222,8 +226,7 @@ class Controller:
         if len(self._history) > 1:
             before, old = self._history[-2]
             velocity = (points - old) / (stamp - before)
-        ahead = min(max(now - stamp, 0.0), self.settings.max_age)
-        return points + ahead * velocity, velocity
+        return points + self._ahead(now, stamp) * velocity, velocity
 
     # --- planner steps ------------------------------------------------------------------------------------------
     def _forecast(self, now: float) -> tuple[Forecast | None, str]:
@@ -247,8 +250,7 @@ class Controller:
         g, plan = self.governor, self._plan
         # The joint state extrapolated to now at its velocity (else the commanded one), as the person's points are:
         # a plan from where the arm was when it was measured moves the arm from where it is now, off by the lag.
-        ahead = min(max(now - self._q_stamp, 0.0), self.settings.max_age)
-        q = self._q + ahead * (self._v if self._v is not None else g.v)
+        q = self._q + self._ahead(now, self._q_stamp) * (self._v if self._v is not None else g.v)
         if plan is not None and plan.terminal and g.state != STOPPED:
             if g.knots_done < len(plan.X) - 1:
                 return None  # a plan that ends at the target runs to its end, as in the simulator
