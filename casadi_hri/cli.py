@@ -8,6 +8,7 @@ This module holds the parser and the dispatch; the subcommands live in :mod:`cas
 from __future__ import annotations
 
 import argparse
+import atexit
 import logging
 import math
 import os
@@ -395,5 +396,18 @@ def _dispatch(argv: list[str]) -> int:
         return 130
 
 
+def console() -> None:
+    """The ``casadi-hri`` executable: :func:`main`, then exit with its status. After Ctrl-C the process ends once
+    the exit handlers have run, without Python's teardown of every loaded module (0.8-1.0 s with Ray, CasADi and
+    Optuna loaded, on 2 busy cores): the command has already cleaned up and said so."""
+    status = main()
+    if status == 130:
+        atexit._run_exitfuncs()  # what a normal exit runs first: logging flushed, temporary folders removed
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+    sys.exit(status)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    console()

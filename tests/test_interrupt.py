@@ -56,8 +56,8 @@ INTERRUPT_BUDGET = 2.0  # [s] from SIGINT to the process group to the command's 
 MAIN = (
     "import signal, sys\n"
     "signal.signal(signal.SIGINT, signal.default_int_handler)\n"  # as a terminal's casadi-hri has (see above)
-    "from casadi_hri.cli import main\n"
-    "sys.exit(main(sys.argv[1:]))\n"
+    "from casadi_hri.cli import console\n"
+    "console()\n"  # the casadi-hri executable
 )
 
 
