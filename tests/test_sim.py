@@ -320,3 +320,21 @@ def test_a_planner_is_not_shared_across_base_poses_or_acceleration_limits() -> N
         planner_key(replace(scenario, robot=replace(robot, acceleration_limit=slower))),
     }
     assert len(keys) == 3
+
+
+def test_a_planner_is_not_shared_across_the_spec_fields_out_of_its_repr() -> None:
+    """The SSM rows, the acceleration rows, K and the body spheres shape the solver but are out of repr(spec)."""
+    from dataclasses import replace
+
+    from casadi_hri.sim.planners import planner_key
+
+    scenario = load_scenario("default")
+    chance = replace(scenario.spec, separation=True)
+    specs = [
+        chance,
+        replace(chance, ssm=True),
+        replace(chance, acceleration_limits=True),
+        replace(chance, separation_spheres=3),
+        replace(chance, body_spheres=((0, 1, 0.5, 0.1),)),
+    ]
+    assert len({planner_key(replace(scenario, spec=spec)) for spec in specs}) == len(specs)

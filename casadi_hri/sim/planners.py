@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 import hashlib
-from dataclasses import replace
+from dataclasses import fields, replace
 
 import numpy as np
 
@@ -77,7 +77,8 @@ def _key(robot: Robot, human: HumanModel, spec: ProblemSpec, settings: PlannerSe
         return np.asarray(value).tolist() if isinstance(value, np.ndarray | tuple) else value
 
     parts = [f"{name}={plain(getattr(robot, name))!r}" for name in _ROBOT_KEYS]
-    spec_part = repr(spec) + (" acceleration_limits" if spec.acceleration_limits else "")  # (out of its repr)
+    hidden = [f"{f.name}={getattr(spec, f.name)!r}" for f in fields(spec) if not f.repr]  # out of repr(spec)
+    spec_part = " ".join([repr(spec), *hidden])
     return "\n".join(
         [*parts, hashlib.sha256(robot.structure_bytes).hexdigest(), repr(human), spec_part, repr(settings)]
     )
