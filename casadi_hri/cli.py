@@ -3,6 +3,8 @@
 User mistakes (a :class:`CasadiHriError`) print one line on stderr and exit with status 2, never a traceback.
 Warnings (the library's ``casadi_hri`` logger, and a degraded run) print one line each, ``casadi-hri: warning: ...``.
 This module holds the parser and the dispatch; the subcommands live in :mod:`casadi_hri.commands`.
+Over 400 lines because the parser is one table: every subcommand's options with their checked argument types
+(build_parser, 155 lines), beside the entry points (main, and console for the executable's exit).
 """
 
 from __future__ import annotations
