@@ -116,12 +116,15 @@ def truncated(
     dt: float,
     z_floor: float | None,
     target: np.ndarray | None,
-    filtered: np.ndarray | None = None,
+    filtered: np.ndarray,
 ) -> tuple[Outcome, str]:
     """A step's outcome and reason after the filter: a ``SOLVED`` plan the filter cut (see
     :func:`truncation`) becomes ``TRUNCATED`` with reason "<solver status>; <where it was cut>";
     anything else is returned as it is. ``filtered``: the filter's controls; equal to U, nothing was cut (a
     check that saves :func:`truncation`'s ~40-90 us on every step the filter leaves alone)."""
-    kept = filtered is not None and np.array_equal(filtered, U)
-    cut = truncation(x0, U, X, dt, z_floor, target) if outcome is Outcome.SOLVED and not kept else ""
+    cut = (
+        truncation(x0, U, X, dt, z_floor, target)
+        if outcome is Outcome.SOLVED and not np.array_equal(filtered, U)
+        else ""
+    )
     return (Outcome.TRUNCATED, f"{reason}; {cut}") if cut else (outcome, reason)
