@@ -12,9 +12,9 @@ import pytest
 from casadi_hri.core import codegen, nlp_functions
 from casadi_hri.core.problem import Problem, ProblemSpec
 from casadi_hri.core.robot import load_robot
-from casadi_hri.core.screening import SphereScreen
+from casadi_hri.core.screening import SCREEN_SOLVES, SphereScreen
 from casadi_hri.core.separation import SLACK_UNIT, SeparationSettings, pair_margins, required_distances
-from casadi_hri.core.solver import SolverOptions, WindowSolver
+from casadi_hri.core.solver import SolverOptions, WindowSolver, problem_nlpsol_options
 from casadi_hri.core.ssm import (
     PERMITTED_RAMP,
     SPEED_EPS,
@@ -350,3 +350,25 @@ def test_required_distance_of_the_chance_row_is_the_rules_base() -> None:
     f = ca.Function("R", [covs, radii, params], [required_distances(0.1, covs, radii, params)])
     R = float(f(np.eye(3).ravel() * 0.01, 0.2, SeparationSettings().vector()))
     assert R == pytest.approx(0.1 + 0.2 + 0.05 + SeparationSettings().kappa * np.sqrt(0.01 + 1e-8))
+
+
+def test_a_problem_with_the_rule_has_its_own_iteration_limit(problem: Problem) -> None:
+    """``SolverOptions.ssm_max_iter`` bounds a window of the problem with the rule, ``max_iter`` every other one, in
+    the solver and in the status it reports."""
+    chance = Problem(ROBOT, dataclasses.replace(SPEC, ssm=False, separation=True))
+    options = SolverOptions(backend="fatrop", max_iter=200, ssm_max_iter=2)
+    assert options.iteration_limit(problem.spec) == 2 and options.iteration_limit(chance.spec) == 200
+    assert problem_nlpsol_options(problem, options, True)["fatrop"]["max_iter"] == 2
+    assert problem_nlpsol_options(chance, options, True)["fatrop"]["max_iter"] == 200
+    p, _ = window(problem)
+    bounded = WindowSolver(problem, options).solve(Q0, p)
+    assert not bounded.success and bounded.iterations <= 3 * SCREEN_SOLVES  # fatrop counts iterations 0..max_iter
+    assert bounded.status == "Maximum_Iterations_Exceeded"
+    p_chance, _ = window(chance)
+    assert WindowSolver(chance, options).solve(Q0, p_chance).success
+
+
+@pytest.mark.parametrize("value", [0, -1, 2.5, True, None])
+def test_a_bad_ssm_iteration_limit_is_refused(value) -> None:
+    with pytest.raises(ConfigError, match="ssm_max_iter must be an integer >= 1"):
+        SolverOptions(ssm_max_iter=value)

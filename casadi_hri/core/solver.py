@@ -17,6 +17,7 @@ from casadi_hri.core.bound_function import BoundFunction
 from casadi_hri.core.problem import Problem
 from casadi_hri.core.screening import SCREEN_SOLVES, SphereScreen
 from casadi_hri.core.separation import SEPARATION_FATROP_OPTIONS
+from casadi_hri.core.spec import ProblemSpec
 from casadi_hri.exceptions import ConfigError
 
 BACKENDS = ("ipopt", "fatrop")
@@ -53,6 +54,10 @@ class SolverOptions:
     Attributes:
         backend: "ipopt" or "fatrop".
         max_iter: iteration limit per window.
+        ssm_max_iter: iteration limit per window of a problem with the speed-and-separation rows
+            (``ProblemSpec.ssm``). Its windows need more: the first terminal window of paper-120 (a 5.8 rad wrist
+            turn under the rule) took 488 fatrop iterations; at 200 it and the next fell back, and the arm reached
+            the goal 1 s later (5.75 s against 4.76 s).
         tol: convergence tolerance (None: the backend's default in :data:`BACKEND_DEFAULTS`).
         mu_init: initial barrier parameter (None: the backend's default in :data:`BACKEND_DEFAULTS`).
         warm_start_duals: pass the previous multipliers to Ipopt (``warm_start_init_point``).
@@ -65,6 +70,7 @@ class SolverOptions:
 
     backend: str = DEFAULT_BACKEND
     max_iter: int = 200
+    ssm_max_iter: int = 500
     tol: float | None = None
     warm_start_duals: bool = False
     max_wall_time: float = 1.0
@@ -79,8 +85,10 @@ class SolverOptions:
                 object.__setattr__(self, name, default)
         if self.mu_init is not None and not (isinstance(self.mu_init, int | float) and 0 < self.mu_init < math.inf):
             raise ConfigError(f"mu_init must be > 0, got {self.mu_init!r}")
-        if not isinstance(self.max_iter, int) or self.max_iter < 1:
-            raise ConfigError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
+        for name in ("max_iter", "ssm_max_iter"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
         if not (isinstance(self.tol, int | float) and math.isfinite(self.tol) and self.tol > 0):
             raise ConfigError(f"tol must be > 0, got {self.tol!r}")
         if self.rti_steps not in (0, *RTI_STEPS):
@@ -91,6 +99,11 @@ class SolverOptions:
             )
         if not (isinstance(self.max_wall_time, int | float) and self.max_wall_time > 0):
             raise ConfigError(f"max_wall_time must be > 0 seconds, got {self.max_wall_time!r}")
+
+    def iteration_limit(self, spec: ProblemSpec) -> int:
+        """The iteration limit per window of a problem of this spec: ``ssm_max_iter`` with the SSM rows, else
+        ``max_iter``."""
+        return self.ssm_max_iter if spec.ssm else self.max_iter
 
     def nlpsol_options(self, expand: bool) -> dict:
         """The ``casadi.nlpsol`` options dict for this backend."""
@@ -123,8 +136,10 @@ class SolverOptions:
 
 
 def problem_nlpsol_options(problem: Problem, options: SolverOptions, expand: bool) -> dict:
-    """``options.nlpsol_options``, fatrop's ``equality`` flags (in its order) and SEPARATION_FATROP_OPTIONS if due."""
+    """``options.nlpsol_options`` with the problem's iteration limit (:meth:`SolverOptions.iteration_limit`),
+    fatrop's ``equality`` flags (in its order) and SEPARATION_FATROP_OPTIONS if due."""
     opts = options.nlpsol_options(expand)
+    opts[options.backend]["max_iter"] = options.iteration_limit(problem.spec)
     if options.backend == "fatrop":
         order = problem.constraint_order("fatrop")
         opts["equality"] = [bool(e) for e in (problem.lbg == problem.ubg)[order]]
@@ -404,7 +419,7 @@ class WindowSolver:
             return raw
         if success:
             return "Solve_Succeeded"
-        if iterations >= self.options.max_iter:
+        if iterations >= self.options.iteration_limit(self.problem.spec):
             return "Maximum_Iterations_Exceeded"
         return f"fatrop_return_code_{raw}"
 

@@ -37,7 +37,7 @@ EXTEND_KNOTS = 4  # knots added to a plan that the monitor does not let finish (
 # The oracle is offline: Ipopt with room to converge. fatrop within 1000 iterations did not converge on the long
 # windows with the rule (uola-281, 20 knots: Maximum_Iterations_Exceeded, then the decelerate fallback), Ipopt did
 # (160 iterations, 41 s interpreted).
-ORACLE_OPTIONS = SolverOptions(backend="ipopt", max_iter=1000, max_wall_time=600.0)
+ORACLE_OPTIONS = SolverOptions(backend="ipopt", max_iter=1000, ssm_max_iter=1000, max_wall_time=600.0)
 FREE, FEASIBLE, INFEASIBLE = "free", "feasible", "infeasible"
 CLASSES = (FREE, FEASIBLE, INFEASIBLE)
 

@@ -98,7 +98,8 @@ def solver_notes(
     failed = [s for scene in scenes for method in planners for s in scene.methods[method].unconverged]
     fallbacks = sum(scene.methods[method].fallbacks for scene in scenes for method in planners)
     return [
-        f"Solver: {options.backend} ({mode}), max_iter {options.max_iter}, tol {options.tol:g}; one planning "
+        f"Solver: {options.backend} ({mode}), max_iter {options.max_iter} ({options.ssm_max_iter} with the SSM rule), "
+        f"tol {options.tol:g}; one planning "
         "thread" + (" (Ipopt with MUMPS, serial)." if options.backend == "ipopt" else "."),
         f"Solver calls: {len(calls)}, not converged: {len(failed)} {sorted(set(failed))}; fallbacks: {fallbacks}; "
         f"{truncated_note(scenes, planners)}.",
@@ -366,6 +367,7 @@ def write_uola(scenes: Sequence[SceneEvaluation], table: Table, run: UolaRun, ou
             "mode": run.mode,
             "backend": run.options.backend,
             "max_iter": run.options.max_iter,
+            "ssm_max_iter": run.options.ssm_max_iter,
             "tol": run.options.tol,
         },
         "columns": list(columns),
@@ -447,7 +449,13 @@ def write_paper_table(
         "command": command,
         "machine": machine,
         "provenance": provenance(data_dir),
-        "solver": {"mode": mode, "backend": options.backend, "max_iter": options.max_iter, "tol": options.tol},
+        "solver": {
+            "mode": mode,
+            "backend": options.backend,
+            "max_iter": options.max_iter,
+            "ssm_max_iter": options.ssm_max_iter,
+            "tol": options.tol,
+        },
         "columns": columns,
         "table": json_table(table),
         "scenes": scenes_json(evaluations),
