@@ -42,6 +42,8 @@ def test_bench_cli_writes_the_side_by_side_report(tmp_path: Path, capsys):
         # The solver call splits into the NLP functions and the solver's own work; both take time.
         assert 0 < summary["function_ms"]["median"] < summary["solver_ms"]["max"]
         assert summary["solver_own_ms"]["median"] > 0
+        # what one iteration costs: the solver call over its iterations (one window here)
+        assert summary["per_iteration_ms"] == pytest.approx(summary["solver_ms"]["median"] / summary["iterations_mean"])
         one = summary["one_time"]
         if bench.SOLVERS[name][2]:  # RTI: the shared cache's fatrop library, set-up only
             assert one["setup"] > 0 and one["cold_compile"] is None
@@ -51,16 +53,27 @@ def test_bench_cli_writes_the_side_by_side_report(tmp_path: Path, capsys):
             assert one["cold_compile"] is None and one["setup"] > 0
     md = (tmp_path / "bench.md").read_text()
     assert md.startswith("# Solver benchmark") and report["command"] in md and "cold compile" in md
-    assert "NLP functions median" in md and "## By window kind" in md and "## Cost gap to converged Ipopt" in md
+    assert (
+        "NLP functions median" in md
+        and "solver per iteration [ms]" in md
+        and "## By window kind" in md
+        and "## Cost gap to converged Ipopt" in md
+    )
     rows = report["separation"]["rows"]  # compiled latency with the chance constraints, side by side
     expected = [(b, v) for b in separation_bench.SEPARATION_BACKENDS for v in ("off", "on", "ssm", "acceleration")]
     assert [(r["backend"], r["variant"]) for r in rows] == expected
     assert all(r["median_ms"] > 0 and r["windows"] == 1 for r in rows)
+    assert all(0 < r["per_iteration_ms"] < r["median_ms"] for r in rows)
     # Ipopt on the SSM rule at -O0 may reach its 1 s wall-clock bound on a loaded machine (then a fallback).
     assert all(r["fallbacks"] == 0 for r in rows if (r["backend"], r["variant"]) != ("ipopt", "ssm"))
     assert [r["ratio"] for r in rows if not r["separation"]] == [1.0, 1.0]
     assert "## With the chance constraints, the speed-and-separation rule" in md and "| fatrop | ssm |" in md
     assert "| fatrop | on |" in md and "| fatrop | acceleration |" in md
+
+
+def test_per_iteration_cost_is_the_median_over_the_windows_that_iterated():
+    assert bench.per_iteration_ms([0.004, 0.010, 0.001], [4, 5, 0]) == pytest.approx(1.5)  # 1 and 2 ms per iteration
+    assert np.isnan(bench.per_iteration_ms([0.001], [0]))
 
 
 def test_bench_rejects_bad_configurations():

@@ -405,6 +405,14 @@ def _percentiles(values_s: Sequence[float]) -> dict[str, float]:
     return {"median": median, "p95": p95, "p99": p99, "max": float(ms.max()), "mean": float(ms.mean())}
 
 
+def per_iteration_ms(solver_time: Sequence[float], iterations: Sequence[int]) -> float:
+    """The median over the windows that iterated of the solver call's time per iteration [ms] (from times [s]): what
+    an iteration costs, apart from how many a window needs (NaN when no window iterated)."""
+    time, count = np.asarray(solver_time, dtype=float), np.asarray(iterations)
+    iterated = count > 0
+    return float(np.median(1e3 * time[iterated] / count[iterated])) if iterated.any() else float("nan")
+
+
 def _summary(runs: list[dict]) -> dict:
     def pooled(key: str) -> list:
         return [value for run in runs for value in run[key]]
@@ -427,6 +435,7 @@ def _summary(runs: list[dict]) -> dict:
         "windows_per_task": float(np.mean([len(run["latency"]) for run in runs])),
         "iterations_mean": float(np.mean(iterations)),
         "iterations_max": int(np.max(iterations)),
+        "per_iteration_ms": per_iteration_ms(solver_time, iterations),
         "cost_mean": float(np.mean(pooled("cost"))),
         "fallbacks": sum(f != "none" for f in pooled("fallback")),
         "violations": int(sum(pooled("violations"))),

@@ -34,12 +34,14 @@ def separation_markdown(report: dict) -> list[str]:
     """The markdown lines of a :func:`separation_latency` report."""
     loads = report["load_average"]
     header = ["backend", "variant", "median [ms]", "ratio to off", "p95 [ms]", "max [ms]", "median iterations"]
+    header += ["solver per iteration [ms]"]
     rows = [
         [
             row["backend"],
             row["variant"],
             *(f"{row[k]:.2f}" for k in ("median_ms", "ratio", "p95_ms", "max_ms")),
             f"{row['median_iterations']:.1f}",
+            f"{row['per_iteration_ms']:.3f}",
             row["windows"],
             row["fallbacks"],
         ]
@@ -81,6 +83,7 @@ def format_markdown(report: dict, command: str, previous: dict | None = None) ->
     ]
     header = ["solver", "median [ms]", "p95", "p99", "max", "vs compiled Ipopt (median)", "Python median [ms]"]
     header += ["NLP functions median", "solver's own median", "task total median [ms]", "iterations (mean / max)"]
+    header += ["solver per iteration [ms]"]
     lines += pipe_table(
         [*header, "fallbacks", "limit or table violations"],
         [
@@ -93,6 +96,7 @@ def format_markdown(report: dict, command: str, previous: dict | None = None) ->
                 f"{s['solver_own_ms']['median']:.2f}",
                 f"{s['task_total_ms']['median']:.1f} ({s['windows_per_task']:.0f} windows)",
                 f"{s['iterations_mean']:.1f} / {s['iterations_max']}",
+                f"{s['per_iteration_ms']:.3f}",
                 s["fallbacks"],
                 s["violations"],
             ]

@@ -18,7 +18,7 @@ from casadi_hri.core.solver import SolverOptions, WindowSolver
 from casadi_hri.sim.loop import RecedingHorizon
 from casadi_hri.sim.planners import make_planner
 from casadi_hri.sim.scenario import Scenario
-from casadi_hri.studies.bench import DEFAULT_REPEATS
+from casadi_hri.studies.bench import DEFAULT_REPEATS, per_iteration_ms
 
 SEPARATION_BACKENDS = ("fatrop", "ipopt")
 VARIANTS = {
@@ -63,7 +63,8 @@ def separation_latency(
 
     Returns:
         ``rows``: per (backend, variant) the latency median, p95 and max [ms], the ratio of the median to the
-        backend's plain problem, the median iterations, the windows and the fallbacks (``separation``: whether the
+        backend's plain problem, the median iterations and the median solver time per iteration [ms]
+        (:func:`~casadi_hri.studies.bench.per_iteration_ms`), the windows and the fallbacks (``separation``: whether the
         separation rows are on); ``load_average``: the 1-minute load average before the first and after each repeat.
     """
     log = progress or (lambda _message: None)
@@ -77,6 +78,7 @@ def separation_latency(
         )
     latencies: dict = {config: [] for config in configs}
     iterations: dict = {config: [] for config in configs}
+    solver_times: dict = {config: [] for config in configs}
     fallbacks = dict.fromkeys(configs, 0)
     loads = [os.getloadavg()[0]]
     for repeat in range(repeats):
@@ -89,6 +91,7 @@ def separation_latency(
                 timed = result.replans[1:] or result.replans  # a one-window run keeps its window
                 latencies[backend, variant] += [r.latency for r in timed]
                 iterations[backend, variant] += [r.iterations for r in timed]
+                solver_times[backend, variant] += [r.solver_time for r in timed]
                 fallbacks[backend, variant] += sum(r.fallback != "none" for r in result.replans)
                 if repeat == 0 and on_run is not None:
                     on_run(backend, variant, run, result)
@@ -107,6 +110,7 @@ def separation_latency(
                 "p95_ms": float(np.percentile(ms, 95)),
                 "max_ms": float(ms.max()),
                 "median_iterations": float(np.median(iterations[backend, variant])),
+                "per_iteration_ms": per_iteration_ms(solver_times[backend, variant], iterations[backend, variant]),
                 "windows": len(ms),
                 "fallbacks": fallbacks[backend, variant],
             }
