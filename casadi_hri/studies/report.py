@@ -219,6 +219,12 @@ def weight_sets_json(weight_sets: Sequence[WeightSet]) -> dict:
     }
 
 
+def solver_json(mode: str, options: SolverOptions) -> dict:
+    """The solver a page was made with: mode (compiled or interpreted), backend, iteration limits and tolerance."""
+    keys = ("backend", "max_iter", "ssm_max_iter", "tol")
+    return {"mode": mode, **{key: getattr(options, key) for key in keys}}
+
+
 def variants_json(variants: Sequence[Variant]) -> dict:
     """Per variant: its weight overrides, loop overrides and the full-horizon column it is compared with."""
     return {
@@ -363,13 +369,7 @@ def write_uola(scenes: Sequence[SceneEvaluation], table: Table, run: UolaRun, ou
         "machine": machine,
         "provenance": {**provenance(run.data_dir), "command": run.command},
         "predictor": run.predictor,
-        "solver": {
-            "mode": run.mode,
-            "backend": run.options.backend,
-            "max_iter": run.options.max_iter,
-            "ssm_max_iter": run.options.ssm_max_iter,
-            "tol": run.options.tol,
-        },
+        "solver": solver_json(run.mode, run.options),
         "columns": list(columns),
         "table": json_table(table),
         "scenes": scenes_json(scenes),
@@ -449,13 +449,7 @@ def write_paper_table(
         "command": command,
         "machine": machine,
         "provenance": provenance(data_dir),
-        "solver": {
-            "mode": mode,
-            "backend": options.backend,
-            "max_iter": options.max_iter,
-            "ssm_max_iter": options.ssm_max_iter,
-            "tol": options.tol,
-        },
+        "solver": solver_json(mode, options),
         "columns": columns,
         "table": json_table(table),
         "scenes": scenes_json(evaluations),
