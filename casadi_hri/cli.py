@@ -237,6 +237,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="solver: compiled Ipopt and fatrop from the cache, one repeat, and compiled fatrop plain, with the "
         "separation and with the SSM rule (~10 s once compiled)",
     )
+    bench.add_argument(
+        "--people",
+        action="store_true",
+        help="solver: only the latency with one, two and three people in the cell -> bench_people.md",
+    )
     # [replay subcommand + run --viz: replay.py]
     run.add_argument("--viz", action="store_true", help="show the plan live in Meshcat (127.0.0.1), then replay it")
     run.add_argument("--host", default="127.0.0.1", help=HOST_HELP)
@@ -266,7 +271,11 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate = sub.add_parser("eval", help="NMPC vs full-horizon vs nominal: the paper table or the UOLA dev scenes")
     which = evaluate.add_mutually_exclusive_group(required=True)
     which.add_argument("--paper", action="store_true", help="the 4 paper scenarios -> results/paper_table.md")
-    which.add_argument("--scenes", choices=("uola-dev",), help="a scene set run online -> results/uola_dev.md")
+    which.add_argument(
+        "--scenes",
+        choices=("uola-dev", "uola-pairs"),
+        help="a scene set run online -> results/uola_dev.md (uola-pairs: two and three people -> uola_pairs.md)",
+    )
     evaluate.add_argument("--data-dir", type=_existing_dir, required=True, help="the shared data folder")
     evaluate.add_argument("--predictor", choices=("gmr", "cv", "recorded"), default="gmr", help="for --scenes")
     evaluate.add_argument("--jobs", type=_positive_int, default=1, help="scenes in parallel processes (--scenes)")

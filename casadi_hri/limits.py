@@ -13,6 +13,7 @@ from casadi_hri.exceptions import CasadiHriError, ConfigError
 # The NLP and the run
 MIN_HORIZON = 1
 MAX_HORIZON = 100  # intervals N of a window (the generated C does not grow with N, the interpreted SX does)
+MAX_PEOPLE = 8  # people in the cell a problem is built for (each adds its points to the distance term)
 MAX_BODY_SPHERES = 1000  # candidate spheres of the separation rows' screening (PROTOCOL's body model: 170)
 MIN_DT = 1e-3  # [s] knot spacing
 MAX_GOALS = 20  # the legibility goal set (the true goal and task.other_goals); the NLP grows with it

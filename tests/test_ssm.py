@@ -28,6 +28,7 @@ from casadi_hri.core.ssm import (
 )
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.human.model import ARM4, UOLA_SKELETON
+from casadi_hri.planner.people import People
 from casadi_hri.planner.ssm import point_permitted_speeds, separation_values, ssm_vector
 from casadi_hri.planner.task import PlannerSettings
 from casadi_hri.safety.monitor import MonitorSettings, SeparationRule, permitted_speed
@@ -51,7 +52,7 @@ def problem() -> Problem:
 
 def _ssm_values(problem: Problem, monitor: MonitorSettings = MONITOR) -> dict[str, np.ndarray]:
     settings = PlannerSettings(safety=monitor)
-    return separation_values(problem, settings, ROBOT, UOLA_SKELETON, ROWS)
+    return separation_values(problem, settings, ROBOT, People(UOLA_SKELETON, problem.spec))
 
 
 def window(problem: Problem, speed: float = 0.4, monitor: MonitorSettings = MONITOR) -> tuple[np.ndarray, np.ndarray]:

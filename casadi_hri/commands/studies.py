@@ -17,11 +17,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from casadi_hri.core.solver import SolverOptions
     from casadi_hri.sim.scenario import PAPER_SCENES
     from casadi_hri.studies.evaluation import load_weight_sets, paper_table, uola_dev
-    from casadi_hri.studies.report import UOLA_FILES, paper_files
+    from casadi_hri.studies.report import paper_files, uola_files
 
-    if args.paper and args.only is not None:
-        raise ConfigError("--only selects UOLA dev scenes: use it with --scenes uola-dev, not --paper")
-    check_outputs(args.out_dir, paper_files(PAPER_SCENES) if args.paper else UOLA_FILES)  # before the runs
+    if args.only is not None and args.scenes != "uola-dev":
+        raise ConfigError("--only selects UOLA dev scenes: use it with --scenes uola-dev")
+    check_outputs(args.out_dir, paper_files(PAPER_SCENES) if args.paper else uola_files(args.scenes))  # before runs
     weight_sets = load_weight_sets(args.weights_set)
     options = SolverOptions(backend=args.solver)
     common = {
@@ -42,6 +42,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
             engine=args.engine,
             address=args.address,
             scenes=args.only,
+            scene_set=args.scenes,
             **common,
         )
     return 0
@@ -130,8 +131,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
     """``bench [solver|predict]``: the solver benchmark (bench.py) or the prediction benchmark."""
     if args.what == "predict":
         return _bench_predict(args)
-    from casadi_hri.studies.bench_report import BENCH_FILES, solver_bench
+    from casadi_hri.studies.bench_report import BENCH_FILES, PEOPLE_FILES, people_bench, solver_bench
 
+    if args.people:
+        check_outputs(args.out_dir, PEOPLE_FILES)  # before the benchmark
+        return people_bench(args.data_dir, args.out_dir, args.repeats, args.flags, args.windows)
     if not args.quick:  # --quick prints and writes nothing
         check_outputs(args.out_dir, BENCH_FILES)  # before the benchmark
     return solver_bench(args.data_dir, args.out_dir, args.repeats, args.flags, args.windows, args.quick)

@@ -18,9 +18,9 @@ DEFAULT_RANGE = (-1e12, 1e12)
 COORDINATE_RANGE = (-MAX_COORDINATE, MAX_COORDINATE)
 """The valid range of a position's coordinates [m] (the legibility exponentials overflow beyond)."""
 
-SIZES = ("nq", "points", "human", "other_goals", "spheres", "terms")
-"""The problem's sizes a shape may name: joints, distance points, human points, legibility goals besides the true
-one, screened spheres per knot, cost terms."""
+SIZES = ("nq", "points", "human", "other_goals", "spheres", "terms", "people")
+"""The problem's sizes a shape may name: joints, distance points, human points (of every person), legibility goals
+besides the true one, screened spheres per knot, cost terms, people."""
 
 
 @dataclass(frozen=True)

@@ -46,6 +46,8 @@ __all__ = ["HEAD_JOINT", "DecisionLayout", "ParameterLayout", "Problem", "Proble
 
 WEIGHTS = Parameter("weights", ("terms",), valid=(0.0, MAX_WEIGHT))
 """The weight of each of the spec's terms, in ``terms`` order [-]."""
+PEOPLE_PRESENT = Parameter("people_present", ("people",), valid=(0.0, 1.0))
+"""With several ``ProblemSpec.people``: 1 for each person present, 0 for one masked (their points parked far away)."""
 SEPARATION_PARAMETERS = (
     Parameter("human_covs", ("human", 3, 3), per_knot=True),  # the forecast's covariances [m^2]
     Parameter("human_radii", ("human",)),  # the human model's point radii [m]
@@ -95,9 +97,11 @@ class Problem:
             "other_goals": spec.n_goals - 1,
             "spheres": self.n_spheres,
             "terms": len(spec.terms),
+            "people": spec.n_people,
         }
         # The stage reads every parameter but the separation's (which it wires itself); the layout holds them all.
-        self._stage_parameters = self._declared((WEIGHTS, *self._term_parameters(), *WINDOW_PARAMETERS))
+        people = (PEOPLE_PRESENT,) if spec.people else ()
+        self._stage_parameters = self._declared((WEIGHTS, *self._term_parameters(), *WINDOW_PARAMETERS, *people))
         separation = SSM_SEPARATION_PARAMETERS if spec.ssm else SEPARATION_PARAMETERS if spec.separation else ()
         self.parameters = self._declared(self._stage_parameters + separation)
         self.layout = ParameterLayout.of(self.parameters, self.sizes, spec.knots)
@@ -390,6 +394,8 @@ class Problem:
             h.update(f"ssm {SSM_VERSION}".encode())
         if self.spec.acceleration_limits:  # likewise
             h.update(b"acceleration_limits 1")
+        if self.spec.people:  # likewise
+            h.update(f"people {self.spec.people!r}".encode())
         h.update(self.robot.structure_bytes)
         h.update(repr((self.robot.ee_frame, self.robot.point_frames, self.robot.joint_names)).encode())
         h.update(repr(self.spec).encode())

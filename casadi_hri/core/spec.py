@@ -33,13 +33,14 @@ def _is_count(value: object) -> bool:
     return isinstance(value, int | np.integer) and not isinstance(value, bool) and value >= 1
 
 
-def _names(name: str, values: object) -> tuple[str, ...]:
-    """``values`` as a tuple of distinct non-empty strings, or ConfigError naming the argument ``name``."""
+def _names(name: str, values: object, distinct: bool = True) -> tuple[str, ...]:
+    """``values`` as a tuple of non-empty strings (``distinct``: without repeats), or ConfigError naming the argument
+    ``name``."""
     if isinstance(values, str) or not isinstance(values, tuple | list):
         raise ConfigError(f"ProblemSpec.{name} must be a list of names, got {values!r}")
     if not values or not all(isinstance(v, str) and v for v in values):
         raise ConfigError(f"ProblemSpec.{name} must be a non-empty list of non-empty names, got {list(values)}")
-    if len(set(values)) != len(values):
+    if distinct and len(set(values)) != len(values):
         raise ConfigError(f"{name} has duplicates: {list(values)}")
     return tuple(values)
 
@@ -59,8 +60,10 @@ class ProblemSpec:
     Attributes:
         horizon: number of intervals N of the window (N+1 knots).
         dt: knot spacing [s].
-        human_joints: names of the predicted human points, in parameter order (a subset of the human model's).
-        head: the human point the visibility term uses as the head (among ``human_joints``), or None.
+        human_joints: names of the predicted human points, in parameter order (a subset of the human model's); with
+            several ``people``, each person's points one after the other.
+        head: the human point the visibility term uses as the head (among ``human_joints``, of the first person),
+            or None.
         n_goals: size of the legibility goal set (the true goal included).
         terms: the cost terms present, registered names (:data:`casadi_hri.core.costs.TERMS`; by default the
             built-in ``TERM_NAMES``); weights are still parameters.
@@ -95,6 +98,14 @@ class ProblemSpec:
             row is stage-local for fatrop. The rows bound the mean acceleration over each knot interval; the
             executor ramps each knot's velocity change at the control rate (:mod:`casadi_hri.safety.governor`).
             Default off: without it, the problem and its structure key are unchanged.
+        people: the number of points of each person the problem is built for, in ``human_joints`` order (their
+            sum is its length; each person's names distinct); empty (default): one person, all of ``human_joints``.
+            The first person is the designated one: the one the task is for, whose head the visibility term
+            watches. The distance term sums over every present person (a person's points weighed by the
+            ``people_present`` parameter, 1 or 0: an absent person is masked, with no recompilation); the
+            separation rows screen the K nearest spheres across everyone, so that their count does not grow with
+            the number of people (``body_spheres`` index the whole list). Legibility involves no person.
+            Without several, the problem and its structure key are unchanged.
 
     Raises:
         ConfigError: an argument of the wrong type or out of its range (the message names it, its value and what is
@@ -115,10 +126,12 @@ class ProblemSpec:
     ssm: bool = field(default=False, repr=False)  # out of repr(spec): in the key when on only (Problem.structure_key)
     acceleration_limits: bool = field(default=False, repr=False)  # out of repr(spec): in the key when on only
     body_spheres: tuple[tuple[int, int, float, float], ...] = field(default=(), repr=False)  # in the key if separation
+    people: tuple[int, ...] = field(default=(), repr=False)  # out of repr(spec): in the key when several only
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "terms", _names("terms", self.terms))
-        object.__setattr__(self, "human_joints", _names("human_joints", self.human_joints))
+        object.__setattr__(self, "human_joints", _names("human_joints", self.human_joints, distinct=False))
+        object.__setattr__(self, "people", _people(self.people, self.human_joints))
         if not _is_count(self.horizon):
             raise ConfigError(f"horizon must be an integer >= 1, got {self.horizon!r}")
         check_at_most(self.horizon, "MAX_HORIZON", "horizon")
@@ -147,10 +160,11 @@ class ProblemSpec:
         object.__setattr__(self, "body_spheres", _body_spheres(self.body_spheres, len(self.human_joints)))
         if self.head is not None and not isinstance(self.head, str):
             raise ConfigError(f"ProblemSpec.head must be a point name or None, got {self.head!r}")
-        if "visibility" in self.terms and (self.head is None or self.head not in self.human_joints):
+        designated = self.human_joints[: self.person_slices[0].stop]
+        if "visibility" in self.terms and (self.head is None or self.head not in designated):
             raise ConfigError(
-                f"the visibility term needs its head point ({self.head!r}) among human_joints "
-                f"{list(self.human_joints)}; name the head or drop 'visibility' from terms"
+                f"the visibility term needs its head point ({self.head!r}) among the first person's human_joints "
+                f"{list(designated)}; name the head or drop 'visibility' from terms"
             )
         if self.z_floor is not None:  # 0 and 0.0 must give the same structure key (it hashes repr(spec))
             object.__setattr__(
@@ -164,6 +178,17 @@ class ProblemSpec:
     def knots(self) -> int:
         """Number of knots N+1."""
         return self.horizon + 1
+
+    @property
+    def n_people(self) -> int:
+        """The number of people the problem is built for."""
+        return max(len(self.people), 1)
+
+    @property
+    def person_slices(self) -> tuple[slice, ...]:
+        """Each person's points within ``human_joints``."""
+        ends = np.cumsum(self.people or (len(self.human_joints),)).tolist()
+        return tuple(slice(end - n, end) for end, n in zip(ends, self.people or (len(self.human_joints),), strict=True))
 
     def weights_vector(self, weights: Mapping[str, float]) -> np.ndarray:
         """Weights by name -> the packed vector in ``terms`` order; missing names are 0.
@@ -183,6 +208,25 @@ class ProblemSpec:
         for name, value in weights.items():
             check_at_most(value, "MAX_WEIGHT", f"weight {name!r}")
         return np.array([float(weights.get(name, 0.0)) for name in self.terms])
+
+
+def _people(value: object, joints: tuple[str, ...]) -> tuple[int, ...]:
+    """``ProblemSpec.people`` checked: counts >= 1 summing to the human_joints, each person's names distinct; one
+    person is stored as () (the default's structure key)."""
+    counts = tuple(value) if isinstance(value, tuple | list) else None
+    if counts is None or not all(_is_count(n) for n in counts) or (counts and sum(counts) != len(joints)):
+        raise ConfigError(
+            f"ProblemSpec.people = {show(value)}; expected the number of points of each person (integers >= 1) "
+            f"summing to the {len(joints)} human_joints, or () for one person"
+        )
+    check_at_most(len(counts), "MAX_PEOPLE", "ProblemSpec.people (the people the problem is built for)")
+    start = 0
+    for person, n in enumerate(counts or (len(joints),)):
+        names = joints[start : start + n]
+        if len(set(names)) != n:
+            raise ConfigError(f"human_joints of person {person} have duplicates: {list(names)}")
+        start += n
+    return tuple(int(n) for n in counts) if len(counts) > 1 else ()
 
 
 def _body_spheres(value: object, n_points: int) -> tuple[tuple[int, int, float, float], ...]:

@@ -56,7 +56,7 @@ def trace_metrics(
     goal_errors: GoalErrors,
     tolerances: tuple[float, float],
     time_limit: float,
-) -> dict[str, float | bool | None]:
+) -> dict:
     """Task time (None: never reached), success, clean success and the monitor metrics
     (:func:`.safety.monitor_metrics`) of a control-rate trace (``RunResult.monitor``).
 
@@ -69,7 +69,8 @@ def trace_metrics(
 
     Args:
         trace: the trace (``times``, ``q``, ``state``).
-        measure: the measured person at a time [s]: (J, 3) [m], the points of the monitor's human model.
+        measure: the measured person at a time [s]: (J, 3) [m], the points of the monitor's human model, or
+            (P, J, 3) for several people (the metrics then carry ``people``, see :func:`.safety.monitor_metrics`).
         safety: the safety filter that executed the run (control rate, FK, monitor).
         goal_errors: the EE errors of a configuration to the goal pose.
         tolerances: the goal's position [m] and orientation [rad] tolerances.
@@ -80,7 +81,8 @@ def trace_metrics(
     t_task = task_time(times, errors[:, 0], errors[:, 1], *tolerances)
     dtc = 1.0 / safety.rate
     monitor = safety.monitor
-    human_now = np.array([measure(t) for t in times[:-1]]).reshape(-1, monitor.human.size, 3)
+    human_now = np.array([measure(t) for t in times[:-1]])  # (n, J, 3), or (n, P, J, 3) for several people
+    human_now = human_now.reshape(-1, *(human_now.shape[1:] if human_now.ndim == 4 else (monitor.human.size, 3)))
     before = np.array([measure(t - dtc) for t in times[:-1]]).reshape(human_now.shape)
     origins, _ = positions(safety.fk, q)
     states = trace["state"][: len(times) - 1]  # per step; the last instant starts none

@@ -1,4 +1,5 @@
-"""The human forecast a planner plans against: means and covariances of the body model's points at any times."""
+"""The human forecast a planner plans against: means and covariances of the body model's points at any times, of
+one person (several people: one forecast each, :mod:`casadi_hri.planner.people`)."""
 
 from __future__ import annotations
 
@@ -8,24 +9,34 @@ import numpy as np
 
 from casadi_hri.arguments import numbers, show
 from casadi_hri.exceptions import ConfigError
+from casadi_hri.human.model import HumanModel
 from casadi_hri.limits import check_at_most
 
 
 @dataclass(frozen=True, eq=False)
 class Forecast:
-    """A probabilistic forecast of the person's points.
+    """A probabilistic forecast of a person's points.
 
     Attributes:
         times: absolute times of the rows (K,) [s], finite and increasing, K >= 2.
         means: point means (K, J, 3) [m], J = the human model's points, in its order.
         covs: point covariances (K, J, 3, 3) [m^2], symmetric positive definite.
+        person: the person's id (results and verdicts name them by it); "" for a single unnamed person.
+        human: the person's body model, or None: the one the planner declared for them (checked by the planner:
+            a forecast of another model is a ConfigError).
     """
 
     times: np.ndarray
     means: np.ndarray
     covs: np.ndarray
+    person: str = ""
+    human: HumanModel | None = None
 
     def __post_init__(self) -> None:
+        if not isinstance(self.person, str) or len(self.person) > 100:
+            raise ConfigError(f"forecast person = {show(self.person)}; expected an id, a string of <= 100 characters")
+        if self.human is not None and not isinstance(self.human, HumanModel):
+            raise ConfigError(f"forecast human = {show(self.human)}; expected a HumanModel or None")
         object.__setattr__(self, "times", numbers(self.times, "forecast times", ("K",)))
         if self.times.size < 2:
             raise ConfigError(
@@ -40,6 +51,11 @@ class Forecast:
         if np.any(self.times[1:] <= self.times[:-1]):
             raise ConfigError(f"forecast times = {show(self.times)}; expected times [s] that increase")
         check_at_most(float(np.abs(self.times).max()), "MAX_ABS_TIME", "the largest |forecast time| [s]")
+        if self.human is not None and means.shape[1] != self.human.size:
+            raise ConfigError(
+                f"forecast of {self.person or 'a person'!r} has {means.shape[1]} points per row but its human model "
+                f"{self.human.name!r} has {self.human.size}"
+            )
         object.__setattr__(self, "means", means)
         object.__setattr__(self, "covs", covs)
 

@@ -28,7 +28,7 @@ outside the limits) raise :class:`~casadi_hri.exceptions.ConfigError` at once. C
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from functools import partial
 
 import numpy as np
@@ -50,8 +50,6 @@ from casadi_hri.planner.inputs import (
     check_parts,
     checked_forecast,
     executed_argument,
-    forecast_argument,
-    forecast_window,
     measure,
     state_argument,
     terminal_argument,
@@ -59,6 +57,7 @@ from casadi_hri.planner.inputs import (
     velocity_argument,
 )
 from casadi_hri.planner.outcome import Outcome, measured_first, truncated
+from casadi_hri.planner.people import People
 from casadi_hri.planner.ssm import separation_values
 from casadi_hri.planner.step import Step, Tracking
 from casadi_hri.planner.task import PlannerSettings, Task
@@ -76,7 +75,9 @@ class Planner:
 
     Args:
         robot: the robot.
-        human: the human body model; a forecast holds its points, in its order.
+        human: the human body model; a forecast holds its points, in its order. Several people: one model per person
+            the spec is built for (``spec.people``, :func:`~casadi_hri.planner.people.people_spec`), the designated
+            person's (the one the task is for) first (:mod:`casadi_hri.planner.people`).
         spec: the NLP structure (its ``human_joints`` are points of ``human``).
         task: the task (its goal set has ``spec.n_goals`` goals).
         weights: cost weights by term name (unknown names are rejected, missing ones are 0).
@@ -98,7 +99,7 @@ class Planner:
     def __init__(
         self,
         robot: Robot,
-        human: HumanModel,
+        human: HumanModel | Sequence[HumanModel],
         spec: ProblemSpec,
         task: Task,
         weights: Mapping[str, float],
@@ -111,21 +112,15 @@ class Planner:
     ) -> None:
         check_parts(
             robot=(robot, Robot, "a Robot (load_robot)"),
-            human=(human, HumanModel, "a HumanModel"),
             spec=(spec, ProblemSpec, "a ProblemSpec"),
             weights=(weights, Mapping, "a mapping of term names to weights"),
             settings=(settings, PlannerSettings | None, "a PlannerSettings or None"),
             options=(options, SolverOptions | None, "a SolverOptions or None"),
         )
-        self.robot, self.human, self.spec = robot, human, spec
+        self.people = People(human, spec)
+        self.robot, self.human, self.spec = robot, self.people.models[0], spec
         self.settings = settings or PlannerSettings()
         self.settings.check_horizon(spec.horizon)
-        missing = [name for name in spec.human_joints if name not in human.points]
-        if missing:
-            raise ConfigError(
-                f"spec.human_joints {missing} are not points of the human model {human.name!r} "
-                f"(its points: {list(human.points)})"
-            )
         self._check_task(task)
         spec.weights_vector(weights)
         if solver is not None:
@@ -140,8 +135,8 @@ class Planner:
         # A WindowSolver refuses NaN, Inf and out-of-range parameters itself: the planner names one after a failure.
         self._solver_checks = isinstance(solver, WindowSolver)
         self.problem: Problem = solver.problem
-        self._rows = human.rows(spec.human_joints)
-        self._all_rows = self._rows == list(range(human.size))  # the forecast's rows are the spec's points
+        self._rows = self.people.rows[0]  # the designated person's spec points in their forecast
+        self._all_rows = self.people.single and self.people.whole[0]  # the forecast's rows are the spec's points
         layout = self.problem.layout
         self._p = np.zeros(layout.size)  # the parameter vector: constants written by set_weights and set_task
         # The window's parameters, written into their slices of _p by one call.
@@ -149,15 +144,16 @@ class Planner:
         # A solver without helpers (a stand-in of one's own) gets the problem's interpreted ones.
         helpers = getattr(solver, "helpers", None) or helper_functions(self.problem)
         self._window = BoundFunction(helpers["window_parameters"], outputs=window)
+        self._present = self._p[layout.slice("people_present")] if spec.people else np.zeros(1)
         K, J = spec.knots, len(spec.human_joints)  # the forecast's inputs as views of their shape, made once
         self._means_in = self._window.inputs["means"].reshape(K, J, 3)
         self._covs_in = self._window.inputs["covs"].reshape(K, J, 3, 3)
         self._knot_offsets = spec.dt * np.arange(spec.knots)
         s = self.settings
         self.filter = SafetyFilter(
-            robot, self.problem.fk, spec.dt, spec.z_floor, s.safety, s.monitor, helpers["plan_filter"], human
+            robot, self.problem.fk, spec.dt, spec.z_floor, s.safety, s.monitor, helpers["plan_filter"], self.human
         )
-        for name, value in separation_values(self.problem, s, robot, human, self._rows).items():
+        for name, value in separation_values(self.problem, s, robot, self.people).items():
             self._p[layout.slice(name)] = value
         self.set_weights(weights)
         self.set_task(task)
@@ -237,18 +233,19 @@ class Planner:
 
     def pack(self, q: np.ndarray, knot: int, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
         """The parameter vector of the window starting at ``knot`` from q, for a forecast at its knots
-        (N+1, J, 3[, 3]) of the human model's points (a new array).
+        (N+1, J, 3[, 3]) of the (designated) human model's points (a new array; any other person absent).
 
         Raises:
             ParameterError: a parameter is NaN or Inf (e.g. the precisions of a near-singular covariance overflow).
         """
-        self._write_window(q, knot, means, covs)
+        self._write_window(q, knot, [(means, covs)] + [None] * (len(self.people.models) - 1))
         self._check_finite()
         return self._p.copy()
 
-    def _write_window(self, q: np.ndarray, knot: int, means: np.ndarray, covs: np.ndarray) -> str:
-        """Write the window's parameters into ``_p`` (one call of the solver's ``window_parameters``); "" or why the
-        data of the spec's points are unusable (NaN or Inf; a covariance that is not positive definite)."""
+    def _write_window(self, q: np.ndarray, knot: int, windows: list) -> str:
+        """Write the window's parameters into ``_p`` (one call of the solver's ``window_parameters``) from each
+        person's forecast at the knots (None: absent); "" or why the data of the spec's points are unusable (NaN or
+        Inf; a covariance that is not positive definite)."""
         window = self._window
         inputs = window.inputs
         inputs["q"][:] = q
@@ -259,9 +256,9 @@ class Planner:
         else:
             inputs["nominal"][:] = self.nominal(q, knot).ravel()  # C order (N+1, nq) = column-major (nq, N+1)
         if self._all_rows:
-            self._means_in[:], self._covs_in[:] = means, covs
+            self._means_in[:], self._covs_in[:] = windows[0]
         else:
-            self._means_in[:], self._covs_in[:] = means[:, self._rows], covs[:, self._rows]
+            self._present[:] = self.people.write(self._means_in, self._covs_in, windows)
         window.evaluate()
         if window.outputs["nonfinite"][0]:
             return NOT_FINITE
@@ -308,6 +305,8 @@ class Planner:
                 ``clock_tolerance`` is accepted (jitter).
             forecast: the human forecast (any times; interpolated at the knots), or None when there is none. Its first
                 row is the time it was made: further than ``forecast_age`` from t, it is not used (``stale_forecast``).
+                Several people: a sequence of forecasts, one per person in ``human`` order, None for one absent
+                (masked; :mod:`casadi_hri.planner.people`).
             executed: knots of the previous plan executed since the previous step; default: the elapsed time over
                 dt, rounded.
             x_terminal: fix the plan's last knot to these joint positions [rad] (a terminal constraint).
@@ -327,13 +326,14 @@ class Planner:
         Raises:
             ConfigError: misuse, before the planner's state changes: an argument of the wrong type or shape, a
                 non-finite t, a t before the previous step's (beyond ``clock_tolerance``), a negative ``executed``, a
-                forecast of another human model or of one row, an ``x_terminal`` outside the limits.
+                forecast of another human model or of one row, more people than the spec's, an ``x_terminal``
+                outside the limits.
         """
         t0 = time.perf_counter()
         robot = self.robot
         q, v = state_argument(q_measured, robot), velocity_argument(v_measured, robot)
         t, executed = time_argument(t), executed_argument(executed)
-        forecast = forecast_argument(forecast, self.human.size, self.human.name)
+        forecasts = self.people.arguments(forecast)
         x_terminal = terminal_argument(x_terminal, robot)
         check_flags(missing_reason, retreat)
         self.clock.check(t)
@@ -354,8 +354,7 @@ class Planner:
         # forecast -> parameters -> solve (a stage that fails says why and skips the rest)
         window, failure = None, (measured.outcome, measured.reason) if measured.invalid else None
         if failure is None:
-            age = self.settings.forecast_age
-            window, failure = forecast_window(forecast, times, age, self._all_rows, missing_reason)
+            window, failure = self.people.windows(forecasts, times, self.settings.forecast_age, missing_reason)
         start = time.perf_counter()
         p, plan, t_pack, t_solve = None, None, 0.0, 0.0
         if failure is None:
@@ -379,8 +378,8 @@ class Planner:
         self.filter.governor.start(X)  # command() follows this plan from now on
         outcome, reason = measured_first(measured.outcome, measured.reason, outcome, reason)
         t_filter = time.perf_counter() - start
-        rows = self._rows
-        means, covs = window if window is not None else (None, None)
+        rows, designated = self._rows, window[0] if window is not None else None
+        means, covs = designated if designated is not None else (None, None)
         return Step(
             time=t,
             times=times,
@@ -395,19 +394,20 @@ class Planner:
             breakdown=partial(self.solver.cost_breakdown, plan, p.copy()) if fallback == "none" else None,
             human_means=means if means is None or self._all_rows else means[:, rows],
             human_covs=covs if covs is None or self._all_rows else covs[:, rows],
+            others=self.people.others(forecasts, window, times),
             plan=plan,
             terminal=x_terminal is not None and fallback == "none" and not limited,
             tracking=tracking,
         )
 
     def _parameters(
-        self, q: np.ndarray, knot: int, window: tuple[np.ndarray, np.ndarray], retreat: bool
-    ) -> tuple[tuple[np.ndarray, np.ndarray] | None, np.ndarray | None, tuple[Outcome, str] | None]:
-        """The forecast used (None when its data are unusable), the window's parameter vector (weighed by the retreat
-        terms on a retreat) and why there is none. The finite and positive-definite tests of the spec's points come
-        with the parameters (the model's other points: NumPy)."""
-        problem = self._write_window(q, knot, *window)
-        if not (problem or self._all_rows or positive_definite(window[1])):
+        self, q: np.ndarray, knot: int, window: list, retreat: bool
+    ) -> tuple[list | None, np.ndarray | None, tuple[Outcome, str] | None]:
+        """The forecasts used (None when their data are unusable), the window's parameter vector (weighed by the
+        retreat terms on a retreat) and why there is none. The finite and positive-definite tests of the spec's points
+        come with the parameters (the models' other points: NumPy)."""
+        problem = self._write_window(q, knot, window)
+        if not (problem or self._all_rows or all(positive_definite(w[1]) for w in window if w is not None)):
             problem = NOT_POSITIVE_DEFINITE
         if problem:
             return None, None, (Outcome.PREDICTION_FAILED, problem)

@@ -13,6 +13,7 @@ from casadi_hri.core.robot import Robot
 from casadi_hri.core.ssm import SSM_VALUES
 from casadi_hri.human.model import HumanModel
 from casadi_hri.human.regions import DEFAULT_REGION
+from casadi_hri.planner.people import People
 from casadi_hri.planner.task import PlannerSettings
 from casadi_hri.safety.monitor import MonitorSettings, permitted_speed
 
@@ -49,27 +50,28 @@ def point_permitted_speeds(human: HumanModel, robot_mass: float, contact_area: f
 
 
 def separation_values(
-    problem: Problem, settings: PlannerSettings, robot: Robot, human: HumanModel, rows: Sequence[int]
+    problem: Problem, settings: PlannerSettings, robot: Robot, people: People
 ) -> dict[str, np.ndarray]:
     """The entries of the separation rows that stay fixed for a planner, by name (none without
     ``spec.separation``): the points' radii, the separation's numbers and, with ``spec.ssm``, the monitor's numbers
     (``settings.safety``), the joints' inverse acceleration limits (the monitor's stopping model) and the points'
-    permitted speeds.
+    permitted speeds; the points of every person, one after the other.
 
     Args:
         problem: the planner's problem.
         settings: the planner's settings.
         robot: its robot (acceleration limits, Annex A contact area).
-        human: its human model.
-        rows: the rows of the spec's points in the human model.
+        people: its people (each one's human model and the rows of the spec's points in it).
     """
-    spec, values = problem.spec, {}
+    spec, values, slots = problem.spec, {}, list(zip(people.models, people.rows, strict=True))
     if spec.separation:
-        values["human_radii"] = np.asarray(human.radii)[rows]
+        values["human_radii"] = np.concatenate([np.asarray(model.radii)[rows] for model, rows in slots])
         values["separation"] = np.asarray(settings.separation.vector())
     if spec.ssm:
-        permitted = point_permitted_speeds(human, settings.safety.robot_mass, robot.contact_area)
-        values["human_permitted"] = permitted[rows]
+        mass, area = settings.safety.robot_mass, robot.contact_area
+        values["human_permitted"] = np.concatenate(
+            [point_permitted_speeds(model, mass, area)[rows] for model, rows in slots]
+        )
         values["ssm"] = ssm_vector(settings.safety)
         values["ssm_stop"] = 1.0 / np.asarray(robot.acceleration_limit, dtype=float)
     return values

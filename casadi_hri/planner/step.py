@@ -10,6 +10,7 @@ import numpy as np
 
 from casadi_hri.core.solver import PlanResult
 from casadi_hri.exceptions import ConfigError
+from casadi_hri.planner.forecast import Forecast
 from casadi_hri.planner.outcome import Outcome
 from casadi_hri.safety.governor import follow
 from casadi_hri.safety.tracker import JointLimits
@@ -68,6 +69,8 @@ class Step:
             so that a control loop that never reads it does not pay for it.
         human_means: the forecast used at the knots, the spec's points (N+1, J, 3) [m], or None.
         human_covs: its covariances (N+1, J, 3, 3) [m^2], or None.
+        others: with several people, the forecasts used of those present besides the designated one, at the knots
+            (of all their model's points, with their ids).
         plan: the solver's raw result, or None.
         terminal: whether the plan's last knot was fixed to the joint target (``x_terminal`` or the terminal phase).
         breakdown: what computes ``cost`` (the solver's per-term breakdown of this plan), or None.
@@ -86,6 +89,7 @@ class Step:
     timings: dict[str, float]
     human_means: np.ndarray | None = None
     human_covs: np.ndarray | None = None
+    others: tuple[Forecast, ...] = ()
     plan: PlanResult | None = field(default=None, repr=False)
     terminal: bool = False
     breakdown: Callable[[], dict[str, float]] | None = field(default=None, repr=False)

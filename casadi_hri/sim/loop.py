@@ -40,21 +40,35 @@ from casadi_hri.sim.settings import SimSettings
 
 @dataclass(frozen=True, eq=False)
 class HumanSource:
-    """Where the human comes from.
+    """Where the human comes from: the designated person (the one the task is for) and any other people in the cell.
 
     Attributes:
         truth: the ground-truth motion (for the paper scenes, the stored means).
         predictor: makes each window's forecast from the history observed so far.
         start_time: time at which planning starts [s] (the observation before it is history).
+        person: the person's id ("" for a single unnamed person).
+        others: the other people in the cell, each a source of its own (its own truth, predictor and id; their
+            ``start_time`` and ``others`` unused), on the same clock.
     """
 
     truth: HumanMotion
     predictor: Predictor
     start_time: float = 0.0
+    person: str = ""
+    others: tuple[HumanSource, ...] = ()
+
+    @property
+    def people(self) -> tuple[HumanSource, ...]:
+        """Every person, the designated first."""
+        return (self, *self.others)
 
     def measure(self, t: float) -> np.ndarray:
-        """The measured person at time t [s]: the ground truth, linearly interpolated (11, 3) [m]."""
-        return interp_rows(np.array([t]), self.truth.times, self.truth.joints)[0]
+        """The measured people at time t [s]: the ground truth, linearly interpolated, (11, 3) [m] for one person,
+        (P, 11, 3) for several (the designated first)."""
+        own = interp_rows(np.array([t]), self.truth.times, self.truth.joints)[0]
+        if not self.others:
+            return own
+        return np.stack([own, *(other.measure(t) for other in self.others)])
 
     def history(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Observed times (T,) and joints (T, 11, 3) up to time t [s]."""
@@ -98,21 +112,27 @@ class RecedingHorizon:
         """The parameter vector of a window (see :meth:`Planner.pack`)."""
         return self.planner.pack(q, knot, means, covs)
 
-    def forecast(self, t: float) -> Forecast:
-        """The predictor's forecast at the window's knot times t + k dt (no validation: the planner does it)."""
+    def forecast(self, t: float) -> Forecast | list[Forecast]:
+        """The predictor's forecast at the window's knot times t + k dt (no validation: the planner does it); with
+        several people, each one's predictor on their own history, the designated first."""
         times = t + self.problem.spec.dt * np.arange(self.problem.spec.knots)
-        hist_t, hist_j = self.human.history(t)
-        means, covs = self.human.predictor.predict(hist_t, hist_j, times)
-        return Forecast(times, means, covs)
+        forecasts = []
+        for person in self.human.people:
+            hist_t, hist_j = person.history(t)
+            means, covs = person.predictor.predict(hist_t, hist_j, times)
+            forecasts.append(Forecast(times, means, covs, person=person.person))
+        return forecasts if self.human.others else forecasts[0]
 
     def predict(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """The forecast at the window's knot times, validated as the planner does: means (N+1, J, 3), covs.
+        """The (designated person's) forecast at the window's knot times, validated as the planner does: means
+        (N+1, J, 3), covs.
 
         Raises:
             ConfigError: the forecast does not fit the human model.
             CasadiHriError: its data are unusable (NaN, a covariance that is not positive definite).
         """
         forecast = self.forecast(t)
+        forecast = forecast[0] if isinstance(forecast, list) else forecast  # the designated person's
         means, covs, problem = self.planner.check_forecast(forecast, forecast.times)
         if problem:
             raise CasadiHriError(problem)
@@ -206,6 +226,7 @@ class RecedingHorizon:
             human_means=step.human_means if step.human_means is not None else np.zeros((0,)),
             human_covs=step.human_covs if step.human_covs is not None else np.zeros((0,)),
             plan_q=step.X,  # the record holds read-only copies of its arrays
+            others=[{"id": f.person, "means": f.means, "covs": f.covs} for f in step.others],
         )
 
     def safety_metrics(self, result: RunResult) -> dict[str, float | bool | None]:
@@ -232,11 +253,15 @@ class RecedingHorizon:
         spec, robot, planner = self.problem.spec, self.problem.robot, self.planner
         points, ee = positions(self.problem.fk, Q)
         truth = self.human.truth
+        others = [
+            {"id": o.person, "joints": interp_rows(truth.times, o.truth.times, o.truth.joints)}
+            for o in self.human.others
+        ]
         return RunResult(
             scenario=scenario,
             robot=robot.name,
             joint_names=list(robot.joint_names),
-            human_joints=list(spec.human_joints),
+            human_joints=list(spec.human_joints[spec.person_slices[0]]),
             times=self.human.start_time + spec.dt * np.arange(len(Q)),
             q=Q,
             u=U,
@@ -257,6 +282,8 @@ class RecedingHorizon:
                 "goal_rot": planner.goal_rot.tolist(),
             },
             human_truth={"times": truth.times, "joints": truth.joints},
+            others=others,
+            people=[p.person for p in self.human.people] if self.human.others else [],
         )
 
 

@@ -46,7 +46,8 @@ def make_planner(
     if solver is None:
         solver = make_solver(Problem(scenario.robot, scenario.spec), options, codegen=codegen, **kw)
     s = scenario
-    return Planner(s.robot, s.human_model, s.spec, s.task, s.weights, planner_settings(s), solver)
+    people = (s.human_model,) * s.spec.n_people if s.spec.people else s.human_model  # several: one model each
+    return Planner(s.robot, people, s.spec, s.task, s.weights, planner_settings(s), solver)
 
 
 def planner_key(scenario: Scenario) -> str:

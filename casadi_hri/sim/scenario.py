@@ -6,6 +6,10 @@ Names:
 - ``uola-<N>`` for every recording N in ``<data_dir>/uola/dev``, placed at the paper's station.
 - ``uola-train-<N>``: the same for a training recording ``<data_dir>/uola/train/traj_N.csv`` (for tuning and
   calibration on uola/train; no stored prediction).
+- ``uola-<A>+<B>``: two people in one cell, recording A (the designated person, placed as ``uola-A``) and
+  recording B across the table (:func:`casadi_hri.human.cell.opposite_side`); ``uola-<A>+<B>+walk<V>`` adds a
+  passer-by walking behind the robot at V / 10 m/s, V in 10..16 (:func:`casadi_hri.human.cell.passer_by`). Each
+  person has their own online predictor.
 - or a path to a scenario TOML file.
 
 A family file (``paper.toml``, ``uola.toml``) describes every member; the member's number selects its data.
@@ -27,6 +31,7 @@ from casadi_hri.core.problem import ProblemSpec
 from casadi_hri.core.robot import Robot, load_robot
 from casadi_hri.core.robot_files import MODELS_DIR
 from casadi_hri.exceptions import ConfigError, DataFileError, LimitError, UnreachableGoal
+from casadi_hri.human.cell import opposite_side, passer_by
 from casadi_hri.human.model import UOLA_SKELETON
 from casadi_hri.human.motion import (
     DEFAULT_OBSERVED_ROWS,
@@ -39,8 +44,9 @@ from casadi_hri.human.motion import (
 )
 from casadi_hri.human.prediction import ConstantVelocityPredictor, RecordedPredictor, make_predictor
 from casadi_hri.human.synthetic import minimum_jerk_reach
-from casadi_hri.limits import check_at_least, check_at_most, check_run_length
+from casadi_hri.limits import MAX_RUN_TIME, check_at_least, check_at_most, check_run_length
 from casadi_hri.metrics.run import knot_metrics, truth_at_knots
+from casadi_hri.planner.people import people_spec
 from casadi_hri.planner.planner import Planner
 from casadi_hri.planner.task import PlannerSettings, Task
 from casadi_hri.safety.monitor import MonitorSettings
@@ -190,7 +196,8 @@ def load_scenario(
     Raises:
         ConfigError, RobotNotFound, FrameNotFound, DataFileError, LimitError: with a message naming the problem.
     """
-    path, family, number, split = _resolve(name, data_dir)
+    cell = re.fullmatch(r"uola-([0-9]+)\+([0-9]+)(?:\+walk(1[0-6]))?", name)  # several people (the docstring)
+    path, family, number, split = _resolve(f"uola-{cell.group(1)}" if cell else name, data_dir)
     data = read_scenario_file(path)
     where = name if family else str(path)
     source = data["human"].get("source", "synthetic")
@@ -248,11 +255,40 @@ def load_scenario(
     w = {**data.get("weights", {}), **(weights or {})}
     spec.weights_vector(w)
     source = _human_source(human, number, data_dir, predictor, spec.dt, where, split)
-    if family:
+    if cell:
+        source = _cell(source, human, cell, data_dir, predictor, spec.dt)
+        spec = people_spec(spec, (UOLA_SKELETON,) * len(source.people))
+    if cell:
+        label = cell.group(0)
+    elif family:
         label = name if split == "train" else f"{family}-{number}"
     else:
         label = path.stem if path.parent == SCENARIOS_DIR else str(path)
     return Scenario(label, str(meta.get("description", "")), rob, task, source, spec, planning, sim, w)
+
+
+def _cell(
+    source: HumanSource,
+    human: Mapping[str, Any],
+    cell: re.Match,
+    data_dir: Path,
+    predictor: str | None,
+    dt: float,
+) -> HumanSource:
+    """The designated person's source with the second person (across the table) and, for ``+walk<V>``, a passer-by,
+    each with their own online predictor (:mod:`casadi_hri.human.cell`)."""
+    kind = predictor or human.get("predictor", "cv")
+    if kind == "recorded":
+        raise ConfigError(f"{cell.group(0)}: a scene of several people runs online predictors, not 'recorded'")
+    second = int(cell.group(2))
+    other = _human_source(human, second, data_dir, kind, dt, cell.group(0))
+    people = [replace(other, truth=opposite_side(other.truth), person=f"uola-{second}")]
+    if cell.group(3) is not None:
+        speed = int(cell.group(3)) / 10
+        duration = source.start_time + MAX_RUN_TIME  # past any run's time limit
+        truth = passer_by(source.truth.joints[0], speed, source.start_time, duration)
+        people.append(HumanSource(truth, make_predictor(kind, data_dir), person=f"walker-{speed:.1f}"))
+    return replace(source, person=f"uola-{cell.group(1)}", others=tuple(people))
 
 
 _POSE_KEYS = ("start_position", "start_rpy", "goal_position", "goal_rpy", "tool_direction")

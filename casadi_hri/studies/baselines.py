@@ -112,7 +112,7 @@ def nominal(scenario: Scenario) -> RunResult:
         scenario=scenario.name,
         robot=robot.name,
         joint_names=list(robot.joint_names),
-        human_joints=list(spec.human_joints),
+        human_joints=list(spec.human_joints[spec.person_slices[0]]),
         times=scenario.human.start_time + spec.dt * np.arange(len(q)),
         q=q,
         u=np.diff(q, axis=0) / spec.dt,

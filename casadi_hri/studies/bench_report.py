@@ -11,7 +11,7 @@ import numpy as np
 
 from casadi_hri.core import factory
 from casadi_hri.core.problem import Problem
-from casadi_hri.provenance import command_line, provenance
+from casadi_hri.provenance import command_line, machine_description, provenance
 from casadi_hri.storage import atomic_write, make_folder
 from casadi_hri.studies.bench import (
     DEFAULT_SOLVER,
@@ -23,11 +23,13 @@ from casadi_hri.studies.bench import (
     bench_scenarios,
     run_bench,
 )
+from casadi_hri.studies.people_bench import PEOPLE, WALK_SPEED, people_latency
 from casadi_hri.studies.planner_overhead import planner_overhead
 from casadi_hri.studies.separation_bench import separation_latency
 from casadi_hri.tables import pipe_table
 
 BENCH_FILES = ("bench.md", "bench.json")  # what ``casadi-hri bench`` writes into its --out-dir
+PEOPLE_FILES = ("bench_people.md", "bench_people.json")  # what ``casadi-hri bench --people`` writes
 
 
 def separation_markdown(report: dict) -> list[str]:
@@ -284,5 +286,49 @@ def solver_bench(
     report["data_dir"] = str(Path(data_dir).resolve()) if data_dir is not None else None
     md, js = write_report(report, out_dir, command)
     print(md.read_text(), end="")
+    print(f"wrote {md} and {js}")
+    return 0
+
+
+def people_bench(data_dir: Path | None, out_dir: Path, repeats: int, flags: str | None, windows: int | None) -> int:
+    """``casadi-hri bench --people``: the compiled latency with one, two and three people side by side
+    (:func:`~casadi_hri.studies.people_bench.people_latency`); writes :data:`PEOPLE_FILES` into ``out_dir``."""
+    command = command_line()
+    scenarios = bench_scenarios(data_dir)
+    if windows is not None:
+        scenarios = [replace(s, sim=replace(s.sim, windows=windows)) for s in scenarios]
+    report = people_latency(scenarios, repeats=repeats, flags=flags, progress=lambda m: print(m, flush=True))
+    machine = machine_description()
+    loads = report["load_average"]
+    header = ["people", "median [ms]", "ratio to one", "p95 [ms]", "max [ms]", "median iterations"]
+    header += ["solver per iteration [ms]", "windows", "fallbacks"]
+    rows = [
+        [row["people"], *(f"{row[k]:.2f}" for k in ("median_ms", "ratio", "p95_ms", "max_ms"))]
+        + [f"{row['median_iterations']:.1f}", f"{row['per_iteration_ms']:.3f}", row["windows"], row["fallbacks"]]
+        for row in report["rows"]
+    ]
+    text = "\n".join(
+        [
+            "# Latency with several people in the cell",
+            "",
+            f"Made by `{command}`; {machine}; load average {min(loads):.1f}-{max(loads):.1f} during the runs.",
+            "",
+            f"Compiled fatrop, the chance-constrained separation on, screening K = {report['screened_spheres']} "
+            f"spheres per knot for everyone; scenarios {', '.join(s.name for s in scenarios)}, {repeats} repeats, the "
+            f"counts {list(PEOPLE)} interleaved, the first window of each run left out. People: the scene's own, the "
+            "same motion across the table (casadi_hri/human/cell.py, opposite_side), a passer-by behind the robot "
+            f"at {WALK_SPEED} m/s (passer_by); the added ones predicted by the built-in constant-velocity filter "
+            "(studies/people_bench.py).",
+            "",
+            *pipe_table(header, rows),
+            "",
+        ]
+    )
+    make_folder(Path(out_dir))
+    md, js = (Path(out_dir) / name for name in PEOPLE_FILES)
+    atomic_write(md, text)
+    payload = {"command": command, "machine": machine, "provenance": provenance(data_dir), **report}
+    atomic_write(js, json.dumps(payload, indent=1) + "\n")
+    print(text, end="")
     print(f"wrote {md} and {js}")
     return 0

@@ -97,7 +97,10 @@ from casadi_hri.studies.weight_sets import WeightSet
 COMPILED, INTERPRETED = "compiled", "interpreted"
 MIN_FUTURE_TRUTH = 0.25  # [s] of ground truth after the observation that a UOLA scene needs (one knot)
 UOLA_DEV = "uola-dev"
-SCENE_SETS: tuple[str, ...] = (UOLA_DEV,)
+UOLA_PAIRS = "uola-pairs"
+SCENE_SETS: tuple[str, ...] = (UOLA_DEV, UOLA_PAIRS)
+PAIR_SCENES = 12  # uola-pairs: two people ...
+WALK_SPEEDS = (10, 12, 14, 16)  # ... and, on its first pairs, a passer-by at these speeds [dm/s] (three people)
 
 
 # --- set-up ------------------------------------------------------------------------------------------------------
@@ -293,8 +296,18 @@ def uola_dev_selection(data_dir: Path, predictor: str) -> tuple[list[int], dict[
     return usable, skipped
 
 
+def uola_pairs(usable: Sequence[int]) -> list[str]:
+    """The scenes of ``eval --scenes uola-pairs`` from the usable dev scenes (in order, n of them): the pairs
+    ``uola-A+B`` with B k places after A (cyclically), for k = 1, 2, ..., the first :data:`PAIR_SCENES` of them,
+    then the first pairs again with a passer-by at each of :data:`WALK_SPEEDS` (``uola-A+B+walkV``)."""
+    n = len(usable)
+    pairs = [(usable[i], usable[(i + k) % n]) for k in range(1, n) for i in range(n)][:PAIR_SCENES]
+    three = [f"uola-{a}+{b}+walk{v}" for (a, b), v in zip(pairs, WALK_SPEEDS, strict=False)]
+    return [f"uola-{a}+{b}" for a, b in pairs] + three
+
+
 def _uola_scene(
-    number: int,
+    name: str,
     data_dir: Path,
     predictor: str,
     options: SolverOptions,
@@ -304,7 +317,7 @@ def _uola_scene(
 ):
     """Evaluate one UOLA scene in a worker process (its own planners); returns (evaluation, solver mode)."""
     planners = PlannerCache(options, compiled)
-    scenario = load_scenario(f"uola-{number}", data_dir, predictor=predictor)
+    scenario = load_scenario(name, data_dir, predictor=predictor)
     return evaluate_scene(scenario, planners, variants, monitored), planners.mode
 
 
@@ -322,8 +335,10 @@ def uola_dev(
     address: str | None = None,
     command: str | None = None,
     monitored: bool = True,
+    scene_set: str = UOLA_DEV,
 ) -> Table:
-    """Run the methods online on the UOLA dev scenes; write ``uola_dev.md/.json`` and ``uola_dev.png``.
+    """Run the methods online on the UOLA dev scenes; write ``uola_dev.md/.json`` and ``uola_dev.png`` (with
+    ``scene_set`` :data:`UOLA_PAIRS`, on the scenes of several people of :func:`uola_pairs`: ``uola_pairs.*``).
 
     As in :func:`paper_table`, the NMPC and the full-horizon run in the variants of :func:`paper_variants` of the
     stored weight sets. Nothing is fitted here: the weight sets are read from ``models/weights`` (fitted on
@@ -343,56 +358,61 @@ def uola_dev(
         address: A Ray cluster address (engine "ray"); None: Ray on this machine.
         command: The command named in the outputs (default: this process's command line).
         monitored: also run the columns under the monitor (:func:`evaluate_scene`).
+        scene_set: :data:`UOLA_DEV` (one person) or :data:`UOLA_PAIRS` (two and three people; ``scenes`` None).
 
     Returns:
         The table of our columns (:data:`PAPER_METHODS` with the default weight sets).
 
     Raises:
-        ConfigError: If ``jobs`` < 1 or a requested scene is not usable.
+        ConfigError: If ``jobs`` < 1, a requested scene is not usable, or an unknown ``scene_set``.
     """
     if not isinstance(jobs, int) or jobs < 1:
         raise ConfigError(f"jobs = {jobs!r}; expected an integer >= 1")
     options = options or SolverOptions()
+    if scene_set not in SCENE_SETS:
+        raise ConfigError(f"unknown scene set {scene_set!r}; known: {list(SCENE_SETS)}")
     usable, skipped = uola_dev_selection(data_dir, predictor)
     if scenes is not None:
         bad = sorted(set(scenes) - set(usable))
-        if bad:
+        if bad or scene_set != UOLA_DEV:
             raise ConfigError(f"UOLA dev scenes {bad} are not usable; usable: {usable}; skipped: {skipped}")
         usable = list(scenes)
     if not usable:
         raise ConfigError(f"no usable UOLA dev scene in {data_dir}; skipped: {skipped}")
+    names = [f"uola-{number}" for number in usable] if scene_set == UOLA_DEV else uola_pairs(usable)
     weight_sets = tuple(weight_sets or load_weight_sets(DEFAULT_WEIGHT_SETS))
     variants = paper_variants({ws.name: ws.weights for ws in weight_sets})
     command = command or command_line()
     load_scenario(f"uola-{usable[0]}", data_dir, predictor=predictor)  # trains (or loads) the model once
     start = time.perf_counter()
-    evaluations: dict[int, SceneEvaluation] = {}
+    evaluations: dict[str, SceneEvaluation] = {}
     modes: set[str] = set()
+    what = f"eval --scenes {scene_set}"
     if jobs == 1:
         planners = PlannerCache(options, compiled)
-        for number in bar(usable, "eval --scenes uola-dev", unit="scene"):
-            scenario = load_scenario(f"uola-{number}", data_dir, predictor=predictor)
-            evaluations[number] = evaluate_scene(scenario, planners, variants, monitored)
-            log(f"uola-{number}: done ({len(evaluations)}/{len(usable)}, {time.perf_counter() - start:.0f} s)")
+        for name in bar(names, what, unit="scene"):
+            scenario = load_scenario(name, data_dir, predictor=predictor)
+            evaluations[name] = evaluate_scene(scenario, planners, variants, monitored)
+            log(f"{name}: done ({len(evaluations)}/{len(names)}, {time.perf_counter() - start:.0f} s)")
         modes |= planners.modes
     else:
-        scenes_bar = manual("eval --scenes uola-dev", len(usable), unit="scene")
+        scenes_bar = manual(what, len(names), unit="scene")
         with Engine(engine, jobs, address) as runner:
-            for number in usable:
+            for name in names:
                 runner.submit(
-                    number, _uola_scene, number, Path(data_dir), predictor, options, compiled, variants, monitored
+                    name, _uola_scene, name, Path(data_dir), predictor, options, compiled, variants, monitored
                 )
             while runner.pending:
                 done = runner.next_done()
                 if done.error:
-                    raise ConfigError(f"uola-{done.key} failed on the {engine} engine: {done.error}")
+                    raise ConfigError(f"{done.key} failed on the {engine} engine: {done.error}")
                 evaluations[done.key], mode = done.value
                 modes |= set(mode.split("+"))
                 scenes_bar.update(1)
                 elapsed = time.perf_counter() - start
-                log(f"uola-{done.key}: done ({len(evaluations)}/{len(usable)}, {elapsed:.0f} s)")
+                log(f"{done.key}: done ({len(evaluations)}/{len(names)}, {elapsed:.0f} s)")
         scenes_bar.close()
-    ordered = [evaluations[number] for number in usable]
+    ordered = [evaluations[name] for name in names]
     table = summary_table(ordered, variant_columns(variants))
     run = UolaRun(
         predictor=predictor,
@@ -403,9 +423,11 @@ def uola_dev(
         weight_sets=weight_sets,
         variants=variants,
         skipped=skipped,
+        scene_set=scene_set,
     )
     write_uola(ordered, table, run, Path(out_dir))
-    title = f"UOLA dev, {len(ordered)} scenes, online {predictor} predictor ({command})"
-    plot_boxes(ordered, Path(out_dir) / "uola_dev.png", command, title, variant_columns(variants))
-    log(f"wrote {Path(out_dir) / 'uola_dev.md'}, .json and uola_dev.png ({time.perf_counter() - start:.0f} s)")
+    stem = run.stem
+    title = f"{run.title}, {len(ordered)} scenes, online {predictor} predictor ({command})"
+    plot_boxes(ordered, Path(out_dir) / f"{stem}.png", command, title, variant_columns(variants))
+    log(f"wrote {Path(out_dir) / stem}.md, .json and {stem}.png ({time.perf_counter() - start:.0f} s)")
     return table

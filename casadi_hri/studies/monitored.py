@@ -157,7 +157,9 @@ def monitored_scene(
 
 
 def start_separation(scenario: Scenario) -> float:
-    """The separation [m] (PROTOCOL spheres) of the start pose from the person at the start time: negative, every
-    plan is in contact at its first frame (a scene no plan can finish without contact)."""
+    """The separation [m] (PROTOCOL spheres) of the start pose from the nearest person at the start time: negative,
+    every plan is in contact at its first frame (a scene no plan can finish without contact)."""
     points, _ = positions(forward_kinematics(scenario.robot), np.asarray(scenario.task.start, dtype=float)[None])
-    return float(separation(points, scenario.human.measure(scenario.human.start_time)[None])[0])
+    measured = scenario.human.measure(scenario.human.start_time)
+    people = measured.reshape(-1, 1, *measured.shape[-2:])  # (P, 1, J, 3): each person at the start
+    return float(min(separation(points, person)[0] for person in people))

@@ -28,7 +28,6 @@ from casadi_hri.human.motion import HumanMotion
 from casadi_hri.human.prediction.base import _DIMENSIONS, COVARIANCE_FLOOR
 from casadi_hri.interpolation import interp_rows
 from casadi_hri.planner.planner import Planner
-from casadi_hri.sim.loop import HumanSource
 from casadi_hri.sim.planners import make_planner
 from casadi_hri.sim.scenario import Scenario, run_scenario
 from casadi_hri.studies.baselines import full_horizon_scenario
@@ -66,7 +65,11 @@ def oracle_scenario(scenario: Scenario, knots: int) -> Scenario:
     (:func:`~casadi_hri.studies.baselines.full_horizon_scenario`: the task's nominal path, held at the target after
     ``task_knots``), the true future as the forecast, the speed-and-separation rule and the acceleration limits in
     the NLP, and the monitor off while planning (the caller executes the window through the monitor)."""
-    human = HumanSource(scenario.human.truth, TruthPredictor(scenario.human.truth), scenario.human.start_time)
+    human = replace(
+        scenario.human,
+        predictor=TruthPredictor(scenario.human.truth),
+        others=tuple(replace(other, predictor=TruthPredictor(other.truth)) for other in scenario.human.others),
+    )
     clairvoyant = replace(
         scenario,
         human=human,

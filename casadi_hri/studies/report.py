@@ -48,6 +48,11 @@ SCHEMA = "casadi_hri.eval/1"
 UOLA_FILES = ("uola_dev.md", "uola_dev_diagnostics.md", "uola_dev.json", "uola_dev.png")  # eval --scenes uola-dev
 
 
+def uola_files(scene_set: str) -> tuple[str, ...]:
+    """The files ``eval --scenes <scene_set>`` writes (:data:`UOLA_FILES` for uola-dev)."""
+    return tuple(name.replace("uola_dev", scene_set.replace("-", "_")) for name in UOLA_FILES)
+
+
 def paper_files(scenes: Sequence[int]) -> tuple[str, ...]:
     """The files that ``eval --paper`` writes into its output folder, for the paper scene numbers ``scenes``."""
     pages = ("paper_table.md", "paper_table_diagnostics.md", "paper_table.json", "paper_spider.png")
@@ -305,6 +310,7 @@ class UolaRun:
         weight_sets: The stored weight sets run.
         variants: The variants run (:func:`paper_variants`).
         skipped: Skipped scene numbers and why.
+        scene_set: "uola-dev" (one person) or "uola-pairs" (two and three people in one cell).
     """
 
     predictor: str
@@ -315,6 +321,16 @@ class UolaRun:
     weight_sets: tuple[WeightSet, ...]
     variants: tuple[Variant, ...]
     skipped: Mapping[int, str]
+    scene_set: str = "uola-dev"
+
+    @property
+    def stem(self) -> str:
+        """The files' name without suffix: ``uola_dev`` or ``uola_pairs``."""
+        return self.scene_set.replace("-", "_")
+
+    @property
+    def title(self) -> str:
+        return "UOLA dev" if self.scene_set == "uola-dev" else "UOLA dev pairs (two and three people in one cell)"
 
 
 def write_uola(scenes: Sequence[SceneEvaluation], table: Table, run: UolaRun, out_dir: Path) -> None:
@@ -333,13 +349,13 @@ def write_uola(scenes: Sequence[SceneEvaluation], table: Table, run: UolaRun, ou
         *choices_notes(),
     ]
     skipped_lines = [f"- uola-{number}: {reason}" for number, reason in run.skipped.items()] or ["- none"]
-    short = short_notes(scenes, latencies, run.mode, run.variants, run.weight_sets, "uola_dev_diagnostics.md")
+    short = short_notes(scenes, latencies, run.mode, run.variants, run.weight_sets, f"{run.stem}_diagnostics.md")
     monitored_lines, monitored_payload = monitored_section(scenes)
     text = "\n".join(
         [
             f"<!-- Made by: {run.command}; data folder {run.data_dir}; "
             f"casadi_hri {version()}; {machine_description()} -->",
-            f"# UOLA dev scenes, online ({run.predictor} predictor): {len(scenes)} scenes",
+            f"# {run.title} scenes, online ({run.predictor} predictor): {len(scenes)} scenes",
             "",
             *headline(table, run.variants),
             "",
@@ -360,9 +376,9 @@ def write_uola(scenes: Sequence[SceneEvaluation], table: Table, run: UolaRun, ou
         ]
     )
     make_folder(out_dir)
-    atomic_write(out_dir / "uola_dev.md", text)
-    title = f"UOLA dev scenes, online ({run.predictor} predictor)"
-    atomic_write(out_dir / "uola_dev_diagnostics.md", diagnostics_page(run.command, run.data_dir, title, notes))
+    atomic_write(out_dir / f"{run.stem}.md", text)
+    title = f"{run.title} scenes, online ({run.predictor} predictor)"
+    atomic_write(out_dir / f"{run.stem}_diagnostics.md", diagnostics_page(run.command, run.data_dir, title, notes))
     payload = {
         "schema": SCHEMA,
         "command": run.command,
@@ -382,7 +398,7 @@ def write_uola(scenes: Sequence[SceneEvaluation], table: Table, run: UolaRun, ou
         "notes": notes,
         "monitored": monitored_payload,
     }
-    atomic_write(out_dir / "uola_dev.json", json.dumps(payload, indent=1) + "\n")
+    atomic_write(out_dir / f"{run.stem}.json", json.dumps(payload, indent=1) + "\n")
 
 
 def write_paper_table(

@@ -54,10 +54,16 @@ def distance_cost(n_points: int, n_human: int, eps: float = 1e-2) -> ca.Function
 
 
 def _at_knot(knot: Knot) -> ca.SX:
-    means = knot["human_means"]
-    cost = distance_cost(knot.points.shape[1], means.shape[1], knot.spec.distance_eps)
-    return cost(knot.points, means, knot["human_precisions"])
+    means, precisions, eps = knot["human_means"], knot["human_precisions"], knot.spec.distance_eps
+    if not knot.spec.people:
+        return distance_cost(knot.points.shape[1], means.shape[1], eps)(knot.points, means, precisions)
+    present, total = knot["people_present"], ca.SX(0)
+    for person, rows in enumerate(knot.spec.person_slices):  # an absent person's points weigh 0
+        cost = distance_cost(knot.points.shape[1], rows.stop - rows.start, eps)
+        total += present[person] * cost(knot.points, means[:, rows], precisions[:, rows])
+    return total
 
 
 DISTANCE = CostTerm("distance", _at_knot)
-"""The term: every distance point against every predicted human point (the per-window means and precisions)."""
+"""The term: every distance point against every predicted human point (the per-window means and precisions), of
+every person present (``ProblemSpec.people``)."""
