@@ -11,6 +11,7 @@ results/paper_table.json and results/uola_dev.json, which ran the same columns).
 
 Usage: python scripts/monitor_table.py [--data-dir ../shared/data] [--out-dir results] [--uola N ...] [--jobs 2]
        python scripts/monitor_table.py --from-eval results/paper_table.json results/uola_dev.json
+       python scripts/monitor_table.py --from-eval results/uola_pairs.json --name monitor_table_people
 """
 
 from __future__ import annotations
@@ -26,7 +27,15 @@ from casadi_hri.sim.scenario import PAPER_SCENES, load_scenario
 from casadi_hri.studies.engine import Engine
 from casadi_hri.studies.evaluation import PlannerCache, uola_dev_selection
 from casadi_hri.studies.monitored import monitored_scene
-from casadi_hri.studies.monitored_table import classes, markdown, notes, scene_markdown, section, summary
+from casadi_hri.studies.monitored_table import (
+    classes,
+    markdown,
+    notes,
+    people_markdown,
+    scene_markdown,
+    section,
+    summary,
+)
 from casadi_hri.studies.oracle import ORACLE_OPTIONS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -67,6 +76,7 @@ def main() -> None:
     parser.add_argument("--uola", type=int, nargs="*", help="uola/dev scene numbers (default: every usable one)")
     parser.add_argument("--jobs", type=int, default=2, help="parallel worker processes")
     parser.add_argument("--from-eval", type=Path, nargs="+", help="read the scenes from these eval JSONs")
+    parser.add_argument("--name", default="monitor_table", help="the output files' stem (default: monitor_table)")
     args = parser.parse_args()
     start = time.perf_counter()
     if args.from_eval:
@@ -89,12 +99,13 @@ def main() -> None:
         + "\n\n"
         + scene_markdown(scenes)
         + "\n\n"
+        + (people_markdown(scenes) + "\n\n" if people_markdown(scenes) else "")
         + "".join(f"- {note}\n" for note in lines[1:])
     )
     args.out_dir.mkdir(parents=True, exist_ok=True)
-    (args.out_dir / "monitor_table.md").write_text(text)
+    (args.out_dir / f"{args.name}.md").write_text(text)
     payload = section(scenes)[1]  # the eval JSONs' "monitored" payload (NaN as null)
-    (args.out_dir / "monitor_table.json").write_text(json.dumps(payload, indent=1))
+    (args.out_dir / f"{args.name}.json").write_text(json.dumps(payload, indent=1))
     print(text)
 
 

@@ -4,7 +4,7 @@ control rate the task time, success and the speed-and-separation metrics (PROTOC
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -56,6 +56,7 @@ def trace_metrics(
     goal_errors: GoalErrors,
     tolerances: tuple[float, float],
     time_limit: float,
+    people: Sequence[str] = (),
 ) -> dict:
     """Task time (None: never reached), success, clean success and the monitor metrics
     (:func:`.safety.monitor_metrics`) of a control-rate trace (``RunResult.monitor``).
@@ -75,6 +76,8 @@ def trace_metrics(
         goal_errors: the EE errors of a configuration to the goal pose.
         tolerances: the goal's position [m] and orientation [rad] tolerances.
         time_limit: the run's time limit [s].
+        people: with several people, their ids in ``measure``'s order: ``people`` then maps each id to its
+            metrics.
     """
     times, q = np.asarray(trace["times"]), np.asarray(trace["q"])
     errors = np.array([goal_errors(qi) for qi in q])
@@ -92,6 +95,8 @@ def trace_metrics(
     success = bool(t_task <= time_limit)  # False when NaN (never reached)
     excess = acceleration_violations(q, dtc, safety.governor.limits.acceleration)
     clean = success and monitored["contact_frames"] == 0
+    if "people" in monitored:
+        monitored["people"] = dict(zip(people, monitored["people"], strict=True))
     return {
         "task_time": float(t_task) if math.isfinite(t_task) else None,
         "success": success,

@@ -233,7 +233,8 @@ class RecedingHorizon:
         """Task time, success and the monitor metrics of a run (:func:`casadi_hri.metrics.run.trace_metrics`)."""
         s, measure = self.settings, self.human.measure
         tolerances = (s.goal_tolerance, s.rot_tolerance)
-        return trace_metrics(result.monitor, measure, self.filter, self.goal_errors, tolerances, s.time_limit)
+        people = [person.person for person in self.human.people]
+        return trace_metrics(result.monitor, measure, self.filter, self.goal_errors, tolerances, s.time_limit, people)
 
     def goal_errors(self, q: np.ndarray) -> tuple[float, float]:
         """EE position error [m] and orientation error [rad] of configuration q to the planner's goal pose."""

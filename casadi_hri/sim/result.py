@@ -78,7 +78,6 @@ class ReplanRecord:
     human_means: np.ndarray
     plan_q: np.ndarray
     human_covs: np.ndarray = field(default_factory=lambda: _frozen([]))
-    others: list = field(default_factory=list)  # TEMP until the people-replay branch
 
     def __post_init__(self) -> None:
         for name in ("human_means", "plan_q", "human_covs"):
@@ -137,8 +136,6 @@ class RunResult:
     robot_config: str | None = None
     data_dir: str | None = None
     monitor: dict[str, Any] | None = None
-    others: list = field(default_factory=list)  # TEMP until the people-replay branch
-    people: list = field(default_factory=list)  # TEMP
 
     def __post_init__(self) -> None:
         for name in ("times", "q", "ee", "points"):

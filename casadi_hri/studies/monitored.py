@@ -107,7 +107,8 @@ def execute_plan(scenario: Scenario, X: np.ndarray) -> dict:
         )
 
     tolerances = (sim.goal_tolerance, sim.rot_tolerance)
-    return trace_metrics(trace, scenario.human.measure, safety, goal_errors, tolerances, sim.time_limit)
+    people = [person.person for person in scenario.human.people]
+    return trace_metrics(trace, scenario.human.measure, safety, goal_errors, tolerances, sim.time_limit, people)
 
 
 def monitored_scene(
@@ -148,6 +149,9 @@ def monitored_scene(
     out[FULL_MONITOR] = execute_plan(scenario, full.replans[0].plan_q)
     out[ORACLE] = oracle(scenario, execute_plan, oracle_planners)
     scene = {column: {k: out[column].get(k) for k in ROWS} for column in COLUMNS}
+    if scenario.human.others:  # several people: each one's metrics too
+        for column in COLUMNS:
+            scene[column]["people"] = out[column].get("people")
     return {
         **scene,
         "class": scene_class(out[NOMINAL_MONITOR], out[ORACLE]),

@@ -195,6 +195,43 @@ def scene_markdown(scenes: dict[str, dict]) -> str:
     return "\n".join([*pipe_table(["scene", "class", "S at start [m]", *COLUMNS], rows), legend])
 
 
+ROLES = ("designated", "across the table", "passer-by")  # the people of a cell scene, in order (sim/scenario.py)
+
+
+def people_markdown(scenes: dict[str, dict]) -> str:
+    """Per person, by their role in the scene (the designated person first): contact frames and monitor violations
+    (totals over the scenes that have them), the least separation [m] and the intrusion [m s] (sum) per column; ""
+    when no scene has several people."""
+    several = [scene for scene in scenes.values() if scene[COLUMNS[0]].get("people")]
+    if not several:
+        return ""
+    rows = []
+    for role_index, role in enumerate(ROLES):
+
+        def of(column: str, key: str, i: int = role_index) -> list[float]:
+            values = [list(s[column]["people"].values()) for s in several if len(s[column]["people"]) > i]
+            return [v[i][key] for v in values]
+
+        count = len(of(COLUMNS[0], "contact_frames"))
+        if not count:
+            continue
+        for key, label, total in (
+            ("contact_frames", "frames in contact", sum),
+            ("violations", "monitor violations", sum),
+            ("min_separation_control", "least separation [m]", min),
+            ("intrusion", "intrusion [m s]", sum),
+        ):
+            cells = [total(of(c, key)) for c in COLUMNS]
+            shown = [f"{v:.0f}" if total is sum and key != "intrusion" else f"{v:.3f}" for v in cells]
+            rows.append([f"{role} ({count} scenes): {label}", *shown])
+    legend = (
+        "\nPer person, by role: the designated person (the one the task is for, whose recording names the scene "
+        "first), the person across the table, the passer-by. The columns' metrics above are the nearest person's "
+        "at each frame (a frame in contact with anyone, a step that violates the rule for anyone)."
+    )
+    return "\n".join([*pipe_table(["", *COLUMNS], rows), legend])
+
+
 def notes(table: dict[str, dict[str, float]], n_scenes: int, by_class: dict | None = None) -> list[str]:
     """What the tables show, from their numbers: the claim (with the classes), the must-shows, and the other
     columns against the anticipatory one."""
@@ -257,6 +294,7 @@ def section(runs: dict[str, dict]) -> tuple[list[str], dict]:
         "",
         scene_markdown(runs),
         "",
+        *([people_markdown(runs), ""] if people_markdown(runs) else []),
         *[line for note in lines_of_notes[1:] for line in (note, "")],
     ]
 
