@@ -77,6 +77,11 @@ MAX_WORKSPACE = MAX_COORDINATE
 MAX_BASE_OFFSET = 5.0
 MAX_JOINT_COORDINATE = 100.0  # [rad]/[m] |a task's start or target joint|: 16 turns of a continuous joint
 
+# People (issue 27)
+MAX_PEOPLE = 8  # people of a result, the designated one included: the replay draws a skeleton, a forecast and its
+# ellipsoids for each, and the export writes a table for each
+MAX_PERSON_ID_CHARS = 64  # characters of a person's id (Meshcat node names and file names are made from it)
+
 # Human models
 # Points of a human model: a forecast's J. The window solver grows with the points the spec plans against: building
 # the interpreted one (Panda, N = 5) took 1.4 s for 11 points and 22 s and 545 MB for 200 (load 16 on 2 cores); the

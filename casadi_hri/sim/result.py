@@ -2,12 +2,19 @@
 
 Inside, the trajectories are read-only float arrays; :meth:`RunResult.to_dict` and :func:`load_result` convert them
 at the JSON boundary (lists of plain floats, non-finite numbers as null).
+
+A result may hold several people (issue 27): the designated one in ``human_truth`` and the replans' ``human_means``,
+every other one in ``RunResult.others`` and ``ReplanRecord.others``, their ids in ``RunResult.people``. Results
+written before them load with empty lists. Over 400 lines because the dataclasses and the load-time checks of every
+field are one file format and change together.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import re
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from functools import cache
 from importlib.resources import files
@@ -22,6 +29,7 @@ from casadi_hri.limits import (
     MAX_DT,
     MAX_HORIZON,
     MAX_JSON_INT_DIGITS,
+    MAX_PERSON_ID_CHARS,
     MAX_RESULT_TIME,
     MAX_RUN_TIME,
     check_at_least,
@@ -42,6 +50,11 @@ def _frozen(value: Any, empty_shape: tuple[int, ...] = (0,)) -> np.ndarray:
     return array
 
 
+def _frozen_entries(entries: list[dict], arrays: tuple[str, ...]) -> list[dict]:
+    """Copies of the person entries ``entries`` whose fields named in ``arrays`` are read-only float arrays."""
+    return [{**e, **{k: _frozen(v) for k, v in e.items() if k in arrays}} for e in entries]
+
+
 @dataclass(frozen=True, eq=False)
 class ReplanRecord:
     """One replan of the receding-horizon loop.
@@ -60,9 +73,11 @@ class ReplanRecord:
         human_means: predicted means used, (N+1, J, 3) [m] (size 0 when the prediction failed).
         plan_q: the window's emitted plan, (N+1, nq) [rad].
         human_covs: predicted covariances used, (N+1, J, 3, 3) [m^2] (size 0 when none).
+        others: the forecasts used of the other people (not the designated one), each ``{"id": str, "means":
+            (N+1, J, 3) [m], "covs": (N+1, J, 3, 3) [m^2] (size 0 when none)}``; empty for one person.
 
-    The three arrays are stored as read-only float arrays, whatever sequence is passed; two records are equal when
-    their JSON is.
+    The arrays (those of ``others`` too) are stored as read-only float arrays, whatever sequence is passed; two
+    records are equal when their JSON is.
     """
 
     time: float
@@ -78,10 +93,12 @@ class ReplanRecord:
     human_means: np.ndarray
     plan_q: np.ndarray
     human_covs: np.ndarray = field(default_factory=lambda: _frozen([]))
+    others: list[dict[str, Any]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         for name in ("human_means", "plan_q", "human_covs"):
             object.__setattr__(self, name, _frozen(getattr(self, name)))
+        object.__setattr__(self, "others", _frozen_entries(self.others, ("means", "covs")))
 
     def __eq__(self, other: object) -> bool:
         return type(other) is type(self) and _plain(asdict(self)) == _plain(asdict(other))
@@ -113,10 +130,14 @@ class RunResult:
         monitor: the control-rate trace of the safety filter, one entry per instant: times [s], q [rad], sdot,
             state ("normal"/"slowed"/"stopped"), separation and protective_distance (S, S_p of the binding pair)
             [m]; the last instant repeats the last step's values; None for results that predate it.
+        others: the ground truth of every person besides the designated one (``human_truth``), each ``{"id": str,
+            "joints": (T, 11, 3) [m]}`` at the times ``human_truth["times"]``; empty for one person.
+        people: the ids of every person, the designated one first, then those of ``others`` in order; empty for a
+            result of one unnamed person.
 
-    ``times``, ``q``, ``u``, ``ee``, ``points`` and the arrays of ``human_truth`` are stored as read-only float
-    arrays (``u`` of a one-knot run has shape (0, nq)); ``settings``, ``task``, ``metrics`` and ``monitor`` hold plain
-    JSON values. Two results are equal when their JSON is.
+    ``times``, ``q``, ``u``, ``ee``, ``points`` and the arrays of ``human_truth`` and ``others`` are stored as
+    read-only float arrays (``u`` of a one-knot run has shape (0, nq)); ``settings``, ``task``, ``metrics`` and
+    ``monitor`` hold plain JSON values. Two results are equal when their JSON is.
     """
 
     scenario: str
@@ -136,6 +157,8 @@ class RunResult:
     robot_config: str | None = None
     data_dir: str | None = None
     monitor: dict[str, Any] | None = None
+    others: list[dict[str, Any]] = field(default_factory=list)
+    people: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         for name in ("times", "q", "ee", "points"):
@@ -144,6 +167,7 @@ class RunResult:
         if self.human_truth is not None:
             arrays = {k: _frozen(v) for k, v in self.human_truth.items() if k in ("times", "joints")}
             object.__setattr__(self, "human_truth", {**self.human_truth, **arrays})
+        object.__setattr__(self, "others", _frozen_entries(self.others, ("joints",)))
 
     def __eq__(self, other: object) -> bool:
         return type(other) is type(self) and self.to_dict() == other.to_dict()
@@ -188,12 +212,14 @@ def _plain(value: Any) -> Any:
     return value
 
 
-_OPTIONAL = ("human_truth", "metrics", "robot_config", "data_dir", "monitor")
+_OPTIONAL = ("human_truth", "metrics", "robot_config", "data_dir", "monitor", "others", "people")
 _REQUIRED = {f for f in RunResult.__dataclass_fields__ if f not in _OPTIONAL}
 _RECORD_FIELDS = {name: f.type for name, f in ReplanRecord.__dataclass_fields__.items()}
-_RECORD_REQUIRED = set(_RECORD_FIELDS) - {"human_covs"}
+_RECORD_REQUIRED = set(_RECORD_FIELDS) - {"human_covs", "others"}
 # Kinds of the record fields.
 _RECORD_KINDS = {"float": (int, float), "int": (int,), "str": (str,), "dict[str, float]": (dict,)}
+_PERSON_FIELDS = {"others": ("id", "joints"), "forecast": ("id", "means", "covs")}  # the keys of a person entry
+_RESERVED_KEYS = ("truth", "prediction", "ellipsoids")  # the designated person's nodes under human/ in the replay
 _SETTINGS_NUMBERS = {"dt": ("MIN_DT", "MAX_DT"), "horizon": ("MIN_HORIZON", "MAX_HORIZON")}
 
 
@@ -238,7 +264,85 @@ def _kind(value: Any, kinds: tuple[type, ...], what: str) -> None:
         raise _Malformed(f"{what!r} must be {names}, got {type(value).__name__}")
 
 
-def _check_record(record: Any, index: int, knots: int, nq: int) -> ReplanRecord:
+def person_keys(ids: Sequence[str]) -> list[str]:
+    """A safe and distinct key per person id, for Meshcat node names and file names (``human_<key>.csv``).
+
+    A key has only ``[A-Za-z0-9_-]`` (any other character becomes ``_``) and at most MAX_PERSON_ID_CHARS of them; one
+    that repeats an earlier key (ignoring case, as some file systems do) or names one of the designated person's
+    replay nodes (truth, prediction, ellipsoids) gets the suffix ``-<n>``, n from the id's position on.
+    """
+    used, keys = set(_RESERVED_KEYS), []
+    for n, text in enumerate(ids):
+        base = key = re.sub(r"[^A-Za-z0-9_-]", "_", str(text))[:MAX_PERSON_ID_CHARS] or "_"
+        while key.lower() in used:
+            key, n = f"{base}-{n}", n + 1
+        used.add(key.lower())
+        keys.append(key)
+    return keys
+
+
+def _person_id(value: Any, what: str) -> str:
+    """A person's id: a non-empty string of at most MAX_PERSON_ID_CHARS printable characters, or _Malformed."""
+    _kind(value, (str,), what)
+    if not value or not value.isprintable():
+        raise _Malformed(f"{what!r} must be a non-empty id of printable characters")
+    check_at_most(len(value), "MAX_PERSON_ID_CHARS", f"the length of {what!r}", _Malformed)
+    return value
+
+
+def _entries(value: Any, where: str, kind: str) -> list[str]:
+    """The ids of the person entries at ``where`` (a list of mappings with exactly the keys _PERSON_FIELDS[kind],
+    distinct ids, at most MAX_PEOPLE - 1 of them: the designated person is not among them), or _Malformed."""
+    if not isinstance(value, list):
+        raise _Malformed(f"{where!r} must be a list of people, got {type(value).__name__}")
+    check_at_most(len(value) + 1, "MAX_PEOPLE", f"the people of {where!r} with the designated one", _Malformed)
+    for i, entry in enumerate(value):
+        _kind(entry, (dict,), f"{where}[{i}]")
+        keys = _PERSON_FIELDS[kind]
+        if set(entry) != set(keys):
+            raise _Malformed(f"{where}[{i}] has the fields {sorted(map(str, entry))[:8]}; expected {list(keys)}")
+        _person_id(entry["id"], f"{where}[{i}].id")
+    ids = [e["id"] for e in value]
+    if len(set(ids)) != len(ids):
+        raise _Malformed(f"{where!r} names a person twice: {ids}")
+    return ids
+
+
+def _check_people(data: dict, truth_times: np.ndarray | None) -> list[str]:
+    """``people`` and ``others`` (both optional, default empty): returns the ids of the other people."""
+    people = data.get("people", [])
+    if not isinstance(people, list):
+        raise _Malformed(f"'people' must be a list of ids, got {type(people).__name__}")
+    check_at_most(len(people), "MAX_PEOPLE", "the number of 'people'", _Malformed)
+    for i, person in enumerate(people):
+        _person_id(person, f"people[{i}]")
+    ids = _entries(data.get("others", []), "others", "others")
+    if (people or ids) and people[1:] != ids:
+        raise _Malformed(f"'people' is {people}; expected the designated person's id, then the ids of 'others' {ids}")
+    if len(set(people)) != len(people):
+        raise _Malformed(f"'people' names a person twice: {people}")
+    if ids and truth_times is None:
+        raise _Malformed("'others' needs 'human_truth': their joints are at its times")
+    for i, entry in enumerate(data.get("others", [])):
+        _numbers(entry["joints"], f"others[{i}].joints", (len(truth_times), N_JOINTS, 3))
+    return ids
+
+
+def _check_forecasts(others: Any, where: str, joints: int, people: list[str]) -> None:
+    """A replan's forecasts of the other people: each of a person of ``people``, means (n, joints, 3), covs
+    (n, joints, 3, 3) or empty."""
+    _entries(others, where, "forecast")
+    for i, entry in enumerate(others):
+        if entry["id"] not in people:
+            raise _Malformed(f"{where}[{i}].id {entry['id']!r} is not a person of 'others' {people}")
+        means = _numbers(entry["means"], f"{where}[{i}].means", (None, joints, 3))
+        if entry["covs"] != []:
+            _numbers(entry["covs"], f"{where}[{i}].covs", (len(means), joints, 3, 3))
+
+
+def _check_record(record: Any, index: int, knots: int, nq: int, joints: int, people: list[str]) -> ReplanRecord:
+    """A replan record of a run of ``knots`` knots, ``nq`` joints, ``joints`` human joints and the other people
+    ``people``."""
     where = f"replans[{index}]"
     _kind(record, (dict,), where)
     missing, unknown = sorted(_RECORD_REQUIRED - set(record)), sorted(set(record) - set(_RECORD_FIELDS))
@@ -255,6 +359,7 @@ def _check_record(record: Any, index: int, knots: int, nq: int) -> ReplanRecord:
     for name, dims in (("human_means", 3), ("human_covs", 4)):
         if record.get(name, []) != []:  # empty when the prediction failed
             _numbers(record[name], f"{where}.{name}", (None,) * dims)
+    _check_forecasts(record.get("others", []), f"{where}.others", joints, people)
     return ReplanRecord(**record)
 
 
@@ -293,10 +398,17 @@ def _check(data: dict) -> RunResult:
         "ee": _numbers(data["ee"], "ee", (knots, 3)),
         "points": _numbers(data["points"], "points", (knots, None, 3)),
     }
+    truth, truth_times = data.get("human_truth"), None
+    if truth is not None:
+        _check_mapping(truth, "human_truth")
+        truth_times = _times(truth.get("times"), "human_truth.times", "MAX_RECORDING_ROWS")
+        _numbers(truth.get("joints"), "human_truth.joints", (len(truth_times), N_JOINTS, 3))
+    others = _check_people(data, truth_times)
     if not isinstance(data["replans"], list):
         raise _Malformed("'replans' must be a list of records")
     check_at_most(len(data["replans"]), "MAX_WINDOWS", "the number of replans", _Malformed)
-    replans = [_check_record(r, i, knots, nq) for i, r in enumerate(data["replans"])]
+    joints = len(data["human_joints"])
+    replans = [_check_record(r, i, knots, nq, joints, others) for i, r in enumerate(data["replans"])]
     settings, task = _check_mapping(data["settings"], "settings"), _check_mapping(data["task"], "task")
     problem = _check_mapping(settings.get("problem", {}), "settings.problem")
     for name, (low, high) in _SETTINGS_NUMBERS.items():
@@ -313,11 +425,6 @@ def _check(data: dict) -> RunResult:
     _kind(task.get("task_knots"), (int,), "task.task_knots")
     check_at_least(task["task_knots"], "MIN_TASK_KNOTS", "task.task_knots", _Malformed)
     check_at_most(task["task_knots"], "MAX_TASK_KNOTS", "task.task_knots", _Malformed)
-    truth = data.get("human_truth")
-    if truth is not None:
-        _check_mapping(truth, "human_truth")
-        truth_times = _times(truth.get("times"), "human_truth.times", "MAX_RECORDING_ROWS")
-        _numbers(truth.get("joints"), "human_truth.joints", (len(truth_times), N_JOINTS, 3))
     _check_mapping(data.get("metrics", {}), "metrics")
     if data.get("monitor") is not None:
         _check_monitor(data["monitor"], nq)
