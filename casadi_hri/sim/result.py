@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
-from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from functools import cache
 from importlib.resources import files
@@ -29,7 +27,6 @@ from casadi_hri.limits import (
     MAX_DT,
     MAX_HORIZON,
     MAX_JSON_INT_DIGITS,
-    MAX_PERSON_ID_CHARS,
     MAX_RESULT_TIME,
     MAX_RUN_TIME,
     check_at_least,
@@ -219,7 +216,6 @@ _RECORD_REQUIRED = set(_RECORD_FIELDS) - {"human_covs", "others"}
 # Kinds of the record fields.
 _RECORD_KINDS = {"float": (int, float), "int": (int,), "str": (str,), "dict[str, float]": (dict,)}
 _PERSON_FIELDS = {"others": ("id", "joints"), "forecast": ("id", "means", "covs")}  # the keys of a person entry
-_RESERVED_KEYS = ("truth", "prediction", "ellipsoids")  # the designated person's nodes under human/ in the replay
 _SETTINGS_NUMBERS = {"dt": ("MIN_DT", "MAX_DT"), "horizon": ("MIN_HORIZON", "MAX_HORIZON")}
 
 
@@ -262,23 +258,6 @@ def _kind(value: Any, kinds: tuple[type, ...], what: str) -> None:
     if not isinstance(value, kinds) or isinstance(value, bool):
         names = " or ".join("null" if k is type(None) else k.__name__ for k in kinds)
         raise _Malformed(f"{what!r} must be {names}, got {type(value).__name__}")
-
-
-def person_keys(ids: Sequence[str]) -> list[str]:
-    """A safe and distinct key per person id, for Meshcat node names and file names (``human_<key>.csv``).
-
-    A key has only ``[A-Za-z0-9_-]`` (any other character becomes ``_``) and at most MAX_PERSON_ID_CHARS of them; one
-    that repeats an earlier key (ignoring case, as some file systems do) or names one of the designated person's
-    replay nodes (truth, prediction, ellipsoids) gets the suffix ``-<n>``, n from the id's position on.
-    """
-    used, keys = set(_RESERVED_KEYS), []
-    for n, text in enumerate(ids):
-        base = key = re.sub(r"[^A-Za-z0-9_-]", "_", str(text))[:MAX_PERSON_ID_CHARS] or "_"
-        while key.lower() in used:
-            key, n = f"{base}-{n}", n + 1
-        used.add(key.lower())
-        keys.append(key)
-    return keys
 
 
 def _person_id(value: Any, what: str) -> str:
