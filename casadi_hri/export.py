@@ -6,6 +6,9 @@
 - ``u.csv``: ``t [s]`` (the interval's start) and one column per joint [rad/s];
 - ``ee.csv``: ``t [s]``, ``x``, ``y``, ``z`` [m] of the end effector at the knots;
 - ``human.csv``: ``t [s]`` and ``<joint>_x``, ``_y``, ``_z`` [m] of the ground-truth person (when the result has it);
+  with several people, this is the designated one;
+- ``human_<key>.csv``: the same columns for each other person (``RunResult.others``), ``<key>`` their id made safe
+  for a file name (:func:`casadi_hri.person_keys.person_keys`: ``[A-Za-z0-9_-]`` only, distinct);
 - ``replans.csv``: per replan its time, knot, latency, solver and predictor time [ms], iterations, status,
   fallback, predictor and the weighted cost of each term.
 
@@ -25,10 +28,12 @@ from pathlib import Path
 import numpy as np
 
 from casadi_hri.exceptions import DataFileError
+from casadi_hri.limits import check_at_most
+from casadi_hri.person_keys import person_keys
 from casadi_hri.sim.result import RunResult
 from casadi_hri.storage import atomic_write, check_outputs, make_folder
 
-FILES = ("q.csv", "u.csv", "ee.csv", "human.csv", "replans.csv")
+FILES = ("q.csv", "u.csv", "ee.csv", "human.csv", "replans.csv")  # of a run of one person; tables() names them all
 
 
 FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")  # a spreadsheet reads a text cell that starts so as a formula
@@ -52,7 +57,12 @@ def _csv(header: Sequence[str], rows: Iterable[Sequence[object]]) -> str:
 
 
 def tables(result: RunResult) -> dict[str, str]:
-    """The CSV texts by file name (``human.csv`` only when the result has a ground-truth person)."""
+    """The CSV texts by file name (``human.csv`` only when the result has a ground-truth person, one
+    ``human_<key>.csv`` per other person).
+
+    Raises:
+        DataFileError: the result has more than MAX_PEOPLE people.
+    """
     times, q, u, ee = result.times, result.q, result.u, result.ee
     joints = list(result.joint_names)
     out = {
@@ -67,6 +77,11 @@ def tables(result: RunResult) -> dict[str, str]:
         names = _truth_names(result, human.shape[1])
         header = ["t [s]", *(f"{n}_{axis} [m]" for n in names for axis in "xyz")]
         out["human.csv"] = _csv(header, ([t, *row.ravel()] for t, row in zip(human_t, human, strict=True)))
+        check_at_most(len(result.others) + 1, "MAX_PEOPLE", "the people of the result", DataFileError)
+        keys = person_keys([other["id"] for other in result.others])
+        for key, other in zip(keys, result.others, strict=True):
+            rows = zip(human_t, np.asarray(other["joints"]), strict=True)
+            out[f"human_{key}.csv"] = _csv(header, ([t, *row.ravel()] for t, row in rows))
     terms = sorted({term for r in result.replans for term in r.cost})
     header = [
         "t [s]",
