@@ -52,6 +52,25 @@ COLORS = {
     "nominal": 0x00AAAA,
     "table": 0xC8A878,
 }
+# The other people of a result (issue 27), in the order of RunResult.others: the skeleton, forecast means and
+# ellipsoids of each, one hue a person and none of COLORS above; MAX_PEOPLE - 1 of them.
+PERSON_COLORS = (
+    (0x8E44AD, 0xB07CC6, 0xD7BDE2),  # purple
+    (0xC2185B, 0xE46A95, 0xF5B7CC),  # magenta
+    (0x5D4037, 0x8D6E63, 0xBCAAA4),  # brown
+    (0x558B2F, 0x8BC34A, 0xC5E1A5),  # olive
+    (0x283593, 0x5C6BC0, 0x9FA8DA),  # indigo
+    (0x37474F, 0x78909C, 0xB0BEC5),  # blue grey
+    (0x00695C, 0x26A69A, 0x80CBC4),  # dark teal
+)
+PERSON_PARTS = ("truth", "prediction", "ellipsoid")  # the COLORS names of the designated person's parts
+COLORS.update(
+    {
+        f"person{i}_{part}": color
+        for i, row in enumerate(PERSON_COLORS)
+        for part, color in zip(PERSON_PARTS, row, strict=True)
+    }
+)
 HINT = "the Meshcat replay needs the 'meshcat' package; install it with: pip install meshcat"
 
 
@@ -279,6 +298,22 @@ def _nominal_ee(robot: Robot, task: dict[str, Any]) -> np.ndarray:
     if not isinstance(knots, int) or isinstance(knots, bool) or not 2 <= knots <= MAX_KNOTS:
         raise DataFileError(f"result field 'task.task_knots' is {knots!r}; expected an integer in 2..{MAX_KNOTS}")
     return _frame_poses(robot, straight_line(start, target, knots), [robot.ee_frame])[:, 0]
+
+
+def _check_times(times: np.ndarray, what: str = "times") -> None:
+    """Times must be non-decreasing, start somewhere sane and span at most :data:`MAX_DURATION` [s]."""
+    if len(times) == 0:
+        raise DataFileError(f"result field {what!r} is empty")
+    if len(times) > MAX_KNOTS:
+        raise DataFileError(f"result field {what!r} has {len(times)} entries; the replay draws at most {MAX_KNOTS}")
+    if np.any(np.diff(times) < 0):
+        raise DataFileError(f"result field {what!r} is not non-decreasing")
+    span = float(times[-1] - times[0])
+    if abs(times[0]) > MAX_DURATION or span > MAX_DURATION:
+        raise DataFileError(
+            f"result field {what!r} spans {span:.3g} s from {times[0]:.3g} s; the replay draws at most "
+            f"{MAX_DURATION:g} s (limit MAX_DURATION)"
+        )
 
 
 def _array(value: Any, shape: tuple[int | None, ...], what: str) -> np.ndarray:

@@ -83,6 +83,7 @@ hriText("hri-title", HRI.title);
 hriText("hri-subtitle", HRI.subtitle);
 hriText("hri-defs", HRI.definitions || "");
 const legend = document.getElementById("hri-legend");
+const hriMarks = [];  // per person index: the legend row's mark of the nearest person
 for (const item of HRI.legend) {
   const row = document.createElement("div");
   const swatch = document.createElement("span");
@@ -90,6 +91,10 @@ for (const item of HRI.legend) {
   swatch.style.background = item.color;
   row.appendChild(swatch);
   row.appendChild(document.createTextNode(item.label));
+  if (item.person !== undefined) {
+    hriMarks[item.person] = document.createElement("b");
+    row.appendChild(hriMarks[item.person]);
+  }
   legend.appendChild(row);
 }
 const target = HRI.camera.target, eye = HRI.camera.position;  // z-up world -> the viewer's y-up frame
@@ -107,6 +112,7 @@ function hriFrame() {
   hriText("hri-status", f.status[i]);
   hriText("hri-distance", f.distance[i]);
   hriText("hri-monitor", f.monitor ? f.monitor[i] : "");
+  hriMarks.forEach((mark, p) => { mark.textContent = f.nearest && f.nearest[i] === p ? " \u2190 nearest" : ""; });
   requestAnimationFrame(hriFrame);
 }
 hriFrame();

@@ -4,19 +4,22 @@ The scene is built once as a list of Meshcat commands (plain dicts, as ``meshcat
 list is either embedded in one self-contained HTML file (:func:`casadi_hri.viz.page.scene_html`, the Meshcat viewer's
 JavaScript inlined, no network access) or sent to a Meshcat server on 127.0.0.1 (:func:`casadi_hri.viz.live.serve`).
 This module builds the scene of a result (:func:`build_scene`); :mod:`casadi_hri.viz.builder` holds the command
-recorder and the geometry. Over 400 lines because the scene's parts (robot, human, forecast, task, overlay)
-share one builder and one frame clock.
+recorder and the geometry, :mod:`casadi_hri.viz.people` the people. Over 400 lines because the scene's parts
+(robot, people, alert, task, overlay) share one builder and one frame clock.
 
 Scene tree (under ``/meshcat``):
 
 - ``robot/visuals/<geometry>``: the robot's meshes (Pinocchio's MeshcatVisualizer) when its URDF has them, else
   ``robot/links/<i>`` and ``robot/joints/<i>``, capsules between the base and the link origins (distance points).
-- ``robot/alert/<i>``: a red capsule over distance segment i, shown while that segment is the closest to the human
-  and the separation (``metrics`` sphere model) is below :data:`ALERT_SEPARATION`.
+- ``robot/alert/<i>``: a red capsule over distance segment i, shown while that segment is the closest to the nearest
+  person and the separation (``metrics`` sphere model) is below :data:`ALERT_SEPARATION`.
 - ``human/truth``: the ground-truth skeleton (spheres and cylinders), when the result has it.
 - ``human/prediction``: the means that the current replan used, translucent, at the animation time.
 - ``human/ellipsoids``: their 95 % covariance ellipsoids, when the replan records carry ``human_covs``
   ((N+1, J, 3, 3) [m^2]); records without them are drawn without ellipsoids, with a note.
+- ``human/<key>/truth``, ``/prediction``, ``/ellipsoids``: the same for each other person of ``result.others``, in
+  their own colour (:mod:`casadi_hri.viz.people`). The nearest person of a frame is the one of the smallest
+  separation; the overlay names them, the legend marks them, and the red link and the distances are theirs.
 - ``task/goals``, ``task/object``, ``paths/ee_trail`` (one dot per executed knot, shown once passed) and
   ``paths/nominal`` (the nominal EE path, a thin line).
 
@@ -35,7 +38,7 @@ from scipy.spatial.distance import cdist
 
 from casadi_hri.core.robot import Robot, load_robot
 from casadi_hri.exceptions import ConfigError, DataFileError
-from casadi_hri.human.motion import JOINT_NAMES, human_spheres
+from casadi_hri.human.motion import human_spheres
 from casadi_hri.interpolation import interp_rows
 from casadi_hri.limits import check_at_least, check_at_most
 from casadi_hri.safety.geometry import ROBOT_SPHERES_PER_SEGMENT, robot_spheres
@@ -51,8 +54,6 @@ from casadi_hri.viz.builder import (
     COVS_KEY,
     FRAME_RATE,
     LINK_RADIUS,
-    MAX_DURATION,
-    MAX_KNOTS,
     ROOT,
     SEPARATION_DEFINITION,
     TABLE_MARGIN,
@@ -60,13 +61,14 @@ from casadi_hri.viz.builder import (
     TRAIL_RADIUS,
     ReplayScene,
     _array,
+    _check_times,
     _frame_poses,
     _nominal_ee,
     _SceneBuilder,
     _static_task,
-    ellipsoid_shape,
     node_name,
 )
+from casadi_hri.viz.people import Person, draw, people
 
 
 def _visual_model(robot: Robot, notes: list[str]) -> tuple[pin.Model, pin.GeometryModel] | None:
@@ -117,6 +119,27 @@ def closest_segments(origins: np.ndarray, human: np.ndarray) -> tuple[np.ndarray
     return sep, segment
 
 
+def nearest_person(
+    origins: np.ndarray, humans: list[np.ndarray]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per frame, over several people: the separation to the nearest person (the one of the smallest separation),
+    the robot segment closest to them, the clearance to anyone and the nearest person's index.
+
+    Args:
+        origins: robot distance points (F, m, 3) [m].
+        humans: the people's 11-joint skeletons, each (F, 11, 3) [m] (at least one).
+
+    Returns:
+        Separation (F,) [m], segment (F,) in 0..m-2, clearance (F,) [m] (robot points to anyone's joints, centre to
+        centre) and the nearest person's index in ``humans`` (F,).
+    """
+    closest = [closest_segments(origins, human) for human in humans]
+    seps, segments = np.array([c[0] for c in closest]), np.array([c[1] for c in closest])
+    nearest, frames = np.argmin(seps, axis=0), np.arange(len(origins))
+    gaps = [np.linalg.norm(origins[:, :, None] - human[:, None], axis=-1).min(axis=(1, 2)) for human in humans]
+    return seps[nearest, frames], segments[nearest, frames], np.min(gaps, axis=0), nearest
+
+
 def build_scene(result: RunResult, data_dir: Path | None = None, speed: float = 1.0) -> ReplayScene:
     """The replay scene of a run.
 
@@ -130,7 +153,7 @@ def build_scene(result: RunResult, data_dir: Path | None = None, speed: float = 
 
     Raises:
         ConfigError: meshcat is missing, or speed is not a number within MIN_REPLAY_SPEED..MAX_REPLAY_SPEED.
-        DataFileError: a field of the result has the wrong shape or size.
+        DataFileError: a field of the result has the wrong shape or size, or it has more than MAX_PEOPLE people.
         RobotNotFound: the result's robot is unknown.
     """
     if not (isinstance(speed, int | float) and np.isfinite(speed) and speed > 0):
@@ -161,23 +184,16 @@ def build_scene(result: RunResult, data_dir: Path | None = None, speed: float = 
         b.cylinders("robot/links", ends, [str(i) for i in range(len(ends))], LINK_RADIUS, "robot")
         b.spheres("robot/joints", [str(i) for i in range(chain.shape[1])], chain, LINK_RADIUS, "robot")
 
-    # The human: ground truth, then the current replan's means and ellipsoids.
-    truth = None
-    if result.human_truth:
-        truth_t = _array(result.human_truth.get("times"), (None,), "human_truth.times")
-        _check_times(truth_t, "human_truth.times")
-        truth_j = _array(result.human_truth.get("joints"), (len(truth_t), len(JOINT_NAMES), 3), "human_truth.joints")
-        truth = interp_rows(frame_times, truth_t, truth_j)
-        b.skeleton("human/truth", list(JOINT_NAMES), truth, "truth")
-    else:
-        notes.append("no ground-truth human in the result: skeleton, distances and the red link not drawn")
-    forecast, ellipsoids = _prediction(b, result, frame_times, notes)
+    # The people: each one's ground truth, then the current replan's means and ellipsoids of them.
+    crowd = people(result, frame_times)
+    drawn = [draw(b, person, list(result.human_joints), frame_times, _dt(result)) for person in crowd]
+    _people_notes(crowd, drawn, notes)
+    truths = [person.truth for person in crowd if person.truth is not None]
 
-    # The separation alert: the closest segment turns red below ALERT_SEPARATION.
-    sep = clearance = None
-    if truth is not None and len(robot.point_frames) >= 2:
-        sep, segment = closest_segments(points, truth)
-        clearance = np.linalg.norm(points[:, :, None] - truth[:, None], axis=-1).min(axis=(1, 2))
+    # The separation alert: the segment closest to the nearest person turns red below ALERT_SEPARATION.
+    sep = clearance = nearest = None
+    if truths and len(robot.point_frames) >= 2:
+        sep, segment, clearance, nearest = nearest_person(points, truths)
         ends = [(points[:, i], points[:, i + 1]) for i in range(points.shape[1] - 1)]
         nodes = b.cylinders("robot/alert", ends, [str(i) for i in range(len(ends))], ALERT_RADIUS, "alert", 0.8)
         for i, node in enumerate(nodes):
@@ -191,6 +207,7 @@ def build_scene(result: RunResult, data_dir: Path | None = None, speed: float = 
             f"over the {len(sep)} frames at {FRAME_RATE:g} Hz (between the knots too; run reports the knots only): "
             f"min separation {sep.min():+.3f} m ({SEPARATION_DEFINITION}), min clearance {clearance.min():.3f} m "
             f"({CLEARANCE_DEFINITION}); red link in {int(np.sum(sep < ALERT_SEPARATION))} frames"
+            + (f"; to the nearest of {len(truths)} people in each frame" if len(truths) > 1 else "")
         )
 
     # Task markers, the nominal EE path and the EE trail (one dot per knot, shown once passed).
@@ -201,7 +218,7 @@ def build_scene(result: RunResult, data_dir: Path | None = None, speed: float = 
         b.animation.add(node, "visible", "boolean", [bool(ft >= t - 1e-9) for ft in frame_times])
 
     # The table, the framing and the background.
-    human_points = truth.reshape(-1, 3) if truth is not None else np.zeros((0, 3))
+    human_points = np.concatenate([t.reshape(-1, 3) for t in truths]) if truths else np.zeros((0, 3))
     goals = np.vstack([result.task["legible_goal"], np.asarray(result.task["other_goals"], dtype=float).reshape(-1, 3)])
     extent = np.vstack([np.zeros((1, 3)), points.reshape(-1, 3), human_points, goals, ee_knots, nominal])
     _table(b, extent)
@@ -215,19 +232,40 @@ def build_scene(result: RunResult, data_dir: Path | None = None, speed: float = 
     commands = [*b.recorder.commands, b.animation.lower(FRAME_RATE * speed)]
 
     title = f"{result.scenario or 'run'}: {_planner(result)}"
-    frames = _frame_texts(result, frame_times, sep, clearance)
+    several = len(truths) > 1 and nearest is not None
+    frames = _frame_texts(result, frame_times, sep, clearance, [crowd[i].label for i in nearest] if several else None)
+    if several:
+        frames["nearest"] = [int(i) for i in nearest]
     page = {
         "title": title,
         "subtitle": f"robot {result.robot}, {len(times)} knots, {len(result.replans)} replans, playback x{speed:g}",
-        "legend": _legend(
-            _horizon_s(result), visual is not None, truth is not None, forecast, ellipsoids, goals, frames
-        ),
+        "legend": _legend(_horizon_s(result), visual is not None, crowd, drawn, goals, frames),
         "definitions": f"{SEPARATION_DEFINITION}. {CLEARANCE_DEFINITION}.",
         "camera": camera,
         "fps": FRAME_RATE * speed,
         "frames": frames,
     }
     return ReplayScene(title, commands, float(frame_times[-1] - frame_times[0]), len(frame_times), notes, page)
+
+
+def _dt(result: RunResult) -> float:
+    """The forecast's knot spacing dt [s] from the result's settings (0 when unknown)."""
+    return float(result.settings.get("problem", {}).get("dt", 0.0)) if isinstance(result.settings, dict) else 0.0
+
+
+def _people_notes(crowd: list[Person], drawn: list[tuple[bool, bool]], notes: list[str]) -> None:
+    """Notes on what could not be drawn of each person (the designated one's as before several people)."""
+    if crowd[0].truth is None:
+        notes.append("no ground-truth human in the result: skeleton, distances and the red link not drawn")
+    for person, (forecast, ellipsoids) in zip(crowd, drawn, strict=True):
+        if person.designated and not forecast:
+            notes.append("no predicted means in the result (or no settings.problem.dt): forecast not drawn")
+        elif person.designated and not ellipsoids:
+            notes.append(f"the replan records carry no '{COVS_KEY}': covariance ellipsoids not drawn")
+        elif not forecast:
+            notes.append(f"no forecast of person {person.label!r} in the replans: not drawn")
+        elif not ellipsoids:
+            notes.append(f"the forecasts of person {person.label!r} carry no covariances: ellipsoids not drawn")
 
 
 def _horizon_s(result: RunResult) -> float:
@@ -237,22 +275,6 @@ def _horizon_s(result: RunResult) -> float:
         return float(problem.get("horizon", 0)) * float(problem.get("dt", 0.0))
     except (TypeError, ValueError, AttributeError):
         return 0.0
-
-
-def _check_times(times: np.ndarray, what: str = "times") -> None:
-    """Times must be non-decreasing, start somewhere sane and span at most :data:`MAX_DURATION` [s]."""
-    if len(times) == 0:
-        raise DataFileError(f"result field {what!r} is empty")
-    if len(times) > MAX_KNOTS:
-        raise DataFileError(f"result field {what!r} has {len(times)} entries; the replay draws at most {MAX_KNOTS}")
-    if np.any(np.diff(times) < 0):
-        raise DataFileError(f"result field {what!r} is not non-decreasing")
-    span = float(times[-1] - times[0])
-    if abs(times[0]) > MAX_DURATION or span > MAX_DURATION:
-        raise DataFileError(
-            f"result field {what!r} spans {span:.3g} s from {times[0]:.3g} s; the replay draws at most "
-            f"{MAX_DURATION:g} s (limit MAX_DURATION)"
-        )
 
 
 def _planner(result: RunResult) -> str:
@@ -304,9 +326,14 @@ def _monitor(result: RunResult) -> dict[str, Any] | None:
 
 
 def _frame_texts(
-    result: RunResult, frame_times: np.ndarray, sep: np.ndarray | None, clearance: np.ndarray | None
+    result: RunResult,
+    frame_times: np.ndarray,
+    sep: np.ndarray | None,
+    clearance: np.ndarray | None,
+    nearest: list[str] | None = None,
 ) -> dict[str, Any]:
-    """Per-frame texts of the overlay: task time, the current window's status, the distances, the monitor."""
+    """Per-frame texts of the overlay: task time, the current window's status, the distances (to the nearest person
+    of each frame, named when ``nearest`` gives their labels), the monitor."""
     starts = np.array([float(r.time) for r in result.replans]) if result.replans else np.zeros(0)
     window = np.searchsorted(starts, frame_times + 1e-9, side="right") - 1
     status = []
@@ -320,9 +347,10 @@ def _frame_texts(
     if sep is None or clearance is None:
         distance = ["no ground-truth person: distances unknown"] * len(frame_times)
     else:
+        names = [f"nearest: {who}, " for who in nearest] if nearest is not None else [""] * len(sep)
         distance = [
-            f"separation {s:+.3f} m{' (< 0.2 m)' if s < ALERT_SEPARATION else ''}, clearance {c:.3f} m"
-            for s, c in zip(sep, clearance, strict=True)
+            f"{who}separation {s:+.3f} m{' (< 0.2 m)' if s < ALERT_SEPARATION else ''}, clearance {c:.3f} m"
+            for who, s, c in zip(names, sep, clearance, strict=True)
         ]
     frames: dict[str, Any] = {"time": [round(float(t), 4) for t in frame_times], "status": status, "distance": distance}
     monitor = _monitor(result)
@@ -353,33 +381,43 @@ def _css(color: str) -> str:
 def _legend(
     horizon_s: float,
     meshes: bool,
-    truth: bool,
-    forecast: bool,
-    ellipsoids: bool,
+    crowd: list[Person],
+    drawn: list[tuple[bool, bool]],
     goals: np.ndarray,
     frames: dict[str, Any],
-) -> list[dict[str, str]]:
-    """The legend's rows: label, CSS colour and swatch shape (dot, line or box); only what is drawn."""
-    rows = [("robot (its meshes)" if meshes else "robot (links as capsules)", "#b0b0b0" if meshes else _css("robot"))]
-    if truth:
-        rows.append(("person, ground truth", _css("truth")))
-    if forecast:
-        rows.append((f"forecast means at t, from the current replan ({horizon_s:g} s horizon)", _css("prediction")))
-    if ellipsoids:
-        rows.append((f"{100 * CONFIDENCE:.0f} % ellipsoids of the forecast", _css("ellipsoid")))
+) -> list[dict[str, Any]]:
+    """The legend's rows: label, CSS colour and swatch shape (dot, line or box); only what is drawn. With several
+    people, each one's ground-truth row has ``person`` (their index), where the page marks the nearest one."""
+    robot = ("robot (its meshes)", "#b0b0b0") if meshes else ("robot (links as capsules)", _css("robot"))
+    rows: list[dict[str, Any]] = [{"label": robot[0], "color": robot[1]}]
+    several = len(crowd) > 1
+    for i, (person, (forecast, ellipsoids)) in enumerate(zip(crowd, drawn, strict=True)):
+        truth_color, means_color, ellipsoid_color = (_css(c) for c in person.colors)
+        who = f"person {person.label}{' (designated)' if person.designated else ''}" if several else "person"
+        if person.truth is not None:
+            rows.append({"label": f"{who}, ground truth", "color": truth_color, **({"person": i} if several else {})})
+        if forecast and person.designated:
+            what = f"forecast means at t, from the current replan ({horizon_s:g} s horizon)"
+            rows.append({"label": f"{who}: {what}" if several else what, "color": means_color})
+        elif forecast:
+            both = f" and {100 * CONFIDENCE:.0f} % ellipsoids" if ellipsoids else ""
+            rows.append({"label": f"{who}: forecast means{both}", "color": means_color})
+        if ellipsoids and person.designated:
+            what = f"{100 * CONFIDENCE:.0f} % ellipsoids of the forecast"
+            rows.append({"label": f"{who}: {what}" if several else what, "color": ellipsoid_color})
     rows += [
-        ("true goal (the task's goal)", _css("true_goal")),
-        ("other goals (legibility distractors)", _css("other_goal")),
+        {"label": "true goal (the task's goal)", "color": _css("true_goal")},
+        {"label": "other goals (legibility distractors)", "color": _css("other_goal")},
     ]
-    rows.append(("object the person looks at (visibility)", _css("object")))
-    out = [{"label": label, "color": color, "shape": "dot"} for label, color in rows]
-    out[-1]["shape"] = "box"
+    out = [{**row, "shape": "dot"} for row in rows]
+    out.append({"label": "object the person looks at (visibility)", "color": _css("object"), "shape": "box"})
     out.append({"label": "end-effector trail (executed knots)", "color": _css("trail"), "shape": "dot"})
     out.append({"label": "nominal end-effector path", "color": _css("nominal"), "shape": "line"})
-    if truth:
+    if crowd[0].truth is not None:
+        nearest = " to the nearest person (marked above, named in the overlay)" if several else ""
         out.append(
             {
-                "label": f"red link: separation below {ALERT_SEPARATION} m",
+                "label": f"red link: separation{nearest} below {ALERT_SEPARATION} m",
                 "color": _css("alert"),
                 "shape": "line",
             }
@@ -422,49 +460,3 @@ def _robot_meshes(b: _SceneBuilder, robot: Robot, visual: tuple[pin.Model, pin.G
             np.array([m.translation for m in placements]),
             np.array([pin.Quaternion(m.rotation).coeffs() for m in placements]),
         )
-
-
-def _prediction(b: _SceneBuilder, result: RunResult, frame_times: np.ndarray, notes: list[str]) -> tuple[bool, bool]:
-    """The current replan's predicted means at the animation time (translucent) and, when stored, their 95 %
-    ellipsoids.
-
-    Returns:
-        Whether the means and the ellipsoids were drawn.
-    """
-    names = list(result.human_joints)
-    dt = float(result.settings.get("problem", {}).get("dt", 0.0)) if isinstance(result.settings, dict) else 0.0
-    windows = []
-    for i, rec in enumerate(result.replans):
-        if not np.size(rec.human_means):
-            continue
-        means = _array(rec.human_means, (None, len(names), 3), f"replans[{i}].human_means")
-        covs = getattr(rec, COVS_KEY, None)
-        if covs is not None and not np.size(covs):  # results without covariances store an empty array
-            covs = None
-        if covs is not None:
-            covs = _array(covs, (len(means), len(names), 3, 3), f"replans[{i}].{COVS_KEY}")
-        windows.append((float(rec.time), means, covs))
-    if not windows or dt <= 0:
-        notes.append("no predicted means in the result (or no settings.problem.dt): forecast not drawn")
-        return False, False
-    starts = np.array([w[0] for w in windows])
-    current = np.clip(np.searchsorted(starts, frame_times + 1e-9, side="right") - 1, 0, len(windows) - 1)
-    means = np.zeros((len(frame_times), len(names), 3))
-    covs = np.zeros((len(frame_times), len(names), 3, 3))
-    have_covs = all(w[2] is not None for w in windows)
-    for f, (t, w) in enumerate(zip(frame_times, current, strict=True)):
-        start, m, c = windows[w]
-        knot_times = start + dt * np.arange(len(m))
-        means[f] = interp_rows(np.array([t]), knot_times, m)[0]
-        if have_covs:
-            covs[f] = interp_rows(np.array([t]), knot_times, c)[0]
-    b.skeleton("human/prediction", names, means, "prediction", 0.6)
-    if not have_covs:
-        notes.append(f"the replan records carry no '{COVS_KEY}': covariance ellipsoids not drawn")
-        return True, False
-    for j, name in enumerate(names):
-        node = b.put(f"human/ellipsoids/{node_name(name)}", b.mg.Sphere(1.0), "ellipsoid", 0.2)
-        shapes = [ellipsoid_shape(c) for c in covs[:, j]]
-        b.animation.pose(node, means[:, j], np.array([s[1] for s in shapes]))
-        b.animation.add(node, "scale", "vector3", [[float(r) for r in s[0]] for s in shapes])
-    return True, True
