@@ -8,7 +8,7 @@
 - ``human.csv``: ``t [s]`` and ``<joint>_x``, ``_y``, ``_z`` [m] of the ground-truth person (when the result has it);
   with several people, this is the designated one;
 - ``human_<key>.csv``: the same columns for each other person (``RunResult.others``), ``<key>`` their id made safe
-  for a file name (:func:`casadi_hri.person_keys.person_keys`: ``[A-Za-z0-9_-]`` only, distinct);
+  for a file name (:func:`casadi_hri.sim.person_keys.person_keys`: ``[A-Za-z0-9_-]`` only, distinct);
 - ``replans.csv``: per replan its time, knot, latency, solver and predictor time [ms], iterations, status,
   fallback, predictor and the weighted cost of each term.
 
@@ -29,7 +29,7 @@ import numpy as np
 
 from casadi_hri.exceptions import DataFileError
 from casadi_hri.limits import check_at_most
-from casadi_hri.person_keys import person_keys
+from casadi_hri.sim.person_keys import person_keys
 from casadi_hri.sim.result import RunResult
 from casadi_hri.storage import atomic_write, check_outputs, make_folder
 

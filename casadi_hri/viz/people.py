@@ -4,7 +4,7 @@ ellipsoids in their own colour.
 The designated person (``human_truth``, the replans' ``human_means``) is drawn under ``human/truth``,
 ``human/prediction`` and ``human/ellipsoids``; each other person (``RunResult.others``, the replans' ``others``)
 under ``human/<key>/truth``, ``/prediction`` and ``/ellipsoids``, ``<key>`` their id made safe by
-:func:`casadi_hri.person_keys.person_keys`, in the colours of :data:`casadi_hri.viz.builder.PERSON_COLORS`.
+:func:`casadi_hri.sim.person_keys.person_keys`, in the colours of :data:`casadi_hri.viz.builder.PERSON_COLORS`.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from casadi_hri.exceptions import DataFileError
 from casadi_hri.human.motion import JOINT_NAMES
 from casadi_hri.interpolation import interp_rows
 from casadi_hri.limits import check_at_most
-from casadi_hri.person_keys import person_keys
+from casadi_hri.sim.person_keys import person_keys
 from casadi_hri.sim.result import RunResult
 from casadi_hri.viz.builder import (
     COVS_KEY,
