@@ -13,7 +13,6 @@ from casadi_hri.exceptions import CasadiHriError, ConfigError
 # The NLP and the run
 MIN_HORIZON = 1
 MAX_HORIZON = 100  # intervals N of a window (the generated C does not grow with N, the interpreted SX does)
-MAX_PEOPLE = 8  # people in the cell a problem is built for (each adds its points to the distance term)
 MAX_BODY_SPHERES = 1000  # candidate spheres of the separation rows' screening (PROTOCOL's body model: 170)
 MIN_DT = 1e-3  # [s] knot spacing
 MAX_GOALS = 20  # the legibility goal set (the true goal and task.other_goals); the NLP grows with it
@@ -79,8 +78,8 @@ MAX_BASE_OFFSET = 5.0
 MAX_JOINT_COORDINATE = 100.0  # [rad]/[m] |a task's start or target joint|: 16 turns of a continuous joint
 
 # People (issue 27)
-MAX_PEOPLE = 8  # people of a result, the designated one included: the replay draws a skeleton, a forecast and its
-# ellipsoids for each, and the export writes a table for each
+MAX_PEOPLE = 8  # people in the cell: of a problem (each adds its points to the distance term) and of a result, the
+# designated one included (the replay draws a skeleton, a forecast and its ellipsoids for each; the export a table)
 MAX_PERSON_ID_CHARS = 64  # characters of a person's id (Meshcat node names and file names are made from it)
 
 # Human models

@@ -208,9 +208,9 @@ def three_solver(robot):
 
 def _cell_run(robot, solver, presence, speeds, heading, monitor: bool = True) -> tuple[np.ndarray, dict]:
     """Three people, each present or not per window (absent: masked in the forecast, standing outside the cell),
-    the present ones walking in from START_DISTANCE at the arm's EE along ``heading`` at ``speeds`` [m/s], a forecast of their
-    true future; the robot's own loop (Planner.step, then Planner.command at every tick). Returns the executed path at
-    the ticks and the monitor metrics recomputed from the positions against everyone."""
+    the present ones walking in from START_DISTANCE at the arm's EE along ``heading`` at ``speeds`` [m/s], with a
+    forecast of their true future; the robot's own loop (Planner.step, then Planner.command at every tick). Returns
+    the executed path at the ticks and the monitor metrics recomputed from the positions against everyone."""
     fk = solver.problem.fk
     _, ee = positions(fk, START[None])
     rest = np.zeros((11, 3))

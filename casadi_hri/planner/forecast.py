@@ -10,7 +10,7 @@ import numpy as np
 from casadi_hri.arguments import numbers, show
 from casadi_hri.exceptions import ConfigError
 from casadi_hri.human.model import HumanModel
-from casadi_hri.limits import check_at_most
+from casadi_hri.limits import MAX_PERSON_ID_CHARS, check_at_most
 
 
 @dataclass(frozen=True, eq=False)
@@ -33,8 +33,11 @@ class Forecast:
     human: HumanModel | None = None
 
     def __post_init__(self) -> None:
-        if not isinstance(self.person, str) or len(self.person) > 100:
-            raise ConfigError(f"forecast person = {show(self.person)}; expected an id, a string of <= 100 characters")
+        if not isinstance(self.person, str) or len(self.person) > MAX_PERSON_ID_CHARS:
+            raise ConfigError(
+                f"forecast person = {show(self.person)}; expected an id, a string of <= {MAX_PERSON_ID_CHARS} "
+                "characters (MAX_PERSON_ID_CHARS)"
+            )
         if self.human is not None and not isinstance(self.human, HumanModel):
             raise ConfigError(f"forecast human = {show(self.human)}; expected a HumanModel or None")
         object.__setattr__(self, "times", numbers(self.times, "forecast times", ("K",)))
