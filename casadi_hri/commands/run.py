@@ -70,7 +70,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.viz:
         from casadi_hri.viz.live import LiveViewer
 
-        viewer = LiveViewer(scenario.robot, scenario.task.to_dict(), scenario.spec.human_joints, host=args.host)
+        viewer = LiveViewer(
+            scenario.robot,
+            scenario.task.to_dict(),
+            scenario.spec.human_joints[scenario.spec.person_slices[0]],
+            host=args.host,
+        )
     print(f"{'window':>6} {'t [s]':>7} {'latency [ms]':>13} {'iter':>5}  status / fallback")
 
     def report(record, q) -> None:

@@ -12,7 +12,7 @@ the weights, then the parameters of the spec's cost terms (:mod:`casadi_hri.core
 the per-window ones (:data:`~casadi_hri.core.window.WINDOW_PARAMETERS`) and, with the separation, its own. One
 :class:`Problem` therefore serves every scenario with the same :class:`ProblemSpec` and robot, and it is built once:
 the per-stage cost and constraints are one ``casadi.Function`` mapped over the horizon, so that generated C code does
-not grow with N.
+not grow with N. Over 400 lines because the layout, the stage, the rows, the screening and the bounds are one NLP.
 """
 
 from __future__ import annotations
