@@ -3,6 +3,7 @@
 Usage (headless; needs Debian's chromium):
     python scripts/replay_screenshot.py --data-dir ../shared/data [--scenario paper-120] [--out OUT.png]
     python scripts/replay_screenshot.py --scenario default      # -> results/replay_default.png
+    python scripts/replay_screenshot.py --scenario uola-120+303  # two people -> results/replay_uola_120+303.png
 """
 
 from __future__ import annotations
@@ -36,8 +37,8 @@ def main() -> int:
     times = result.times
     points = result.points
     truth_t = result.human_truth["times"]
-    human = interp_rows(times, truth_t, result.human_truth["joints"])
-    sep, _ = replay.closest_segments(points, human)
+    people = [result.human_truth["joints"], *(other["joints"] for other in result.others)]  # nearest of everyone
+    sep = np.min([replay.closest_segments(points, interp_rows(times, truth_t, j))[0] for j in people], axis=0)
     closest = int(np.argmin(sep))
     with tempfile.TemporaryDirectory() as folder:
         html = Path(folder) / "replay.html"
@@ -45,7 +46,7 @@ def main() -> int:
         page.screenshot(html, args.out, size=(1280, 800))
     image = imread(args.out)
     description = (
-        f"casadi_hri replay of {args.scenario} at t = {times[closest]:.2f} s (closest approach, separation "
+        f"casadi_hri replay of {args.scenario} at t = {times[closest]:.2f} s (closest approach to anyone, separation "
         f"{sep[closest]:.3f} m); made by: {command}"
     )
     imsave(args.out, image, metadata={"Description": description, "Software": "casadi_hri"})

@@ -291,3 +291,66 @@ def test_the_property_is_not_vacuous(robot, three_solver):
     assert free["violations"] > 0
     assert kept["violations"] == 0 and kept["stops"] + kept["slowdowns"] > 0
     assert PARKED[2] < -8.0  # an absent person's points are parked far below the arm, never screened
+
+
+# --- the scene set, the bench, a short run ------------------------------------------------------------------------
+def test_eval_uola_pairs_dispatch_and_misuse(monkeypatch, capsys, data_dir, tmp_path):
+    from casadi_hri.cli import main
+    from casadi_hri.studies import evaluation
+    from casadi_hri.studies.report import uola_files
+
+    calls = {}
+    monkeypatch.setattr(evaluation, "uola_dev", lambda *args, **kwargs: calls.update(kwargs))
+    argv = ["eval", "--scenes", "uola-pairs", "--data-dir", str(data_dir), "--out-dir", str(tmp_path)]
+    assert main(argv) == 0 and calls["scene_set"] == "uola-pairs"
+    assert main([*argv, "--only", "120"]) == 2
+    assert "--only selects UOLA dev scenes" in capsys.readouterr().err
+    assert uola_files("uola-pairs") == (
+        "uola_pairs.md",
+        "uola_pairs_diagnostics.md",
+        "uola_pairs.json",
+        "uola_pairs.png",
+    )
+    monkeypatch.undo()
+    with pytest.raises(ConfigError, match="unknown scene set"):
+        evaluation.uola_dev(data_dir, tmp_path, scene_set="uola-crowd")
+
+
+def test_bench_people_dispatch(monkeypatch, tmp_path):
+    from casadi_hri.cli import main
+    from casadi_hri.studies import bench_report
+
+    calls = []
+    monkeypatch.setattr(bench_report, "people_bench", lambda *args: calls.append(args) or 0)
+    assert main(["bench", "--people", "--repeats", "2", "--out-dir", str(tmp_path)]) == 0
+    assert calls[0][1:4] == (tmp_path, 2, None)
+
+
+def test_the_bench_cell(data_dir):
+    from casadi_hri.sim.scenario import load_scenario
+    from casadi_hri.studies.people_bench import with_people
+
+    scene = load_scenario("paper-120", data_dir)
+    one, three = with_people(scene, 1), with_people(scene, 3)
+    assert one.spec.separation and one.spec.people == () and one.human.others == ()
+    assert three.spec.people == (11, 11, 11) and [p.person for p in three.human.others] == ["across", "walker"]
+    assert three.spec.separation_spheres == one.spec.separation_spheres  # the same screening K
+
+
+def test_a_pair_run_carries_every_person(data_dir):
+    """Two windows of uola-120+303, interpreted: the result names both people, carries B's truth and forecasts, and
+    its metrics hold each one's separation under their id; the file round-trips."""
+    from casadi_hri.sim.scenario import load_scenario, run_scenario
+
+    scene = load_scenario("uola-120+303", data_dir, predictor="cv")
+    scene = replace(scene, sim=replace(scene.sim, windows=2, target_in_last_window=False))
+    scene = replace(scene, planning=replace(scene.planning, terminal_phase=False, monitor=True))
+    result = run_scenario(scene)
+    assert result.people == ["uola-120", "uola-303"] and [o["id"] for o in result.others] == ["uola-303"]
+    assert result.others[0]["joints"].shape == result.human_truth["joints"].shape
+    assert all(r.others[0]["id"] == "uola-303" for r in result.replans if r.others)
+    people = result.metrics["people"]
+    assert set(people) == {"uola-120", "uola-303"}
+    nearest = min(p["min_separation_control"] for p in people.values())
+    assert result.metrics["min_separation_control"] == nearest and result.metrics["violations"] == 0
+    assert result.human_joints == list(UOLA_SKELETON.points)  # the designated person's points
