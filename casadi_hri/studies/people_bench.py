@@ -4,11 +4,8 @@ added (:mod:`casadi_hri.human.cell`); printed by ``casadi-hri bench`` (issue 27)
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Sequence
 from dataclasses import replace
-
-import numpy as np
 
 from casadi_hri.core import codegen
 from casadi_hri.core.problem import Problem
@@ -21,7 +18,8 @@ from casadi_hri.planner.people import people_spec
 from casadi_hri.sim.loop import HumanSource, RecedingHorizon
 from casadi_hri.sim.planners import make_planner
 from casadi_hri.sim.scenario import BUILTIN_CV, Scenario
-from casadi_hri.studies.bench import DEFAULT_REPEATS, per_iteration_ms
+from casadi_hri.studies.bench import DEFAULT_REPEATS
+from casadi_hri.studies.separation_bench import WindowTimes, interleaved
 
 PEOPLE = (1, 2, 3)
 """The compared numbers of people."""
@@ -69,37 +67,9 @@ def people_latency(
         solvers[count] = WindowSolver(
             problem, options, codegen.compiled_nlpsol(problem, options, flags=flags, progress=log)
         )
-    latencies: dict = {count: [] for count in PEOPLE}
-    iterations: dict = {count: [] for count in PEOPLE}
-    solver_times: dict = {count: [] for count in PEOPLE}
-    fallbacks = dict.fromkeys(PEOPLE, 0)
-    loads = [os.getloadavg()[0]]
-    for repeat in range(repeats):
-        for scenario in scenarios:
-            shift = repeat % len(PEOPLE)
-            for count in PEOPLE[shift:] + PEOPLE[:shift]:
-                run = with_people(scenario, count)
-                result = RecedingHorizon(make_planner(run, solvers[count]), run.human, run.sim).run(run.name)
-                timed = result.replans[1:] or result.replans
-                latencies[count] += [r.latency for r in timed]
-                iterations[count] += [r.iterations for r in timed]
-                solver_times[count] += [r.solver_time for r in timed]
-                fallbacks[count] += sum(r.fallback != "none" for r in result.replans)
-        loads.append(os.getloadavg()[0])
-        log(f"people latency: repeat {repeat + 1}/{repeats} done")
-    one = np.median(latencies[1])
-    rows = [
-        {
-            "people": count,
-            "median_ms": float(1e3 * np.median(latencies[count])),
-            "ratio": float(np.median(latencies[count]) / one),
-            "p95_ms": float(1e3 * np.percentile(latencies[count], 95)),
-            "max_ms": float(1e3 * np.max(latencies[count])),
-            "median_iterations": float(np.median(iterations[count])),
-            "per_iteration_ms": per_iteration_ms(solver_times[count], iterations[count]),
-            "windows": len(latencies[count]),
-            "fallbacks": fallbacks[count],
-        }
-        for count in PEOPLE
-    ]
+    times, loads = {count: WindowTimes() for count in PEOPLE}, []
+    for _, scenario, count in interleaved(PEOPLE, scenarios, repeats, loads, log):
+        run = with_people(scenario, count)
+        times[count].add(RecedingHorizon(make_planner(run, solvers[count]), run.human, run.sim).run(run.name))
+    rows = [{"people": count, **times[count].row(times[1])} for count in PEOPLE]
     return {"rows": rows, "screened_spheres": solvers[1].problem.n_spheres, "load_average": loads}

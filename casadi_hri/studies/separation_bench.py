@@ -7,7 +7,7 @@ on the bench scenarios; printed by ``casadi-hri bench`` (``--quick``: fatrop, on
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -30,6 +30,56 @@ VARIANTS = {
 """The compared structures by name: the plain problem, the chance-constrained separation, the SSM rule (which
 includes the separation rows) and the acceleration rows: the :class:`ProblemSpec` fields each sets (the others
 off)."""
+
+
+class WindowTimes:
+    """The timed windows of runs (the first, cold window of each left out, unless it is the only one): latencies [s],
+    iterations and solver times [s]; and the fallbacks of all windows."""
+
+    def __init__(self) -> None:
+        self.latencies: list[float] = []
+        self.iterations: list[int] = []
+        self.solver_times: list[float] = []
+        self.fallbacks = 0
+
+    def add(self, result) -> None:
+        """Add a run's :class:`~casadi_hri.sim.result.RunResult`."""
+        timed = result.replans[1:] or result.replans  # a one-window run keeps its window
+        self.latencies += [r.latency for r in timed]
+        self.iterations += [r.iterations for r in timed]
+        self.solver_times += [r.solver_time for r in timed]
+        self.fallbacks += sum(r.fallback != "none" for r in result.replans)
+
+    def row(self, reference: WindowTimes) -> dict:
+        """The latency median, ratio of the median to ``reference``'s, p95 and max [ms], the median iterations and
+        solver time per iteration [ms], the windows and the fallbacks."""
+        ms = 1e3 * np.asarray(self.latencies)
+        return {
+            "median_ms": float(np.median(ms)),
+            "ratio": float(np.median(ms) / (1e3 * np.median(reference.latencies))),
+            "p95_ms": float(np.percentile(ms, 95)),
+            "max_ms": float(ms.max()),
+            "median_iterations": float(np.median(self.iterations)),
+            "per_iteration_ms": per_iteration_ms(self.solver_times, self.iterations),
+            "windows": len(ms),
+            "fallbacks": self.fallbacks,
+        }
+
+
+def interleaved(
+    configs: Sequence, scenarios: Sequence[Scenario], repeats: int, loads: list[float], log: Callable[[str], None]
+) -> Iterator[tuple[int, Scenario, object]]:
+    """Every (repeat, scenario, config) to time, side by side: each repeat runs every scenario with every config, its
+    first config one later than the previous repeat's; ``loads`` gets the 1-minute load average before the first
+    and after each repeat."""
+    loads.append(os.getloadavg()[0])
+    for repeat in range(repeats):
+        for scenario in scenarios:
+            shift = repeat % len(configs)
+            for config in [*configs[shift:], *configs[:shift]]:
+                yield repeat, scenario, config
+        loads.append(os.getloadavg()[0])
+        log(f"repeat {repeat + 1}/{repeats} done")
 
 
 def variant_spec(spec: ProblemSpec, variant: str) -> ProblemSpec:
@@ -76,43 +126,20 @@ def separation_latency(
         solvers[backend, variant] = WindowSolver(
             problem, options, codegen.compiled_nlpsol(problem, options, flags=flags, progress=log)
         )
-    latencies: dict = {config: [] for config in configs}
-    iterations: dict = {config: [] for config in configs}
-    solver_times: dict = {config: [] for config in configs}
-    fallbacks = dict.fromkeys(configs, 0)
-    loads = [os.getloadavg()[0]]
-    for repeat in range(repeats):
-        for scenario in scenarios:
-            shift = repeat % len(configs)
-            for backend, variant in configs[shift:] + configs[:shift]:
-                run = replace(scenario, spec=variant_spec(scenario.spec, variant))
-                loop = RecedingHorizon(make_planner(run, solvers[backend, variant]), run.human, run.sim)
-                result = loop.run(run.name)
-                timed = result.replans[1:] or result.replans  # a one-window run keeps its window
-                latencies[backend, variant] += [r.latency for r in timed]
-                iterations[backend, variant] += [r.iterations for r in timed]
-                solver_times[backend, variant] += [r.solver_time for r in timed]
-                fallbacks[backend, variant] += sum(r.fallback != "none" for r in result.replans)
-                if repeat == 0 and on_run is not None:
-                    on_run(backend, variant, run, result)
-        loads.append(os.getloadavg()[0])
-        log(f"separation latency: repeat {repeat + 1}/{repeats} done")
-    rows = []
-    for backend, variant in configs:
-        ms = 1e3 * np.asarray(latencies[backend, variant])
-        rows.append(
-            {
-                "backend": backend,
-                "variant": variant,
-                "separation": variant != "off",
-                "median_ms": float(np.median(ms)),
-                "ratio": float(np.median(ms) / (1e3 * np.median(latencies[backend, "off"]))),
-                "p95_ms": float(np.percentile(ms, 95)),
-                "max_ms": float(ms.max()),
-                "median_iterations": float(np.median(iterations[backend, variant])),
-                "per_iteration_ms": per_iteration_ms(solver_times[backend, variant], iterations[backend, variant]),
-                "windows": len(ms),
-                "fallbacks": fallbacks[backend, variant],
-            }
-        )
+    times, loads = {config: WindowTimes() for config in configs}, []
+    for repeat, scenario, (backend, variant) in interleaved(configs, scenarios, repeats, loads, log):
+        run = replace(scenario, spec=variant_spec(scenario.spec, variant))
+        result = RecedingHorizon(make_planner(run, solvers[backend, variant]), run.human, run.sim).run(run.name)
+        times[backend, variant].add(result)
+        if repeat == 0 and on_run is not None:
+            on_run(backend, variant, run, result)
+    rows = [
+        {
+            "backend": backend,
+            "variant": variant,
+            "separation": variant != "off",
+            **times[backend, variant].row(times[backend, "off"]),
+        }
+        for backend, variant in configs
+    ]
     return {"rows": rows, "load_average": loads}
