@@ -187,7 +187,7 @@ def test_planner_parts_of_another_type_are_named():
     parts = {"robot": robot, "human": ARM4, "spec": spec, "task": None, "weights": {"goal": 1.0}}
     cases = [
         ("robot", "panda", "Planner robot = 'panda' is a str; expected a Robot"),
-        ("human", ("a",), "Planner human = \\('a',\\) is a tuple; expected a HumanModel"),
+        ("human", ("a",), "Planner human = \\('a',\\) is a tuple; expected a HumanModel or a sequence of them"),
         ("spec", {}, "Planner spec = {} is a dict; expected a ProblemSpec"),
         ("weights", [1.0], "Planner weights = \\[1.0\\] is a list; expected a mapping"),
         ("settings", 3, "Planner settings = 3 is a int; expected a PlannerSettings or None"),

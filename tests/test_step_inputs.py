@@ -183,7 +183,10 @@ def test_a_backwards_time_with_executed_is_rejected_and_changes_nothing(robot, s
         ({"executed": 2.0}, r"executed must be None or an integer >= 0 \(knots\), got 2.0"),
         ({"q_measured": ["a"] * 7}, r"q_measured must be 7 numbers \[rad\], got \['a'"),
         ({"q_measured": np.zeros(6)}, r"q_measured has shape \(6,\); robot 'panda' has 7 joints"),
-        ({"forecast": {"times": [0.0]}}, r"forecast must be a casadi_hri.Forecast or None, got dict"),
+        (
+            {"forecast": {"times": [0.0]}},
+            r"forecast must be a casadi_hri.Forecast, None or a sequence of them \(one per person\), got dict",
+        ),
         ({"x_terminal": np.zeros(3)}, r"x_terminal has shape \(3,\); robot 'panda' has 7 joints"),
         ({"x_terminal": TARGET + np.nan}, r"x_terminal joint 'panda_joint1' = nan must be within its limits"),
         ({"x_terminal": TARGET + 4.0 * np.eye(7)[0]}, r"x_terminal joint 'panda_joint1' = 3.6586 must be within"),

@@ -48,9 +48,15 @@ class People:
     """
 
     def __init__(self, models: HumanModel | Sequence[HumanModel], spec: ProblemSpec) -> None:
-        models = (models,) if isinstance(models, HumanModel) else tuple(models)
+        given = models
+        models = (
+            (models,) if isinstance(models, HumanModel) else tuple(models) if isinstance(models, list | tuple) else ()
+        )
         if not models or not all(isinstance(m, HumanModel) for m in models):
-            raise ConfigError(f"human must be a HumanModel or a sequence of them (one per person), got {models!r:.200}")
+            raise ConfigError(
+                f"Planner human = {given!r:.200} is a {type(given).__name__}; expected a HumanModel or a sequence of "
+                "them (one per person)"
+            )
         if len(models) != spec.n_people:
             raise ConfigError(
                 f"{len(models)} human models were given but the problem spec was built for {spec.n_people} "
