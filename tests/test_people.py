@@ -354,3 +354,28 @@ def test_a_pair_run_carries_every_person(data_dir):
     nearest = min(p["min_separation_control"] for p in people.values())
     assert result.metrics["min_separation_control"] == nearest and result.metrics["violations"] == 0
     assert result.human_joints == list(UOLA_SKELETON.points)  # the designated person's points
+
+
+def test_the_per_person_table():
+    """The monitored section's table per person: totals of contact frames and violations, the least separation and
+    the summed intrusion, by role; nothing for scenes of one person."""
+    from casadi_hri.studies.monitored import COLUMNS
+    from casadi_hri.studies.monitored_table import people_markdown
+
+    def person(contact: int, separation: float) -> dict:
+        return {"contact_frames": contact, "violations": 0, "min_separation_control": separation, "intrusion": 0.5}
+
+    two = {c: {"people": {"uola-1": person(3, -0.1), "uola-2": person(1, 0.2)}} for c in COLUMNS}
+    three = {
+        c: {"people": {"uola-2": person(2, 0.3), "uola-3": person(0, 0.4), "walker-1.2": person(5, -0.2)}}
+        for c in COLUMNS
+    }
+    text = people_markdown({"uola-1+2": two, "uola-2+3+walk12": three})
+    lines = text.splitlines()
+    contact = next(line for line in lines if line.startswith("| designated (2 scenes): frames in contact"))
+    assert contact.count("| 5 ") == len(COLUMNS)
+    passer = next(line for line in lines if line.startswith("| passer-by (1 scenes): least separation"))
+    assert passer.count("-0.200") == len(COLUMNS)
+    across = next(line for line in lines if line.startswith("| across the table (2 scenes): intrusion"))
+    assert across.count("1.000") == len(COLUMNS)
+    assert people_markdown({"uola-1": {c: {} for c in COLUMNS}}) == ""
