@@ -182,6 +182,7 @@ def test_a_backwards_time_with_executed_is_rejected_and_changes_nothing(robot, s
         ({"executed": -1}, r"executed must be None or an integer >= 0 \(knots\), got -1"),
         ({"executed": 2.0}, r"executed must be None or an integer >= 0 \(knots\), got 2.0"),
         ({"q_measured": ["a"] * 7}, r"q_measured must be 7 numbers \[rad\], got \['a'"),
+        ({"q_measured": np.zeros(7, complex)}, r"q_measured must be 7 numbers \[rad\], got array\(\[0\.\+0\.j"),
         ({"q_measured": np.zeros(6)}, r"q_measured has shape \(6,\); robot 'panda' has 7 joints"),
         (
             {"forecast": {"times": [0.0]}},

@@ -40,6 +40,8 @@ def _shown(value: object) -> str:
 def _vector(value: object, name: str, robot: Robot) -> np.ndarray:
     """``value`` as a joint vector (nq,) of floats; ConfigError naming ``name`` otherwise."""
     try:
+        if getattr(getattr(value, "dtype", None), "kind", "") == "c":  # NumPy would drop the imaginary parts
+            raise TypeError
         q = np.asarray(value, dtype=float)
     except (TypeError, ValueError, OverflowError):
         raise ConfigError(f"{name} must be {robot.nq} numbers [rad], got {_shown(value)}") from None
