@@ -84,6 +84,7 @@ def main() -> None:
             k: v for path in args.from_eval for k, v in json.loads(path.read_text())["monitored"]["scenes"].items()
         }
         names, made = list(scenes), f"--from-eval {' '.join(str(p) for p in args.from_eval)}"
+        made += f" --name {args.name}" if args.name != "monitor_table" else ""
     else:
         scenes = run(args)
         names, made = list(scenes), f"--jobs {args.jobs}"
