@@ -23,7 +23,7 @@ from casadi_hri.studies.bench import (
     bench_scenarios,
     run_bench,
 )
-from casadi_hri.studies.people_bench import PEOPLE, WALK_SPEED, people_latency
+from casadi_hri.studies.people_bench import CELLS, FAR, WALK_SPEED, people_latency
 from casadi_hri.studies.planner_overhead import planner_overhead
 from casadi_hri.studies.separation_bench import separation_latency
 from casadi_hri.tables import pipe_table
@@ -300,10 +300,11 @@ def people_bench(data_dir: Path | None, out_dir: Path, repeats: int, flags: str 
     report = people_latency(scenarios, repeats=repeats, flags=flags, progress=lambda m: print(m, flush=True))
     machine = machine_description()
     loads = report["load_average"]
-    header = ["people", "median [ms]", "ratio to one", "p95 [ms]", "max [ms]", "median iterations"]
+    header = ["people", "the added ones", "median [ms]", "ratio to one", "p95 [ms]", "max [ms]", "median iterations"]
     header += ["solver per iteration [ms]", "windows", "fallbacks"]
     rows = [
-        [row["people"], *(f"{row[k]:.2f}" for k in ("median_ms", "ratio", "p95_ms", "max_ms"))]
+        [row["people"], row["where"] if row["people"] > 1 else "–"]
+        + [f"{row[k]:.2f}" for k in ("median_ms", "ratio", "p95_ms", "max_ms")]
         + [f"{row['median_iterations']:.1f}", f"{row['per_iteration_ms']:.3f}", row["windows"], row["fallbacks"]]
         for row in report["rows"]
     ]
@@ -315,10 +316,11 @@ def people_bench(data_dir: Path | None, out_dir: Path, repeats: int, flags: str 
             "",
             f"Compiled fatrop, the chance-constrained separation on, screening K = {report['screened_spheres']} "
             f"spheres per knot for everyone; scenarios {', '.join(s.name for s in scenarios)}, {repeats} repeats, the "
-            f"counts {list(PEOPLE)} interleaved, the first window of each run left out. People: the scene's own, the "
+            f"{len(CELLS)} cells interleaved, the first window of each run left out. People: the scene's own, the "
             "same motion across the table (casadi_hri/human/cell.py, opposite_side), a passer-by behind the robot "
-            f"at {WALK_SPEED} m/s (passer_by); the added ones predicted by the built-in constant-velocity filter "
-            "(studies/people_bench.py).",
+            f"at {WALK_SPEED} m/s (passer_by); far: the same motions {abs(FAR[0]):g} m further behind the robot, "
+            "where no separation row binds (what the formulation costs, apart from how hard the cell makes the "
+            "window); the added ones predicted by the built-in constant-velocity filter (studies/people_bench.py).",
             "",
             *pipe_table(header, rows),
             "",

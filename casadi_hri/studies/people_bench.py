@@ -7,6 +7,8 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 
+import numpy as np
+
 from casadi_hri.core import codegen
 from casadi_hri.core.problem import Problem
 from casadi_hri.core.solver import SolverOptions, WindowSolver
@@ -23,21 +25,25 @@ from casadi_hri.studies.separation_bench import WindowTimes, interleaved
 
 PEOPLE = (1, 2, 3)
 """The compared numbers of people."""
+CELLS = ((1, "in the cell"), (2, "in the cell"), (3, "in the cell"), (2, "far"), (3, "far"))
+"""The compared cells: the number of people and where the added ones are: in the cell (across the table, walking
+behind the robot) or the same motions moved :data:`FAR` away, where they never bind (the formulation's own cost)."""
 WALK_SPEED = 1.3  # [m/s] the bench's passer-by
+FAR = (-3.0, 0.0, 0.0)  # [m] the added people's offset in the "far" cells: 3 m behind the robot
 
 
-def with_people(scenario: Scenario, count: int) -> Scenario:
+def with_people(scenario: Scenario, count: int, far: bool = False) -> Scenario:
     """The scenario with the separation rows on and ``count`` people: the designated one, then the same motion
-    across the table, then a passer-by at :data:`WALK_SPEED`; the added people predicted by the built-in
-    constant-velocity filter."""
+    across the table, then a passer-by at :data:`WALK_SPEED` (``far``: both moved by :data:`FAR`); the added people
+    predicted by the built-in constant-velocity filter."""
     human = scenario.human
+    walk = passer_by(human.truth.joints[0], WALK_SPEED, human.start_time, human.start_time + MAX_RUN_TIME)
+    motions = [opposite_side(human.truth), walk]
+    if far:
+        motions = [replace(m, joints=m.joints + np.asarray(FAR)) for m in motions]
     others = [
-        HumanSource(opposite_side(human.truth), ConstantVelocityPredictor(**BUILTIN_CV), person="across"),
-        HumanSource(
-            passer_by(human.truth.joints[0], WALK_SPEED, human.start_time, human.start_time + MAX_RUN_TIME),
-            ConstantVelocityPredictor(**BUILTIN_CV),
-            person="walker",
-        ),
+        HumanSource(motion, ConstantVelocityPredictor(**BUILTIN_CV), person=name)
+        for motion, name in zip(motions, ("across", "walker"), strict=True)
     ][: count - 1]
     spec = replace(scenario.spec, separation=True)
     if count > 1:
@@ -52,12 +58,13 @@ def people_latency(
     flags: Sequence[str] | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> dict:
-    """Compiled fatrop latency with :data:`PEOPLE` people (:func:`with_people`), side by side: every repeat plans
-    each scenario once with every count, in a rotating order; the first (cold) window of each run is left out.
+    """Compiled fatrop latency in the :data:`CELLS` (:func:`with_people`), side by side: every repeat plans each
+    scenario once in every cell, in a rotating order; the first (cold) window of each run is left out.
 
     Returns:
-        ``rows``: per count the latency median, p95 and max [ms], the ratio of the median to one person's, the
-        median iterations and the median solver time per iteration [ms], the windows and the fallbacks;
+        ``rows``: per cell (``people``, ``where``) the latency median, p95 and max [ms], the ratio of the median to
+        one person's, the median iterations and the median solver time per iteration [ms], the windows and the
+        fallbacks;
         ``screened_spheres``: K; ``load_average``: the 1-minute load average before and after each repeat.
     """
     log = progress or (lambda _message: None)
@@ -67,9 +74,10 @@ def people_latency(
         solvers[count] = WindowSolver(
             problem, options, codegen.compiled_nlpsol(problem, options, flags=flags, progress=log)
         )
-    times, loads = {count: WindowTimes() for count in PEOPLE}, []
-    for _, scenario, count in interleaved(PEOPLE, scenarios, repeats, loads, log):
-        run = with_people(scenario, count)
-        times[count].add(RecedingHorizon(make_planner(run, solvers[count]), run.human, run.sim).run(run.name))
-    rows = [{"people": count, **times[count].row(times[1])} for count in PEOPLE]
+    times, loads = {cell: WindowTimes() for cell in CELLS}, []
+    for _, scenario, (count, where) in interleaved(CELLS, scenarios, repeats, loads, log):
+        run = with_people(scenario, count, far=where == "far")
+        result = RecedingHorizon(make_planner(run, solvers[count]), run.human, run.sim).run(run.name)
+        times[count, where].add(result)
+    rows = [{"people": n, "where": where, **times[n, where].row(times[CELLS[0]])} for n, where in CELLS]
     return {"rows": rows, "screened_spheres": solvers[1].problem.n_spheres, "load_average": loads}
