@@ -354,6 +354,14 @@ def test_a_pair_run_carries_every_person(data_dir):
     nearest = min(p["min_separation_control"] for p in people.values())
     assert result.metrics["min_separation_control"] == nearest and result.metrics["violations"] == 0
     assert result.human_joints == list(UOLA_SKELETON.points)  # the designated person's points
+    from casadi_hri.metrics.run import knot_metrics, truth_at_knots
+
+    truth_t = result.human_truth["times"]
+    each = [
+        truth_at_knots(result.times, truth_t, j) for j in (result.human_truth["joints"], result.others[0]["joints"])
+    ]
+    seps = [knot_metrics(result.points, h, result.q[-1], lambda q: (0.0, 0.0))["min_separation"] for h in each]
+    assert result.metrics["min_separation"] == min(seps)  # the knots' separation is the nearest person's
 
 
 def test_the_per_person_table():

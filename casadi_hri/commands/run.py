@@ -103,6 +103,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from casadi_hri.metrics.paper import CLEARANCE_DEFINITION, SEPARATION_DEFINITION
 
     knots = f"at the {len(result.times)} executed knots"
+    knots += f", to the nearest of {len(result.people)} people" if result.people else ""
     print(f"min clearance  {result.metrics['min_point_distance']:.3f} m {knots} ({CLEARANCE_DEFINITION})")
     print(f"min separation {result.metrics['min_separation']:+.3f} m {knots} ({SEPARATION_DEFINITION})")
     if args.out:

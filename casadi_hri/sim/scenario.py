@@ -350,7 +350,8 @@ def run_scenario(
     planner: Planner | None = None,
     on_window: Callable[[ReplanRecord, np.ndarray], None] | None = None,
 ) -> RunResult:
-    """Plan a whole scenario in a receding horizon; the result carries the final goal errors in ``metrics``.
+    """Plan a whole scenario in a receding horizon; the result carries the final goal errors in ``metrics`` (and the
+    clearance and separation at the knots to the nearest person).
 
     Args:
         scenario: the scenario.
@@ -372,7 +373,11 @@ def run_scenario(
     robot = scenario.robot
     data_dir = None if robot.data_dir is None else str(robot.data_dir)
     run = loop.run(scenario.name)
-    human = truth_at_knots(run.times, run.human_truth["times"], run.human_truth["joints"])
-    at_knots = knot_metrics(run.points, human, run.q[-1], loop.goal_errors)
+    people = [run.human_truth["joints"], *(other["joints"] for other in run.others)]
+    each = [
+        knot_metrics(run.points, truth_at_knots(run.times, run.human_truth["times"], j), run.q[-1], loop.goal_errors)
+        for j in people
+    ]  # the clearance and separation to the nearest person
+    at_knots = {**each[0], **{key: min(m[key] for m in each) for key in ("min_point_distance", "min_separation")}}
     metrics = {**run.metrics, **at_knots, **loop.safety_metrics(run)}
     return replace(run, metrics=metrics, robot_config=robot.config, data_dir=data_dir)
