@@ -88,7 +88,7 @@ def main() -> None:
     else:
         scenes = run(args)
         names, made = list(scenes), f"--jobs {args.jobs}"
-    table, by_class = summary(list(scenes.values())), classes(scenes)
+    table, by_class, per_person = summary(list(scenes.values())), classes(scenes), people_markdown(scenes)
     lines = notes(table, len(names), by_class)
     text = (
         f"# Under the speed-and-separation monitor ({', '.join(names)})\n\n"
@@ -100,7 +100,7 @@ def main() -> None:
         + "\n\n"
         + scene_markdown(scenes)
         + "\n\n"
-        + (people_markdown(scenes) + "\n\n" if people_markdown(scenes) else "")
+        + (per_person + "\n\n" if per_person else "")
         + "".join(f"- {note}\n" for note in lines[1:])
     )
     args.out_dir.mkdir(parents=True, exist_ok=True)

@@ -187,8 +187,9 @@ class ProblemSpec:
     @property
     def person_slices(self) -> tuple[slice, ...]:
         """Each person's points within ``human_joints``."""
-        ends = np.cumsum(self.people or (len(self.human_joints),)).tolist()
-        return tuple(slice(end - n, end) for end, n in zip(ends, self.people or (len(self.human_joints),), strict=True))
+        counts = self.people or (len(self.human_joints),)
+        starts = np.cumsum((0, *counts)).tolist()
+        return tuple(slice(start, start + n) for start, n in zip(starts, counts, strict=False))
 
     def weights_vector(self, weights: Mapping[str, float]) -> np.ndarray:
         """Weights by name -> the packed vector in ``terms`` order; missing names are 0.

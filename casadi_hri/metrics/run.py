@@ -85,7 +85,8 @@ def trace_metrics(
     dtc = 1.0 / safety.rate
     monitor = safety.monitor
     human_now = np.array([measure(t) for t in times[:-1]])  # (n, J, 3), or (n, P, J, 3) for several people
-    human_now = human_now.reshape(-1, *(human_now.shape[1:] if human_now.ndim == 4 else (monitor.human.size, 3)))
+    if human_now.ndim != 4:  # one person (or no step: shape (0,))
+        human_now = human_now.reshape(-1, monitor.human.size, 3)
     before = np.array([measure(t - dtc) for t in times[:-1]]).reshape(human_now.shape)
     origins, _ = positions(safety.fk, q)
     states = trace["state"][: len(times) - 1]  # per step; the last instant starts none

@@ -258,7 +258,6 @@ def load_scenario(
     if cell:
         source = _cell(source, human, cell, data_dir, predictor, spec.dt)
         spec = people_spec(spec, (UOLA_SKELETON,) * len(source.people))
-    if cell:
         label = cell.group(0)
     elif family:
         label = name if split == "train" else f"{family}-{number}"

@@ -281,7 +281,7 @@ def section(runs: dict[str, dict]) -> tuple[list[str], dict]:
     """The eval pages' section and JSON payload of the monitored scenes ``runs`` ({scene: monitored_scene output}):
     the claim, the summary, the per-scene table and the notes; NaN (no successful run) is null in the JSON."""
     table, by_class = summary(list(runs.values())), classes(runs)
-    lines_of_notes = notes(table, len(runs), by_class)
+    lines_of_notes, per_person = notes(table, len(runs), by_class), people_markdown(runs)
     lines = [
         "## Under the speed-and-separation monitor, run until the goal",
         "",
@@ -294,7 +294,7 @@ def section(runs: dict[str, dict]) -> tuple[list[str], dict]:
         "",
         scene_markdown(runs),
         "",
-        *([people_markdown(runs), ""] if people_markdown(runs) else []),
+        *([per_person, ""] if per_person else []),
         *[line for note in lines_of_notes[1:] for line in (note, "")],
     ]
 

@@ -37,14 +37,17 @@ def with_people(scenario: Scenario, count: int, far: bool = False) -> Scenario:
     across the table, then a passer-by at :data:`WALK_SPEED` (``far``: both moved by :data:`FAR`); the added people
     predicted by the built-in constant-velocity filter."""
     human = scenario.human
-    walk = passer_by(human.truth.joints[0], WALK_SPEED, human.start_time, human.start_time + MAX_RUN_TIME)
-    motions = [opposite_side(human.truth), walk]
+    makers = (
+        lambda: opposite_side(human.truth),
+        lambda: passer_by(human.truth.joints[0], WALK_SPEED, human.start_time, human.start_time + MAX_RUN_TIME),
+    )
+    motions = [make() for make in makers[: count - 1]]  # only the people this cell has
     if far:
         motions = [replace(m, joints=m.joints + np.asarray(FAR)) for m in motions]
     others = [
         HumanSource(motion, ConstantVelocityPredictor(**BUILTIN_CV), person=name)
-        for motion, name in zip(motions, ("across", "walker"), strict=True)
-    ][: count - 1]
+        for motion, name in zip(motions, ("across", "walker"), strict=False)
+    ]
     spec = replace(scenario.spec, separation=True)
     if count > 1:
         spec = people_spec(spec, (UOLA_SKELETON,) * count)
