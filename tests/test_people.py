@@ -198,7 +198,8 @@ RATE, PERIOD = 100.0, 0.5  # [Hz] control, [s] replanning
 THREE = ProblemSpec(horizon=3, n_goals=1, terms=("goal", "smoothness", "distance"), z_floor=0.0, head=None)
 THREE = people_spec(THREE, (UOLA_SKELETON,) * 3)
 OUTSIDE = np.array([4.0, 4.0, 1.0])  # [m] where a person who left the cell stands
-START_DISTANCE = 2.5  # [m] from the EE, where a person entering the cell appears
+START_DISTANCE = 2.5  # [m] from the first EE position, the least distance at which a person entering is first seen
+ENTRY_MARGIN = 0.05  # [m] of S - S_p at least, where a person entering is first seen
 
 
 @pytest.fixture(scope="module")
@@ -208,31 +209,52 @@ def three_solver(robot):
 
 def _cell_run(robot, solver, presence, speeds, heading, monitor: bool = True) -> tuple[np.ndarray, dict]:
     """Three people, each present or not per window (absent: masked in the forecast, standing outside the cell),
-    the present ones walking in from START_DISTANCE at the arm's EE along ``heading`` at ``speeds`` [m/s], with a
+    the present ones walking toward the arm's first EE position along ``heading`` at ``speeds`` [m/s], with a
     forecast of their true future; the robot's own loop (Planner.step, then Planner.command at every tick). Returns
-    the executed path at the ticks and the monitor metrics recomputed from the positions against everyone."""
+    the executed path at the ticks and the monitor metrics recomputed from the positions against everyone.
+
+    A person entering is first seen at START_DISTANCE from that EE position or farther, where the monitor's
+    S - S_p against the arm's motion then is at least ENTRY_MARGIN: a sensed field reaches beyond the protective
+    distance (ISO 13855). Nothing can keep the rule against a person who appears inside it: at full speed (2.8 m/s
+    at a point of the arm) and 1.6 m/s walking, S_p is about 4.7 m."""
     fk = solver.problem.fk
     _, ee = positions(fk, START[None])
     rest = np.zeros((11, 3))
     rest[:, 2] = np.linspace(1.5, 0.9, 11)
+    entries: dict[int, tuple[float, float]] = {}  # person -> (the time they entered [s], their distance then [m])
 
     def person(i: int, t: float, window: int) -> np.ndarray:
         if not presence[window][i]:
             return OUTSIDE + rest + [i, 0.0, 0.0]
-        entered = window  # people walk in from the cell's edge: their walk starts at the window they enter
-        while entered > 0 and presence[entered - 1][i]:
-            entered -= 1
-        walked = speeds[i] * (t - PERIOD * entered) * heading[i]
-        return ee[0] - START_DISTANCE * heading[i] + walked + rest - rest[5] + [0.0, 0.0, 0.3]
+        entered, distance = entries[i]
+        walked = speeds[i] * (t - entered) * heading[i]
+        return ee[0] - distance * heading[i] + walked + rest - rest[5] + [0.0, 0.0, 0.3]
 
     settings_ = PlannerSettings(replan_every=2, terminal_phase=False, monitor=monitor)
     weights = {"goal": 5.0, "smoothness": 0.1, "distance": 0.1}
     planner = Planner(
         robot, (UOLA_SKELETON,) * 3, THREE, Task.between(robot, START, TARGET), weights, settings_, solver
     )
+
+    def enter(i: int, window: int, q: np.ndarray) -> tuple[float, float]:
+        t = PERIOD * window
+        v = planner.filter.governor.v if planner.filter.governor.active else np.zeros(robot.nq)
+        walking = np.broadcast_to(speeds[i] * heading[i], rest.shape)
+        distance = START_DISTANCE
+        for _ in range(100):
+            entries[i] = (t, distance)
+            margin = planner.filter.monitor.check(q, v, person(i, t, window), walking).margin
+            if margin >= ENTRY_MARGIN:
+                return t, distance
+            distance += ENTRY_MARGIN - margin + 0.01
+        raise AssertionError(f"person {i} finds no entry outside S_p")
+
     q, ticks, measured, states = START.copy(), [START.copy()], [], []
     for window in range(len(presence)):
         t = PERIOD * window
+        for i in range(3):
+            if presence[window][i] and not (window > 0 and presence[window - 1][i]):
+                entries[i] = enter(i, window, q)
         times = t + THREE.dt * np.arange(THREE.knots)
         covs = np.tile(0.01 * np.eye(3), (len(times), 11, 1, 1))
         forecasts = [
