@@ -157,6 +157,51 @@ def test_no_nlpsol_or_solver_options_dict_outside_the_core():
     assert not problems, problems
 
 
+# Where the floors above the core may still build a solver from its parts: timing those parts one by one (the
+# benchmark's cold compile, cache load and set-up) and compiling one (``casadi-hri codegen``).
+SOLVER_PARTS = frozenset({"compiled_nlpsol", "compiled_library", "load_nlpsol", "WindowSolver", "RTISolver"})
+BUILDS_FROM_PARTS = {("studies/bench.py", "_prepare"), ("commands/run.py", "cmd_codegen")}
+
+
+def _solver_builds(path: Path, root: Path = PACKAGE) -> list[tuple[str, str, int]]:
+    """(module, function, line) of each call that builds a solver from its parts (:data:`SOLVER_PARTS`)."""
+    found = []
+    for function in ast.walk(ast.parse(path.read_text())):
+        if not isinstance(function, ast.FunctionDef | ast.AsyncFunctionDef):
+            continue
+        for node in ast.walk(function):
+            if isinstance(node, ast.Call):
+                name = node.func.attr if isinstance(node.func, ast.Attribute) else getattr(node.func, "id", "")
+                if name in SOLVER_PARTS:
+                    found.append((str(path.relative_to(root)), function.name, node.lineno))
+    return found
+
+
+def test_solvers_above_the_core_come_from_the_one_factory():
+    """Outside casadi_hri/core/ every solver comes from ``factory.make_solver`` (through a Planner), so every floor
+    plans with what a user gets (compiled helpers included); only :data:`BUILDS_FROM_PARTS` assemble one."""
+    builds = [
+        build
+        for path in sorted(PACKAGE.rglob("*.py"))
+        if path.relative_to(PACKAGE).parts[0] != "core"
+        for build in _solver_builds(path)
+    ]
+    assert {(module, function) for module, function, _ in builds} <= BUILDS_FROM_PARTS, builds
+    assert {(module, function) for module, function, _ in builds} == BUILDS_FROM_PARTS  # the list is not stale
+
+
+def test_the_solver_build_check_finds_what_it_forbids(tmp_path):
+    """The check above names a solver built from an nlpsol, in a module written to break it."""
+    module = tmp_path / "bad.py"
+    module.write_text(
+        "def bench(problem, options):\n"
+        "    return WindowSolver(problem, options, codegen.compiled_nlpsol(problem, options))\n"
+        "def fine(problem, options):\n"
+        "    return factory.make_solver(problem, options)\n"
+    )
+    assert [(f, line) for _, f, line in _solver_builds(module, tmp_path)] == [("bench", 2), ("bench", 2)]
+
+
 def test_the_signature_check_finds_what_it_forbids(tmp_path):
     """The check above is not vacuous: it names each forbidden form in a module written to break it."""
     module = tmp_path / "bad.py"

@@ -117,8 +117,7 @@ def _prepare(
         return solver, OneTime(setup=time.perf_counter() - start)
     if not fresh_cache:
         start = time.perf_counter()
-        nlpsol, artifact = codegen.compiled_library(problem, options, flags=flags, progress=progress)
-        solver = WindowSolver(problem, options, nlpsol, artifact.path)
+        solver = factory.make_solver(problem, options, flags=flags, progress=progress)
         return solver, OneTime(cached_load=time.perf_counter() - start)
     with tempfile.TemporaryDirectory(prefix="casadi_hri_bench_") as fresh:
         progress(f"{name}: cold compile in a fresh cache")
@@ -371,7 +370,7 @@ def _cost_gaps(
     inputs, window by window (the windows each solver planned in the first repeat): mean and max, overall and by
     kind."""
     options = SolverOptions(backend="ipopt", tol=TIGHT_TOL)
-    reference = WindowSolver(problem, options, codegen.compiled_nlpsol(problem, options, flags=flags, progress=log))
+    reference = factory.make_solver(problem, options, flags=flags, progress=log)
     log("cost gaps: converged Ipopt on every recorded window")
     gaps: dict[str, dict] = {}
     for name, recorded in windows.items():

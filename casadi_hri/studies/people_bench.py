@@ -9,9 +9,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from casadi_hri.core import codegen
+from casadi_hri.core.factory import make_solver
 from casadi_hri.core.problem import Problem
-from casadi_hri.core.solver import SolverOptions, WindowSolver
+from casadi_hri.core.solver import SolverOptions
 from casadi_hri.human.cell import opposite_side, passer_by
 from casadi_hri.human.model import UOLA_SKELETON
 from casadi_hri.human.prediction import ConstantVelocityPredictor
@@ -74,9 +74,7 @@ def people_latency(
     options, solvers = SolverOptions(), {}
     for count in PEOPLE:
         problem = Problem(scenarios[0].robot, with_people(scenarios[0], count).spec)
-        solvers[count] = WindowSolver(
-            problem, options, codegen.compiled_nlpsol(problem, options, flags=flags, progress=log)
-        )
+        solvers[count] = make_solver(problem, options, flags=flags, progress=log)
     times, loads = {cell: WindowTimes() for cell in CELLS}, []
     for _, scenario, (count, where) in interleaved(CELLS, scenarios, repeats, loads, log):
         run = with_people(scenario, count, far=where == "far")

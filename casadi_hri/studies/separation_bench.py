@@ -12,9 +12,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from casadi_hri.core import codegen
+from casadi_hri.core.factory import make_solver
 from casadi_hri.core.problem import Problem, ProblemSpec
-from casadi_hri.core.solver import SolverOptions, WindowSolver
+from casadi_hri.core.solver import SolverOptions
 from casadi_hri.sim.loop import RecedingHorizon
 from casadi_hri.sim.planners import make_planner
 from casadi_hri.sim.scenario import Scenario
@@ -106,7 +106,7 @@ def separation_latency(
         scenarios: the scenarios (one structure; the compiled solvers come from the shared cache).
         backends: the backends to compare.
         repeats: times each solver plans each scenario.
-        flags: compiler flags (default ``codegen.DEFAULT_FLAGS``).
+        flags: compiler flags (default ``casadi_hri.core.codegen.DEFAULT_FLAGS``).
         progress: called with one-line progress messages.
         on_run: called as ``on_run(backend, variant, scenario, result)`` after each run of the first repeat.
         variants: the :data:`VARIANTS` to compare ("off", the reference of the ratios, among them).
@@ -123,9 +123,7 @@ def separation_latency(
     for backend, variant in configs:
         problem = Problem(scenarios[0].robot, variant_spec(scenarios[0].spec, variant))
         options = SolverOptions(backend=backend)
-        solvers[backend, variant] = WindowSolver(
-            problem, options, codegen.compiled_nlpsol(problem, options, flags=flags, progress=log)
-        )
+        solvers[backend, variant] = make_solver(problem, options, flags=flags, progress=log)
     times, loads = {config: WindowTimes() for config in configs}, []
     for repeat, scenario, (backend, variant) in interleaved(configs, scenarios, repeats, loads, log):
         run = replace(scenario, spec=variant_spec(scenario.spec, variant))
