@@ -1,4 +1,4 @@
-"""Soak test: 10,000 consecutive replans of the built-in scenario with the compiled solver.
+"""Soak test: 10,000 consecutive replans of the built-in scenario with the compiled default solver (fatrop).
 
 The scenario (Panda, N = 5, dt = 0.25 s, replanning every 2 knots, constant-velocity forecast of a synthetic reach)
 is looped: when a run ends (goal reached at rest, or its time limit), the next one restarts from the start. The
@@ -23,8 +23,9 @@ import casadi as ca
 import numpy as np
 import psutil
 
+from casadi_hri.core.factory import make_solver
 from casadi_hri.core.problem import Problem
-from casadi_hri.core.solver import SolverOptions, WindowSolver
+from casadi_hri.core.solver import SolverOptions
 from casadi_hri.provenance import machine_description
 from casadi_hri.safety.limits import invariant_violations
 from casadi_hri.sim.loop import RecedingHorizon
@@ -63,14 +64,9 @@ class Soak:
 def run(replans: int, warmup: int, codegen: bool) -> tuple[Soak, dict]:
     scenario = load_scenario("default")
     problem = Problem(scenario.robot, scenario.spec)
-    options = SolverOptions(backend="ipopt")
+    options = SolverOptions()  # the defaults a user gets
     start = time.perf_counter()
-    if codegen:
-        from casadi_hri.core.factory import make_solver
-
-        solver = make_solver(problem, options, progress=lambda line: print(line, flush=True))
-    else:
-        solver = WindowSolver(problem, options)
+    solver = make_solver(problem, options, codegen, progress=lambda line: print(line, flush=True))
     build_time = time.perf_counter() - start
     soak = Soak(problem, warmup)
     loop = RecedingHorizon(make_planner(scenario, solver), scenario.human, scenario.sim, soak.on_window)
@@ -90,6 +86,8 @@ def run(replans: int, warmup: int, codegen: bool) -> tuple[Soak, dict]:
         "robot": scenario.robot.name,
         "horizon": scenario.spec.horizon,
         "solver": "compiled (factory.make_solver)" if codegen else "interpreted (expanded SX)",
+        "backend": options.backend,
+        "iteration_limit": options.iteration_limit(problem.spec),
         "build_time": build_time,
         "wall_time": time.perf_counter() - start,
         "runs": runs,
@@ -117,7 +115,7 @@ def report(soak: Soak, info: dict, command: str) -> tuple[str, bool]:
         "",
         f"- Scenario `{info['scenario']}` ({info['robot']}, N = {info['horizon']}), looped: {info['runs']} runs, "
         f"**{len(soak.records)} consecutive replans** in {info['wall_time']:.0f} s.",
-        f"- Solver: {info['solver']}, Ipopt, {SolverOptions(backend='ipopt').max_iter} iterations max; build/load "
+        f"- Solver: {info['solver']}, {info['backend']}, {info['iteration_limit']} iterations max; build/load "
         f"{info['build_time']:.1f} s (cache hit or build; not counted).",
         f"- Machine: {machine_description()} (shared), one thread; Python {platform.python_version()}, "
         f"CasADi {ca.__version__}.",
