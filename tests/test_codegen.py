@@ -304,8 +304,10 @@ def test_codegen_command_rejects_structure_options_with_a_scenario(capsys):
 
 
 def test_compiled_fatrop_reports_its_iterations(problem: Problem, fatrop_cache: Path):
-    """A compiled-fatrop solve takes its status and iterations from casadi's statistics, free and terminal, whether
-    it converges or fatrop's error_on_fail reports that it did not."""
+    """A converged compiled-fatrop solve counts its iterations with the library's Hessian counter (casadi's statistics
+    are fetched on demand), free and terminal: they equal the statistics' iter_count; a solve that does not converge
+    (fatrop's error_on_fail) gets its status and iterations from the statistics. Statistics read after two solves
+    cover both (their call counters add up since the last fetch)."""
     rng = np.random.default_rng(4)
     for max_iter, converges in ((200, True), (2, False)):
         options = SolverOptions(backend="fatrop", max_iter=max_iter)
@@ -320,6 +322,13 @@ def test_compiled_fatrop_reports_its_iterations(problem: Problem, fatrop_cache: 
             assert plan.status == ("Solve_Succeeded" if converges else "Maximum_Iterations_Exceeded")
             assert plan.iterations == solver.stats["iter_count"] > 0
             assert solver.stats["success"] == converges
+    solver, p = (
+        factory.make_solver(problem, SolverOptions(backend="fatrop"), cache_dir=fatrop_cache, flags=FAST_FLAGS),
+        window_parameters(problem),
+    )
+    first, second = solver.solve(Q0, p), solver.solve(Q0, 1.01 * p)
+    assert first.success and second.success and second.iterations == solver.stats["iter_count"]
+    assert solver.stats["n_call_nlp_hess_l"] == first.iterations + second.iterations
 
 
 def test_human_joint_subset_keeps_the_head():

@@ -41,7 +41,7 @@ import casadi as ca
 from casadi_hri import storage
 from casadi_hri.core.nlp_functions import solver_functions
 from casadi_hri.core.problem import Problem
-from casadi_hri.core.solver import SolverOptions, problem_nlpsol_options
+from casadi_hri.core.solver import HESSIAN_COUNTER, SolverOptions, problem_nlpsol_options
 from casadi_hri.exceptions import CasadiHriError, CodegenError
 
 LOG = logging.getLogger(__name__)  # the build's progress at INFO (the callback ``progress`` gets the same lines)
@@ -49,8 +49,9 @@ LOG = logging.getLogger(__name__)  # the build's progress at INFO (the callback 
 DEFAULT_FLAGS = ("-O3", "-march=native")  # chosen by scripts/codegen_flags.py (results/codegen_flags.md)
 # Bump when the generated functions change in a way the structure key cannot see.
 # 2: the library exports its key (casadi_hri_key); 3: outputs clipped to +-OUTPUT_BOUND; 5: the helpers
-# (Problem.window_function, .filter_function) and the Hessian counter; 7: mapped; 8: no Hessian counter
-CODEGEN_VERSION = 8
+# (Problem.window_function, .filter_function) and the Hessian counter; 7: mapped; 8: no Hessian counter; 9: the
+# Hessian counter again (see generate_c)
+CODEGEN_VERSION = 9
 PROGRESS_PERIOD = 5.0  # seconds between "still compiling" messages
 KEY_SYMBOL = "casadi_hri_key"
 STALE_BUILD_AGE = 86400.0  # [s] a .build-* folder of an older version (no key in its name) this old is removed
@@ -106,10 +107,24 @@ def generate_c(problem: Problem, options: SolverOptions, folder: Path, name: str
     for function in solver_functions(problem, options.backend).values():
         generator.add(function)
     c_file = Path(generator.generate(f"{folder}{os.sep}"))
+    # Count the Lagrangian Hessian's evaluations (one per solver iteration): WindowSolver reads the iterations of a
+    # converged fatrop solve there instead of converting casadi's statistics dict to Python after every solve. One
+    # counter per loaded library: two solvers of one library solving in two threads at once would share it.
+    code = c_file.read_text()
+    if code.count(_HESSIAN_ENTRY) != 1:
+        raise CodegenError(f"casadi {ca.__version__} generated nlp_hess_l in an unexpected form; cannot count it")
+    counter = f"CASADI_SYMBOL_EXPORT unsigned long long {HESSIAN_COUNTER} = 0;\n"
+    c_file.write_text(code.replace(_HESSIAN_ENTRY, f"{counter}{_HESSIAN_ENTRY}\n  ++{HESSIAN_COUNTER};"))
     with open(c_file, "a") as f:
         f.write("\n/* The cache key this library was built for (casadi_hri.core.codegen._key_marker). */\n")
         f.write(f'const char* {KEY_SYMBOL}(void) {{ return "{_key_marker(key).decode()}" + {len(KEY_SYMBOL) + 1}; }}\n')
     return c_file
+
+
+_HESSIAN_ENTRY = (
+    "CASADI_SYMBOL_EXPORT int nlp_hess_l(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, "
+    "int mem){"
+)
 
 
 def _key_marker(key: str) -> bytes:

@@ -6,6 +6,7 @@ sequence that reads best in one place, with the options and parameter ranges it 
 
 from __future__ import annotations
 
+import ctypes
 import math
 import time
 from dataclasses import dataclass, field
@@ -40,6 +41,9 @@ RTI_STATUSES = ("Solve_Succeeded", "Maximum_Iterations_Exceeded")
 # The helper functions a window solver carries besides the NLP (compiled into the same library): the per-window
 # parameters (Problem.window_function) and the safety filter's limit and table rules (Problem.filter_function).
 HELPERS = {"window_parameters": "window_function", "plan_filter": "filter_function"}
+# The compiled library counts the evaluations of its Lagrangian Hessian here, one per solver iteration
+# (casadi_hri.core.codegen.generate_c; tests/test_codegen.py checks it against the solver's iter_count).
+HESSIAN_COUNTER = "casadi_hri_hessians"
 SEPARATION_UNVERIFIED = "separation_unverified"  # the status of a plan that screening could not verify
 # fatrop's nlpsol raises (error_on_fail) when a solve does not converge.
 NLPSOL_FAILED = "nlpsol process failed"
@@ -250,6 +254,13 @@ class WindowSolver:
         self._calls: dict[bool, BoundFunction] = {}  # by pattern of fixed bounds: terminal knot fixed or not
         self._raw: dict[bool, dict] = {}  # per bound call: its statistics after its last solve (accumulated)
         self._last: tuple[dict, dict] = ({}, {})  # the raw statistics after and before the last solve
+        self._pending: bool | None = None  # the bound call whose last solve's statistics were not fetched yet
+        # A compiled fatrop: the library's Hessian counter gives the iterations of a converged solve.
+        self._hessians = (
+            ctypes.c_ulonglong.in_dll(ctypes.CDLL(library), HESSIAN_COUNTER)
+            if library is not None and backend == "fatrop"
+            else None
+        )
         self._p_lower, self._p_upper = problem.layout.bounds()
         # Where X (N+1, nq) and U (N, nq) sit in the decision vector: copied in and out by index, without temporaries.
         index = np.arange(problem.decision.size)
@@ -264,15 +275,19 @@ class WindowSolver:
     def stats(self) -> dict:
         """The solver's statistics of the last solve (iterations, status, timers [s]); empty if it did not run.
 
-        casadi adds a bound call's counters and timers up over its solves: this is the last solve's share.
+        casadi adds a bound call's counters and timers up over its solves: this is the last solve's share (fetched on
+        demand: a converged compiled-fatrop solve does not fetch them; read after it, they cover the solves of its
+        bound call since they were last fetched).
         """
+        if self._pending is not None:
+            self._fetch(self._pending)
         raw, before = self._last
         return {**raw, **{k: v - before.get(k, 0) for k, v in raw.items() if k.startswith(_ACCUMULATED_STATS)}}
 
     def _fetch(self, terminal: bool) -> dict:
         """The raw (accumulated) statistics of a bound call, now; they become the last solve's."""
         stats = self._calls[terminal].stats()
-        self._last, self._raw[terminal] = (stats, self._raw.get(terminal, {})), stats
+        self._last, self._raw[terminal], self._pending = (stats, self._raw.get(terminal, {})), stats, None
         return stats
 
     def _call(self, terminal: bool) -> BoundFunction:
@@ -378,6 +393,7 @@ class WindowSolver:
         screen, earlier, unverified = self._screen, 0, False  # earlier: iterations of the solves before the last
         if screen is not None:
             screen.select(w0, args["p"])
+        hessians = self._hessians.value if self._hessians is not None else 0
         start = time.perf_counter()
         converged = _evaluate(call)
         for solves in range(1, SCREEN_SOLVES + 1 if screen is not None else 0):
@@ -386,7 +402,10 @@ class WindowSolver:
             if solves == SCREEN_SOLVES:
                 unverified = True
                 break
-            earlier += int(self._fetch(terminal).get("iter_count", 0))
+            if self._hessians is not None:
+                earlier = self._hessians.value - hessians
+            else:
+                earlier += int(self._fetch(terminal).get("iter_count", 0))
             screen.select(x, args["p"])  # the spheres nearest to this plan, from this plan
             w0[:] = x
             converged = _evaluate(call)
@@ -395,10 +414,14 @@ class WindowSolver:
         cost = float(out["f"][0])
         # A clipped objective (OUTPUT_BOUND) means the solver saw a NaN or an overflow: never a success.
         finite = abs(cost) < OUTPUT_BOUND and math.isfinite(x.sum())  # (a sum: see _invalid_input)
-        stats = self._fetch(terminal)
-        success = bool(stats.get("success", False)) and finite
-        iterations = earlier + int(stats.get("iter_count", -1))
-        status = self._status(str(stats.get("return_status", "unknown")), success, iterations)
+        if converged and finite and self._hessians is not None:
+            self._pending = terminal
+            success, iterations, status = True, self._hessians.value - hessians, "Solve_Succeeded"
+        else:
+            stats = self._fetch(terminal)
+            success = bool(stats.get("success", False)) and finite
+            iterations = earlier + int(stats.get("iter_count", -1))
+            status = self._status(str(stats.get("return_status", "unknown")), success, iterations)
         if unverified:  # a sphere the rows left out is still nearer: not a plan of the constrained problem
             success, status = False, SEPARATION_UNVERIFIED
         return PlanResult(
