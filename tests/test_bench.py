@@ -133,15 +133,18 @@ def test_bench_quick_prints_without_writing(tmp_path: Path, capsys, monkeypatch:
     assert not (tmp_path / "out").exists()
 
 
-@pytest.mark.parametrize("steps", [1, 2])
-def test_rti_mode_steps_the_middle_windows_and_converges_the_others(recorded_windows: list[bench.Window], steps):
+@pytest.mark.parametrize("steps, codegen", [(1, False), (2, False), (2, True)])
+def test_rti_mode_steps_the_middle_windows_and_converges_the_others(
+    recorded_windows: list[bench.Window], steps, codegen
+):
     """RTI: the first and terminal windows are solved to convergence (fatrop), the others take exactly ``steps`` SQP
-    steps from their warm start; every plan is usable and its cost gap to converged Ipopt is measured, not hidden."""
+    steps from their warm start; every plan is usable and its cost gap to converged Ipopt is measured, not hidden.
+    Compiled, the SQP's steps evaluate the library's Hessian: they are still counted by the SQP's statistics."""
     from casadi_hri.core.factory import make_solver
 
     scenario = load_scenario(bench.FALLBACK_SCENARIO)
     problem = Problem(scenario.robot, scenario.spec)
-    rti = make_solver(problem, SolverOptions(rti_steps=steps), codegen=False)
+    rti = make_solver(problem, SolverOptions(rti_steps=steps), codegen=codegen)
     reference = WindowSolver(problem, SolverOptions(backend="ipopt", tol=1e-9))
     for window in recorded_windows:
         guess = None if window.kind == "first" else window.guess

@@ -241,12 +241,16 @@ class WindowSolver:
         screen = self.helpers.get("separation_screen")
         self._screen = SphereScreen(problem, screen) if screen is not None else None
         self.options = options or SolverOptions()
-        backend = self.options.backend
+        backend, given = self.options.backend, nlpsol is not None
         if nlpsol is None:
             nlpsol = ca.nlpsol(
                 "window", backend, problem.solver_nlp(backend), problem_nlpsol_options(problem, self.options, True)
             )
         self.nlpsol = nlpsol
+        # fatrop from the compiled library: the library's Hessian counter gives the iterations of a converged solve
+        # (not the RTI's SQP, whose steps evaluate the same Hessian).
+        counted = library is not None and given and nlpsol.class_name() == "FatropInterface"
+        self._hessians = ctypes.c_ulonglong.in_dll(ctypes.CDLL(library), HESSIAN_COUNTER) if counted else None
         self._order = problem.constraint_order(backend)  # the solver sees g[order]
         self._from_backend = np.argsort(self._order)  # g = g_backend[_from_backend]
         self._dual_guess: dict[bool, bool] = {}  # per bound call: whether its multiplier guesses may be nonzero
@@ -255,12 +259,6 @@ class WindowSolver:
         self._raw: dict[bool, dict] = {}  # per bound call: its statistics after its last solve (accumulated)
         self._last: tuple[dict, dict] = ({}, {})  # the raw statistics after and before the last solve
         self._pending: bool | None = None  # the bound call whose last solve's statistics were not fetched yet
-        # A compiled fatrop: the library's Hessian counter gives the iterations of a converged solve.
-        self._hessians = (
-            ctypes.c_ulonglong.in_dll(ctypes.CDLL(library), HESSIAN_COUNTER)
-            if library is not None and backend == "fatrop"
-            else None
-        )
         self._p_lower, self._p_upper = problem.layout.bounds()
         # Where X (N+1, nq) and U (N, nq) sit in the decision vector: copied in and out by index, without temporaries.
         index = np.arange(problem.decision.size)
