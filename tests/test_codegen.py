@@ -307,7 +307,7 @@ def test_compiled_fatrop_reports_its_iterations(problem: Problem, fatrop_cache: 
     """A converged compiled-fatrop solve counts its iterations with the library's Hessian counter (casadi's statistics
     are fetched on demand), free and terminal: they equal the statistics' iter_count; a solve that does not converge
     (fatrop's error_on_fail) gets its status and iterations from the statistics. Statistics read after two solves
-    cover both (their call counters add up since the last fetch)."""
+    cover both (their call counters add up since the last fetch); after a refused solve there are none."""
     rng = np.random.default_rng(4)
     for max_iter, converges in ((200, True), (2, False)):
         options = SolverOptions(backend="fatrop", max_iter=max_iter)
@@ -329,6 +329,8 @@ def test_compiled_fatrop_reports_its_iterations(problem: Problem, fatrop_cache: 
     first, second = solver.solve(Q0, p), solver.solve(Q0, 1.01 * p)
     assert first.success and second.success and second.iterations == solver.stats["iter_count"]
     assert solver.stats["n_call_nlp_hess_l"] == first.iterations + second.iterations
+    solver.solve(Q0, p)  # converged, its statistics not fetched: a refused solve after it has none
+    assert solver.solve(np.full_like(Q0, np.nan), p).status.startswith("invalid_input") and solver.stats == {}
 
 
 def test_human_joint_subset_keeps_the_head():

@@ -223,7 +223,8 @@ class WindowSolver:
         nlpsol: a ready solver Function (for example a compiled one from :mod:`casadi_hri.core.codegen`); when None, an
             interpreted solver is built from the expanded (SX) problem.
         library: the compiled library the :data:`HELPERS` are loaded from (:mod:`casadi_hri.core.codegen` puts them
-            beside the NLP functions); when None, they are the problem's SX Functions (casadi's virtual machine).
+            beside the NLP functions; with that library's fatrop ``nlpsol``, also its Hessian counter); when None,
+            they are the problem's SX Functions (casadi's virtual machine).
 
     Attributes:
         helpers: the :data:`HELPERS` Functions by name.
@@ -373,7 +374,7 @@ class WindowSolver:
             v0 = None
         invalid = self._invalid_input(w0, p, x_terminal, args["p"], v0)  # (and writes p)
         if invalid:
-            self._last = ({}, {})
+            self._last, self._pending = ({}, {}), None
             w = np.clip(np.nan_to_num(w0), lbx, ubx)
             X, U = w[self._x_index], w[self._u_index]
             return PlanResult(invalid, False, X, U, math.nan, 0, 0.0, np.zeros(len(w)), np.zeros(len(self._order)))
