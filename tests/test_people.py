@@ -236,7 +236,8 @@ def _cell_run(robot, solver, presence, speeds, heading, monitor: bool = True) ->
         robot, (UOLA_SKELETON,) * 3, THREE, Task.between(robot, START, TARGET), weights, settings_, solver
     )
 
-    def enter(i: int, window: int, q: np.ndarray) -> tuple[float, float]:
+    def enter(i: int, window: int, q: np.ndarray) -> None:
+        """Record in ``entries`` where person i, entering at this window, is first seen."""
         t = PERIOD * window
         v = planner.filter.governor.v if planner.filter.governor.active else np.zeros(robot.nq)
         walking = np.broadcast_to(speeds[i] * heading[i], rest.shape)
@@ -245,7 +246,7 @@ def _cell_run(robot, solver, presence, speeds, heading, monitor: bool = True) ->
             entries[i] = (t, distance)
             margin = planner.filter.monitor.check(q, v, person(i, t, window), walking).margin
             if margin >= ENTRY_MARGIN:
-                return t, distance
+                return
             distance += ENTRY_MARGIN - margin + 0.01
         raise AssertionError(f"person {i} finds no entry outside S_p")
 
@@ -254,7 +255,7 @@ def _cell_run(robot, solver, presence, speeds, heading, monitor: bool = True) ->
         t = PERIOD * window
         for i in range(3):
             if presence[window][i] and not (window > 0 and presence[window - 1][i]):
-                entries[i] = enter(i, window, q)
+                enter(i, window, q)
         times = t + THREE.dt * np.arange(THREE.knots)
         covs = np.tile(0.01 * np.eye(3), (len(times), 11, 1, 1))
         forecasts = [

@@ -188,8 +188,8 @@ class ProblemSpec:
     def person_slices(self) -> tuple[slice, ...]:
         """Each person's points within ``human_joints``."""
         counts = self.people or (len(self.human_joints),)
-        starts = np.cumsum((0, *counts)).tolist()
-        return tuple(slice(start, start + n) for start, n in zip(starts, counts, strict=False))
+        starts = np.cumsum((0, *counts[:-1])).tolist()
+        return tuple(slice(start, start + n) for start, n in zip(starts, counts, strict=True))
 
     def weights_vector(self, weights: Mapping[str, float]) -> np.ndarray:
         """Weights by name -> the packed vector in ``terms`` order; missing names are 0.

@@ -23,11 +23,11 @@ from casadi_hri.sim.scenario import BUILTIN_CV, Scenario
 from casadi_hri.studies.bench import DEFAULT_REPEATS
 from casadi_hri.studies.separation_bench import WindowTimes, interleaved
 
-PEOPLE = (1, 2, 3)
-"""The compared numbers of people."""
 CELLS = ((1, "in the cell"), (2, "in the cell"), (3, "in the cell"), (2, "far"), (3, "far"))
 """The compared cells: the number of people and where the added ones are: in the cell (across the table, walking
 behind the robot) or the same motions moved :data:`FAR` away, where they never bind (the formulation's own cost)."""
+PEOPLE = tuple(sorted({count for count, _ in CELLS}))
+"""The compared numbers of people (one solver each)."""
 WALK_SPEED = 1.3  # [m/s] the bench's passer-by
 FAR = (-3.0, 0.0, 0.0)  # [m] the added people's offset in the "far" cells: 3 m behind the robot
 
